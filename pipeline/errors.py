@@ -1,0 +1,49 @@
+"""One exception root for the project.
+
+Every error a user can cause (bad scenario, unknown body, infeasible contact, solver failure, diverging
+simulation) is a :class:`McsipError`. The CLI prints its message on one line and exits non-zero; anything
+else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+
+class McsipError(Exception):
+    """Root of every error mcsip raises on purpose. ``exit_code`` is what the CLI returns."""
+
+    exit_code = 2
+
+
+class ScenarioError(McsipError):
+    """A scenario file is missing, malformed or inconsistent with the robot."""
+
+
+class ModelError(McsipError):
+    """A robot model or its parameter file is invalid, or a name is unknown to it."""
+
+
+class ArtifactError(McsipError):
+    """A stage's input artifact is missing or stale: run the stage that writes it."""
+
+
+class InfeasibleError(McsipError):
+    """A stance, a contact or a problem has no feasible solution."""
+
+
+class SolverError(McsipError):
+    """A numerical solver failed; the message says how and what was kept."""
+
+    exit_code = 3
+
+
+class SimulationError(McsipError):
+    """A simulation diverged or produced non-finite values."""
+
+    exit_code = 3
+
+
+def unknown_name_message(kind: str, name: str, valid) -> str:
+    """Return "unknown <kind> 'name'; valid: a, b, c" with the valid names sorted."""
+    names = sorted(str(v) for v in valid)
+    shown = ", ".join(names) if len(names) <= 40 else ", ".join(names[:40]) + f", ... ({len(names)} in all)"
+    return f"unknown {kind} {name!r}; valid: {shown}"
