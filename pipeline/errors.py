@@ -45,5 +45,5 @@ class SimulationError(McsipError):
 def unknown_name_message(kind: str, name: str, valid) -> str:
     """Return "unknown <kind> 'name'; valid: a, b, c" with the valid names sorted."""
     names = sorted(str(v) for v in valid)
-    shown = ", ".join(names) if len(names) <= 40 else ", ".join(names[:40]) + f", ... ({len(names)} in all)"
+    shown = ", ".join(names) if len(names) <= 80 else ", ".join(names[:80]) + f", ... ({len(names)} in all)"
     return f"unknown {kind} {name!r}; valid: {shown}"

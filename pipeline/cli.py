@@ -1,0 +1,107 @@
+"""The ``mcsip`` command line.
+
+Each subcommand is a thin shell around a library call; user errors (:class:`~pipeline.errors.McsipError`)
+are printed on one line and give a non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from pipeline.errors import McsipError
+
+DEFAULT_SCENARIO = "sit_on_chair"
+DEFAULT_RUNS_DIR = Path("runs")
+
+
+def _cmd_model(args: argparse.Namespace) -> int:
+    from robots import build_robot_files, robot_names
+
+    if args.robot not in robot_names():
+        from pipeline.errors import ModelError, unknown_name_message
+
+        raise ModelError(unknown_name_message("robot", args.robot, robot_names()))
+    paths = build_robot_files(args.robot, Path(args.out), rigid_ankles=args.rigid_ankles)
+    for p in paths:
+        print(f"wrote {p}")
+    return 0
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from pipeline.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    print(scenario.summary())
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from pipeline.runner import run_pipeline
+
+    return run_pipeline(args.scenario, runs_dir=Path(args.runs_dir), force=args.force)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from pipeline.bench import run_benchmarks
+
+    return run_benchmarks(args.names, out=Path(args.out) if args.out else None)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser of ``mcsip`` (every subcommand has its own ``--help``)."""
+    from pipeline.bench import BENCHMARKS
+
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    parser = argparse.ArgumentParser(
+        prog="mcsip",
+        description="Plan and check whole-body multi-contact motions (semi-infinite programming).",
+        formatter_class=fmt,
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("model", help="write a robot's URDF and MJCF from its parameter file", formatter_class=fmt)
+    p.add_argument("robot", help="robot name (hrp2)")
+    p.add_argument("--out", default="build/hrp2", help="output directory")
+    p.add_argument("--rigid-ankles", action="store_true", help="weld the ankle bushes in the MJCF")
+    p.set_defaults(func=_cmd_model)
+
+    p = sub.add_parser("check", help="load and validate a scenario, print its summary", formatter_class=fmt)
+    p.add_argument("scenario", help="scenario name in scenarios/ or path to a YAML file")
+    p.set_defaults(func=_cmd_check)
+
+    p = sub.add_parser("run", help="run every stage on a scenario", formatter_class=fmt)
+    p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or path")
+    p.add_argument("--runs-dir", default=str(DEFAULT_RUNS_DIR), help="where run artifacts go")
+    p.add_argument("--force", action="store_true", help="rerun stages even if up to date")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("bench", help="run benchmarks, print one JSON object each", formatter_class=fmt)
+    p.add_argument("names", nargs="*", choices=[[]] + sorted(BENCHMARKS), metavar="NAME",
+                   help=f"benchmarks to run (default: all of {', '.join(sorted(BENCHMARKS))})")
+    p.add_argument("--out", default=None, help="also write all results to this JSON file")
+    p.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``mcsip`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        code = args.func(args)
+    except McsipError as exc:
+        msg = " ".join(str(exc).split("\n"))
+        print(f"mcsip {args.command}: error: {msg}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"mcsip {args.command}: interrupted after {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""The robot as the planner sees it: a Pinocchio model built from the generated URDF, with name look-ups.
+
+Root parameterization. The planner needs q(t) to be a plain vector of B-splines, so by default the floating
+base is a *composite* root joint: a 3D translation (world frame) followed by Z-Y-X Euler angles
+(``JointModelSphericalZYX``, angles (yaw, pitch, roll), R = Rz(yaw) Ry(pitch) Rx(roll)). For this joint
+nq == nv and v == dq/dt, so every DoF, the base included, is one spline and Pinocchio's analytic derivatives
+(``computeRNEADerivatives``) apply unchanged. The singularity at pitch = ±90° is far from any humanoid motion.
+``root="freeflyer"`` gives the standard model of the written URDF (xyz + quaternion xyzw), used for
+exported trajectories and cross-checks; :meth:`RobotModel.to_freeflyer` converts configurations.
+
+Pinocchio orders joints as urdfdom sorts them (alphabetically), not in the Stack-of-Tasks order of the
+parameter file: always go through :attr:`RobotModel.q_index` / :attr:`RobotModel.v_index`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import pinocchio as pin
+
+from pipeline import GRAVITY
+from pipeline.errors import ModelError, unknown_name_message
+from robots import robot_spec
+from robots.params import RobotSpec
+from robots.urdf import urdf_string
+
+ROOTS = ("zyx", "freeflyer")
+
+
+def _root_joint(root: str):
+    if root == "zyx":
+        comp = pin.JointModelComposite()
+        comp.addJoint(pin.JointModelTranslation())
+        comp.addJoint(pin.JointModelSphericalZYX())
+        return comp
+    if root == "freeflyer":
+        return pin.JointModelFreeFlyer()
+    raise ModelError(f"unknown root joint {root!r}; valid: {', '.join(ROOTS)}")
+
+
+@dataclass
+class RobotModel:
+    """A Pinocchio model of a robot and the name maps the stages need."""
+
+    spec: RobotSpec
+    root: str                  # "zyx" or "freeflyer"
+    model: pin.Model
+    data: pin.Data
+    joint_names: tuple[str, ...]   # actuated joints, Stack-of-Tasks order
+    q_index: np.ndarray            # (n_joints,) index in q of each actuated joint (SoT order)
+    v_index: np.ndarray            # (n_joints,) index in v of each actuated joint
+    lower: np.ndarray              # (n_joints,) position limits [rad], SoT order
+    upper: np.ndarray              # (n_joints,) [rad]
+    velocity_limit: np.ndarray     # (n_joints,) [rad/s]
+    torque_limit: np.ndarray       # (n_joints,) [N.m]
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @property
+    def total_mass(self) -> float:
+        """Total mass [kg]."""
+        return float(sum(i.mass for i in self.model.inertias))
+
+    def frame_id(self, name: str) -> int:
+        """Pinocchio frame index of ``name``; :class:`ModelError` lists the named frames otherwise."""
+        if not self.model.existFrame(name):
+            from robots import robot_info
+
+            valid = robot_info(self.spec.name).frames + self.spec.link_names
+            raise ModelError(unknown_name_message("frame", name, valid))
+        return self.model.getFrameId(name)
+
+    def joint_index(self, name: str) -> int:
+        """Position of actuated joint ``name`` in :attr:`joint_names`."""
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            raise ModelError(unknown_name_message("joint", name, self.joint_names)) from None
+
+    def configuration(self, joints, *, base_xyz=(0.0, 0.0, 0.0), base_rpy=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Configuration q of this model.
+
+        joints: (n_joints,) positions [rad] in SoT order, or a dict joint -> [rad] (missing ones are 0);
+        base_xyz [m] and base_rpy = (roll, pitch, yaw) [rad] of the waist in the world.
+        """
+        q = pin.neutral(self.model)
+        if isinstance(joints, dict):
+            for name, val in joints.items():
+                q[self.q_index[self.joint_index(name)]] = val
+        else:
+            q[self.q_index] = np.asarray(joints, dtype=float)
+        roll, pitch, yaw = base_rpy
+        if self.root == "zyx":
+            q[:6] = [*base_xyz, yaw, pitch, roll]
+        else:
+            q[:3] = base_xyz
+            q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(roll, pitch, yaw)).coeffs()
+        return q
+
+    def half_sitting(self) -> np.ndarray:
+        """Half-sitting configuration with the soles flat on the floor (z = 0) [S4]."""
+        q = self.configuration(self.spec.half_sitting)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        sole_z = self.data.oMf[self.frame_id("r_sole")].translation[2]
+        q[2] = -sole_z
+        return q
+
+    def to_freeflyer(self, q: np.ndarray) -> np.ndarray:
+        """Configuration of the free-flyer model (xyz + quaternion xyzw) for q of this model."""
+        if self.root == "freeflyer":
+            return np.array(q, dtype=float)
+        yaw, pitch, roll = q[3:6]
+        quat = pin.Quaternion(pin.rpy.rpyToMatrix(roll, pitch, yaw)).coeffs()
+        ff = freeflyer_model(self.spec.name)
+        out = pin.neutral(ff.model)
+        out[:3] = q[:3]
+        out[3:7] = quat
+        out[ff.q_index] = q[self.q_index]
+        return out
+
+
+@lru_cache(maxsize=None)
+def _urdf(name: str) -> str:
+    return urdf_string(robot_spec(name))
+
+
+def load_robot(name: str = "hrp2", *, root: str = "zyx") -> RobotModel:
+    """Build the Pinocchio model of robot ``name`` from its generated URDF (in memory) with the given root."""
+    spec = robot_spec(name)
+    model = pin.buildModelFromXML(_urdf(name), _root_joint(root))
+    model.gravity.linear = np.array([0.0, 0.0, -GRAVITY])
+    names = spec.joint_names
+    q_index = np.array([model.joints[model.getJointId(n)].idx_q for n in names])
+    v_index = np.array([model.joints[model.getJointId(n)].idx_v for n in names])
+    return RobotModel(
+        spec=spec, root=root, model=model, data=model.createData(), joint_names=names, q_index=q_index,
+        v_index=v_index, lower=np.array([spec.joint(n).lower for n in names]),
+        upper=np.array([spec.joint(n).upper for n in names]),
+        velocity_limit=np.array([spec.joint(n).velocity for n in names]),
+        torque_limit=np.array([spec.joint(n).torque for n in names]))
+
+
+@lru_cache(maxsize=None)
+def freeflyer_model(name: str) -> RobotModel:
+    """Cached free-flyer model of robot ``name`` (for conversions)."""
+    return load_robot(name, root="freeflyer")

@@ -1,0 +1,295 @@
+"""Typed view of a robot parameter file (``robots/<name>/params.yaml``), with the left limbs mirrored.
+
+This is the one place that interprets the parameter file; the URDF and MJCF writers and
+:func:`robots.robot_info` all read a :class:`RobotSpec`. Lengths [m], angles [rad], masses [kg].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from pipeline.errors import ModelError
+
+AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+@dataclass(frozen=True)
+class Inertial:
+    """Mass properties of a link, in the link frame."""
+
+    mass: float                      # [kg]
+    com: tuple[float, float, float]  # centre of mass [m]
+    diag: tuple[float, float, float]  # principal moments about the CoM, axes of the link frame [kg.m^2]
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """An actuated revolute joint and its child link."""
+
+    name: str
+    parent: str                       # parent link
+    child: str                        # child link
+    xyz: tuple[float, float, float]   # joint origin in the parent link frame [m]
+    axis: str                         # "x", "y" or "z" of the (parallel) joint frame
+    lower: float                      # position limit [rad]
+    upper: float                      # [rad]
+    velocity: float                   # velocity limit [rad/s]
+    torque: float                     # torque limit [N.m] (estimated, see params.yaml)
+    gear: float                       # gear ratio [-]
+    chain: str                        # "leg", "arm", "chest" or "head"
+    index_in_chain: int               # 0-based
+    inertial: Inertial
+
+
+@dataclass(frozen=True)
+class BushSpec:
+    """The sole plate behind the ankle's rubber bush (3 passive joints: z slide, x and y hinges)."""
+
+    parent: str                       # ankle link
+    child: str                        # sole plate link
+    xyz: tuple[float, float, float]   # bush origin in the ankle link [m]
+    inertial: Inertial
+    stiffness_linear: float           # [N/m]
+    damping_linear: float             # [N.s/m]
+    stiffness_angular: float          # [N.m/rad]
+    damping_angular: float            # [N.m.s/rad]
+    range_linear: tuple[float, float]   # [m]
+    range_angular: tuple[float, float]  # [rad]
+    side: str                         # "r" or "l"
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """A named frame fixed on a link, parallel to it."""
+
+    name: str
+    link: str
+    xyz: tuple[float, float, float]   # origin in the link frame [m]
+
+
+@dataclass(frozen=True)
+class SurfaceSpec:
+    """A contact surface: a frame (z into the robot) and its contact points."""
+
+    name: str
+    link: str
+    kind: str                         # "planar" or "point"
+    xyz: tuple[float, float, float]   # frame origin in the link frame [m]
+    size: tuple[float, float] | None  # planar: extents along x and y [m]
+    radius: float | None              # point: radius of the pad sphere centred on the frame [m]
+    points: tuple[FrameSpec, ...]     # contact points (planar: 4 corners p0..p3; point: the frame itself)
+
+
+@dataclass(frozen=True)
+class CapsuleSpec:
+    """A collision capsule between two points of a link frame."""
+
+    body: str                         # collision body name (scenarios refer to it)
+    link: str
+    p_from: tuple[float, float, float]  # [m], link frame
+    p_to: tuple[float, float, float]    # [m], link frame
+    radius: float                     # [m]
+
+    @property
+    def length(self) -> float:
+        """Length of the segment (without the caps) [m]."""
+        return float(np.linalg.norm(np.subtract(self.p_to, self.p_from)))
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Everything the generators need, left limbs included."""
+
+    name: str
+    root_link: str
+    root_inertial: Inertial
+    joints: tuple[JointSpec, ...]     # Stack-of-Tasks order
+    bushes: tuple[BushSpec, ...]      # right, left
+    surfaces: tuple[SurfaceSpec, ...]
+    frames: tuple[FrameSpec, ...]
+    capsules: tuple[CapsuleSpec, ...]
+    adjacent: frozenset[frozenset[str]]
+    half_sitting: dict[str, float]    # joint -> [rad]
+    half_sitting_waist_height: float  # [m]
+    pd_kp: dict[str, float]           # joint -> [N.m/rad]
+    pd_kv: dict[str, float]           # joint -> [N.m.s/rad]
+    total_mass_published: float       # [kg]
+    height_published: float           # [m]
+    source: Path = field(compare=False, default=Path())
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def link_names(self) -> tuple[str, ...]:
+        """Every link with mass: root, joint children, then the sole plates."""
+        return (self.root_link,) + tuple(j.child for j in self.joints) + tuple(b.child for b in self.bushes)
+
+    def joint(self, name: str) -> JointSpec:
+        for j in self.joints:
+            if j.name == name:
+                return j
+        from pipeline.errors import unknown_name_message
+
+        raise ModelError(unknown_name_message("joint", name, self.joint_names))
+
+
+def _inertial(mass: float, com, shape: dict, where: str) -> Inertial:
+    if "box" in shape:
+        sx, sy, sz = (float(v) for v in shape["box"])
+        diag = (mass * (sy**2 + sz**2) / 12, mass * (sx**2 + sz**2) / 12, mass * (sx**2 + sy**2) / 12)
+    elif "cylinder" in shape:
+        r, h = (float(v) for v in shape["cylinder"])
+        ixx = mass * (3 * r**2 + h**2) / 12
+        diag = (ixx, ixx, mass * r**2 / 2)
+    else:
+        raise ModelError(f"{where}: inertia must be {{box: [sx, sy, sz]}} or {{cylinder: [r, l]}}, got {shape!r}")
+    return Inertial(float(mass), tuple(float(c) for c in com), diag)
+
+
+def _mirror_name(name: str) -> str:
+    for a, b in (("RLEG", "LLEG"), ("RARM", "LARM")):
+        if name.startswith(a):
+            return b + name[len(a):]
+    if name.startswith("r_"):
+        return "l_" + name[2:]
+    return name
+
+
+def _my(v) -> tuple[float, float, float]:
+    return (float(v[0]), -float(v[1]), float(v[2]))
+
+
+def _mirror_inertial(i: Inertial) -> Inertial:
+    return Inertial(i.mass, _my(i.com), i.diag)
+
+
+def _mirror_joint(j: JointSpec) -> JointSpec:
+    lower, upper = (-j.upper, -j.lower) if j.axis in ("x", "z") else (j.lower, j.upper)
+    return JointSpec(
+        name=_mirror_name(j.name), parent=_mirror_name(j.parent), child=_mirror_name(j.child),
+        xyz=_my(j.xyz), axis=j.axis, lower=lower, upper=upper, velocity=j.velocity, torque=j.torque,
+        gear=j.gear, chain=j.chain, index_in_chain=j.index_in_chain, inertial=_mirror_inertial(j.inertial))
+
+
+def _surface(name: str, link: str, kind: str, xyz, size, radius) -> SurfaceSpec:
+    xyz = tuple(float(v) for v in xyz)
+    if kind == "planar":
+        hx, hy = size[0] / 2, size[1] / 2
+        corners = [(hx, hy), (hx, -hy), (-hx, -hy), (-hx, hy)]  # p0 front left, p1 front right, p2 back right, p3 back left
+        points = tuple(FrameSpec(f"{name}_p{k}", link, (xyz[0] + cx, xyz[1] + cy, xyz[2]))
+                       for k, (cx, cy) in enumerate(corners))
+        return SurfaceSpec(name, link, kind, xyz, (float(size[0]), float(size[1])), None, points)
+    if kind == "point":
+        return SurfaceSpec(name, link, kind, xyz, None, float(radius), (FrameSpec(name, link, xyz),))
+    raise ModelError(f"surface {name!r}: kind must be 'planar' or 'point', got {kind!r}")
+
+
+def load_spec(path: Path) -> RobotSpec:
+    """Read and mirror a parameter file; raise :class:`ModelError` naming the bad entry."""
+    try:
+        raw = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ModelError(f"cannot read robot parameter file {path}: {exc}") from None
+    chain_kind = {"right_leg": "leg", "left_leg": "leg", "chest": "chest", "head": "head",
+                  "right_arm": "arm", "left_arm": "arm"}
+
+    joints: list[JointSpec] = []
+    for chain in raw["chains"]:
+        kind = chain_kind[chain["name"]]
+        own: list[JointSpec] = []
+        for k, e in enumerate(chain["joints"]):
+            where = f"{path}: chains.{chain['name']}.{e['joint']}"
+            if "limits_rad" in e:
+                lower, upper = (float(v) for v in e["limits_rad"])
+            else:
+                lower, upper = (math.radians(float(v)) for v in e["limits"])
+            if e["axis"] not in AXES:
+                raise ModelError(f"{where}: axis must be one of x, y, z, got {e['axis']!r}")
+            own.append(JointSpec(
+                name=e["joint"], parent=e["parent"], child=e["link"], xyz=tuple(float(v) for v in e["xyz"]),
+                axis=e["axis"], lower=lower, upper=upper, velocity=math.radians(float(e["velocity"])),
+                torque=float(e["torque"]), gear=float(e["gear"]), chain=kind, index_in_chain=k,
+                inertial=_inertial(float(e["mass"]), e["com"], e["inertia"], where)))
+        joints.extend(own)
+        if chain.get("mirror"):
+            joints_m = [_mirror_joint(j) for j in own]
+            # keep the Stack-of-Tasks order: RLEG, LLEG, CHEST, HEAD, RARM, LARM (mirrors follow their source)
+            joints.extend(joints_m)
+
+    b = raw["bush"]
+    bush_inertial = _inertial(float(b["mass"]), b["com"], b["inertia"], f"{path}: bush")
+    rng_ang = tuple(math.radians(float(v)) for v in b["range_angular_deg"])
+    bush_r = BushSpec(parent=b["parent"], child="RLEG_SOLE", xyz=tuple(float(v) for v in b["xyz"]),
+                      inertial=bush_inertial, stiffness_linear=float(b["stiffness_linear"]),
+                      damping_linear=float(b["damping_linear"]), stiffness_angular=float(b["stiffness_angular"]),
+                      damping_angular=float(b["damping_angular"]),
+                      range_linear=tuple(float(v) for v in b["range_linear"]), range_angular=rng_ang, side="r")
+    bush_l = BushSpec(parent=_mirror_name(bush_r.parent), child="LLEG_SOLE", xyz=_my(bush_r.xyz),
+                      inertial=_mirror_inertial(bush_inertial), stiffness_linear=bush_r.stiffness_linear,
+                      damping_linear=bush_r.damping_linear, stiffness_angular=bush_r.stiffness_angular,
+                      damping_angular=bush_r.damping_angular, range_linear=bush_r.range_linear,
+                      range_angular=rng_ang, side="l")
+
+    surfaces: list[SurfaceSpec] = []
+    for s in raw["surfaces"]:
+        surf = _surface(s["name"], s["link"], s["kind"], s["xyz"], s.get("size"), s.get("radius"))
+        surfaces.append(surf)
+        if s["name"].startswith("r_"):
+            surfaces.append(_surface(_mirror_name(s["name"]), _mirror_name(s["link"]), s["kind"], _my(s["xyz"]),
+                                     s.get("size"), s.get("radius")))
+
+    frames: list[FrameSpec] = []
+    for f in raw.get("frames", []):
+        fr = FrameSpec(f["name"], f["link"], tuple(float(v) for v in f["xyz"]))
+        frames.append(fr)
+        if fr.name.startswith("r_"):
+            frames.append(FrameSpec(_mirror_name(fr.name), _mirror_name(fr.link), _my(fr.xyz)))
+
+    capsules: list[CapsuleSpec] = []
+    for c in raw["collision"]:
+        cap = c["capsule"]
+        cs = CapsuleSpec(c["body"], c["link"], tuple(float(v) for v in cap["from"]),
+                         tuple(float(v) for v in cap["to"]), float(cap["radius"]))
+        capsules.append(cs)
+        if cs.body.startswith("r_"):
+            capsules.append(CapsuleSpec(_mirror_name(cs.body), _mirror_name(cs.link), _my(cs.p_from),
+                                        _my(cs.p_to), cs.radius))
+
+    adjacent: set[frozenset[str]] = set()
+    for a, b2 in raw["adjacent"]:
+        adjacent.add(frozenset((a, b2)))
+        adjacent.add(frozenset((_mirror_name(a), _mirror_name(b2))))
+
+    hs_raw = dict(raw["half_sitting"])
+    waist_height = float(hs_raw.pop("waist_height"))
+    half_sitting = {j.name: 0.0 for j in joints}
+    for key, val in hs_raw.items():
+        name, value = (key[:-4], float(val)) if key.endswith("_rad") else (key, math.radians(float(val)))
+        half_sitting[name] = value
+        if name.startswith(("RLEG", "RARM")):
+            mj = _mirror_joint(next(j for j in joints if j.name == name))
+            half_sitting[mj.name] = -value if mj.axis in ("x", "z") else value
+
+    kp: dict[str, float] = {}
+    kv: dict[str, float] = {}
+    for j in joints:
+        g = raw["pd_gains"][j.chain]
+        kp[j.name] = float(g["kp"][j.index_in_chain])
+        kv[j.name] = float(g["kv"][j.index_in_chain])
+
+    r = raw["root"]
+    return RobotSpec(
+        name=raw["name"], root_link=r["link"],
+        root_inertial=_inertial(float(r["mass"]), r["com"], r["inertia"], f"{path}: root"),
+        joints=tuple(joints), bushes=(bush_r, bush_l), surfaces=tuple(surfaces), frames=tuple(frames),
+        capsules=tuple(capsules), adjacent=frozenset(adjacent), half_sitting=half_sitting,
+        half_sitting_waist_height=waist_height, pd_kp=kp, pd_kv=kv,
+        total_mass_published=float(raw["total_mass_published"]), height_published=float(raw["height_published"]),
+        source=Path(path))

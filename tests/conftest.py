@@ -1,0 +1,8 @@
+"""Shared test setup: offscreen rendering, and the repository on sys.path when run without install."""
+
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
