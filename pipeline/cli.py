@@ -79,8 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("bench", help="run benchmarks, print one JSON object each", formatter_class=fmt)
-    p.add_argument("names", nargs="*", choices=[[]] + sorted(BENCHMARKS), metavar="NAME",
-                   help=f"benchmarks to run (default: all of {', '.join(sorted(BENCHMARKS))})")
+    p.add_argument("names", nargs="*", metavar="NAME",
+                   help=f"benchmarks to run, among {', '.join(BENCHMARKS)} (default: all)")
     p.add_argument("--out", default=None, help="also write all results to this JSON file")
     p.set_defaults(func=_cmd_bench)
     return parser

@@ -1,0 +1,45 @@
+"""Benchmark registry behind ``mcsip bench`` and ``make bench``.
+
+Speed targets are measured here, never asserted in tests. Each benchmark prints one JSON object; ``--out``
+also writes all results to one file (``make bench`` writes ``runs/bench.json``, one key per benchmark).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import platform
+import time
+from pathlib import Path
+
+from pipeline.artifacts import atomic_write_json
+from pipeline.errors import McsipError, unknown_name_message
+
+#: name -> "module:function"; the function returns a dict of figures.
+BENCHMARKS: dict[str, str] = {
+    "model": "bench.model:bench_model",
+}
+
+
+def run_benchmarks(names: list[str], *, out: Path | None = None) -> int:
+    """Run the named benchmarks (all if empty), print one JSON line each, optionally save them all."""
+    names = list(names) or list(BENCHMARKS)
+    for n in names:
+        if n not in BENCHMARKS:
+            raise McsipError(unknown_name_message("benchmark", n, BENCHMARKS))
+    results: dict[str, dict] = {}
+    for n in names:
+        module, func = BENCHMARKS[n].split(":")
+        t0 = time.perf_counter()
+        res = getattr(importlib.import_module(module), func)()
+        res["bench_wall_s"] = round(time.perf_counter() - t0, 3)
+        results[n] = res
+        print(json.dumps({n: res}), flush=True)
+    if out is not None:
+        previous = json.loads(out.read_text()) if out.exists() else {}
+        previous.update(results)
+        previous["_machine"] = {"python": platform.python_version(), "processor": platform.processor(),
+                                "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+        atomic_write_json(out, previous)
+        print(f"wrote {out}")
+    return 0
