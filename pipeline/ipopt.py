@@ -1,0 +1,259 @@
+"""IPOPT through CasADi for problems whose values and sparse Jacobians come from Python (our kernels).
+
+The PyPI Pinocchio has no ``pinocchio.casadi``, so CasADi cannot differentiate the model itself: the problem
+supplies exact derivatives and CasADi only carries them to IPOPT. The objective and the constraints are
+:class:`casadi.Callback` objects whose Jacobians are other callbacks with a *fixed sparse* output pattern
+(declared once, so IPOPT sees the true sparsity, not a dense block), and all of them use ``eval_buffer``
+(about 3x cheaper per call than ``eval``). The Hessian is IPOPT's L-BFGS approximation.
+
+A problem implements :class:`NlpProblem`. IPOPT evaluates f, grad f, g and jac g at the same x in separate
+calls: problems should cache their kernel evaluations per x (see :class:`EvaluationCache`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import casadi as ca
+import numpy as np
+
+from pipeline.errors import SolverError
+
+#: IPOPT return statuses that count as success.
+SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+class NlpProblem(Protocol):
+    """min f(x) s.t. g_lb <= g(x) <= g_ub, x_lb <= x <= x_ub, with exact first derivatives."""
+
+    n: int                      # number of variables
+    m: int                      # number of constraints
+    x_lb: np.ndarray            # (n,)
+    x_ub: np.ndarray            # (n,)
+    g_lb: np.ndarray            # (m,)
+    g_ub: np.ndarray            # (m,)
+
+    def objective(self, x: np.ndarray) -> float: ...
+    def gradient(self, x: np.ndarray) -> np.ndarray: ...           # (n,)
+    def constraints(self, x: np.ndarray) -> np.ndarray: ...        # (m,)
+    def jacobian_structure(self) -> tuple[np.ndarray, np.ndarray]: ...  # rows, cols (nnz,) each, fixed
+    def jacobian_values(self, x: np.ndarray) -> np.ndarray: ...    # (nnz,) in the order of the structure
+
+
+class EvaluationCache:
+    """Remembers the last evaluation of a function of x (IPOPT asks for f, g and their derivatives apart)."""
+
+    def __init__(self, fn: Callable[[np.ndarray], object]):
+        self._fn = fn
+        self._key: bytes | None = None
+        self._value = None
+        self.calls = 0
+
+    def __call__(self, x: np.ndarray):
+        key = np.ascontiguousarray(x, dtype=float).tobytes()
+        if key != self._key:
+            self._value = self._fn(np.array(x, dtype=float))
+            self._key = key
+            self.calls += 1
+        return self._value
+
+
+class _Fun(ca.Callback):
+    """x -> y (dense (size_out,)), with a Jacobian callback."""
+
+    def __init__(self, name, n, size_out, fn, jac_fn, jac_sparsity):
+        ca.Callback.__init__(self)
+        self._n, self._size_out, self._fn = n, size_out, fn
+        self._jac_fn, self._jac_sparsity = jac_fn, jac_sparsity
+        self._jac = None
+        self.construct(name, {})
+
+    def get_n_in(self): return 1
+    def get_n_out(self): return 1
+    def get_sparsity_in(self, i): return ca.Sparsity.dense(self._n, 1)
+    def get_sparsity_out(self, i): return ca.Sparsity.dense(self._size_out, 1)
+    def has_eval_buffer(self): return True
+
+    def eval_buffer(self, arg, res):
+        x = np.frombuffer(arg[0], dtype=float, count=self._n)
+        out = np.frombuffer(res[0], dtype=float, count=self._size_out)
+        out[:] = self._fn(x)
+        return 0
+
+    # Without these two, CasADi assumes a dense Jacobian when it builds IPOPT's pattern.
+    def has_jac_sparsity(self, oind, iind): return True
+    def get_jac_sparsity(self, oind, iind, symmetric): return self._jac_sparsity
+
+    def has_jacobian(self): return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _Jac(name, self._n, self._size_out, self._jac_fn, self._jac_sparsity, opts)
+        return self._jac
+
+
+class _Jac(ca.Callback):
+    """(x, nominal y) -> dy/dx with a fixed sparsity."""
+
+    def __init__(self, name, n, size_out, jac_fn, sparsity, opts):
+        ca.Callback.__init__(self)
+        self._n, self._size_out, self._jac_fn, self._sp = n, size_out, jac_fn, sparsity
+        self.construct(name, opts)
+
+    def get_n_in(self): return 2
+    def get_n_out(self): return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self._n, 1) if i == 0 else ca.Sparsity.dense(self._size_out, 1)
+
+    def get_sparsity_out(self, i): return self._sp
+    def has_eval_buffer(self): return True
+
+    def eval_buffer(self, arg, res):
+        x = np.frombuffer(arg[0], dtype=float, count=self._n)
+        out = np.frombuffer(res[0], dtype=float, count=self._sp.nnz())
+        out[:] = self._jac_fn(x)
+        return 0
+
+
+class _Iteration(ca.Callback):
+    """IPOPT iteration hook: progress, best iterate, stop requests (time budget, Ctrl-C)."""
+
+    def __init__(self, n, m, on_iterate):
+        ca.Callback.__init__(self)
+        self._n, self._m, self._on_iterate = n, m, on_iterate
+        self.construct("iteration", {})
+
+    def get_n_in(self): return ca.nlpsol_n_out()
+    def get_n_out(self): return 1
+    def get_name_in(self, i): return ca.nlpsol_out(i)
+    def get_name_out(self, i): return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name in ("f",):
+            return ca.Sparsity.dense(1, 1)
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self._n, 1)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self._m, 1)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        x = np.array(arg[0]).ravel()
+        f = float(arg[1])
+        g = np.array(arg[2]).ravel()
+        stop = self._on_iterate(x, f, g)
+        return [1 if stop else 0]
+
+
+@dataclass
+class IpoptResult:
+    """What IPOPT returned, and our own check of it."""
+
+    x: np.ndarray
+    f: float
+    g: np.ndarray
+    lam_g: np.ndarray
+    status: str
+    success: bool               # IPOPT status in SUCCESS_STATUSES and the returned x is feasible to tol
+    iterations: int
+    wall_time_s: float
+    max_violation: float        # max over bounds and constraints of the violation of the returned x
+    best_x: np.ndarray          # best iterate seen (least violation, then objective)
+    best_violation: float
+    stopped_by: str | None      # "time budget", "interrupt" or None
+    history: list[dict] = field(default_factory=list)
+
+
+def violation(problem: NlpProblem, x: np.ndarray, g: np.ndarray) -> float:
+    """Max violation of the bounds and constraints at x (0 when feasible)."""
+    v = 0.0
+    if problem.m:
+        v = max(v, float(np.max(np.maximum(problem.g_lb - g, 0.0), initial=0.0)),
+                float(np.max(np.maximum(g - problem.g_ub, 0.0), initial=0.0)))
+    v = max(v, float(np.max(np.maximum(problem.x_lb - x, 0.0), initial=0.0)),
+            float(np.max(np.maximum(x - problem.x_ub, 0.0), initial=0.0)))
+    return v
+
+
+def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, time_budget: float | None = None,
+          progress: Callable[[dict], None] | None = None, feasibility_tol: float = 1e-6) -> IpoptResult:
+    """Solve ``problem`` with IPOPT (L-BFGS Hessian) from ``x0``.
+
+    options: IPOPT options (without the ``ipopt.`` prefix), on top of sensible defaults; time_budget [s]
+    stops cleanly after that wall time; progress(record) is called once per iteration with ``iter``, ``f``,
+    ``violation``, ``elapsed_s``. Ctrl-C also stops cleanly: the result then has ``stopped_by="interrupt"``.
+    """
+    n, m = problem.n, problem.m
+    rows, cols = problem.jacobian_structure()
+    rows = np.asarray(rows, dtype=np.int64)
+    cols = np.asarray(cols, dtype=np.int64)
+    # CasADi stores nonzeros column-major: sort the triplets once and permute the values at every call.
+    order = np.lexsort((rows, cols))
+    key = cols[order] * max(m, 1) + rows[order]
+    if np.any(np.diff(key) == 0):
+        raise ValueError("jacobian_structure has duplicate (row, col) entries")
+    sp_g = ca.Sparsity.triplet(m, n, rows[order].tolist(), cols[order].tolist())
+    assert sp_g.nnz() == len(rows)
+
+    g_fun = _Fun("g", n, m, problem.constraints, lambda x: np.asarray(problem.jacobian_values(x))[order], sp_g)
+    f_fun = _Fun("f", n, 1, lambda x: problem.objective(x), lambda x: problem.gradient(x), ca.Sparsity.dense(1, n))
+
+    t0 = time.perf_counter()
+    best = {"x": np.array(x0, dtype=float), "violation": math.inf, "f": math.inf}
+    history: list[dict] = []
+    stop_reason = {"why": None}
+
+    def on_iterate(x, f, g):
+        viol = violation(problem, x, g)
+        rec = {"iter": len(history), "f": f, "violation": viol, "elapsed_s": time.perf_counter() - t0}
+        history.append(rec)
+        if (viol, f) < (best["violation"], best["f"]) or (viol <= feasibility_tol and f < best["f"]
+                                                          and best["violation"] <= feasibility_tol):
+            best.update(x=x.copy(), violation=viol, f=f)
+        if progress is not None:
+            progress(rec)
+        if time_budget is not None and rec["elapsed_s"] > time_budget:
+            stop_reason["why"] = "time budget"
+            return True
+        return False
+
+    it_cb = _Iteration(n, m, on_iterate)
+    x = ca.MX.sym("x", n)
+    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.print_level": 0, "print_time": False,
+            "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": feasibility_tol,
+            "ipopt.max_iter": 3000, "iteration_callback": it_cb, "iteration_callback_ignore_errors": False}
+    for k, v in (options or {}).items():
+        opts[k if "." in k or k in ("print_time",) else f"ipopt.{k}"] = v
+    solver = ca.nlpsol("solver", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
+    try:
+        sol = solver(x0=np.asarray(x0, dtype=float), lbx=problem.x_lb, ubx=problem.x_ub, lbg=problem.g_lb,
+                     ubg=problem.g_ub)
+    except KeyboardInterrupt:
+        stop_reason["why"] = "interrupt"
+        sol = None
+    except RuntimeError as exc:  # a Python error inside a callback surfaces here
+        raise SolverError(f"IPOPT stopped on an evaluation error: {exc}") from exc
+    wall = time.perf_counter() - t0
+    if sol is None:
+        xs = best["x"]
+        g = problem.constraints(xs)
+        return IpoptResult(x=xs, f=problem.objective(xs), g=g, lam_g=np.zeros(m), status="Interrupted",
+                           success=False, iterations=len(history), wall_time_s=wall,
+                           max_violation=violation(problem, xs, g), best_x=best["x"],
+                           best_violation=best["violation"], stopped_by="interrupt", history=history)
+    stats = solver.stats()
+    xs = np.array(sol["x"]).ravel()
+    g = np.array(sol["g"]).ravel()
+    viol = violation(problem, xs, g)
+    status = str(stats.get("return_status", "unknown"))
+    if status == "User_Requested_Stop" and stop_reason["why"] is None:
+        stop_reason["why"] = "interrupt"
+    return IpoptResult(x=xs, f=float(sol["f"]), g=g, lam_g=np.array(sol["lam_g"]).ravel(), status=status,
+                       success=status in SUCCESS_STATUSES and viol <= 10 * feasibility_tol,
+                       iterations=int(stats.get("iter_count", len(history))), wall_time_s=wall, max_violation=viol,
+                       best_x=best["x"], best_violation=best["violation"], stopped_by=stop_reason["why"],
+                       history=history)

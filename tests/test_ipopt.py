@@ -1,0 +1,91 @@
+"""The IPOPT bridge: exact sparse Jacobians from Python reach IPOPT, results are checked."""
+
+import numpy as np
+import pytest
+
+from pipeline.ipopt import solve
+
+
+class HS071:
+    """Hock-Schittkowski 71: min x0 x3 (x0 + x1 + x2) + x2, optimum f = 17.014."""
+
+    n, m = 4, 2
+    x_lb = np.ones(4)
+    x_ub = 5 * np.ones(4)
+    g_lb = np.array([25.0, 40.0])
+    g_ub = np.array([np.inf, 40.0])
+
+    def objective(self, x):
+        return x[0] * x[3] * (x[0] + x[1] + x[2]) + x[2]
+
+    def gradient(self, x):
+        return np.array([x[3] * (2 * x[0] + x[1] + x[2]), x[0] * x[3], x[0] * x[3] + 1, x[0] * (x[0] + x[1] + x[2])])
+
+    def constraints(self, x):
+        return np.array([np.prod(x), np.sum(x**2)])
+
+    def jacobian_structure(self):
+        # deliberately row-major (CasADi wants column-major): the bridge must permute
+        return np.repeat([0, 1], 4), np.tile(np.arange(4), 2)
+
+    def jacobian_values(self, x):
+        p = np.prod(x)
+        return np.concatenate([p / x, 2 * x])
+
+
+def test_hs071_solves_to_the_known_optimum():
+    """HS071 from (1, 5, 5, 1): f* = 17.0140173, x* = (1, 4.743, 3.821, 1.379)."""
+    res = solve(HS071(), np.array([1.0, 5.0, 5.0, 1.0]))
+    assert res.success, res.status
+    assert res.f == pytest.approx(17.0140173, rel=1e-6)
+    assert np.allclose(res.x, [1.0, 4.7429994, 3.8211503, 1.3794082], atol=1e-5)
+    assert res.max_violation < 1e-6 and res.iterations > 0 and len(res.history) > 0
+
+
+class Chain:
+    """A sparse problem: min sum (x_i - i)^2 s.t. x_{i+1} - x_i <= 0.5 (banded Jacobian)."""
+
+    def __init__(self, n):
+        self.n, self.m = n, n - 1
+        self.x_lb, self.x_ub = -np.inf * np.ones(n), np.inf * np.ones(n)
+        self.g_lb, self.g_ub = -np.inf * np.ones(n - 1), 0.5 * np.ones(n - 1)
+
+    def objective(self, x):
+        return float(np.sum((x - np.arange(self.n)) ** 2))
+
+    def gradient(self, x):
+        return 2 * (x - np.arange(self.n))
+
+    def constraints(self, x):
+        return np.diff(x)
+
+    def jacobian_structure(self):
+        r = np.arange(self.m)
+        return np.concatenate([r, r]), np.concatenate([r, r + 1])
+
+    def jacobian_values(self, x):
+        return np.concatenate([-np.ones(self.m), np.ones(self.m)])
+
+
+def test_sparse_problem_matches_the_analytic_solution():
+    """With unit steps wanted and 0.5 allowed, the optimum is a line of slope 0.5 through the mean."""
+    n = 200
+    res = solve(Chain(n), np.zeros(n))
+    assert res.success
+    expected = (n - 1) / 2 + 0.5 * (np.arange(n) - (n - 1) / 2)
+    assert np.allclose(res.x, expected, atol=1e-5)
+
+
+def test_ipopt_sees_the_sparse_pattern(capfd):
+    """IPOPT reports the declared nonzeros (2 per row), not a dense 199 x 200 block."""
+    solve(Chain(200), np.zeros(200), options={"print_level": 5, "max_iter": 1})
+    out = capfd.readouterr().out
+    line = next(ln for ln in out.splitlines() if "inequality constraint Jacobian" in ln)
+    assert int(line.split(":")[-1]) == 2 * 199
+
+
+def test_time_budget_stops_cleanly_with_the_best_iterate():
+    """A zero time budget stops after the first iteration, not successful, best iterate kept."""
+    res = solve(HS071(), np.array([1.0, 5.0, 5.0, 1.0]), time_budget=0.0)
+    assert not res.success and res.stopped_by == "time budget"
+    assert res.best_x.shape == (4,) and np.isfinite(res.best_violation)
