@@ -88,8 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mcsip`` console script; returns the exit code."""
+    from pipeline.perf import tune_allocator
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    tune_allocator()
     t0 = time.perf_counter()
     try:
         code = args.func(args)

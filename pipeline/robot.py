@@ -1,10 +1,13 @@
 """The robot as the planner sees it: a Pinocchio model built from the generated URDF, with name look-ups.
 
 Root parameterization. The planner needs q(t) to be a plain vector of B-splines, so by default the floating
-base is a *composite* root joint: a 3D translation (world frame) followed by Z-Y-X Euler angles
-(``JointModelSphericalZYX``, angles (yaw, pitch, roll), R = Rz(yaw) Ry(pitch) Rx(roll)). For this joint
-nq == nv and v == dq/dt, so every DoF, the base included, is one spline and Pinocchio's analytic derivatives
-(``computeRNEADerivatives``) apply unchanged. The singularity at pitch = ±90° is far from any humanoid motion.
+base is a chain of six 1-DoF joints ``root_x, root_y, root_z`` (world translations) then ``root_yaw,
+root_pitch, root_roll`` (Z-Y-X Euler angles, R = Rz(yaw) Ry(pitch) Rx(roll)) on massless bodies. Then
+nq == nv == 36, v == dq/dt, every DoF (the base included) is one spline, and every joint has a constant
+motion subspace, so Pinocchio's analytic derivatives apply unchanged. (A composite joint Translation +
+``SphericalZYX`` has the same q and v, but ``computeRNEADerivatives`` returns wrong base derivatives for it,
+errors ~1e2, found by the kernel's finite-difference tests.) The singularity at pitch = ±90° is far from any
+humanoid motion.
 ``root="freeflyer"`` gives the standard model of the written URDF (xyz + quaternion xyzw), used for
 exported trajectories and cross-checks; :meth:`RobotModel.to_freeflyer` converts configurations.
 
@@ -29,15 +32,23 @@ from robots.urdf import urdf_string
 ROOTS = ("zyx", "freeflyer")
 
 
-def _root_joint(root: str):
-    if root == "zyx":
-        comp = pin.JointModelComposite()
-        comp.addJoint(pin.JointModelTranslation())
-        comp.addJoint(pin.JointModelSphericalZYX())
-        return comp
+#: The six 1-DoF joints of the "zyx" root, in q order.
+ZYX_ROOT_JOINTS = (("root_x", pin.JointModelPX), ("root_y", pin.JointModelPY), ("root_z", pin.JointModelPZ),
+                   ("root_yaw", pin.JointModelRZ), ("root_pitch", pin.JointModelRY), ("root_roll", pin.JointModelRX))
+
+
+def _build_model(urdf: str, root: str) -> pin.Model:
     if root == "freeflyer":
-        return pin.JointModelFreeFlyer()
-    raise ModelError(f"unknown root joint {root!r}; valid: {', '.join(ROOTS)}")
+        return pin.buildModelFromXML(urdf, pin.JointModelFreeFlyer())
+    if root != "zyx":
+        raise ModelError(f"unknown root joint {root!r}; valid: {', '.join(ROOTS)}")
+    fixed_base = pin.buildModelFromXML(urdf)
+    chain = pin.Model()
+    parent = 0
+    for name, joint in ZYX_ROOT_JOINTS:
+        parent = chain.addJoint(parent, joint(), pin.SE3.Identity(), name)
+    attach = chain.addFrame(pin.Frame("root_attach", parent, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    return pin.appendModel(chain, fixed_base, attach, pin.SE3.Identity())
 
 
 @dataclass
@@ -135,7 +146,7 @@ def _urdf(name: str) -> str:
 def load_robot(name: str = "hrp2", *, root: str = "zyx") -> RobotModel:
     """Build the Pinocchio model of robot ``name`` from its generated URDF (in memory) with the given root."""
     spec = robot_spec(name)
-    model = pin.buildModelFromXML(_urdf(name), _root_joint(root))
+    model = _build_model(_urdf(name), root)
     model.gravity.linear = np.array([0.0, 0.0, -GRAVITY])
     names = spec.joint_names
     q_index = np.array([model.joints[model.getJointId(n)].idx_q for n in names])
