@@ -1,0 +1,1007 @@
+"""The scenario: environment, contact sequence, collision pairs and SIP settings of one motion, from YAML.
+
+A scenario is a YAML file in ``scenarios/`` (see ``scenarios/sit_on_chair.yaml`` for every field, commented).
+:func:`load_scenario` turns it into a frozen, validated :class:`Scenario`; every mistake in the file (unknown key,
+wrong type, unknown robot surface or environment body, inconsistent phase sequence) is ONE
+:class:`~pipeline.errors.ScenarioError` whose message names the file, the line, the field path
+(``phases[3].contacts[1]``), the bad value and what would be valid.
+
+Conventions (Lengagne et al. 2013, Section 3):
+
+- Poses are ``xyz`` [m] and ``rpy`` [rad] in the world frame (z up, the floor top at z = 0), with
+  ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
+- A contact vector has the six components ``x, y, z, roll, pitch, yaw`` (:data:`POSE_COMPONENTS`). Each
+  component of a contact is *fixed* at its target (kappa = 1 in eq. 3.2), *constant* (kappa = 0: unknown, found by
+  the optimizer, but constant while the contact holds) or, only for the rotations of point contacts, *free*.
+- Phases are numbered from 0. Phase boundary ``k`` (0 <= k <= num_phases) is the instant between phase ``k - 1``
+  and phase ``k``; boundary 0 is the start and boundary ``num_phases`` the end of the motion.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+import yaml
+
+from pipeline import REPO_ROOT
+from pipeline.errors import ScenarioError, unknown_name_message
+
+#: Directory of the shipped scenarios; a bare name ``foo`` means ``SCENARIOS_DIR / "foo.yaml"``.
+SCENARIOS_DIR = REPO_ROOT / "scenarios"
+
+#: The six components of a contact vector X = [x, y, z, theta_x, theta_y, theta_z] (paper eq. 3.1), in order.
+POSE_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
+_TRANSLATIONS = POSE_COMPONENTS[:3]
+_ROTATIONS = POSE_COMPONENTS[3:]
+
+#: Environment primitive shapes.
+SHAPES = ("box", "cylinder")
+
+#: Contact types: planar (all surface points), edge (two surface points), point (one point, a sphere pad).
+CONTACT_TYPES = ("planar", "edge", "point")
+
+#: Accepted values of ``initial_posture`` when it is a string.
+NAMED_POSTURES = ("half_sitting",)
+
+_NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Typed scenario
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def rpy_to_rotation(rpy) -> np.ndarray:
+    """Return R = Rz(yaw) @ Ry(pitch) @ Rx(roll), shape (3, 3), for ``rpy`` = (roll, pitch, yaw) [rad]."""
+    r, p, y = (float(v) for v in rpy)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pose:
+    """A frame's pose in the world: the transform from the frame to the world."""
+
+    # Position of the frame origin in the world [m].
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # Orientation as (roll, pitch, yaw) [rad], R = Rz(yaw) Ry(pitch) Rx(roll).
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def translation(self) -> np.ndarray:
+        """Frame origin in the world [m], shape (3,)."""
+        return np.array(self.xyz, dtype=float)
+
+    def rotation(self) -> np.ndarray:
+        """Rotation from the frame to the world, shape (3, 3)."""
+        return rpy_to_rotation(self.rpy)
+
+    def transform(self) -> np.ndarray:
+        """Homogeneous transform from the frame to the world, shape (4, 4)."""
+        T = np.eye(4)
+        T[:3, :3] = self.rotation()
+        T[:3, 3] = self.translation()
+        return T
+
+    def component(self, name: str) -> float:
+        """Value of one contact-vector component (one of :data:`POSE_COMPONENTS`) [m or rad]."""
+        return (self.xyz + self.rpy)[POSE_COMPONENTS.index(name)]
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvironmentBody:
+    """A rigid primitive of the environment (floor, table top, chair leg, ...)."""
+
+    # Name the contacts and collision pairs refer to.
+    name: str
+    # Primitive shape, one of SHAPES.
+    shape: str
+    # Box only: full extents along the body frame's x, y, z [m]; None for a cylinder.
+    size: tuple[float, float, float] | None = None
+    # Cylinder only: radius [m]; None for a box.
+    radius: float | None = None
+    # Cylinder only: length along the body frame's z axis [m]; None for a box.
+    length: float | None = None
+    # Pose of the body frame (the primitive's centre) in the world.
+    pose: Pose
+    # Coulomb friction coefficient mu of the body's surface [-]; default of the contacts on it.
+    friction: float = 0.7
+
+    def half_extents(self) -> np.ndarray:
+        """Half extents of the primitive's bounding box in its own frame [m], shape (3,)."""
+        if self.shape == "box":
+            return 0.5 * np.array(self.size, dtype=float)
+        return np.array([self.radius, self.radius, 0.5 * self.length], dtype=float)
+
+    def top_height(self) -> float:
+        """Highest z of the body in the world [m] (from its bounding box corners; exact for a level box)."""
+        h = self.half_extents()
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h  # (8, 3)
+        return float(np.max(corners @ self.pose.rotation().T[:, 2] + self.pose.xyz[2]))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Contact:
+    """One physical contact between a robot surface and an environment body (held over consecutive phases)."""
+
+    # Name the phases refer to (one name = one contact; touching again later needs another name).
+    name: str
+    # Robot contact surface (robots.robot_info(robot).surfaces), e.g. 'r_sole', 'l_wrist', 'seat'.
+    surface: str
+    # Robot link carrying the surface (from the robot description).
+    link: str
+    # Environment body touched.
+    env: str
+    # Target pose of the surface frame in the world; only the `fixed` components are imposed.
+    target: Pose
+    # Components held at their target value (kappa = 1, eq. 3.2), in POSE_COMPONENTS order.
+    fixed: tuple[str, ...]
+    # Components unknown but constant while the contact holds (kappa = 0, eq. 3.2), in POSE_COMPONENTS order.
+    constant: tuple[str, ...]
+    # Coulomb friction coefficient mu [-] (default: the environment body's).
+    friction: float
+    # Contact type, one of CONTACT_TYPES (default: the surface's kind).
+    type: str
+    # Frames of the surface's contact points that carry forces (planar: all, edge: two, point: one).
+    points: tuple[str, ...]
+    # Weight alpha of the tangential force components (Appendix A of the paper) [-].
+    alpha: float = 1000.0
+
+    @property
+    def free(self) -> tuple[str, ...]:
+        """Components left unconstrained (only rotations of point contacts), in POSE_COMPONENTS order."""
+        return tuple(c for c in POSE_COMPONENTS if c not in self.fixed and c not in self.constant)
+
+    def fixed_mask(self) -> np.ndarray:
+        """Booleans, shape (6,), True where the component is fixed (kappa = 1), in POSE_COMPONENTS order."""
+        return np.array([c in self.fixed for c in POSE_COMPONENTS])
+
+    def constant_mask(self) -> np.ndarray:
+        """Booleans, shape (6,), True where the component is constant (kappa = 0), in POSE_COMPONENTS order."""
+        return np.array([c in self.constant for c in POSE_COMPONENTS])
+
+    def is_fully_defined(self) -> bool:
+        """True if every component is fixed (the paper's feet and waist contacts)."""
+        return len(self.fixed) == 6
+
+
+@dataclass(frozen=True, kw_only=True)
+class Phase:
+    """A time span during which the same contacts hold (no creation or release)."""
+
+    # Position in the sequence, from 0.
+    index: int
+    # Names of the contacts holding during the phase, as written in the file.
+    contacts: tuple[str, ...]
+    # Duration [s]: the initial guess, or the imposed value if fixed_duration.
+    duration: float
+    # True if the duration is not an optimization variable.
+    fixed_duration: bool = False
+
+
+@dataclass(frozen=True, kw_only=True)
+class CollisionSettings:
+    """Collision and self-collision avoidance: the distance between each pair stays above the margin.
+
+    A robot-environment pair (body, env) is skipped in the phases where a contact of a surface carried by that
+    robot body holds with that environment body: r_foot-floor while r_sole touches the floor, waist-chair_seat
+    while sitting (see :meth:`Scenario.robot_environment_pairs` and :attr:`Scenario.surface_bodies`). HRP-2's
+    wrist pads are on no collision body, so the hand-table pairs always hold. In the phase just before a contact
+    is created (or just after it is released) the pair is checked, and its distance tends to 0 at that boundary.
+    """
+
+    # Safety margin epsilon [m]: every checked distance must stay >= margin.
+    margin: float = 0.01
+    # (robot collision body, environment body) pairs.
+    robot_environment: tuple[tuple[str, str], ...] = ()
+    # (robot collision body, robot collision body) pairs, never adjacent ones (robot_info.adjacent_pairs).
+    self_pairs: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def num_pairs(self) -> int:
+        """Number of pairs of both kinds."""
+        return len(self.robot_environment) + len(self.self_pairs)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SipSettings:
+    """Discretization of the semi-infinite program (Sections 4 and 5 of the paper)."""
+
+    # Time intervals per phase (6 in the paper).
+    intervals_per_phase: int = 6
+    # Order n of the polynomial approximation of the constraints over an interval (5 in the paper).
+    poly_order: int = 5
+    # Order Ne of the polynomial approximation of the equality (contact) constraints.
+    equality_order: int = 2
+    # Coarse samples per interval before the golden-section search of the distance minima.
+    collision_samples: int = 5
+    # Distance below which a collision pair becomes an active constraint [m].
+    activation_distance: float = 0.05
+
+
+@dataclass(frozen=True, kw_only=True)
+class CostWeights:
+    """Weights of the cost C = a int sum tau^2 dt + b int sum jerk^2 dt + c T (paper eq. 6.1)."""
+
+    # a: weight of the squared joint torques [1/(N.m)^2/s].
+    torque: float = 1e-2
+    # b: weight of the squared joint jerks [1/(rad/s^3)^2/s].
+    jerk: float = 1e-5
+    # c: weight of the total duration T [1/s].
+    duration: float = 4.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """A validated multi-contact motion problem (read-only; the dicts must not be modified)."""
+
+    # Scenario name (from the file).
+    name: str
+    # One-paragraph description.
+    description: str
+    # Robot name, one of robots.robot_names().
+    robot: str
+    # Environment bodies by name, in file order.
+    environment: dict[str, EnvironmentBody]
+    # Contact definitions by name, in file order.
+    contacts: dict[str, Contact]
+    # The phases, in time order.
+    phases: tuple[Phase, ...]
+    # Posture at the start, every actuated joint -> angle [rad] (half-sitting plus the file's overrides).
+    initial_posture: dict[str, float]
+    # Collision avoidance settings.
+    collision: CollisionSettings
+    # SIP discretization.
+    sip: SipSettings
+    # Cost weights of eq. 6.1.
+    cost: CostWeights
+    # Joints held at their initial value over the whole motion, in the robot's joint order.
+    constant_joints: tuple[str, ...] = ()
+    # (min, max) bounds of every phase duration [s].
+    duration_bounds: tuple[float, float] = (0.2, 5.0)
+    # Robot surface -> the robot collision bodies carrying it (derived from the robot description).
+    surface_bodies: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    # File the scenario was loaded from (None if built in code).
+    source: Path | None = field(default=None, compare=False)
+
+    @property
+    def num_phases(self) -> int:
+        """Number of phases."""
+        return len(self.phases)
+
+    def total_duration(self) -> float:
+        """Sum of the phase durations (guesses) [s]."""
+        return float(sum(p.duration for p in self.phases))
+
+    def phase_contacts(self, k: int) -> tuple[Contact, ...]:
+        """Contacts holding during phase ``k`` (0-based), in the file's order."""
+        return tuple(self.contacts[c] for c in self._phase(k).contacts)
+
+    def contact_spans(self) -> dict[str, tuple[int, int]]:
+        """Contact name -> (first phase, last phase) where it holds, both inclusive, in order of appearance."""
+        spans: dict[str, tuple[int, int]] = {}
+        for phase in self.phases:
+            for c in phase.contacts:
+                first = spans.get(c, (phase.index, phase.index))[0]
+                spans[c] = (first, phase.index)
+        return spans
+
+    def stances(self) -> tuple[tuple[str, ...], ...]:
+        """Contact names holding at each phase boundary, ``num_phases + 1`` of them.
+
+        Boundary 0 holds phase 0's contacts, boundary ``num_phases`` the last phase's, and boundary ``k`` in
+        between the contacts common to phases ``k - 1`` and ``k`` (in phase ``k - 1``'s order).
+        """
+        out = [self.phases[0].contacts]
+        for prev, nxt in zip(self.phases[:-1], self.phases[1:]):
+            out.append(tuple(c for c in prev.contacts if c in nxt.contacts))
+        out.append(self.phases[-1].contacts)
+        return tuple(out)
+
+    def boundary_changes(self, k: int) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """(created, released) contact names at boundary ``k`` (1 <= k < num_phases), between phases k-1 and k."""
+        if not 1 <= k < self.num_phases:
+            raise ScenarioError(f"boundary {k} has no changes; inner boundaries are 1..{self.num_phases - 1}")
+        prev, nxt = self.phases[k - 1].contacts, self.phases[k].contacts
+        return tuple(c for c in nxt if c not in prev), tuple(c for c in prev if c not in nxt)
+
+    def contact_bodies(self, contact: str) -> tuple[str, ...]:
+        """Robot collision bodies carrying a contact's surface (e.g. LF0 -> ('l_foot',); a wrist pad -> ())."""
+        return self.surface_bodies.get(self.contacts[contact].surface, ())
+
+    def robot_environment_pairs(self, k: int) -> tuple[tuple[str, str], ...]:
+        """Robot-environment pairs checked in phase ``k``: all but those of a body in contact with that env body."""
+        in_contact = {(b, c.env) for c in self.phase_contacts(k) for b in self.contact_bodies(c.name)}
+        return tuple(p for p in self.collision.robot_environment if p not in in_contact)
+
+    def body(self, name: str) -> EnvironmentBody:
+        """Environment body by name."""
+        try:
+            return self.environment[name]
+        except KeyError:
+            raise ScenarioError(unknown_name_message("environment body", name, self.environment)) from None
+
+    def summary(self) -> str:
+        """A few human-readable lines: robot, bodies, contacts, phases, pairs, settings."""
+        first = self.description.strip().splitlines()[0] if self.description.strip() else "(no description)"
+        lines = [f"scenario {self.name!r} (robot {self.robot}): {first}"]
+        bodies = ", ".join(f"{b.name} ({b.shape})" for b in self.environment.values())
+        lines.append(f"environment: {len(self.environment)} bodies: {bodies}")
+        lines.append(f"contacts: {len(self.contacts)}")
+        for c in self.contacts.values():
+            comps = f"fixed [{' '.join(c.fixed)}]"
+            if c.constant:
+                comps += f", constant [{' '.join(c.constant)}]"
+            lines.append(f"  {c.name:6s} {c.surface} on {c.env}, {c.type}, mu {c.friction:g}, {comps}")
+        lines.append(
+            f"phases: {self.num_phases}, total {self.total_duration():.2f} s (guess), "
+            f"bounds [{self.duration_bounds[0]:g}, {self.duration_bounds[1]:g}] s per phase"
+        )
+        for p in self.phases:
+            change = ""
+            if p.index > 0:
+                created, released = self.boundary_changes(p.index)
+                change = "  " + " ".join([f"+{c}" for c in created] + [f"-{c}" for c in released])
+            fixed = " (fixed)" if p.fixed_duration else ""
+            lines.append(f"  phase {p.index:2d}  {p.duration:.2f} s{fixed}  [{' '.join(p.contacts)}]{change}")
+        col = self.collision
+        lines.append(
+            f"collision: margin {col.margin:g} m, {col.num_pairs} pairs "
+            f"({len(col.robot_environment)} robot-environment, {len(col.self_pairs)} self)"
+        )
+        s = self.sip
+        lines.append(
+            f"sip: {s.intervals_per_phase} intervals/phase, n = {s.poly_order}, Ne = {s.equality_order}, "
+            f"{s.collision_samples} collision samples/interval, activation {s.activation_distance:g} m"
+        )
+        lines.append(f"cost: a = {self.cost.torque:g}, b = {self.cost.jerk:g}, c = {self.cost.duration:g}")
+        lines.append(f"constant joints: {', '.join(self.constant_joints) if self.constant_joints else 'none'}")
+        return "\n".join(lines)
+
+    def _phase(self, k: int) -> Phase:
+        if not isinstance(k, (int, np.integer)) or not 0 <= k < self.num_phases:
+            raise ScenarioError(f"phase {k!r} out of range; phases are 0..{self.num_phases - 1}")
+        return self.phases[k]
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# YAML reading with line numbers and strict keys
+# ----------------------------------------------------------------------------------------------------------------
+
+
+class _YMap(dict):
+    """A YAML mapping that remembers the line of each key (1-based)."""
+
+    line: int | None = None
+    key_lines: dict
+
+
+class _YList(list):
+    """A YAML sequence that remembers the line of each item (1-based)."""
+
+    line: int | None = None
+    item_lines: list
+
+
+class _DuplicateKey(Exception):
+    def __init__(self, key, line, *, unhashable: bool = False):
+        super().__init__(key, line)
+        self.key, self.line, self.unhashable = key, line, unhashable
+
+
+class _Loader(yaml.SafeLoader):
+    """Safe YAML loader whose mappings and sequences carry line numbers; duplicate keys are errors."""
+
+
+def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> _YMap:
+    loader.flatten_mapping(node)
+    out = _YMap()
+    out.line = node.start_mark.line + 1
+    out.key_lines = {}
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            hash(key)
+        except TypeError:
+            raise _DuplicateKey(key, key_node.start_mark.line + 1, unhashable=True) from None
+        if key in out:
+            raise _DuplicateKey(key, key_node.start_mark.line + 1)
+        out[key] = loader.construct_object(value_node, deep=True)
+        out.key_lines[key] = key_node.start_mark.line + 1
+    return out
+
+
+def _construct_sequence(loader: _Loader, node: yaml.SequenceNode) -> _YList:
+    out = _YList(loader.construct_object(child, deep=True) for child in node.value)
+    out.line = node.start_mark.line + 1
+    out.item_lines = [child.start_mark.line + 1 for child in node.value]
+    return out
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_sequence)
+
+
+def _unknown(kind: str, name: Any, valid, *, of: str = "") -> str:
+    """unknown_name_message, with the valid set's owner (``of``) and the closest valid name if there is one."""
+    msg = unknown_name_message(kind, name, valid)
+    if of:
+        msg = msg.replace("; valid: ", f"; valid ({of}): ", 1)
+    close = difflib.get_close_matches(str(name), [str(v) for v in valid], n=1, cutoff=0.6)
+    return msg + (f" (did you mean {close[0]!r}?)" if close else "")
+
+
+def _type_name(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list):
+        return "a list"
+    return type(value).__name__
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, _YMap):
+        value = dict(value)
+    elif isinstance(value, _YList):
+        value = list(value)
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+@dataclass(frozen=True)
+class _Node:
+    """A value of the YAML document with its field path and line, and typed accessors that raise on misuse."""
+
+    value: Any
+    path: str
+    line: int | None
+    where: str
+
+    def fail(self, message: str) -> NoReturn:
+        loc = f"{self.where}:{self.line}" if self.line else self.where
+        raise ScenarioError(f"{loc}: {self.path}: {message}" if self.path else f"{loc}: {message}")
+
+    def _got(self) -> str:
+        return f"got {_type_name(self.value)} {_show(self.value)}"
+
+    def _child(self, key: str) -> _Node:
+        lines = getattr(self.value, "key_lines", {})
+        path = f"{self.path}.{key}" if self.path else str(key)
+        return _Node(self.value[key], path, lines.get(key, self.line), self.where)
+
+    def mapping(self, *, required: tuple[str, ...] = (), optional: tuple[str, ...] = ()) -> dict[str, _Node]:
+        """Fields of a mapping with exactly these keys allowed; missing or unknown keys are errors."""
+        allowed = required + optional
+        if not isinstance(self.value, dict):
+            self.fail(f"expected a mapping with keys {', '.join(allowed)}; {self._got()}")
+        for key in self.value:
+            if key not in allowed:
+                kid = self._child(key)
+                close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
+                hint = f" (did you mean {close[0]!r}?)" if close else ""
+                kid.fail(f"unknown key {key!r}; allowed keys here: {', '.join(allowed)}{hint}")
+        for key in required:
+            if key not in self.value:
+                self.fail(f"missing required key {key!r} (required: {', '.join(required)})")
+        return {k: self._child(k) for k in self.value}
+
+    def named_mapping(self, kind: str) -> dict[str, _Node]:
+        """A mapping of user-chosen names (``[A-Za-z][A-Za-z0-9_-]*``) to values."""
+        if not isinstance(self.value, dict):
+            self.fail(f"expected a mapping of {kind} names to {kind} definitions; {self._got()}")
+        out = {}
+        for key in self.value:
+            kid = self._child(key)
+            if not isinstance(key, str) or not _NAME_RE.match(key):
+                kid.fail(f"invalid {kind} name {key!r}: expected letters, digits, '_' or '-', starting with a letter")
+            out[key] = kid
+        return out
+
+    def items(self, *, length: int | None = None, what: str = "values") -> list[_Node]:
+        """Items of a list (of ``length`` items if given)."""
+        if not isinstance(self.value, list):
+            n = f"{length} " if length is not None else ""
+            self.fail(f"expected a list of {n}{what}; {self._got()}")
+        if length is not None and len(self.value) != length:
+            self.fail(f"expected a list of {length} {what}; got {len(self.value)} items {_show(self.value)}")
+        lines = getattr(self.value, "item_lines", [self.line] * len(self.value))
+        return [_Node(v, f"{self.path}[{i}]", lines[i], self.where) for i, v in enumerate(self.value)]
+
+    def string(self) -> str:
+        if not isinstance(self.value, str):
+            self.fail(f"expected a string; {self._got()}")
+        return self.value
+
+    def boolean(self) -> bool:
+        if not isinstance(self.value, bool):
+            self.fail(f"expected true or false; {self._got()}")
+        return self.value
+
+    def integer(self, *, minimum: int | None = None) -> int:
+        if isinstance(self.value, bool) or not isinstance(self.value, int):
+            self.fail(f"expected an integer; {self._got()}")
+        if minimum is not None and self.value < minimum:
+            self.fail(f"expected an integer >= {minimum}; got {self.value}")
+        return int(self.value)
+
+    def number(self, *, unit: str = "", positive: bool = False, nonnegative: bool = False) -> float:
+        u = f" [{unit}]" if unit else ""
+        if isinstance(self.value, bool) or not isinstance(self.value, (int, float)):
+            self.fail(f"expected a number{u}; {self._got()}")
+        x = float(self.value)
+        if not math.isfinite(x):
+            self.fail(f"expected a finite number{u}; got {self.value!r}")
+        if positive and x <= 0:
+            self.fail(f"expected a number > 0{u}; got {self.value!r}")
+        if nonnegative and x < 0:
+            self.fail(f"expected a number >= 0{u}; got {self.value!r}")
+        return x
+
+    def vector(self, length: int, *, unit: str = "") -> tuple[float, ...]:
+        u = f" [{unit}]" if unit else ""
+        return tuple(n.number(unit=unit) for n in self.items(length=length, what=f"numbers{u}"))
+
+    def name_list(self, kind: str, valid, *, allow_empty: bool = True, of: str = "") -> tuple[str, ...]:
+        """A list of distinct names, each in ``valid`` (``of`` says whose names they are)."""
+        nodes = self.items(what=f"{kind} names")
+        if not nodes and not allow_empty:
+            self.fail(f"expected at least one {kind}; valid: {', '.join(valid)}")
+        seen: list[str] = []
+        for n in nodes:
+            name = n.string()
+            if name not in valid:
+                n.fail(_unknown(kind, name, valid, of=of))
+            if name in seen:
+                n.fail(f"{kind} {name!r} listed twice")
+            seen.append(name)
+        return tuple(seen)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Loading
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def available_scenarios() -> list[str]:
+    """Names of the shipped scenarios (the YAML files of ``scenarios/``)."""
+    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.yaml"))
+
+
+def resolve_scenario_path(name_or_path: str | os.PathLike) -> Path:
+    """Path of a scenario given by a bare name (``sit_on_chair``) or a path to a YAML file."""
+    text = os.fspath(name_or_path)
+    bare_name = not isinstance(name_or_path, Path) and "/" not in text and os.sep not in text
+    if bare_name and not text.endswith((".yaml", ".yml")):
+        path = SCENARIOS_DIR / f"{text}.yaml"
+        if not path.is_file():
+            raise ScenarioError(
+                _unknown("scenario", text, available_scenarios(), of=f"{SCENARIOS_DIR}/*.yaml")
+                + "; or give a path to a YAML file"
+            )
+        return path
+    path = Path(text)
+    if not path.is_file():
+        what = "is a directory, not a file" if path.is_dir() else "not found"
+        raise ScenarioError(f"scenario file {text!r} {what}; shipped scenarios: {', '.join(available_scenarios())}")
+    return path
+
+
+def _display(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
+    """Load and validate a scenario: a bare name of ``scenarios/<name>.yaml`` or a path to a YAML file.
+
+    Raises ScenarioError (one message, with file, line, field path, bad value and valid options) on any problem.
+    """
+    path = resolve_scenario_path(name_or_path)
+    where = _display(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{where}: cannot read the scenario file: {exc}") from None
+    try:
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader derives from SafeLoader
+    except _DuplicateKey as exc:
+        what = "invalid mapping key (a list or mapping)" if exc.unhashable else "duplicate mapping key"
+        raise ScenarioError(
+            f"{where}:{exc.line}: {what} {_show(exc.key)}; each key may appear once per mapping"
+        ) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        loc = f"{where}:{mark.line + 1}:{mark.column + 1}" if mark is not None else where
+        problem = getattr(exc, "problem", None) or str(exc)
+        context = getattr(exc, "context", None)
+        detail = f"{problem} ({context})" if context else problem
+        raise ScenarioError(f"{loc}: YAML syntax error: {detail}") from None
+    if data is None:
+        raise ScenarioError(f"{where}: the scenario file is empty")
+    return scenario_from_data(data, where=where, source=path)
+
+
+def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | None = None) -> Scenario:
+    """Validate a parsed YAML document (plain dicts and lists) and return the Scenario; ``where`` names it."""
+    from robots import robot_info, robot_names
+
+    root = _Node(data, "", getattr(data, "line", None), where)
+    top = root.mapping(
+        required=("name", "robot", "environment", "contacts", "phases"),
+        optional=(
+            "description",
+            "initial_posture",
+            "collision",
+            "sip",
+            "cost",
+            "constant_joints",
+            "duration_bounds",
+        ),
+    )
+    name = top["name"].string()
+    description = top["description"].string() if "description" in top else ""
+    robot_node = top["robot"]
+    robot = robot_node.string()
+    names = tuple(robot_names())
+    if robot not in names:
+        robot_node.fail(_unknown("robot", robot, names))
+    info = robot_info(robot)
+
+    environment = _parse_environment(top["environment"])
+    contact_nodes = top["contacts"].named_mapping("contact")
+    contacts = {n: _parse_contact(node, n, info, environment) for n, node in contact_nodes.items()}
+    if not contacts:
+        top["contacts"].fail("expected at least one contact definition")
+    duration_bounds = (0.2, 5.0)
+    if "duration_bounds" in top:
+        node = top["duration_bounds"]
+        lo, hi = node.vector(2, unit="s")
+        if not 0 < lo < hi:
+            node.fail(f"expected [min, max] with 0 < min < max [s]; got {_show(node.value)}")
+        duration_bounds = (lo, hi)
+    phases = _parse_phases(top["phases"], contacts, duration_bounds)
+    used = {c for p in phases for c in p.contacts}
+    for cname, cnode in contact_nodes.items():
+        if cname not in used:
+            cnode.fail(f"contact {cname!r} is defined but used in no phase; remove it or list it in a phase")
+
+    joint_names = tuple(info.joint_names)
+    initial = {j: float(info.half_sitting.get(j, 0.0)) for j in joint_names}
+    if "initial_posture" in top:
+        node = top["initial_posture"]
+        if isinstance(node.value, str):
+            if node.value not in NAMED_POSTURES:
+                node.fail(_unknown("posture", node.value, NAMED_POSTURES) + "; or give a mapping joint -> angle [rad]")
+        elif isinstance(node.value, dict):
+            from robots import robot_spec
+
+            spec = robot_spec(robot)
+            for joint, jn in node.mapping(optional=joint_names).items():
+                value = jn.number(unit="rad")
+                lo, hi = spec.joint(joint).lower, spec.joint(joint).upper
+                if not lo <= value <= hi:
+                    jn.fail(f"{joint} = {value:g} rad is outside its limits [{lo:.4g}, {hi:.4g}] rad")
+                initial[joint] = value
+        else:
+            node.fail(
+                f"expected {' or '.join(NAMED_POSTURES)} or a mapping joint -> angle [rad] overriding it; {node._got()}"
+            )
+
+    constant_joints: tuple[str, ...] = ()
+    if "constant_joints" in top:
+        given = set(top["constant_joints"].name_list("joint", joint_names))
+        constant_joints = tuple(j for j in joint_names if j in given)
+
+    surface_bodies = _surface_bodies(robot, info)
+    collision = _parse_collision(top.get("collision"), info, environment)
+    sip = _parse_sip(top.get("sip"), margin=collision.margin, root=root)
+    cost = _parse_cost(top.get("cost"))
+
+    return Scenario(
+        name=name,
+        description=description,
+        robot=robot,
+        environment=environment,
+        contacts=contacts,
+        phases=phases,
+        initial_posture=initial,
+        collision=collision,
+        sip=sip,
+        cost=cost,
+        constant_joints=constant_joints,
+        duration_bounds=duration_bounds,
+        source=source,
+        surface_bodies=surface_bodies,
+    )
+
+
+def _surface_bodies(robot: str, info) -> dict[str, tuple[str, ...]]:
+    """Robot surface -> the collision bodies that carry it: those with a primitive on the surface's link.
+
+    Their pairs with the touched environment body are skipped while the contact holds. A surface on a link
+    without primitives (HRP-2's wrist pads) has none: every pair stays checked. ``SurfaceInfo.bodies`` takes
+    precedence if the robot description provides it.
+    """
+    out: dict[str, tuple[str, ...]] = {}
+    link_bodies: dict[str, tuple[str, ...]] | None = None
+    for s in info.surfaces.values():
+        bodies = getattr(s, "bodies", None)
+        if bodies is not None:
+            out[s.name] = tuple(bodies)
+            continue
+        if link_bodies is None:
+            from robots import robot_spec
+
+            per_link: dict[str, list[str]] = {}
+            for cap in robot_spec(robot).capsules:
+                names = per_link.setdefault(cap.link, [])
+                if cap.body not in names:
+                    names.append(cap.body)
+            link_bodies = {k: tuple(v) for k, v in per_link.items()}
+        out[s.name] = link_bodies.get(s.link, ())
+    return out
+
+
+def _parse_pose(node: _Node) -> Pose:
+    f = node.mapping(required=("xyz",), optional=("rpy",))
+    xyz = f["xyz"].vector(3, unit="m")
+    rpy = f["rpy"].vector(3, unit="rad") if "rpy" in f else (0.0, 0.0, 0.0)
+    return Pose(xyz=xyz, rpy=rpy)
+
+
+def _parse_environment(node: _Node) -> dict[str, EnvironmentBody]:
+    bodies = {}
+    keys = {"box": ("size",), "cylinder": ("radius", "length")}
+    for name, bn in node.named_mapping("environment body").items():
+        f = bn.mapping(required=("shape", "pose"), optional=("size", "radius", "length", "friction"))
+        shape = f["shape"].string()
+        if shape not in SHAPES:
+            f["shape"].fail(_unknown("shape", shape, SHAPES))
+        for key in ("size", "radius", "length"):
+            if key in f and key not in keys[shape]:
+                f[key].fail(f"key {key!r} is not valid for shape {shape!r}; {shape} takes: {', '.join(keys[shape])}")
+        for key in keys[shape]:
+            if key not in f:
+                bn.fail(f"missing required key {key!r} for shape {shape!r} (takes: {', '.join(keys[shape])})")
+        size = radius = length = None
+        if shape == "box":
+            size = f["size"].vector(3, unit="m")
+            if min(size) <= 0:
+                f["size"].fail(f"expected 3 full extents > 0 [m]; got {_show(f['size'].value)}")
+        else:
+            radius = f["radius"].number(unit="m", positive=True)
+            length = f["length"].number(unit="m", positive=True)
+        friction = f["friction"].number(positive=True) if "friction" in f else 0.7
+        bodies[name] = EnvironmentBody(
+            name=name, shape=shape, size=size, radius=radius, length=length, pose=_parse_pose(f["pose"]),
+            friction=friction,
+        )
+    if not bodies:
+        node.fail("expected at least one environment body (e.g. the floor)")
+    return bodies
+
+
+def _components(node: _Node) -> tuple[str, ...]:
+    given = node.name_list("pose component", POSE_COMPONENTS)
+    return tuple(c for c in POSE_COMPONENTS if c in given)
+
+
+def _parse_contact(node: _Node, name: str, info, environment: dict[str, EnvironmentBody]) -> Contact:
+    f = node.mapping(
+        required=("surface", "env", "target"),
+        optional=("fixed", "constant", "friction", "type", "points", "alpha"),
+    )
+    surface = f["surface"].string()
+    if surface not in info.surfaces:
+        f["surface"].fail(_unknown("robot surface", surface, info.surfaces, of=f"surfaces of {info.name}"))
+    s_info = info.surfaces[surface]
+    env = f["env"].string()
+    if env not in environment:
+        f["env"].fail(_unknown("environment body", env, environment))
+    target = _parse_pose(f["target"])
+
+    ctype = s_info.kind
+    if "type" in f:
+        ctype = f["type"].string()
+        if ctype not in CONTACT_TYPES:
+            f["type"].fail(_unknown("contact type", ctype, CONTACT_TYPES))
+    allowed_types = ("planar", "edge") if s_info.kind == "planar" else ("point",)
+    if ctype not in allowed_types:
+        (f.get("type") or f["surface"]).fail(
+            f"a {ctype} contact needs a different surface: {surface!r} is a {s_info.kind} surface, "
+            f"which allows types: {', '.join(allowed_types)}"
+        )
+    surface_points = tuple(s_info.points)
+    if "points" in f:
+        if ctype != "edge":
+            f["points"].fail(f"'points' is only for edge contacts (this contact is {ctype})")
+        points = f["points"].name_list("contact point", surface_points, of=f"points of {surface!r}")
+        if len(points) != 2:
+            f["points"].fail(
+                f"an edge contact takes 2 points of {surface!r} ({', '.join(surface_points)}); got {len(points)}"
+            )
+    elif ctype == "edge":
+        if len(surface_points) < 2:
+            f["surface"].fail(f"an edge contact needs 2 points; surface {surface!r} has {len(surface_points)}")
+        points = surface_points[:2]
+    else:
+        points = surface_points
+
+    if "fixed" in f or "constant" in f:
+        fixed = _components(f["fixed"]) if "fixed" in f else ()
+        constant = _components(f["constant"]) if "constant" in f else ()
+        both = [c for c in fixed if c in constant]
+        if both:
+            f["constant"].fail(f"component(s) {', '.join(both)} both fixed and constant; choose one")
+    else:
+        fixed = POSE_COMPONENTS if ctype != "point" else _TRANSLATIONS
+        constant = ()
+    unconstrained = [c for c in POSE_COMPONENTS if c not in fixed and c not in constant]
+    allowed_free = _ROTATIONS if ctype == "point" else ()
+    bad = [c for c in unconstrained if c not in allowed_free]
+    if bad:
+        node.fail(
+            f"component(s) {', '.join(bad)} of a {ctype} contact are neither fixed nor constant; "
+            f"only the rotations of point contacts may be left free: list them in 'fixed' or 'constant'"
+        )
+    friction = f["friction"].number(positive=True) if "friction" in f else environment[env].friction
+    alpha = f["alpha"].number(positive=True) if "alpha" in f else 1000.0
+    return Contact(
+        name=name, surface=surface, link=s_info.link, env=env, target=target, fixed=fixed, constant=constant,
+        friction=friction, type=ctype, points=points, alpha=alpha,
+    )
+
+
+def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float, float]) -> tuple[Phase, ...]:
+    nodes = node.items(what="phases")
+    if not nodes:
+        node.fail("expected at least one phase")
+    phases: list[Phase] = []
+    last_seen: dict[str, int] = {}
+    for k, pn in enumerate(nodes):
+        f = pn.mapping(required=("contacts", "duration"), optional=("fixed_duration",))
+        names = f["contacts"].name_list("contact", tuple(contacts), allow_empty=False)
+        surfaces: dict[str, str] = {}
+        for i, c in enumerate(names):
+            s = contacts[c].surface
+            if s in surfaces:
+                f["contacts"].items()[i].fail(
+                    f"contacts {surfaces[s]!r} and {c!r} both use surface {s!r} in the same phase"
+                )
+            surfaces[s] = c
+            if c in last_seen and last_seen[c] != k - 1:
+                f["contacts"].items()[i].fail(
+                    f"contact {c!r} was released after phase {last_seen[c]} and cannot hold again in phase {k}: "
+                    f"a contact name is one physical contact over consecutive phases; define a new contact "
+                    f"(same surface and env) for touching again"
+                )
+            last_seen[c] = k
+        duration = f["duration"].number(unit="s", positive=True)
+        lo, hi = bounds
+        if not lo <= duration <= hi:
+            f["duration"].fail(f"duration {duration:g} s is outside duration_bounds [{lo:g}, {hi:g}] s")
+        fixed_duration = f["fixed_duration"].boolean() if "fixed_duration" in f else False
+        if phases and set(phases[-1].contacts) == set(names):
+            f["contacts"].fail(
+                f"same contacts as phases[{k - 1}] ({', '.join(names)}): consecutive phases must differ by at "
+                f"least one created or released contact; merge them"
+            )
+        phases.append(Phase(index=k, contacts=names, duration=duration, fixed_duration=fixed_duration))
+    return tuple(phases)
+
+
+def _parse_pairs(node: _Node, *, first_kind: str, first_valid, second_kind: str, second_valid, unordered: bool):
+    pairs: list[tuple[str, str]] = []
+    keys: dict = {}
+    for pn in node.items(what=f"[{first_kind}, {second_kind}] pairs"):
+        a_node, b_node = pn.items(length=2, what=f"names [{first_kind}, {second_kind}]")
+        a, b = a_node.string(), b_node.string()
+        if a not in first_valid:
+            a_node.fail(_unknown(first_kind, a, first_valid))
+        if b not in second_valid:
+            b_node.fail(_unknown(second_kind, b, second_valid))
+        key = frozenset((a, b)) if unordered else (a, b)
+        if unordered and a == b:
+            pn.fail(f"pair of {a!r} with itself")
+        if key in keys:
+            pn.fail(f"duplicate pair [{a}, {b}] (already at {keys[key]})")
+        keys[key] = pn.path
+        pairs.append((a, b))
+    return tuple(pairs)
+
+
+def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings:
+    if node is None:
+        return CollisionSettings()
+    f = node.mapping(optional=("margin", "pairs"))
+    margin = f["margin"].number(unit="m", nonnegative=True) if "margin" in f else 0.01
+    robot_env: tuple = ()
+    self_pairs: tuple = ()
+    if "pairs" in f:
+        p = f["pairs"].mapping(optional=("robot_environment", "self"))
+        bodies = tuple(info.collision_bodies)
+        if "robot_environment" in p:
+            robot_env = _parse_pairs(
+                p["robot_environment"], first_kind="robot collision body", first_valid=bodies,
+                second_kind="environment body", second_valid=tuple(environment), unordered=False,
+            )
+        if "self" in p:
+            self_pairs = _parse_pairs(
+                p["self"], first_kind="robot collision body", first_valid=bodies,
+                second_kind="robot collision body", second_valid=bodies, unordered=True,
+            )
+            adjacent = {frozenset(a) for a in info.adjacent_pairs}
+            for i, (a, b) in enumerate(self_pairs):
+                if frozenset((a, b)) in adjacent:
+                    p["self"].items()[i].fail(
+                        f"[{a}, {b}] are adjacent bodies of {info.name}, excluded from self-collision "
+                        f"(they overlap by construction); adjacent pairs: "
+                        + ", ".join(sorted("-".join(sorted(x)) for x in adjacent))
+                    )
+    return CollisionSettings(margin=margin, robot_environment=robot_env, self_pairs=self_pairs)
+
+
+def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings:
+    if node is None:
+        if SipSettings().activation_distance <= margin:
+            root.fail(f"collision.margin {margin:g} m must be below the default sip.activation_distance "
+                      f"{SipSettings().activation_distance:g} m; set sip.activation_distance")
+        return SipSettings()
+    f = node.mapping(
+        optional=("intervals_per_phase", "poly_order", "equality_order", "collision_samples", "activation_distance")
+    )
+    d = SipSettings()
+    poly_order = f["poly_order"].integer(minimum=1) if "poly_order" in f else d.poly_order
+    equality_order = f["equality_order"].integer(minimum=0) if "equality_order" in f else d.equality_order
+    if equality_order > poly_order:
+        f["equality_order"].fail(f"equality_order ({equality_order}) must not exceed poly_order ({poly_order})")
+    activation = d.activation_distance
+    if "activation_distance" in f:
+        activation = f["activation_distance"].number(unit="m", positive=True)
+    if activation <= margin:
+        (f.get("activation_distance") or node).fail(
+            f"activation_distance {activation:g} m must exceed collision.margin {margin:g} m"
+        )
+    intervals = f["intervals_per_phase"].integer(minimum=1) if "intervals_per_phase" in f else d.intervals_per_phase
+    samples = f["collision_samples"].integer(minimum=2) if "collision_samples" in f else d.collision_samples
+    return SipSettings(
+        intervals_per_phase=intervals,
+        poly_order=poly_order,
+        equality_order=equality_order,
+        collision_samples=samples,
+        activation_distance=activation,
+    )
+
+
+def _parse_cost(node: _Node | None) -> CostWeights:
+    if node is None:
+        return CostWeights()
+    f = node.mapping(optional=("torque", "jerk", "duration"))
+    d = CostWeights()
+    return CostWeights(
+        torque=f["torque"].number(nonnegative=True) if "torque" in f else d.torque,
+        jerk=f["jerk"].number(nonnegative=True) if "jerk" in f else d.jerk,
+        duration=f["duration"].number(nonnegative=True) if "duration" in f else d.duration,
+    )

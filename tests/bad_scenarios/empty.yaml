@@ -1,0 +1,1 @@
+# Malformed on purpose (tests/test_scenario.py): nothing but this comment.
