@@ -18,6 +18,8 @@ from pipeline.errors import McsipError, unknown_name_message
 #: name -> "module:function"; the function returns a dict of figures.
 BENCHMARKS: dict[str, str] = {
     "model": "bench.model:bench_model",
+    "kernel": "bench.kernel:bench_kernel",
+    "collision": "bench.collision:bench_collision",
 }
 
 

@@ -1,0 +1,292 @@
+"""Collision constraints: interval minima (golden section + a-posteriori check), Danskin gradients, coal vs fcl."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from fd import assert_jacobian_close, central_difference
+from pipeline.bspline import SplineLayout, interpolate_waypoints
+from pipeline.collision import CollisionModel, a_posteriori, golden_section
+from pipeline.fcl_distance import FclDistance
+from pipeline.robot import load_robot
+from pipeline.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("hrp2")
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("sit_on_chair")
+
+
+@pytest.fixture(scope="module")
+def layout(scenario):
+    return SplineLayout([p.duration for p in scenario.phases], scenario.sip.intervals_per_phase)
+
+
+def smooth_motion(robot, scenario, layout, seed: int, scale: float) -> np.ndarray:
+    """Control points through half-sitting + N(0, scale) joint deviations (clipped to the limits) at the
+    phase boundaries, at rest at both ends: a smooth motion. Shape (n_ctrl, nv)."""
+    rng = np.random.default_rng(seed)
+    q0 = robot.half_sitting()
+    Q = np.tile(q0, (scenario.num_phases + 1, 1))
+    dev = rng.normal(scale=scale, size=(scenario.num_phases + 1, robot.q_index.size))
+    Q[:, robot.q_index] = np.clip(q0[robot.q_index] + dev, robot.lower, robot.upper)
+    return interpolate_waypoints(layout, Q)
+
+
+@pytest.fixture(scope="module")
+def motion(robot, scenario, layout):
+    return smooth_motion(robot, scenario, layout, seed=3, scale=0.25)
+
+
+def dense_minima(cm, P, layout, j, n=200):
+    """Dense sampling of every pair on interval j through the spline's own evaluation: (min, argmin tau)."""
+    taus = np.linspace(0.0, 1.0, n)
+    qs = layout.evaluate(P, (j, taus), 0)[0]  # (n, nv)
+    D = np.array([cm.pair_distances(q).value for q in qs])  # (n, n_pairs)
+    return D.min(axis=0), taus[D.argmin(axis=0)]
+
+
+def test_interval_minimum_is_below_dense_sampling(robot, scenario, layout, motion):
+    """Every refined interval minimum is <= all 200 dense samples of its interval and is attained at tau*."""
+    cm = CollisionModel(robot, scenario, activation_distance=np.inf)  # refine every entry
+    sel = np.arange(0, layout.n_intervals, 7)
+    res = cm.interval_minima(motion, layout, intervals=sel)
+    assert res.active.all() and res.stats.n_refined == res.value.size
+    worst = -np.inf
+    for j in sel:
+        dmin, _ = dense_minima(cm, motion, layout, j)
+        rows = np.nonzero(res.interval == j)[0]
+        excess = res.value[rows] - dmin[res.pair[rows]]
+        worst = max(worst, excess.max())
+        bad = rows[np.argmax(excess)]
+        assert excess.max() <= 1e-7, f"{res.entry_name(bad)}: minimum {res.value[bad]:.9f} > dense {excess.max():+.2e}"
+        # the value is the distance at the reported argmin (not an arbitrary lower number)
+        q_star = layout.evaluate(motion, (int(j), res.tau[rows[0]]), 0)[0, 0]
+        assert res.value[rows[0]] == pytest.approx(cm.pair_distances(q_star).value[res.pair[rows[0]]], abs=1e-9)
+    assert worst > -1e-3  # the refinement found the dense minima, not just something lower than the samples
+
+
+def test_inactive_entries_keep_coarse_minimum_without_gradient(robot, scenario, layout, motion):
+    """Entries whose coarse minimum is >= activation distance are flagged inactive with zero gradients."""
+    cm = CollisionModel(robot, scenario)
+    res = cm.interval_minima(motion, layout)
+    act = res.active
+    assert act.any() and (~act).any()
+    assert np.all(res.value[~act] >= cm.activation_distance)
+    assert np.all(res.value[act] < cm.activation_distance)
+    assert not res.grad_ctrl[~act].any() and not res.grad_durations[~act].any()
+    assert np.isnan(res.normal[~act]).all() and np.isfinite(res.normal[act]).all()
+    # inactive: the argmin is one of the coarse samples
+    samples = np.linspace(0.0, 1.0, cm.samples)
+    assert np.all(np.min(np.abs(res.tau[~act, None] - samples[None]), axis=1) < 1e-15)
+    np.testing.assert_array_equal(res.ctrl, res.interval[:, None] + np.arange(4))
+
+
+def test_transition_entries_are_the_lift_off_and_touch_down_intervals(robot, scenario, layout, motion):
+    """Swing-foot/floor entries at the ends of a swing phase are flagged as contact transitions."""
+    cm = CollisionModel(robot, scenario)
+    res = cm.interval_minima(motion, layout, gradients=False)
+    p = cm.names.index("collision/r_foot-floor")
+    m = layout.intervals_per_phase
+    rows = res.pair == p
+    # phase 2 is the first right-foot swing: r_foot-floor is checked in its 6 intervals only at first
+    assert set(res.interval[rows & res.transition]) >= {2 * m, 3 * m - 1}
+    assert not res.transition[rows & (res.interval == 2 * m + 2)].any()
+
+
+def _interior_entries(cm, res, P, layout, per_kind=2):
+    """Entries whose argmin is interior and unique, on a single primitive pair: ``per_kind`` robot-environment
+    and self pairs, the most central argmins first."""
+    n_env = len(cm.scenario.collision.robot_environment)
+    chosen = {"env": [], "self": []}
+    for e in np.argsort(np.abs(res.tau - 0.5)):
+        kind = chosen["env" if res.pair[e] < n_env else "self"]
+        if len(kind) == per_kind:
+            continue
+        if not (0.1 < res.tau[e] < 0.9) or res.fallback[e]:
+            continue  # boundary argmin skipped: the argmin may leave the end under perturbation
+        if len(cm._prims[res.pair[e]]) != 1:
+            continue  # a min over two primitives can switch primitive under perturbation
+        if "chair_leg" in cm.names[res.pair[e]]:
+            continue  # GJK on a cylinder: ~1e-11 m noise, too much for 1e-6 steps (dd/dq covers them)
+        j, p = int(res.interval[e]), int(res.pair[e])
+        side = layout.evaluate(P, (j, res.tau[e] + np.array([-0.02, 0.02])), 0)[0]
+        if not all(cm.pair_distances(q).value[p] > res.value[e] + 1e-8 for q in side):
+            continue  # flat minimum (parallel faces): the argmin is not unique
+        kind.append(int(e))
+    return chosen["env"] + chosen["self"]
+
+
+def test_gradients_match_finite_differences_at_interior_argmins(robot, scenario, layout, motion):
+    """d min / d P (4 active control points) and d min / d T by Danskin equal central differences."""
+    cm = CollisionModel(robot, scenario, activation_distance=np.inf, tau_tolerance=1e-9)
+    sel = np.arange(1, layout.n_intervals, 5)
+    res = cm.interval_minima(motion, layout, intervals=sel)
+    entries = _interior_entries(cm, res, motion, layout)
+    assert len(entries) == 4, [res.entry_name(e) for e in entries]
+    T0 = np.array(layout.durations)
+    for e in entries:
+        j, p = int(res.interval[e]), int(res.pair[e])
+
+        def f_ctrl(x, j=j, p=p):
+            P2 = motion.copy()
+            P2[j:j + 4] = x.reshape(4, -1)
+            return cm.interval_minima(P2, layout, intervals=[j], pairs=[p], gradients=False).value[0]
+
+        def f_dur(T, j=j, p=p):
+            lay = SplineLayout(T, layout.intervals_per_phase)
+            return cm.interval_minima(motion, lay, intervals=[j], pairs=[p], gradients=False).value[0]
+
+        name = res.entry_name(e)
+        J_fd = central_difference(f_ctrl, motion[j:j + 4].ravel(), eps=1e-6)
+        assert_jacobian_close(res.grad_ctrl[e].ravel(), J_fd, rtol=1e-4, atol=1e-8, name=f"{name} d/dP")
+        J_fd = central_difference(f_dur, T0, eps=1e-6)
+        assert_jacobian_close(res.grad_durations[e], J_fd, rtol=1e-4, atol=1e-8, name=f"{name} d/dT")
+        assert np.abs(res.grad_ctrl[e]).max() > 1e-3  # not a trivially vanishing gradient
+
+
+def test_configuration_gradient_matches_finite_differences(robot, scenario):
+    """n^T (J_b(p_b) - J_a(p_a)) at a configuration equals central differences of the pair distances."""
+    cm = CollisionModel(robot, scenario)
+    rng = np.random.default_rng(1)
+    q = robot.half_sitting()
+    q[robot.q_index] += rng.normal(scale=0.2, size=robot.q_index.size)
+    out = cm.pair_distances(q, gradients=True)
+    J_fd = central_difference(lambda x: cm.pair_distances(x).value, q, eps=1e-5)
+    assert_jacobian_close(out.gradient, J_fd, rtol=1e-5, atol=1e-8, name="dd/dq")
+
+
+def random_configurations(robot, n, seed):
+    """Random in-limit joint angles, the waist between the table and the chair at varied heights."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        q = robot.half_sitting()
+        q[robot.q_index] = rng.uniform(robot.lower, robot.upper)
+        q[0], q[1] = rng.uniform(-0.5, 0.3), rng.uniform(-0.2, 0.2)
+        q[2] += rng.uniform(-0.3, 0.05)
+        q[3] = rng.uniform(-np.pi, np.pi)  # yaw
+        q[4:6] = rng.uniform(-0.3, 0.3, 2)  # pitch, roll
+        out.append(q)
+    return out
+
+
+def fcl_distances(fd, robot, q):
+    pin.framesForwardKinematics(robot.model, robot.data, q)
+    return fd.distances(fd.placements_from_pinocchio(robot.model, robot.data))
+
+
+def test_coal_and_fcl_agree_on_every_pair(robot, scenario):
+    """At 20 random configurations the coal and python-fcl distances of all 70 pairs agree to 1e-6 m."""
+    cm, fd = CollisionModel(robot, scenario), FclDistance(robot.spec, scenario)
+    assert fd.names == cm.names and len(cm.names) == 70
+    D_coal, D_fcl = [], []
+    for q in random_configurations(robot, 20, seed=11):
+        D_coal.append(cm.pair_distances(q).value)
+        D_fcl.append(fcl_distances(fd, robot, q))
+    D_coal, D_fcl = np.array(D_coal), np.array(D_fcl)
+    err = np.abs(D_coal - D_fcl)
+    i, k = np.unravel_index(np.argmax(err), err.shape)
+    assert err.max() <= 1e-6, f"{cm.names[k]} at configuration {i}: coal {D_coal[i, k]:.9f}, fcl {D_fcl[i, k]:.9f}"
+    # the sample covers contact-relevant distances of both signs on every kind of environment primitive
+    assert (D_coal < 0).sum() > 20 and ((D_coal > 0) & (D_coal < 0.05)).sum() > 20
+    legs = [k for k, n in enumerate(cm.names) if "chair_leg" in n]
+    assert (D_coal[:, legs] < 0.1).any()
+
+
+def test_penetration_gives_negative_distance_on_both_paths(robot, scenario, layout):
+    """Feet sunk 5 cm into the floor: -0.05 m from coal, fcl, and the interval minimum of a swing phase."""
+    cm, fd = CollisionModel(robot, scenario), FclDistance(robot.spec, scenario)
+    q = robot.half_sitting()
+    q[2] -= 0.05
+    feet = [cm.names.index("collision/r_foot-floor"), cm.names.index("collision/l_foot-floor")]
+    np.testing.assert_allclose(cm.pair_distances(q).value[feet], -0.05, atol=1e-9)
+    np.testing.assert_allclose(fcl_distances(fd, robot, q)[feet], -0.05, atol=1e-9)
+    P = np.tile(q, (layout.n_ctrl, 1))  # standing still, sunk
+    res = cm.interval_minima(P, layout, pairs=feet)
+    assert res.value.size > 0 and np.allclose(res.value, -0.05, atol=1e-9) and res.active.all()
+    # a gradient pointing up: raising the waist by dz raises the distance by dz
+    assert np.allclose(res.grad_ctrl[:, :, 2].sum(axis=1), 1.0, atol=1e-9)
+
+
+def test_golden_section_finds_minimum_of_unimodal_function():
+    """Lock-step golden section converges to each problem's minimizer within the tolerance."""
+    centres = np.array([0.3, 0.55, 0.74])
+    x, fx, it = golden_section(lambda idx, t: (t - centres[idx]) ** 2, np.full(3, 0.25), np.full(3, 0.75), 1e-8)
+    np.testing.assert_allclose(x, centres, atol=1e-8)
+    assert it == int(np.ceil(np.log(1e-8 / 0.5) / np.log((np.sqrt(5) - 1) / 2)))
+
+
+def test_a_posteriori_check_catches_non_unimodal_bracket():
+    """A narrow well at the coarse argmin, a broad one elsewhere: golden section misses the well, the check
+    keeps the sample and flags it; on a unimodal function the refined value is kept."""
+
+    def two_wells(t):
+        return np.where(np.abs(t - 0.5) < 0.005, -0.01, 0.1 + (t - 0.7) ** 2)
+
+    samples = np.linspace(0.0, 1.0, 5)
+    f_s = two_wells(samples)
+    i = int(np.argmin(f_s))
+    assert samples[i] == 0.5
+    x, fx, _ = golden_section(lambda idx, t: two_wells(t), [samples[i - 1]], [samples[i + 1]], 1e-6)
+    assert fx[0] > f_s[i]  # golden section alone returns the broad well: wrong
+    xf, ff, fallback = a_posteriori(x, fx, samples[[i]], f_s[[i]], np.array([True]))
+    assert fallback[0] and xf[0] == 0.5 and ff[0] == -0.01
+
+    def one_well(t):
+        return (t - 0.45) ** 2
+
+    f_s = one_well(samples)
+    x, fx, _ = golden_section(lambda idx, t: one_well(t), [0.25], [0.75], 1e-6)
+    xf, ff, fallback = a_posteriori(x, fx, samples[[2]], f_s[[2]], np.array([True]))
+    assert not fallback[0] and ff[0] < f_s[2] and abs(xf[0] - 0.45) < 1e-6
+
+
+def test_a_posteriori_check_catches_non_unimodal_distance_of_a_spinning_motion(robot, scenario, layout):
+    """The waist spinning ~1.6 turns per interval past a chair leg gives two distance minima in a bracket: the
+    model flags it, returns no more than the best coarse sample and, searching both half brackets, the
+    dense minimum."""
+    cm = CollisionModel(robot, scenario, activation_distance=np.inf)
+    u = layout.knots
+    greville = (u[1:-3] + u[2:-2] + u[3:-1]) / 3.0  # control points of the spline t -> t
+    P = np.tile(robot.half_sitting(), (layout.n_ctrl, 1))
+    P[:, 3] = 60.0 * greville  # yaw = 60 t [rad]
+    P[:, 0] = -0.02 * greville  # x drifts slowly away from the table [m]
+    p = cm.names.index("collision/r_foot-chair_leg_fr")
+    res = cm.interval_minima(P, layout, pairs=[p])
+    flagged = np.nonzero(res.fallback)[0]
+    assert flagged.size >= 2
+    samples = np.linspace(0.0, 1.0, cm.samples)
+    improved = 0
+    for e in flagged:
+        j, name = int(res.interval[e]), res.entry_name(e)
+        d_samples = [cm.pair_distances(q).value[p] for q in layout.evaluate(P, (j, samples), 0)[0]]
+        i = int(np.argmin(d_samples))
+        taus = np.linspace(samples[i - 1], samples[i + 1], 401)  # the bracket
+        d = np.array([cm.pair_distances(q).value[p] for q in layout.evaluate(P, (j, taus), 0)[0]])
+        assert np.count_nonzero((d[1:-1] < d[:-2]) & (d[1:-1] < d[2:])) >= 2, f"{name}: bracket is unimodal"
+        assert res.value[e] <= min(d_samples), name
+        assert res.value[e] <= d.min() + 1e-7, f"{name}: {res.value[e]:.6f} above the dense minimum {d.min():.6f}"
+        improved += res.value[e] < min(d_samples) - 1e-6
+    assert improved >= 1  # the half-bracket searches found minima the samples missed
+
+
+def test_shift_weight_scenario_runs_on_both_paths(robot):
+    """The small scenario: standing still, only the swing foot-floor entries are active, the phase-1 ends are
+    transitions, and coal and fcl agree at half-sitting."""
+    scen = load_scenario("shift_weight")
+    cm, fd = CollisionModel(robot, scen), FclDistance(robot.spec, scen)
+    lay = SplineLayout([p.duration for p in scen.phases], scen.sip.intervals_per_phase)
+    q = robot.half_sitting()
+    res = cm.interval_minima(np.tile(q, (lay.n_ctrl, 1)), lay)
+    m = lay.intervals_per_phase
+    assert res.grad_ctrl.shape == (res.value.size, 4, robot.nv) and res.grad_durations.shape == (res.value.size, 3)
+    active = {(int(j), cm.names[p]) for j, p in zip(res.interval[res.active], res.pair[res.active])}
+    assert active == {(j, "collision/r_foot-floor") for j in range(m, 2 * m)}
+    assert set(res.interval[res.transition]) == {m, 2 * m - 1}
+    np.testing.assert_allclose(fcl_distances(fd, robot, q), cm.pair_distances(q).value, atol=1e-9)
