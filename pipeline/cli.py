@@ -44,6 +44,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return run_pipeline(args.scenario, runs_dir=Path(args.runs_dir), force=args.force)
 
 
+def _stage_command(name: str):
+    def run(args: argparse.Namespace) -> int:
+        from pipeline.runner import run_single_stage
+
+        return run_single_stage(name, args)
+
+    return run
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from pipeline.bench import run_benchmarks
 
@@ -77,6 +86,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs-dir", default=str(DEFAULT_RUNS_DIR), help="where run artifacts go")
     p.add_argument("--force", action="store_true", help="rerun stages even if up to date")
     p.set_defaults(func=_cmd_run)
+
+    import stages
+
+    for name in stages.ORDER:
+        module = stages.stage_module(name)
+        if module is None:
+            continue
+        p = sub.add_parser(name, help=module.HELP, description=module.__doc__.strip().splitlines()[0],
+                           formatter_class=fmt)
+        p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name in scenarios/ or path")
+        p.add_argument("--runs-dir", default=str(DEFAULT_RUNS_DIR), help="where run artifacts go")
+        module.add_arguments(p)
+        p.set_defaults(func=_stage_command(name))
 
     p = sub.add_parser("bench", help="run benchmarks, print one JSON object each", formatter_class=fmt)
     p.add_argument("names", nargs="*", metavar="NAME",

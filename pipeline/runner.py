@@ -7,24 +7,25 @@ the run with its name; what earlier stages wrote stays.
 
 from __future__ import annotations
 
+import argparse
+import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.artifacts import atomic_write_json, content_hash, stage_dir
 from pipeline.errors import McsipError
 
-import json
-
 
 @dataclass
 class StageContext:
-    """What a stage gets: its scenario, where to read and write."""
+    """What a stage gets: its scenario, where to read and write, its options."""
 
     scenario: object          # pipeline.scenario.Scenario
     scenario_path: Path
     runs_dir: Path
     out_dir: Path             # this stage's directory
+    options: argparse.Namespace = field(default_factory=argparse.Namespace)
 
     def input_dir(self, stage: str) -> Path:
         """Directory of an earlier stage's artifacts."""
@@ -38,10 +39,58 @@ def _manifest(path: Path) -> dict | None:
         return None
 
 
+def default_options(module) -> argparse.Namespace:
+    """A stage's options at their defaults (what ``mcsip run`` uses)."""
+    parser = argparse.ArgumentParser(add_help=False)
+    module.add_arguments(parser)
+    return parser.parse_args([])
+
+
+def _run_stage(name: str, module, ctx: StageContext, digest: str) -> dict:
+    """Run one stage and write its manifest (status ok or failed); re-raise its McsipError."""
+    t0 = time.perf_counter()
+    try:
+        summary = module.run(ctx)
+    except McsipError as exc:
+        atomic_write_json(ctx.out_dir / "manifest.json", {"stage": name, "status": "failed", "input_hash": digest,
+                                                          "error": str(exc)})
+        raise
+    atomic_write_json(ctx.out_dir / "manifest.json", {"stage": name, "status": "ok", "input_hash": digest,
+                                                      "wall_time_s": round(time.perf_counter() - t0, 3),
+                                                      "summary": summary})
+    print(f"[{name}] done in {time.perf_counter() - t0:.1f} s")
+    return summary
+
+
+def _input_hash(module, name: str, scenario, scenario_path: Path, runs_dir: Path, options=None) -> str:
+    from robots import robot_spec
+
+    deps = [json.dumps(_manifest(stage_dir(runs_dir, scenario.name, d)), sort_keys=True) for d in module.DEPENDS]
+    opts = sorted(vars(options).items()) if options is not None else []
+    return content_hash(scenario_path, robot_spec(scenario.robot).source, deps, name, [str(o) for o in opts])
+
+
+def run_single_stage(name: str, args: argparse.Namespace) -> int:
+    """``mcsip <stage> SCENARIO [options]``: run one stage now (no up-to-date check)."""
+    from pipeline.scenario import load_scenario
+    import stages
+
+    module = stages.stage_module(name)
+    scenario = load_scenario(args.scenario)
+    runs_dir = Path(args.runs_dir)
+    out = stage_dir(runs_dir, scenario.name, name)
+    ctx = StageContext(scenario=scenario, scenario_path=Path(scenario.source), runs_dir=runs_dir, out_dir=out,
+                       options=args)
+    own = argparse.Namespace(**{k: getattr(args, k) for k in vars(default_options(module))})
+    print(f"[{name}] {scenario.name} -> {out}", flush=True)
+    _run_stage(name, module, ctx, _input_hash(module, name, scenario, Path(scenario.source), runs_dir, own))
+    return 0
+
+
 def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> int:
     """Run the pipeline on a scenario; return the exit code."""
     from pipeline.scenario import load_scenario
-    from robots import build_robot_files, robot_spec
+    from robots import build_robot_files
     import stages
 
     t_start = time.perf_counter()
@@ -51,7 +100,6 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
     model_dir = stage_dir(runs_dir, scenario.name, "model")
     for p in build_robot_files(scenario.robot, model_dir):
         print(f"[model] wrote {p}")
-    robot_param_file = robot_spec(scenario.robot).source
 
     missing = []
     for name in stages.ORDER:
@@ -62,25 +110,18 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
         if missing:
             raise McsipError(f"stage {name!r} needs {', '.join(missing)}, which is not implemented yet")
         out = stage_dir(runs_dir, scenario.name, name)
-        deps = [json.dumps(_manifest(stage_dir(runs_dir, scenario.name, d)), sort_keys=True) for d in module.DEPENDS]
-        digest = content_hash(scenario_path, robot_param_file, deps, name)
+        digest = _input_hash(module, name, scenario, scenario_path, Path(runs_dir), default_options(module))
         old = _manifest(out)
         if not force and old and old.get("status") == "ok" and old.get("input_hash") == digest:
             print(f"[{name}] up to date (input hash {digest}), skipped")
             continue
         print(f"[{name}] running ...", flush=True)
-        t0 = time.perf_counter()
-        ctx = StageContext(scenario=scenario, scenario_path=scenario_path, runs_dir=Path(runs_dir), out_dir=out)
+        ctx = StageContext(scenario=scenario, scenario_path=scenario_path, runs_dir=Path(runs_dir), out_dir=out,
+                           options=default_options(module))
         try:
-            summary = module.run(ctx)
+            _run_stage(name, module, ctx, digest)
         except McsipError as exc:
-            atomic_write_json(out / "manifest.json", {"stage": name, "status": "failed", "input_hash": digest,
-                                                      "error": str(exc)})
             raise McsipError(f"stage {name!r} failed: {exc}") from None
-        atomic_write_json(out / "manifest.json", {"stage": name, "status": "ok", "input_hash": digest,
-                                                  "wall_time_s": round(time.perf_counter() - t0, 3),
-                                                  "summary": summary})
-        print(f"[{name}] done in {time.perf_counter() - t0:.1f} s")
     if missing:
         print(f"not implemented yet: {', '.join(missing)} (see the open issues)")
     print(f"run of {scenario.name!r} finished in {time.perf_counter() - t_start:.1f} s; artifacts in "

@@ -1,8 +1,16 @@
 """Pipeline stages, one module each: import, optimize, audit, simulate, compare.
 
-A stage module defines ``NAME`` (str), ``DEPENDS`` (names of the stages whose artifacts it reads) and
-``run(ctx: pipeline.runner.StageContext) -> dict`` (a summary, also saved in its manifest). Stages read the
-artifacts of the stages before them, never their Python objects, so any stage can be rerun alone.
+A stage module defines
+
+- ``HELP``: one line for ``mcsip --help``; its docstring's first line describes the subcommand;
+- ``DEPENDS``: names of the stages whose artifacts it reads;
+- ``add_arguments(parser)``: its own options (the scenario and ``--runs-dir`` are added for it);
+- ``run(ctx: pipeline.runner.StageContext) -> dict``: do the work, write artifacts in ``ctx.out_dir``, return
+  a JSON-able summary (saved in its manifest). ``ctx.options`` holds the parsed options (defaults when run
+  by ``mcsip run``). It raises :class:`pipeline.errors.McsipError` for anything the user can fix.
+
+Stages read the artifacts of the stages before them, never their Python objects, so any stage can be rerun
+alone (``mcsip <stage> SCENARIO``); the CLI registers every stage module that exists.
 """
 
 from __future__ import annotations

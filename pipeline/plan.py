@@ -1,0 +1,186 @@
+"""A planned motion, the contract between stages: B-spline control points, phase durations, force weights.
+
+The import stage writes the initial plan, the optimizer the optimal one (``plan.npz`` in their directories);
+the audit evaluates a plan on a dense grid; :func:`export_trajectory` samples it at 1 kHz for simulation and
+comparison (``trajectory.npz``).
+
+Plan contents (all SI):
+
+- ``durations`` (K,) [s], ``intervals_per_phase`` m: the knot layout (:class:`pipeline.bspline.SplineLayout`);
+- ``ctrl`` (K m + 3, nv): control points of every DoF of the ZYX-root model (:func:`pipeline.robot.load_robot`),
+  columns in Pinocchio's v order, named by ``dof_names``;
+- ``beta``: per phase, (nc_k, 2) values of each active contact's beta at the phase start and end (Appendix A;
+  beta is linear in time over the phase), contacts in the scenario's phase order.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.artifacts import atomic_write_npz
+from pipeline.bspline import SplineLayout
+from pipeline.errors import ArtifactError
+
+
+@dataclass
+class Plan:
+    """A motion of one scenario (see the module docstring)."""
+
+    scenario: str                     # scenario name
+    robot: str                        # robot name
+    durations: np.ndarray             # (K,) [s]
+    intervals_per_phase: int
+    ctrl: np.ndarray                  # (K m + 3, nv)
+    dof_names: tuple[str, ...]        # (nv,) Pinocchio v order of the ZYX-root model
+    beta: list[np.ndarray]            # K arrays (nc_k, 2)
+    meta: dict = field(default_factory=dict)   # free-form provenance (stage, status, ...)
+
+    @property
+    def num_phases(self) -> int:
+        return len(self.durations)
+
+    def layout(self) -> SplineLayout:
+        """The knot layout of these durations."""
+        return SplineLayout(self.durations, self.intervals_per_phase)
+
+    @property
+    def phase_start(self) -> np.ndarray:
+        """(K+1,) phase boundary times [s]."""
+        return np.concatenate([[0.0], np.cumsum(self.durations)])
+
+    def sample(self, t, order: int = 2) -> np.ndarray:
+        """q and its time derivatives at times t (n,) [s]: shape (order+1, n, nv)."""
+        return self.layout().evaluate(self.ctrl, np.asarray(t, dtype=float), order=order)
+
+    def beta_at(self, k: int, tau) -> np.ndarray:
+        """Beta of phase k's contacts at normalized phase times tau (n,) in [0, 1]: shape (n, nc_k)."""
+        b = self.beta[k]
+        tau = np.asarray(tau, dtype=float)[:, None]
+        return b[None, :, 0] * (1.0 - tau) + b[None, :, 1] * tau
+
+    def save(self, path: Path) -> Path:
+        """Write the plan to ``path`` (.npz) atomically."""
+        counts = np.array([len(b) for b in self.beta], dtype=int)
+        beta = np.concatenate(self.beta) if counts.sum() else np.zeros((0, 2))
+        meta = dict(self.meta, scenario=self.scenario, robot=self.robot, dof_names=list(self.dof_names),
+                    intervals_per_phase=int(self.intervals_per_phase))
+        return atomic_write_npz(Path(path), durations=self.durations, ctrl=self.ctrl, beta=beta, beta_counts=counts,
+                                meta=np.array(json.dumps(meta)))
+
+    @classmethod
+    def load(cls, path: Path) -> "Plan":
+        """Read a plan written by :meth:`save`; :class:`ArtifactError` if missing or unreadable."""
+        path = Path(path)
+        if not path.exists():
+            raise ArtifactError(f"no plan at {path}: run the stage that writes it first")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                counts = z["beta_counts"]
+                beta = np.split(z["beta"], np.cumsum(counts)[:-1]) if len(counts) else []
+                return cls(scenario=meta.pop("scenario"), robot=meta.pop("robot"), durations=z["durations"].copy(),
+                           intervals_per_phase=int(meta.pop("intervals_per_phase")), ctrl=z["ctrl"].copy(),
+                           dof_names=tuple(meta.pop("dof_names")), beta=[b.copy() for b in beta], meta=meta)
+        except (OSError, ValueError, KeyError) as exc:
+            raise ArtifactError(f"cannot read plan {path}: {exc}") from None
+
+
+def phase_kernels(scenario, robot, *, friction_form: str = "cone"):
+    """One :class:`~pipeline.dynamics.DynamicsKernel` per phase, with the scenario's contacts."""
+    from pipeline.contact import ContactModel, PhaseContacts
+    from pipeline.dynamics import DynamicsKernel
+
+    kernels = []
+    for k in range(scenario.num_phases):
+        contacts = PhaseContacts(tuple(ContactModel.from_scenario(robot, c) for c in scenario.phase_contacts(k)),
+                                 friction_form=friction_form)
+        kernels.append(DynamicsKernel(robot, contacts))
+    return kernels
+
+
+def zyx_to_freeflyer(robot, ff_robot, q, v, a):
+    """Configurations, velocities and accelerations of the ZYX-root model (n, nv) as the free-flyer model's.
+
+    Returns q_ff (n, 7 + nj) [xyz, quaternion xyzw, joints], v_ff and a_ff (n, 6 + nj) in Pinocchio's
+    free-flyer convention (base linear and angular velocity in the base frame; a = dv/dt of those coordinates).
+    """
+    import pinocchio as pin
+
+    from pipeline.dynamics import euler_rate_matrix
+
+    n = q.shape[0]
+    angles = q[:, 3:6]                                           # yaw, pitch, roll
+    E, dEy, dEp = euler_rate_matrix(angles)                      # (n, 3, 3)
+    R = np.array([pin.rpy.rpyToMatrix(r, p, y) for y, p, r in angles])   # (n, 3, 3) base to world
+    Rt = np.transpose(R, (0, 2, 1))
+    pd, pdd = v[:, :3], a[:, :3]
+    th_d, th_dd = v[:, 3:6], a[:, 3:6]
+    v_lin = np.einsum("nij,nj->ni", Rt, pd)
+    omega = np.einsum("nij,njk,nk->ni", Rt, E, th_d)
+    Edot = dEy * th_d[:, 0, None, None] + dEp * th_d[:, 1, None, None]
+    a_ang = np.einsum("nij,nj->ni", Rt, np.einsum("nij,nj->ni", Edot, th_d) + np.einsum("nij,nj->ni", E, th_dd))
+    a_lin = np.einsum("nij,nj->ni", Rt, pdd) - np.cross(omega, v_lin)
+    nj = len(robot.joint_names)
+    q_ff = np.zeros((n, ff_robot.nq))
+    v_ff = np.zeros((n, ff_robot.nv))
+    a_ff = np.zeros((n, ff_robot.nv))
+    q_ff[:, :3] = q[:, :3]
+    q_ff[:, 3:7] = np.array([pin.Quaternion(Ri).coeffs() for Ri in R])
+    v_ff[:, :3], v_ff[:, 3:6] = v_lin, omega
+    a_ff[:, :3], a_ff[:, 3:6] = a_lin, a_ang
+    for arr_ff, arr, idx_ff, idx in ((q_ff, q, ff_robot.q_index, robot.q_index),
+                                     (v_ff, v, ff_robot.v_index, robot.v_index),
+                                     (a_ff, a, ff_robot.v_index, robot.v_index)):
+        arr_ff[:, idx_ff] = arr[:, idx]
+    assert nj == len(ff_robot.joint_names)
+    return q_ff, v_ff, a_ff
+
+
+def export_trajectory(plan: Plan, scenario, robot, *, rate: float = 1000.0) -> dict[str, np.ndarray]:
+    """Sample a plan at ``rate`` [Hz] with torques and contact forces (the ``trajectory.npz`` contents).
+
+    Keys: ``t`` (N,) [s]; ``q`` (N, 37) free-flyer configuration of the written URDF (xyz + quaternion xyzw);
+    ``v``, ``a`` (N, 36) Pinocchio free-flyer tangent convention; ``q_zyx``, ``v_zyx``, ``a_zyx`` (N, 36) the
+    planner's coordinates; ``tau`` (N, 30) [N.m] in ``joint_names`` order; ``contact_forces`` (N, P, 3) [N]
+    world frame, force on the robot, zero where inactive, for the P = all (contact, point) pairs of the
+    scenario named ``contact_points`` ("LF0.l_sole_p0"); ``contact_active`` (N, P) bool; ``phase`` (N,) index;
+    ``phase_start`` (K+1,) [s]; ``phase_contacts`` (JSON list of the contact names of each phase).
+    """
+    from pipeline.robot import freeflyer_model
+
+    layout = plan.layout()
+    T = layout.total_time
+    t = np.arange(0.0, T + 0.5 / rate, 1.0 / rate)
+    t = t[t <= T + 1e-12]
+    q, v, a = layout.evaluate(plan.ctrl, np.minimum(t, T), order=2)
+    kernels = phase_kernels(scenario, robot)
+    names = [f"{c.name}.{p}" for c in scenario.contacts.values() for p in c.points]
+    col = {n: i for i, n in enumerate(names)}
+    N = len(t)
+    tau = np.zeros((N, len(robot.joint_names)))
+    forces = np.zeros((N, len(names), 3))
+    active = np.zeros((N, len(names)), dtype=bool)
+    starts = plan.phase_start
+    phase = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, plan.num_phases - 1)
+    for k, kernel in enumerate(kernels):
+        sel = np.flatnonzero(phase == k)
+        if sel.size == 0:
+            continue
+        tau_k = (t[sel] - starts[k]) / plan.durations[k]
+        ev = kernel.evaluate(q[sel], v[sel], a[sel], plan.beta_at(k, tau_k))
+        tau[sel] = ev.torque.value
+        cols = [col[n] for n in kernel.contacts.point_names()]
+        forces[np.ix_(sel, cols)] = ev.forces
+        active[np.ix_(sel, cols)] = True
+    ff = freeflyer_model(robot.spec.name)
+    q_ff, v_ff, a_ff = zyx_to_freeflyer(robot, ff, q, v, a)
+    return {
+        "t": t, "q": q_ff, "v": v_ff, "a": a_ff, "q_zyx": q, "v_zyx": v, "a_zyx": a, "tau": tau,
+        "contact_forces": forces, "contact_active": active, "contact_points": np.array(names),
+        "joint_names": np.array(robot.joint_names), "phase": phase, "phase_start": starts,
+        "phase_contacts": np.array(json.dumps([list(p.contacts) for p in scenario.phases])),
+    }
