@@ -41,7 +41,7 @@ def bench_collision(repeat: int = 15) -> dict:
 
     robot = load_robot("hrp2")
     scenario = load_scenario("sit_on_chair")
-    layout = SplineLayout([p.duration for p in scenario.phases], scenario.sip.intervals_per_phase)
+    layout = SplineLayout(scenario.duration_guesses(), scenario.sip.intervals_per_phase)
     P = initial_guess(robot, scenario, layout)
     t0 = time.perf_counter()
     cm = CollisionModel(robot, scenario)

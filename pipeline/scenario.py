@@ -185,8 +185,9 @@ class Phase:
     index: int
     # Names of the contacts holding during the phase, as written in the file.
     contacts: tuple[str, ...]
-    # Duration [s]: the initial guess, or the imposed value if fixed_duration.
-    duration: float
+    # Duration [s]: the initial guess (it wins over the import stage's TOPP-RA timing), or the imposed value if
+    # fixed_duration; None when not given (the import stage computes it).
+    duration: float | None
     # True if the duration is not an optimization variable.
     fixed_duration: bool = False
 
@@ -282,8 +283,13 @@ class Scenario:
         return len(self.phases)
 
     def total_duration(self) -> float:
-        """Sum of the phase durations (guesses) [s]."""
-        return float(sum(p.duration for p in self.phases))
+        """Sum of the given phase durations [s] (phases without one count as 0)."""
+        return float(sum(p.duration or 0.0 for p in self.phases))
+
+    def duration_guesses(self, default: float = 1.0) -> np.ndarray:
+        """Phase durations [s], shape (num_phases,): the given ones, ``default`` elsewhere (tests, benchmarks;
+        the pipeline takes the import stage's durations)."""
+        return np.array([p.duration if p.duration is not None else default for p in self.phases], dtype=float)
 
     def phase_contacts(self, k: int) -> tuple[Contact, ...]:
         """Contacts holding during phase ``k`` (0-based), in the file's order."""
@@ -346,7 +352,7 @@ class Scenario:
                 comps += f", constant [{' '.join(c.constant)}]"
             lines.append(f"  {c.name:6s} {c.surface} on {c.env}, {c.type}, mu {c.friction:g}, {comps}")
         lines.append(
-            f"phases: {self.num_phases}, total {self.total_duration():.2f} s (guess), "
+            f"phases: {self.num_phases}, given durations total {self.total_duration():.2f} s, "
             f"bounds [{self.duration_bounds[0]:g}, {self.duration_bounds[1]:g}] s per phase"
         )
         for p in self.phases:
@@ -355,7 +361,8 @@ class Scenario:
                 created, released = self.boundary_changes(p.index)
                 change = "  " + " ".join([f"+{c}" for c in created] + [f"-{c}" for c in released])
             fixed = " (fixed)" if p.fixed_duration else ""
-            lines.append(f"  phase {p.index:2d}  {p.duration:.2f} s{fixed}  [{' '.join(p.contacts)}]{change}")
+            dur = f"{p.duration:.2f} s" if p.duration is not None else "auto  "
+            lines.append(f"  phase {p.index:2d}  {dur}{fixed}  [{' '.join(p.contacts)}]{change}")
         col = self.collision
         lines.append(
             f"collision: margin {col.margin:g} m, {col.num_pairs} pairs "
@@ -881,7 +888,7 @@ def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float
     phases: list[Phase] = []
     last_seen: dict[str, int] = {}
     for k, pn in enumerate(nodes):
-        f = pn.mapping(required=("contacts", "duration"), optional=("fixed_duration",))
+        f = pn.mapping(required=("contacts",), optional=("duration", "fixed_duration"))
         names = f["contacts"].name_list("contact", tuple(contacts), allow_empty=False)
         surfaces: dict[str, str] = {}
         for i, c in enumerate(names):
@@ -898,11 +905,13 @@ def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float
                     f"(same surface and env) for touching again"
                 )
             last_seen[c] = k
-        duration = f["duration"].number(unit="s", positive=True)
+        duration = f["duration"].number(unit="s", positive=True) if "duration" in f else None
         lo, hi = bounds
-        if not lo <= duration <= hi:
+        if duration is not None and not lo <= duration <= hi:
             f["duration"].fail(f"duration {duration:g} s is outside duration_bounds [{lo:g}, {hi:g}] s")
         fixed_duration = f["fixed_duration"].boolean() if "fixed_duration" in f else False
+        if fixed_duration and duration is None:
+            f["fixed_duration"].fail("fixed_duration: true needs a duration [s] in the same phase")
         if phases and set(phases[-1].contacts) == set(names):
             f["contacts"].fail(
                 f"same contacts as phases[{k - 1}] ({', '.join(names)}): consecutive phases must differ by at "

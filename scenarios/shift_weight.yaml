@@ -29,9 +29,9 @@ contacts:                           # name -> one physical contact, over consecu
     target: {xyz: [0.0245, -0.105, 0.0], rpy: [0.0, 0.0, 0.0]}
 
 phases:                             # in time order; duration = initial guess [s]
-  - {contacts: [LF0, RF0], duration: 1.0}       # 0: double support, weight moves to the left foot
+  - {contacts: [LF0, RF0]}                      # 0: double support, weight moves to the left foot (timed by TOPP-RA)
   - {contacts: [LF0], duration: 1.0}            # 1: right foot lifted and put back
-  - {contacts: [LF0, RF1], duration: 1.0}       # 2: double support again
+  - {contacts: [LF0, RF1]}                      # 2: double support again (timed by TOPP-RA)
 
 initial_posture: half_sitting       # or a mapping joint -> angle [rad] overriding half-sitting
 

@@ -136,21 +136,21 @@ contacts:
     target: {xyz: [-0.435, 0.0, 0.42], rpy: [0.0, 0.0, 0.0]} # waist at x -0.405: seat frame 0.03 behind, 0.115 below it
 
 # Phases in time order (paper numbering 1..13 in the comments, indices 0..12 in messages).
-# duration = initial guess [s]: 1.0 with both feet down, 0.8 for a swing.
+# No durations: the import stage times each phase with TOPP-RA (a `duration: S` here would win).
 phases:
-  - {contacts: [LF0, RF0], duration: 1.0}                 # 1: half-sitting
-  - {contacts: [LF0, RF0, LW], duration: 1.0}             # 2: left wrist on the table
-  - {contacts: [LF0, LW], duration: 0.8}                  # 3: right foot swings back
-  - {contacts: [LF0, RF1, LW], duration: 1.0}             # 4
-  - {contacts: [LF0, RF1, LW, RW], duration: 1.0}         # 5: right wrist on the table
-  - {contacts: [RF1, LW, RW], duration: 0.8}              # 6: left foot swings back
-  - {contacts: [LF1, RF1, LW, RW], duration: 1.0}         # 7
-  - {contacts: [LF1, LW, RW], duration: 0.8}              # 8: right foot swings back again
-  - {contacts: [LF1, RF2, LW, RW], duration: 1.0}         # 9
-  - {contacts: [RF2, LW, RW], duration: 0.8}              # 10: left foot swings back again
-  - {contacts: [LF2, RF2, LW, RW], duration: 1.0}         # 11
-  - {contacts: [LF2, RF2, LW], duration: 1.0}             # 12: right wrist released
-  - {contacts: [LF2, RF2, LW, SEAT], duration: 1.0}       # 13: sitting
+  - {contacts: [LF0, RF0]}                 # 1: half-sitting
+  - {contacts: [LF0, RF0, LW]}             # 2: left wrist on the table
+  - {contacts: [LF0, LW]}                  # 3: right foot swings back
+  - {contacts: [LF0, RF1, LW]}             # 4
+  - {contacts: [LF0, RF1, LW, RW]}         # 5: right wrist on the table
+  - {contacts: [RF1, LW, RW]}              # 6: left foot swings back
+  - {contacts: [LF1, RF1, LW, RW]}         # 7
+  - {contacts: [LF1, LW, RW]}              # 8: right foot swings back again
+  - {contacts: [LF1, RF2, LW, RW]}         # 9
+  - {contacts: [RF2, LW, RW]}              # 10: left foot swings back again
+  - {contacts: [LF2, RF2, LW, RW]}         # 11
+  - {contacts: [LF2, RF2, LW]}             # 12: right wrist released
+  - {contacts: [LF2, RF2, LW, SEAT]}       # 13: sitting
 
 # Half-sitting, except the wrist pitch (CHOSEN; the wrists are constant joints, so this is their value over the
 # whole motion): the hands bent up by 1.2 rad so that they clear the table while the wrist pads rest on it.

@@ -24,7 +24,7 @@ def scenario():
 
 @pytest.fixture(scope="module")
 def layout(scenario):
-    return SplineLayout([p.duration for p in scenario.phases], scenario.sip.intervals_per_phase)
+    return SplineLayout(scenario.duration_guesses(), scenario.sip.intervals_per_phase)
 
 
 def smooth_motion(robot, scenario, layout, seed: int, scale: float) -> np.ndarray:
@@ -281,7 +281,7 @@ def test_shift_weight_scenario_runs_on_both_paths(robot):
     transitions, and coal and fcl agree at half-sitting."""
     scen = load_scenario("shift_weight")
     cm, fd = CollisionModel(robot, scen), FclDistance(robot.spec, scen)
-    lay = SplineLayout([p.duration for p in scen.phases], scen.sip.intervals_per_phase)
+    lay = SplineLayout(scen.duration_guesses(), scen.sip.intervals_per_phase)
     q = robot.half_sitting()
     res = cm.interval_minima(np.tile(q, (lay.n_ctrl, 1)), lay)
     m = lay.intervals_per_phase

@@ -19,7 +19,7 @@ def moving_plan(robot, scenario, amplitude=0.05, seed=0):
     """Half-sitting plus smooth random deviations of every DoF (base included) through the phase boundaries."""
     rng = np.random.default_rng(seed)
     K = scenario.num_phases
-    durations = np.array([p.duration for p in scenario.phases])
+    durations = scenario.duration_guesses()
     layout = SplineLayout(durations, scenario.sip.intervals_per_phase)
     q0 = robot.half_sitting()
     Q = q0 + amplitude * rng.uniform(-1, 1, (K + 1, robot.nv))

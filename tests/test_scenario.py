@@ -77,7 +77,8 @@ def test_shift_weight_accessors():
     assert sc.stances() == (("LF0", "RF0"), ("LF0",), ("LF0",), ("LF0", "RF1"))
     assert sc.boundary_changes(1) == ((), ("RF0",)) and sc.boundary_changes(2) == (("RF1",), ())
     assert sc.contacts["RF0"].target == sc.contacts["RF1"].target  # same place, a new contact name
-    assert sc.total_duration() == pytest.approx(3.0)
+    assert sc.total_duration() == pytest.approx(1.0)            # only phase 1 has a duration; TOPP-RA does the rest
+    assert list(sc.duration_guesses(0.5)) == [0.5, 1.0, 0.5]
     with pytest.raises(ScenarioError, match="phases are 0..2"):
         sc.phase_contacts(3)
 
@@ -360,6 +361,8 @@ EDITED_CASES = [
      ["sip.activation_distance", "0.005 m must exceed collision.margin 0.01 m"]),
     ("bad_fixed_duration_type", "shift_weight", _set("phases.0.fixed_duration", "yes"),
      ["phases[0].fixed_duration", "expected true or false"]),
+    ("fixed_duration_without_duration", "shift_weight", _set("phases.0.fixed_duration", True),
+     ["phases[0].fixed_duration", "needs a duration"]),
 ]
 
 
