@@ -4,6 +4,11 @@ Each phase's motion is taken as the rest-to-rest joint-space path between its tw
 gives the shortest time that respects the velocity and acceleration limits of every DoF, and the initial
 duration is that time times a safety factor (the optimizer then re-times the whole motion). A duration
 fixed in the scenario wins.
+
+TOPP-RA's reachability analysis is ill-conditioned on near-zero paths (postures a few mrad apart, e.g. a weight
+shift with both hands on a table: "instance is not controllable"); there the per-DoF rest-to-rest bound
+max_i max(2 sqrt(|dq_i| / a_i), |dq_i| / v_i) is used instead (source "bound"). Such phases then get the
+minimum duration anyway.
 """
 
 from __future__ import annotations
@@ -20,18 +25,21 @@ class PhaseTiming(NamedTuple):
 
     durations: np.ndarray      # (n_phases,) [s]
     topp_min: np.ndarray       # (n_phases,) time-optimal duration of each phase's path [s]
-    source: tuple[str, ...]    # per phase: "toppra" or "scenario"
+    source: tuple[str, ...]    # per phase: "toppra", "bound" (TOPP-RA failed, see module doc) or "scenario"
 
 
 def topp_duration(q_start: np.ndarray, q_end: np.ndarray, velocity_limit: np.ndarray,
                   acceleration_limit: np.ndarray, *, gridpoints: int = 101) -> float:
     """Minimum time [s] of the rest-to-rest joint-space path from ``q_start`` to ``q_end`` (nv,) under
     symmetric velocity [unit/s] and acceleration [unit/s^2] limits (nv,)."""
+    import logging
+
     import toppra as ta
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
-    ta.setup_logging("WARNING")
+    ta.setup_logging("ERROR")
+    logging.getLogger("toppra").setLevel(logging.ERROR)
     q_start, q_end = np.asarray(q_start, float), np.asarray(q_end, float)
     if np.max(np.abs(q_end - q_start)) < 1e-9:
         return 0.0
@@ -46,6 +54,16 @@ def topp_duration(q_start: np.ndarray, q_end: np.ndarray, velocity_limit: np.nda
     return float(traj.duration)
 
 
+def rest_to_rest_bound(dq: np.ndarray, velocity_limit: np.ndarray, acceleration_limit: np.ndarray) -> float:
+    """Lower bound [s] on the rest-to-rest time of a displacement dq (nv,) under per-DoF limits (bang-bang,
+    or trapezoidal when the velocity limit is reached)."""
+    d = np.abs(dq)
+    t_acc = 2.0 * np.sqrt(d / acceleration_limit)
+    t_vel = d / velocity_limit + velocity_limit / acceleration_limit
+    reach = d > velocity_limit**2 / acceleration_limit
+    return float(np.max(np.where(reach, t_vel, t_acc), initial=0.0))
+
+
 def initial_durations(postures: np.ndarray, velocity_limit: np.ndarray, acceleration_limit: np.ndarray, *,
                       safety_factor: float = 2.0, min_duration: float = 0.3,
                       fixed: dict[int, float] | None = None) -> PhaseTiming:
@@ -58,14 +76,19 @@ def initial_durations(postures: np.ndarray, velocity_limit: np.ndarray, accelera
     postures = np.asarray(postures, float)
     n = len(postures) - 1
     fixed = fixed or {}
-    topp = np.array([topp_duration(postures[k], postures[k + 1], velocity_limit, acceleration_limit)
-                     for k in range(n)])
-    durations = np.maximum(safety_factor * topp, min_duration)
+    topp = np.zeros(n)
     source = []
     for k in range(n):
         if k in fixed:
-            durations[k] = fixed[k]
             source.append("scenario")
-        else:
+            continue
+        try:
+            topp[k] = topp_duration(postures[k], postures[k + 1], velocity_limit, acceleration_limit)
             source.append("toppra")
+        except InfeasibleError:
+            topp[k] = rest_to_rest_bound(postures[k + 1] - postures[k], velocity_limit, acceleration_limit)
+            source.append("bound")
+    durations = np.maximum(safety_factor * topp, min_duration)
+    for k, d in fixed.items():
+        durations[k] = d
     return PhaseTiming(durations=durations, topp_min=topp, source=tuple(source))

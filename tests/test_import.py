@@ -1,0 +1,112 @@
+"""Import stage: stance postures, initial durations and the initial trajectory."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+
+from pipeline import REPO_ROOT
+from pipeline.plan import Plan
+from pipeline.robot import load_robot
+
+MARGIN_TOL = 1e-9
+
+
+def run_cli(*args, cwd=REPO_ROOT):
+    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory):
+    runs = tmp_path_factory.mktemp("runs")
+    out = {}
+    for name in ("shift_weight", "sit_on_chair"):
+        res = run_cli("import", name, "--runs-dir", str(runs))
+        assert res.returncode == 0, res.stderr
+        out[name] = runs / name / "import"
+    return out
+
+
+@pytest.mark.parametrize("name", ["shift_weight", "sit_on_chair"])
+def test_every_stance_is_on_target_balanced_and_collision_free(imported, name):
+    """Each stance: contact residual < 1e-6 m, friction margin > 0 N, min distance >= margin."""
+    s = json.loads((imported[name] / "summary.json").read_text())
+    for st in s["stances"]:
+        assert st["contact_residual"] < 1e-6, st
+        assert st["friction_margin"] > 0, st
+        assert st["min_distance"] >= s["margin_m"] - MARGIN_TOL, st
+    assert s["n_stances"] == len(s["durations_s"]) + 1
+
+
+def test_initial_trajectory_passes_through_the_stances_at_rest_ends(imported):
+    """The plan's splines hit every stance posture at the phase boundaries and start and end at rest."""
+    robot = load_robot()
+    plan = Plan.load(imported["sit_on_chair"] / "plan.npz")
+    with np.load(imported["sit_on_chair"] / "stances.npz") as z:
+        Q = z["postures"]
+    q, v, a = plan.sample(plan.phase_start, order=2)
+    assert np.abs(q - Q).max() < 1e-9
+    assert np.abs(v[[0, -1]]).max() < 1e-9 and np.abs(a[[0, -1]]).max() < 1e-9
+    assert plan.ctrl.shape == (plan.num_phases * plan.intervals_per_phase + 3, robot.nv)
+    from pipeline.scenario import load_scenario
+
+    sc = load_scenario("sit_on_chair")
+    assert [b.shape for b in plan.beta] == [(len(p.contacts), 2) for p in sc.phases]
+    assert all(np.all(b == 1.0) for b in plan.beta)
+
+
+def test_scenario_duration_wins_and_others_come_from_toppra(imported):
+    """shift_weight gives phase 1 a duration (1.0 s): kept; phases 0 and 2 are timed by TOPP-RA."""
+    s = json.loads((imported["shift_weight"] / "summary.json").read_text())
+    assert s["durations_s"][1] == pytest.approx(1.0)
+    assert s["duration_source"][1] == "scenario" and set(s["duration_source"][::2]) <= {"toppra", "bound"}
+
+
+def test_constant_joints_stay_constant(imported):
+    """Head and wrist joints keep their initial value in every stance."""
+    from pipeline.scenario import load_scenario
+
+    robot = load_robot()
+    sc = load_scenario("sit_on_chair")
+    with np.load(imported["sit_on_chair"] / "stances.npz") as z:
+        Q = z["postures"]
+    for j in sc.constant_joints:
+        col = robot.v_index[robot.joint_index(j)]
+        assert np.allclose(Q[:, col], sc.initial_posture[j], atol=1e-12), j
+
+
+def test_stance_feet_are_flat_on_their_targets(imported):
+    """The sole frames of the contacts holding at each stance coincide with their targets."""
+    from pipeline.scenario import load_scenario
+
+    robot = load_robot()
+    sc = load_scenario("sit_on_chair")
+    s = json.loads((imported["sit_on_chair"] / "summary.json").read_text())
+    with np.load(imported["sit_on_chair"] / "stances.npz") as z:
+        Q = z["postures"]
+    for st, q in zip(s["stances"], Q):
+        pin.framesForwardKinematics(robot.model, robot.data, q)
+        for c in st["contacts"]:
+            contact = sc.contacts[c]
+            if contact.surface.endswith("sole"):
+                oMf = robot.data.oMf[robot.frame_id(contact.surface)]
+                assert np.abs(oMf.translation - contact.target.translation()).max() < 1e-6
+                assert np.abs(oMf.rotation - contact.target.rotation()).max() < 1e-6
+
+
+def test_unreachable_contact_is_a_one_line_error(tmp_path):
+    """A foot target 1.5 m away cannot be reached: exit non-zero, one line naming the boundary."""
+    data = yaml.safe_load((REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text())
+    data["contacts"]["RF1"]["target"]["xyz"] = [1.5, -0.1, 0.0]
+    path = tmp_path / "unreachable.yaml"
+    path.write_text(yaml.safe_dump(data))
+    res = run_cli("import", str(path), "--runs-dir", str(tmp_path / "runs"), "--no-plot")
+    assert res.returncode != 0
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr
+    assert "no stance posture at boundary" in lines[0] and "RF1" in lines[0]
