@@ -647,6 +647,10 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
         raise ScenarioError(f"{loc}: YAML syntax error: {detail}") from None
     if data is None:
         raise ScenarioError(f"{where}: the scenario file is empty")
+    if isinstance(data, dict) and "contact_plan" in data:
+        from pipeline.momentumopt import expand_contact_plan
+
+        data = expand_contact_plan(data, path, where)
     return scenario_from_data(data, where=where, source=path)
 
 
