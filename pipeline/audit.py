@@ -1,0 +1,737 @@
+"""Independent audit of a plan on a dense time grid: every constraint, between the optimizer's grid points too.
+
+The paper's claim (Lengagne et al. 2013, Sections 5 and 6) is that a plan found by semi-infinite programming
+satisfies its constraints over the whole time span, not only where the optimizer sampled them. This module
+checks it without any of the optimizer's code or approximations (no polynomial bounds, no
+:mod:`pipeline.dynamics`, no coal): it evaluates the plan at ``rate`` Hz and returns, per constraint family and
+per named constraint, the worst margin, where it happens and how long the plan is in violation. Pure
+computation: the reports are :mod:`pipeline.reports`, the files and plots :mod:`stages.audit`.
+
+Samples. ``t_i = i / rate`` over ``[0, T]`` (and T) plus, at every phase boundary, one sample at the end of the
+phase before and one at the start of the phase after (the two phases have different contact sets, hence
+different forces and constraints at that instant). A grid sample stands for the time nearer to it than to its
+neighbours (``1 / rate`` inside, half at both ends; the weights sum to T), the added boundary samples for 0 s:
+the time in violation is the sum of the weights of the violating samples.
+
+Evaluation of each sample (k = its phase, tau = normalized phase time):
+
+- ``q, v, a``: the plan's cubic B-splines evaluated by ``scipy.interpolate.BSpline`` on the plan's knots.
+- Contact forces, Appendix A, directly: the required wrench about the centre of mass from the centroidal
+  dynamics, ``w = [m (c'' - g) ; dL_G/dt]`` (``pin.computeCentroidalMomentumTimeVariation``), then
+  ``F = W^-1 G^T Psi^-1 w`` with ``G_i = [I ; [p_i - c]x]``, ``W_i^-1 = R_e diag(1/(beta alpha), 1/(beta alpha),
+  1/beta) R_e^T``, ``Psi = sum_i G_i W_i^-1 G_i^T`` (``R_e`` = the contact's target rotation, beta from the
+  plan, alpha and mu from the scenario). ``F``: force of the environment on the robot, world frame [N].
+- Torques: ``tau = rnea(q, v, a) - sum_i J_i^T F_i`` on the actuated joints (``J_i``: Pinocchio's
+  LOCAL_WORLD_ALIGNED frame Jacobian of contact point i). Its six root rows must vanish: their maximum is the
+  ``base_wrench_residual`` diagnostic, a check of the centroidal wrench against the RNEA's base rows.
+- Distances: python-fcl (:class:`pipeline.fcl_distance.FclDistance`) from the link placements, with a
+  conservative prefilter (below).
+
+Families and margins (margin >= 0: satisfied; a constraint is *violated* where margin < -tolerance):
+
+============================  =========================================================  =====
+family                        margin of each named constraint                            unit
+============================  =========================================================  =====
+``joint_position`` (joint)    ``min(q - lower, upper - q)``                              rad
+``joint_velocity`` (joint)    ``1 - |dq/dt| / velocity_limit``                           -
+``torque`` (joint)            ``1 - |tau| / torque_limit``                               -
+``friction`` (point.normal)   ``Fn`` (unilateral contact)                                N
+``friction`` (point.cone)     ``mu Fn - |Ft|`` (Coulomb cone, eq. 3.4)                   N
+``contact_position``          ``-|e|``, e = x, y, z of ``R_t^T (p - p_t)``               m
+``contact_orientation``       ``-|e|``, e = components of ``log3(R_t^T R)``              rad
+``collision`` (pair)          ``d - margin_required``                                    m
+============================  =========================================================  =====
+
+Forces are in the contact frame ``R_e`` (z normal). Contact drift is evaluated over the whole span of a contact
+(all its consecutive phases): a *fixed* component against its target, a *constant* one against its value at the
+contact's creation (the start of its first phase); free components are not checked.
+
+Collision pairs. A robot-environment pair is not checked in the phases where that body touches that environment
+body (:meth:`pipeline.scenario.Scenario.robot_environment_pairs`). In the phase before a touch-down or after a
+lift-off of such a pair (a swing foot and the floor) its distance is ~0 at the boundary by construction, so
+within ``transition_window`` of that boundary (default: one SIP interval, ``T_k / intervals_per_phase``, the
+optimizer's "transition" intervals) the required margin is 0: no penetration, instead of the scenario margin.
+
+Distance prefilter (``exact_distances=False``, the default). The signed distance to a convex set is
+1-Lipschitz, so for a capsule (segment of length L, radius r) cut into ``k`` equal pieces of length ``l = L/k``:
+
+- against a convex environment body with exact point signed distance ``f`` (box, cylinder in closed form),
+  ``d >= min_pieces (f(a) + f(b) - l) / 2 - r`` over the piece ends a, b (``f(s) >= f(a) - s`` and
+  ``f(s) >= f(b) - (l - s)``);
+- against another capsule, every point of a piece is within ``l/2`` of its centre, so
+  ``d >= min_pieces |c_i - c_j| - l_1/2 - l_2/2 - r_1 - r_2``.
+
+Both are lower bounds of the true distance whenever the bodies are separated (a capsule lies in the union of
+its pieces' balls, resp. within the Lipschitz cone of its piece ends). The prefilter skips a sample only if
+its bound exceeds ``margin_required + distance_slack > 0``, i.e. only separated bodies farther than the
+margin: a skipped sample cannot be a violation, so pass/fail and the time in violation are exact. Every other
+sample is evaluated with python-fcl. A pair's worst margin is exact when it is below ``distance_slack`` (its
+argmin sample was evaluated) and in general whenever its minimum falls on an fcl sample; otherwise it is the
+bound's minimum, a lower bound of the true worst margin, flagged ``exact = False`` in the summary.
+``exact_distances=True`` evaluates every pair at every sample with fcl (the reference of the tests).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from pipeline import GRAVITY
+from pipeline.errors import ArtifactError, InfeasibleError, McsipError
+from pipeline.scenario import POSE_COMPONENTS
+
+#: Constraint families, in report order.
+FAMILIES = ("joint_position", "joint_velocity", "torque", "friction", "contact_position", "contact_orientation",
+            "collision")
+
+#: Unit of each family's margins.
+FAMILY_UNITS = {"joint_position": "rad", "joint_velocity": "-", "torque": "-", "friction": "N",
+                "contact_position": "m", "contact_orientation": "rad", "collision": "m"}
+
+#: Pieces per capsule in the distance lower bounds (bound slack <= L / (2 k) per capsule).
+BOUND_PIECES = 4
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class AuditFailed(McsipError):
+    """The plan violates at least one constraint family beyond its tolerance (raised after the reports exist).
+
+    ``failing``: family -> its ``audit.json`` entry, for the failing families.
+    """
+
+    exit_code = 4
+
+    def __init__(self, message: str, failing: dict | None = None):
+        super().__init__(message)
+        self.failing = failing or {}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Tolerances:
+    """How far below zero a margin may go before the constraint counts as violated (see the module table)."""
+
+    # Joint position limits [rad].
+    joint_position: float = 1e-6
+    # Joint velocity limits, relative to the limit [-].
+    joint_velocity: float = 1e-6
+    # Torque limits, relative to the limit [-].
+    torque: float = 1e-6
+    # Unilateral and friction-cone margins, relative to the robot's weight m g [-] (so 5.6e-4 N for HRP-2).
+    friction_relative_to_weight: float = 1e-6
+    # Contact drift of fixed and constant translation components [m].
+    contact_position: float = 1e-3
+    # Contact drift of fixed and constant rotation components [rad].
+    contact_orientation: float = 1e-2
+    # Collision: d >= margin_required - this [m].
+    collision: float = 1e-4
+
+    def absolute(self, weight: float) -> dict[str, float]:
+        """Tolerance of every family in its margin unit; ``weight`` = m g [N]."""
+        return {"joint_position": self.joint_position, "joint_velocity": self.joint_velocity,
+                "torque": self.torque, "friction": self.friction_relative_to_weight * weight,
+                "contact_position": self.contact_position, "contact_orientation": self.contact_orientation,
+                "collision": self.collision}
+
+
+class Samples(NamedTuple):
+    """The dense evaluation grid, sorted by (t, phase). n samples."""
+
+    t: np.ndarray        # (n,) [s]
+    phase: np.ndarray    # (n,) phase index the sample is evaluated in
+    tau: np.ndarray      # (n,) normalized time in that phase, [0, 1]
+    weight: np.ndarray   # (n,) [s] of motion each sample stands for (1/rate inside, 0 for added boundary samples)
+    q: np.ndarray        # (n, nv) [rad, m], Pinocchio v order of the ZYX-root model
+    v: np.ndarray        # (n, nv) dq/dt
+    a: np.ndarray        # (n, nv) d2q/dt2
+
+
+class Series(NamedTuple):
+    """One family's margins at every sample: ``margin`` (n, m) in ``unit``, NaN where not applicable
+    (inactive contact, unchecked pair). ``exact`` (n, m): False where the value is the prefilter's lower bound
+    (collision only, None otherwise)."""
+
+    family: str
+    names: tuple[str, ...]
+    margin: np.ndarray
+    unit: str
+    tolerance: float
+    exact: np.ndarray | None = None
+
+
+class ConstraintSummary(NamedTuple):
+    """Worst margin of one named constraint over the motion; None fields if it never applies.
+    ``exact`` is False when the worst margin is only a lower bound (distance prefilter)."""
+
+    name: str
+    worst_margin: float | None
+    t_worst: float | None
+    phase_worst: int | None
+    time_in_violation_s: float
+    exact: bool = True
+
+
+class FamilySummary(NamedTuple):
+    """Worst margin of a family, the constraint and time where it happens, the time where any is violated."""
+
+    family: str
+    unit: str
+    tolerance: float
+    passed: bool
+    worst_margin: float | None
+    worst_constraint: str | None
+    t_worst: float | None
+    phase_worst: int | None
+    time_in_violation_s: float
+    n_constraints: int
+    n_violated: int
+    constraints: tuple[ConstraintSummary, ...]
+    exact: bool = True          # False if worst_margin is only a lower bound (distance prefilter)
+
+
+class Violation(NamedTuple):
+    """One contiguous stretch of samples where a named constraint is violated."""
+
+    family: str
+    constraint: str
+    t_start: float        # [s] first violating sample
+    t_end: float          # [s] last violating sample
+    duration_s: float     # [s] weight of its samples
+    worst_margin: float
+    t_worst: float
+    phase_worst: int
+    interval: int         # spline interval of t_worst (in the phase the sample belongs to)
+    tau_interval: float   # normalized time of t_worst in that interval, [0, 1]
+    grid_gap_s: float     # [s] distance of t_worst to the nearest grid point (knots, or plan.meta grid)
+    on_grid: bool         # a grid point lies in [t_start, t_end]: a check at the grid points could see it
+
+
+@dataclass
+class AuditResult:
+    """Everything the audit found; arrays over the n samples for the plots."""
+
+    scenario: str
+    rate: float                                 # [Hz]
+    samples: Samples
+    phase_start: np.ndarray                     # (K+1,) [s]
+    tolerances: Tolerances
+    families: dict[str, FamilySummary]
+    series: dict[str, Series]
+    violations: list[Violation]
+    grid_times: np.ndarray                      # grid points the violations are located against [s]
+    grid_source: str                            # "plan.meta" or "knots"
+    joint_names: tuple[str, ...]
+    torque: np.ndarray                          # (n, 30) [N.m], SoT order
+    torque_limit: np.ndarray                    # (30,) [N.m]
+    point_names: tuple[str, ...]                # P = every (contact, point) of the scenario, "LF0.l_sole_p0"
+    point_surface: tuple[str, ...]              # (P,) robot surface of each point
+    forces: np.ndarray                          # (n, P, 3) [N] world, zero where inactive
+    force_active: np.ndarray                    # (n, P) bool
+    pair_names: tuple[str, ...]
+    pair_is_self: np.ndarray                    # (n_pairs,) bool
+    distance: np.ndarray                        # (n, n_pairs) [m] exact where distance_exact, else lower bound
+    distance_exact: np.ndarray                  # (n, n_pairs) bool
+    required_margin: np.ndarray                 # (n, n_pairs) [m], NaN where the pair is not checked
+    diagnostics: dict = field(default_factory=dict)
+
+    @property
+    def passed(self) -> bool:
+        return all(f.passed for f in self.families.values())
+
+    def failing(self) -> dict[str, FamilySummary]:
+        """The families that fail, in report order."""
+        return {k: f for k, f in self.families.items() if not f.passed}
+
+
+# ---------------------------------------------------------------------------------------------------- plan
+def check_plan(plan, scenario, robot) -> None:
+    """Raise :class:`ArtifactError` if ``plan`` does not fit ``scenario`` and ``robot`` (names, shapes, beta)."""
+    names = tuple(robot.model.names[j] for j in range(1, robot.model.njoints))
+    problems = []
+    if plan.robot != robot.spec.name:
+        problems.append(f"it is a plan for robot {plan.robot!r}, not {robot.spec.name!r}")
+    if plan.scenario != scenario.name:
+        problems.append(f"it is a plan of scenario {plan.scenario!r}, not {scenario.name!r}")
+    if plan.num_phases != scenario.num_phases:
+        problems.append(f"it has {plan.num_phases} phases, the scenario {scenario.num_phases}")
+    if tuple(plan.dof_names) != names:
+        problems.append("its DoF names differ from the robot model's")
+    if plan.ctrl.shape != (plan.layout().n_ctrl, robot.nv):
+        problems.append(f"its control points have shape {plan.ctrl.shape}, expected "
+                        f"({plan.layout().n_ctrl}, {robot.nv})")
+    if not problems:
+        for k in range(scenario.num_phases):
+            nc = len(scenario.phases[k].contacts)
+            b = np.asarray(plan.beta[k])
+            if b.shape != (nc, 2):
+                problems.append(f"beta of phase {k} has shape {b.shape}, expected ({nc}, 2)")
+            elif not np.all(np.isfinite(b)) or np.any(b <= 0):
+                problems.append(f"beta of phase {k} must be finite and > 0, got {b.tolist()}")
+        if not np.all(np.isfinite(plan.ctrl)):
+            problems.append("its control points are not all finite")
+    if problems:
+        raise ArtifactError(f"plan does not fit scenario {scenario.name!r}: " + "; ".join(problems))
+
+
+def dense_samples(plan, rate: float) -> Samples:
+    """The grid ``i / rate`` on [0, T] plus both sides of every phase boundary, with q, v, a (see module)."""
+    from scipy.interpolate import BSpline
+
+    if not (math.isfinite(rate) and rate > 0):
+        raise ValueError(f"rate must be a finite number > 0 [Hz], got {rate!r}")
+    starts = plan.phase_start
+    T, K = float(starts[-1]), plan.num_phases
+    n = int(math.floor(T * rate + 1e-9))
+    t_grid = np.arange(n + 1) / rate
+    if T - t_grid[-1] > 1e-9 / rate:
+        t_grid = np.append(t_grid, T)
+    ph_grid = np.clip(np.searchsorted(starts, t_grid, side="right") - 1, 0, K - 1)
+    cell = np.diff(t_grid)                                   # Voronoi cells: the weights sum to T
+    w_grid = 0.5 * (np.concatenate(([0.0], cell)) + np.concatenate((cell, [0.0])))
+    t_extra, ph_extra = [], []
+    for k in range(K):
+        for tb in (starts[k], starts[k + 1]):
+            close = np.abs(t_grid - tb) < 1e-9 / rate
+            if not np.any(close & (ph_grid == k)):
+                t_extra.append(tb)
+                ph_extra.append(k)
+    t = np.concatenate((t_grid, t_extra))
+    phase = np.concatenate((ph_grid, np.array(ph_extra, dtype=int)))
+    weight = np.concatenate((w_grid, np.zeros(len(t_extra))))
+    order = np.lexsort((phase, t))
+    t, phase, weight = np.minimum(t[order], T), phase[order], weight[order]
+    tau = np.clip((t - starts[phase]) / plan.durations[phase], 0.0, 1.0)
+    spline = BSpline(plan.layout().knots, plan.ctrl, 3, extrapolate=True)
+    q, v, a = spline(t), spline(t, nu=1), spline(t, nu=2)
+    return Samples(t=t, phase=phase, tau=tau, weight=weight, q=q, v=v, a=a)
+
+
+# ------------------------------------------------------------------------------------------------ geometry
+def _box_sd(x: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Signed distance of points ``x`` (..., 3) (box frame) to a solid box of half extents ``half`` [m]."""
+    d = np.abs(x) - half
+    return np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(d.max(axis=-1), 0.0)
+
+
+def _cylinder_sd(x: np.ndarray, radius: float, half: float) -> np.ndarray:
+    """Signed distance of points ``x`` (..., 3) (cylinder frame, axis z) to a solid cylinder [m]."""
+    dr = np.hypot(x[..., 0], x[..., 1]) - radius
+    dz = np.abs(x[..., 2]) - half
+    return np.hypot(np.maximum(dr, 0.0), np.maximum(dz, 0.0)) + np.minimum(np.maximum(dr, dz), 0.0)
+
+
+class DistanceBounds:
+    """Conservative lower bounds of the pair distances from link placements (see the module docstring).
+
+    ``spec``: robot description (``capsules``); ``scenario``: environment and pairs; ``link_names``: order of
+    the links in the placements given to :meth:`lower_bounds`.
+    """
+
+    def __init__(self, spec, scenario, link_names, *, pieces: int = BOUND_PIECES):
+        self.pieces = int(pieces)
+        caps = list(spec.capsules)
+        self._cap_link = np.array([list(link_names).index(c.link) for c in caps])
+        self._p0 = np.array([c.p_from for c in caps], dtype=float)          # (nc, 3) link frame
+        self._p1 = np.array([c.p_to for c in caps], dtype=float)
+        self._r = np.array([c.radius for c in caps], dtype=float)
+        self._L = np.linalg.norm(self._p1 - self._p0, axis=1)               # (nc,)
+        body_caps: dict[str, list[int]] = {}
+        for i, c in enumerate(caps):
+            body_caps.setdefault(c.body, []).append(i)
+        self._env = scenario.environment
+        col = scenario.collision
+        self.pairs = tuple(col.robot_environment) + tuple(col.self_pairs)
+        self._pair_prims = []
+        for a, b in self.pairs:
+            if b in self._env:
+                self._pair_prims.append([(i, b) for i in body_caps[a]])
+            else:
+                self._pair_prims.append([(i, j) for i in body_caps[a] for j in body_caps[b]])
+
+    def lower_bounds(self, H: np.ndarray) -> np.ndarray:
+        """Lower bounds of every pair's signed distance [m], shape (n, n_pairs); ``H`` (n, n_links, 4, 4)."""
+        k = self.pieces
+        Hc = H[:, self._cap_link]                                           # (n, nc, 4, 4)
+        R, p = Hc[..., :3, :3], Hc[..., :3, 3]
+        a = np.einsum("ncij,cj->nci", R, self._p0) + p                      # (n, nc, 3) world
+        b = np.einsum("ncij,cj->nci", R, self._p1) + p
+        s = np.linspace(0.0, 1.0, k + 1)
+        ends = a[:, :, None] + s[None, None, :, None] * (b - a)[:, :, None]  # (n, nc, k+1, 3)
+        centres = 0.5 * (ends[:, :, 1:] + ends[:, :, :-1])                  # (n, nc, k, 3)
+        half_piece = 0.5 * self._L / k                                      # (nc,)
+        out = np.empty((H.shape[0], len(self.pairs)))
+        for n_pair, prims in enumerate(self._pair_prims):
+            best = None
+            for i, other in prims:
+                if isinstance(other, str):
+                    env = self._env[other]
+                    Re, pe = env.pose.rotation(), env.pose.translation()
+                    x = (ends[:, i] - pe) @ Re                              # (n, k+1, 3) body frame
+                    if env.shape == "box":
+                        f = _box_sd(x, env.half_extents())
+                    else:
+                        f = _cylinder_sd(x, float(env.radius), 0.5 * float(env.length))
+                    lb = (0.5 * (f[:, 1:] + f[:, :-1]) - half_piece[i]).min(axis=1) - self._r[i]
+                else:
+                    j = other
+                    dc = np.linalg.norm(centres[:, i, :, None] - centres[:, j, None, :], axis=-1)   # (n, k, k)
+                    lb = dc.min(axis=(1, 2)) - half_piece[i] - half_piece[j] - self._r[i] - self._r[j]
+                best = lb if best is None else np.minimum(best, lb)
+            out[:, n_pair] = best
+        return out
+
+
+def _pair_distance_models(spec, scenario, full):
+    """One :class:`FclDistance` per pair (its bodies' capsules only) and the indices of its links in
+    ``full.link_names``: python-fcl on one pair without placing every capsule."""
+    from pipeline.fcl_distance import FclDistance
+
+    models = []
+    for a, b in full.pairs:
+        sub_spec = dataclasses.replace(spec, capsules=tuple(c for c in spec.capsules if c.body in (a, b)))
+        env_pair = b in scenario.environment
+        col = dataclasses.replace(scenario.collision, robot_environment=((a, b),) if env_pair else (),
+                                  self_pairs=() if env_pair else ((a, b),))
+        fd = FclDistance(sub_spec, dataclasses.replace(scenario, collision=col))
+        models.append((fd, np.array([full.link_names.index(n) for n in fd.link_names])))
+    return models
+
+
+def required_margins(scenario, samples: Samples, phase_start, durations, intervals_per_phase: int, pairs,
+                     transition_window: float | None = None) -> np.ndarray:
+    """Margin each pair must keep at each sample [m], shape (n, n_pairs); NaN where the pair is not checked.
+
+    A robot-environment pair checked in phase k but not in k-1 (lift-off) or k+1 (touch-down) needs only 0
+    within ``transition_window`` [s] (default one spline interval of phase k) of that boundary.
+    """
+    K = scenario.num_phases
+    checked = np.zeros((K, len(pairs)), dtype=bool)
+    n_env = len(scenario.collision.robot_environment)
+    for k in range(K):
+        env_k = set(scenario.robot_environment_pairs(k))
+        checked[k, :n_env] = [p in env_k for p in pairs[:n_env]]
+        checked[k, n_env:] = True
+    req = np.where(checked[samples.phase], scenario.collision.margin, np.nan)     # (n, n_pairs)
+    for k in range(K):
+        w = durations[k] / intervals_per_phase if transition_window is None else float(transition_window)
+        in_k = samples.phase == k
+        for p in range(n_env):
+            if not checked[k, p]:
+                continue
+            near = np.zeros(samples.t.size, dtype=bool)
+            if k > 0 and not checked[k - 1, p]:
+                near |= samples.t <= phase_start[k] + w
+            if k < K - 1 and not checked[k + 1, p]:
+                near |= samples.t >= phase_start[k + 1] - w
+            req[in_k & near, p] = 0.0
+    return req
+
+
+# ------------------------------------------------------------------------------------------------- summary
+def summarize(series: Series, samples: Samples) -> FamilySummary:
+    """Worst margins and time in violation of one family (see :class:`FamilySummary`)."""
+    M = series.margin
+    n, m = M.shape
+    valid = ~np.isnan(M)
+    viol = valid & (np.where(valid, M, 0.0) < -series.tolerance)              # (n, m)
+    cons = []
+    for j in range(m):
+        if not valid[:, j].any():
+            cons.append(ConstraintSummary(series.names[j], None, None, None, 0.0))
+            continue
+        i = int(np.nanargmin(M[:, j]))
+        exact = True if series.exact is None else bool(series.exact[i, j])
+        cons.append(ConstraintSummary(series.names[j], float(M[i, j]), float(samples.t[i]),
+                                      int(samples.phase[i]), float(samples.weight[viol[:, j]].sum()), exact))
+    worst = [c for c in cons if c.worst_margin is not None]
+    w = min(worst, key=lambda c: c.worst_margin) if worst else None
+    return FamilySummary(exact=w.exact if w else True,
+        family=series.family, unit=series.unit, tolerance=series.tolerance, passed=not viol.any(),
+        worst_margin=w.worst_margin if w else None, worst_constraint=w.name if w else None,
+        t_worst=w.t_worst if w else None, phase_worst=w.phase_worst if w else None,
+        time_in_violation_s=float(samples.weight[viol.any(axis=1)].sum()), n_constraints=m,
+        n_violated=int(viol.any(axis=0).sum()), constraints=tuple(cons))
+
+
+def violation_stretches(series: Series, samples: Samples, layout, grid_times: np.ndarray) -> list[Violation]:
+    """Every contiguous stretch of violating samples of every named constraint of ``series``."""
+    M = series.margin
+    valid = ~np.isnan(M)
+    viol = valid & (np.where(valid, M, 0.0) < -series.tolerance)
+    out = []
+    for j in np.flatnonzero(viol.any(axis=0)):
+        v = viol[:, j].astype(np.int8)
+        edges = np.diff(np.concatenate(([0], v, [0])))
+        for s0, s1 in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            i = s0 + int(np.argmin(M[s0:s1, j]))
+            ti = float(samples.t[i])
+            m_int = layout.intervals_per_phase
+            jj = int(samples.phase[i]) * m_int + min(int(samples.tau[i] * m_int), m_int - 1)
+            tj = samples.tau[i] * m_int - (jj - int(samples.phase[i]) * m_int)   # in the sample's own phase
+            t0, t1 = float(samples.t[s0]), float(samples.t[s1 - 1])
+            gap = float(np.min(np.abs(grid_times - ti))) if grid_times.size else float("nan")
+            eps = 1e-9 * max(1.0, layout.total_time)
+            on_grid = bool(np.any((grid_times >= t0 - eps) & (grid_times <= t1 + eps)))
+            out.append(Violation(series.family, series.names[j], t0, t1, float(samples.weight[s0:s1].sum()),
+                                 float(M[i, j]), ti, int(samples.phase[i]), int(jj), float(tj), gap, on_grid))
+    return out
+
+
+# ------------------------------------------------------------------------------------------------ the audit
+def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Tolerances | None = None,
+               exact_distances: bool = False, distance_slack: float = 0.02,
+               transition_window: float | None = None) -> AuditResult:
+    """Evaluate ``plan`` (:class:`pipeline.plan.Plan`) of ``scenario`` for ``robot`` (ZYX-root
+    :class:`~pipeline.robot.RobotModel`) at ``rate`` [Hz]; see the module docstring.
+
+    ``exact_distances``: python-fcl on every pair at every sample instead of the prefilter.
+    ``distance_slack`` [m] > 0: with the prefilter, a pair whose distance bound exceeds its required margin by
+    more than this is not evaluated at that sample (it cannot be in violation there).
+    ``transition_window`` [s]: see :func:`required_margins`.
+    Raises :class:`ArtifactError` if the plan does not fit the scenario.
+    """
+    from pipeline.fcl_distance import FclDistance
+
+    t_start = time.perf_counter()
+    if robot.root != "zyx":
+        raise ValueError(f"the audit needs the 'zyx' root model, got {robot.root!r}")
+    if not distance_slack > 0:
+        raise ValueError(f"distance_slack must be > 0 [m], got {distance_slack!r}")
+    tol = tolerances or Tolerances()
+    check_plan(plan, scenario, robot)
+    layout = plan.layout()
+    mass = float(sum(i.mass for i in robot.model.inertias))
+    abs_tol = tol.absolute(mass * GRAVITY)
+    S = dense_samples(plan, rate)
+    fd = FclDistance(robot.spec, scenario)
+    t_dyn = time.perf_counter()
+    dyn = _dynamics(plan, scenario, robot, S, fd.link_names)
+    t_dist = time.perf_counter()
+
+    def series(family, names, margin, exact=None):
+        return Series(family, tuple(names), margin, FAMILY_UNITS[family], abs_tol[family], exact)
+
+    jn = tuple(robot.joint_names)
+    qa, va = S.q[:, robot.q_index], S.v[:, robot.v_index]
+    drift_pos, drift_rot = _contact_drift(scenario, S, dyn["surface_R"], dyn["surface_p"])
+    out = {
+        "joint_position": series("joint_position", jn, np.minimum(qa - robot.lower, robot.upper - qa)),
+        "joint_velocity": series("joint_velocity", jn, 1.0 - np.abs(va) / robot.velocity_limit),
+        "torque": series("torque", jn, 1.0 - np.abs(dyn["tau"]) / robot.torque_limit),
+        "friction": series("friction", dyn["friction_names"], dyn["friction"]),
+        "contact_position": series("contact_position", *drift_pos),
+        "contact_orientation": series("contact_orientation", *drift_rot),
+    }
+
+    req = required_margins(scenario, S, plan.phase_start, plan.durations, plan.intervals_per_phase, fd.pairs,
+                           transition_window)
+    dist, exact, n_fcl = _distances(robot.spec, scenario, fd, dyn["H"], req, exact=exact_distances,
+                                    slack=distance_slack)
+    checked = ~np.isnan(req)
+    out["collision"] = series("collision", fd.names, np.where(checked, dist - np.nan_to_num(req), np.nan),
+                              exact=exact | ~checked)
+    t_sum = time.perf_counter()
+
+    families = {f: summarize(out[f], S) for f in FAMILIES}
+    grid = plan.meta.get("constraint_grid") if isinstance(plan.meta, dict) else None
+    if grid is not None:
+        grid_times, grid_source = np.asarray(grid, dtype=float).reshape(-1), "plan.meta"
+    else:
+        grid_times, grid_source = np.concatenate((layout.interval_start, [layout.total_time])), "knots"
+    violations = [v for f in FAMILIES for v in violation_stretches(out[f], S, layout, grid_times)]
+    n_env = len(scenario.collision.robot_environment)
+    t_end = time.perf_counter()
+    diagnostics = {
+        "base_wrench_residual": dyn["base_residual"],
+        "robot_weight_N": mass * GRAVITY,
+        "n_samples": int(S.t.size),
+        "distance": {"prefilter": not exact_distances, "slack_m": float(distance_slack),
+                     "bound_pieces": BOUND_PIECES, "checked_entries": int(checked.sum()),
+                     "fcl_evaluations": int(n_fcl)},
+        "wall_time_s": {"total": t_end - t_start, "samples": t_dyn - t_start, "dynamics": t_dist - t_dyn,
+                        "distances": t_sum - t_dist, "summary": t_end - t_sum},
+    }
+    return AuditResult(
+        scenario=scenario.name, rate=float(rate), samples=S, phase_start=plan.phase_start, tolerances=tol,
+        families=families, series=out, violations=violations, grid_times=grid_times, grid_source=grid_source,
+        joint_names=jn, torque=dyn["tau"], torque_limit=np.asarray(robot.torque_limit, dtype=float),
+        point_names=dyn["point_names"], point_surface=dyn["point_surface"], forces=dyn["forces"],
+        force_active=dyn["active"], pair_names=tuple(fd.names), pair_is_self=np.arange(len(fd.pairs)) >= n_env,
+        distance=dist, distance_exact=exact, required_margin=req, diagnostics=diagnostics)
+
+
+def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
+    """Pinocchio pass (one loop over the samples of each phase) and the Appendix A forces, in numpy.
+
+    Returns ``tau`` (n, 30) [N.m] SoT order; ``forces`` (n, P, 3) [N] world and ``active`` (n, P) for every
+    (contact, point) of the scenario (``point_names``, ``point_surface``); ``friction`` (n, 2 P) margins
+    [N] named ``friction_names``; ``surface_R`` / ``surface_p``: contact -> (n, 3, 3) / (n, 3) surface frame
+    placements, NaN outside its phases; ``H`` (n, n_links, 4, 4) placements of ``link_names``;
+    ``base_residual``: max |rnea - sum J^T F| over the six root DoFs [N, N.m].
+    """
+    model, data = robot.model, robot.model.createData()
+    mass = float(sum(i.mass for i in model.inertias))
+    g_vec = np.array(model.gravity.linear, dtype=float)
+    n, nv = S.t.size, robot.nv
+    vi = np.asarray(robot.v_index)
+    link_ids = [model.getFrameId(nm) for nm in link_names]
+    contacts = list(scenario.contacts.values())
+    point_names = tuple(f"{c.name}.{p}" for c in contacts for p in c.points)
+    point_col = {nm: i for i, nm in enumerate(point_names)}
+    friction_names = tuple(f"{nm}.{tag}" for nm in point_names for tag in ("normal", "cone"))
+    out = {
+        "tau": np.empty((n, vi.size)), "forces": np.zeros((n, len(point_names), 3)),
+        "active": np.zeros((n, len(point_names)), dtype=bool), "point_names": point_names,
+        "point_surface": tuple(c.surface for c in contacts for _ in c.points),
+        "friction_names": friction_names, "friction": np.full((n, len(friction_names)), np.nan),
+        "surface_R": {c.name: np.full((n, 3, 3), np.nan) for c in contacts},
+        "surface_p": {c.name: np.full((n, 3), np.nan) for c in contacts},
+        "H": np.empty((n, len(link_ids), 4, 4)), "base_residual": 0.0,
+    }
+    H = out["H"]
+    rnea, ctv = pin.rnea, pin.computeCentroidalMomentumTimeVariation
+    jacobians, frames, frame_jac = pin.computeJointJacobians, pin.updateFramePlacements, pin.getFrameJacobian
+    for k in range(plan.num_phases):
+        sel = np.flatnonzero(S.phase == k)
+        if sel.size == 0:
+            continue
+        pcs = scenario.phase_contacts(k)
+        pids = [robot.frame_id(p) for c in pcs for p in c.points]
+        sids = [robot.frame_id(c.surface) for c in pcs]
+        m_k, npt = sel.size, len(pids)
+        D = np.empty((m_k, nv))
+        dh = np.empty((m_k, 6))                                            # d/dt [m c' ; L_G], world
+        com = np.empty((m_k, 3))
+        P = np.empty((m_k, npt, 3))                                        # contact points, world
+        J = np.empty((m_k, npt, 3, nv))                                    # their LOCAL_WORLD_ALIGNED Jacobians
+        Rs = np.empty((m_k, len(sids), 3, 3))
+        ps = np.empty((m_k, len(sids), 3))
+        for r, s in enumerate(sel):
+            qs, vs, as_ = S.q[s], S.v[s], S.a[s]
+            D[r] = rnea(model, data, qs, vs, as_)
+            ctv(model, data, qs, vs, as_)
+            dh[r, :3], dh[r, 3:] = data.dhg.linear, data.dhg.angular
+            com[r] = data.com[0]
+            jacobians(model, data, qs)
+            frames(model, data)
+            oMf = data.oMf
+            for i, f in enumerate(link_ids):
+                H[s, i] = oMf[f].homogeneous
+            for i, f in enumerate(sids):
+                Rs[r, i], ps[r, i] = oMf[f].rotation, oMf[f].translation
+            for i, f in enumerate(pids):
+                P[r, i] = oMf[f].translation
+                J[r, i] = frame_jac(model, data, f, _LWA)[:3]
+        for i, c in enumerate(pcs):
+            out["surface_R"][c.name][sel], out["surface_p"][c.name][sel] = Rs[:, i], ps[:, i]
+
+        # Appendix A about the centre of mass: F = W^-1 G^T Psi^-1 w
+        beta = plan.beta_at(k, S.tau[sel])                                 # (m_k, nc)
+        point_c = np.repeat(np.arange(len(pcs)), [len(c.points) for c in pcs])
+        Re = np.array([c.target.rotation() for c in pcs])[point_c]         # (np, 3, 3) z = contact normal
+        alpha = np.array([c.alpha for c in pcs])[point_c]
+        mu = np.array([c.friction for c in pcs])[point_c]
+        diag = np.stack((1.0 / alpha, 1.0 / alpha, np.ones(npt)), axis=-1)   # (np, 3)
+        Winv = np.einsum("pij,pj,pkj->pik", Re, diag, Re)[None] / beta[:, point_c, None, None]  # (m_k, np, 3, 3)
+        G = np.zeros((m_k, npt, 6, 3))                                     # G_i = [I ; [p_i - c]x]
+        G[:, :, :3, :] = np.eye(3)
+        G[:, :, 3:, :] = _skew(P - com[:, None, :])
+        GW = G @ Winv                                                      # (m_k, np, 6, 3)
+        Psi = np.einsum("npij,npkj->nik", GW, G)                           # (m_k, 6, 6)
+        w = np.concatenate((dh[:, :3] - mass * g_vec, dh[:, 3:]), axis=1)  # (m_k, 6) wrench about c, world
+        try:
+            lam = np.linalg.solve(Psi, w[..., None])[..., 0]               # (m_k, 6)
+        except np.linalg.LinAlgError:
+            raise InfeasibleError(f"phase {k}: the contacts {[c.name for c in pcs]} cannot carry an arbitrary "
+                                  f"wrench (singular Psi)") from None
+        F = np.einsum("npij,ni->npj", GW, lam)                             # (m_k, np, 3) = W^-1 G^T lambda
+        tau_full = D - np.einsum("npiv,npi->nv", J, F)                     # (m_k, nv) rnea - sum J^T F
+        out["tau"][sel] = tau_full[:, vi]
+        out["base_residual"] = max(out["base_residual"], float(np.abs(tau_full[:, :6]).max()))
+        cols = [point_col[f"{c.name}.{p}"] for c in pcs for p in c.points]
+        out["forces"][np.ix_(sel, cols)] = F
+        out["active"][np.ix_(sel, cols)] = True
+        Fl = np.einsum("pji,npj->npi", Re, F)                              # (m_k, np, 3) R_e^T F
+        out["friction"][np.ix_(sel, [2 * c for c in cols])] = Fl[..., 2]
+        out["friction"][np.ix_(sel, [2 * c + 1 for c in cols])] = mu * Fl[..., 2] - np.hypot(Fl[..., 0],
+                                                                                               Fl[..., 1])
+    return out
+
+
+def _distances(spec, scenario, fd, H, req, *, exact: bool, slack: float):
+    """Signed distances [m] of every pair at every sample where it is checked (``req`` not NaN).
+
+    Returns ``dist`` (n, n_pairs): python-fcl where ``is_exact``, else the prefilter's lower bound (then
+    ``> req + slack``; NaN where unchecked), ``is_exact`` (n, n_pairs) and the number of fcl pair evaluations.
+    With the prefilter, a sample needing more than a fifth of the pairs gets one all-pairs call (cheaper).
+    """
+    n, n_pairs = req.shape
+    checked = ~np.isnan(req)
+    dist = np.full((n, n_pairs), np.nan)
+    is_exact = np.zeros((n, n_pairs), dtype=bool)
+    if n_pairs == 0:
+        return dist, is_exact, 0
+    if exact:
+        rows = np.flatnonzero(checked.any(axis=1))
+        for s in rows:
+            dist[s] = fd.distances(H[s])
+        is_exact[rows] = True
+        dist[~checked] = np.nan
+        return dist, is_exact & checked, rows.size * n_pairs
+    bounds = DistanceBounds(spec, scenario, fd.link_names).lower_bounds(H)    # (n, n_pairs)
+    need = checked & (bounds - np.nan_to_num(req) <= slack)
+    dist[checked] = bounds[checked]
+    n_fcl = 0
+    per_pair = _pair_distance_models(spec, scenario, fd)
+    many = need.sum(axis=1) * 5 >= n_pairs
+    for s in np.flatnonzero(many):
+        dist[s, checked[s]] = fd.distances(H[s])[checked[s]]
+        is_exact[s] = checked[s]
+        n_fcl += n_pairs
+    for p, (sub, links) in enumerate(per_pair):
+        for s in np.flatnonzero(need[:, p] & ~many):
+            dist[s, p] = sub.distances(H[s][links])[0]
+            is_exact[s, p] = True
+            n_fcl += 1
+    return dist, is_exact, n_fcl
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    """[w]x of vectors (..., 3), shape (..., 3, 3)."""
+    z = np.zeros(w.shape[:-1])
+    return np.stack((np.stack((z, -w[..., 2], w[..., 1]), -1),
+                     np.stack((w[..., 2], z, -w[..., 0]), -1),
+                     np.stack((-w[..., 1], w[..., 0], z), -1)), -2)
+
+
+def _contact_drift(scenario, S: Samples, surf_R, surf_p):
+    """Drift margins of every contact over its span (fixed: against the target; constant: against its value at
+    the contact's creation): (names, (n, m) margins) for the translations [m], then the rotations [rad]."""
+    pos, rot = ([], []), ([], [])
+    n = S.t.size
+    for name, (k0, k1) in scenario.contact_spans().items():
+        c = scenario.contacts[name]
+        idx = np.flatnonzero((S.phase >= k0) & (S.phase <= k1))         # idx[0]: start of phase k0, in k0
+        Rt, pt = c.target.rotation(), c.target.translation()
+        e = np.empty((idx.size, 6))
+        e[:, :3] = (surf_p[name][idx] - pt) @ Rt                          # R_t^T (p - p_t) [m]
+        e[:, 3:] = [pin.log3(Rt.T @ R) for R in surf_R[name][idx]]        # log3(R_t^T R) [rad]
+        for i, comp in enumerate(POSE_COMPONENTS):
+            if comp in c.fixed:
+                err = np.abs(e[:, i])
+            elif comp in c.constant:
+                err = np.abs(e[:, i] - e[0, i])
+            else:
+                continue
+            col = np.full(n, np.nan)
+            col[idx] = -err
+            names, cols = pos if i < 3 else rot
+            names.append(f"{name}.{comp}")
+            cols.append(col)
+    return tuple((names, np.column_stack(cols) if cols else np.zeros((n, 0))) for names, cols in (pos, rot))

@@ -1,0 +1,293 @@
+"""The audit's reports: ``audit.json`` (the record), ``audit.md`` (for people), ``junit.xml`` (for CI) and the
+SIP-versus-grid ``comparison.md``. Pure functions of an :class:`pipeline.audit.AuditResult` or of the
+``audit.json`` dictionary; the stage writes them (:mod:`stages.audit`).
+
+``audit.json`` (schema :data:`SCHEMA`), every time in s and every margin in its family's unit:
+
+- ``pass`` (bool), ``scenario``, ``plan`` {``kind`` (sip, grid, import), ``path``, ``hash``, ``meta``},
+  ``rate_hz``, ``n_samples``, ``duration_s``, ``phase_start``, ``failing_families`` (names);
+- ``families``: one entry per family of :data:`pipeline.audit.FAMILIES` with ``pass``, ``unit``,
+  ``tolerance`` (a constraint is violated where its margin < -tolerance), ``margin`` (its definition),
+  ``worst_margin``, ``worst_margin_exact``, ``worst_constraint``, ``t_worst``, ``phase_worst``,
+  ``time_in_violation_s`` (time where any of its constraints is violated), ``n_constraints``, ``n_violated``
+  and ``constraints``: name -> {``worst_margin``, ``exact``, ``t_worst``, ``phase_worst``,
+  ``time_in_violation_s``} (null margins for a constraint that never applies);
+- ``violations``: the contiguous violation stretches (at most :data:`MAX_VIOLATIONS`, the worst of each family
+  first; ``n_violations`` counts them all) with ``family``, ``constraint``, ``t_start``, ``t_end``,
+  ``duration_s``, ``worst_margin``, ``t_worst``, ``phase_worst``, ``interval``, ``tau_interval``,
+  ``grid_gap_s``, ``on_grid``; ``grid`` {``source``, ``n_points``}: the grid points they are located against;
+- ``diagnostics``: ``base_wrench_residual`` [N, N.m], distance evaluation counts, wall times.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+from pipeline.audit import FAMILIES, AuditResult
+
+SCHEMA = "mcsip.audit/1"
+
+#: Violation stretches kept in audit.json.
+MAX_VIOLATIONS = 200
+
+#: Margin definition of each family (see pipeline.audit).
+MARGINS = {
+    "joint_position": "min(q - lower, upper - q)",
+    "joint_velocity": "1 - |dq/dt| / velocity limit",
+    "torque": "1 - |tau| / torque limit (tau = RNEA - sum J^T F, Appendix A forces)",
+    "friction": "normal: Fn; cone: mu Fn - |Ft| (contact frame)",
+    "contact_position": "-|drift| of fixed (vs target) and constant (vs contact start) x, y, z",
+    "contact_orientation": "-|drift| of fixed and constant components of log3(R_target^T R)",
+    "collision": "python-fcl signed distance - required margin (0 near touch-down / lift-off)",
+}
+
+
+def _num(x):
+    """JSON-safe float (None for NaN, inf or None)."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def audit_report(result: AuditResult, *, plan_kind: str, plan_path: str, plan_hash: str,
+                 plan_meta: dict | None = None) -> dict:
+    """The ``audit.json`` dictionary of ``result`` (see the module docstring)."""
+    fams = {}
+    for name in FAMILIES:
+        f = result.families[name]
+        fams[name] = {
+            "pass": f.passed, "unit": f.unit, "tolerance": f.tolerance, "margin": MARGINS[name],
+            "worst_margin": _num(f.worst_margin), "worst_margin_exact": f.exact,
+            "worst_constraint": f.worst_constraint, "t_worst": _num(f.t_worst), "phase_worst": f.phase_worst,
+            "time_in_violation_s": f.time_in_violation_s, "n_constraints": f.n_constraints,
+            "n_violated": f.n_violated,
+            "constraints": {c.name: {"worst_margin": _num(c.worst_margin), "exact": c.exact,
+                                     "t_worst": _num(c.t_worst), "phase_worst": c.phase_worst,
+                                     "time_in_violation_s": c.time_in_violation_s} for c in f.constraints},
+        }
+    order = {f: i for i, f in enumerate(FAMILIES)}
+    viols = sorted(result.violations, key=lambda v: (order[v.family], v.worst_margin))
+    if len(viols) > MAX_VIOLATIONS:   # keep the worst of every family, then fill by severity
+        first = {v.family: v for v in reversed(viols)}
+        rest = [v for v in viols if v not in first.values()]
+        viols = sorted(list(first.values()) + rest[: MAX_VIOLATIONS - len(first)],
+                       key=lambda v: (order[v.family], v.worst_margin))
+    S = result.samples
+    return {
+        "schema": SCHEMA,
+        "pass": result.passed,
+        "scenario": result.scenario,
+        "plan": {"kind": plan_kind, "path": str(plan_path), "hash": plan_hash, "meta": plan_meta or {}},
+        "rate_hz": result.rate,
+        "n_samples": int(S.t.size),
+        "duration_s": float(result.phase_start[-1]),
+        "phase_start": [float(x) for x in result.phase_start],
+        "failing_families": [k for k, f in result.families.items() if not f.passed],
+        "tolerances": {k: result.families[k].tolerance for k in FAMILIES},
+        "families": fams,
+        "n_violations": len(result.violations),
+        "violations": [{k: (_num(v) if isinstance(v, float) else v) for k, v in x._asdict().items()}
+                       for x in viols],
+        "grid": {"source": result.grid_source, "n_points": int(result.grid_times.size)},
+        "diagnostics": result.diagnostics,
+    }
+
+
+def _fmt(x, unit: str = "") -> str:
+    if x is None:
+        return "-"
+    s = f"{x:.4g}"
+    return f"{s} {unit}".rstrip() if unit and unit != "-" else s
+
+
+def _where(f: dict) -> str:
+    if f["t_worst"] is None:
+        return "-"
+    return f"t = {f['t_worst']:.3f} s, phase {f['phase_worst']}"
+
+
+def failure_message(report: dict) -> str:
+    """One line naming the failing families with their worst margins (for :class:`AuditFailed`)."""
+    parts = []
+    for name in report["failing_families"]:
+        f = report["families"][name]
+        parts.append(f"{name} worst margin {_fmt(f['worst_margin'], f['unit'])} (tolerance {f['tolerance']:.3g}) "
+                     f"at {_where(f)} [{f['worst_constraint']}], {f['time_in_violation_s']:.3f} s in violation")
+    return "; ".join(parts)
+
+
+def audit_markdown(report: dict) -> str:
+    """``audit.md``: verdict, one row per family, the worst constraints, the violation stretches."""
+    plan = report["plan"]
+    verdict = "PASS" if report["pass"] else "FAIL"
+    lines = [
+        f"# Audit of the {plan['kind']} plan of `{report['scenario']}`: {verdict}",
+        "",
+        f"Plan `{plan['path']}` (hash {plan['hash']}), {report['duration_s']:.3f} s, "
+        f"{len(report['phase_start']) - 1} phases, evaluated at {report['rate_hz']:g} Hz "
+        f"({report['n_samples']} samples, both sides of every phase boundary included) without the optimizer's "
+        "approximations: splines by scipy, Appendix A forces and RNEA torques by Pinocchio, distances by "
+        "python-fcl.",
+        "",
+        "A constraint is violated where its margin is below -tolerance; time in violation = violating samples "
+        "/ rate.",
+        "",
+        "| family | result | worst margin | tolerance | where | constraint | time in violation | violated |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, f in report["families"].items():
+        res = "pass" if f["pass"] else "**FAIL**"
+        wm = _fmt(f["worst_margin"], f["unit"])
+        if f["worst_margin"] is not None and not f["worst_margin_exact"]:
+            wm = "≥ " + wm
+        lines.append(f"| {name} | {res} | {wm} | {f['tolerance']:.3g} {f['unit']} | {_where(f)} | "
+                     f"{f['worst_constraint'] or '-'} | {f['time_in_violation_s']:.3f} s | "
+                     f"{f['n_violated']} / {f['n_constraints']} |")
+    lines += ["", "## Margins", ""]
+    lines += [f"- `{name}` [{report['families'][name]['unit']}]: {MARGINS[name]}" for name in report["families"]]
+    lines += ["", "## Closest constraints", ""]
+    for name, f in report["families"].items():
+        cons = [(c, v) for c, v in f["constraints"].items() if v["worst_margin"] is not None]
+        cons.sort(key=lambda cv: cv[1]["worst_margin"])
+        if not cons:
+            lines.append(f"- {name}: none applies")
+            continue
+        shown = ", ".join(f"{c} {'≥ ' if not v['exact'] else ''}{_fmt(v['worst_margin'])} "
+                          f"(t = {v['t_worst']:.3f} s)" for c, v in cons[:5])
+        lines.append(f"- {name}: {shown}")
+    viols = report["violations"]
+    lines += ["", f"## Violations ({report['n_violations']} stretches"
+              + (f", {len(viols)} listed" if len(viols) < report["n_violations"] else "") + ")", ""]
+    if not viols:
+        lines.append("None.")
+    else:
+        lines += ["| family | constraint | from [s] | to [s] | duration [s] | worst margin | at [s] | phase | "
+                  "interval (tau) | off grid by [s] |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for v in viols[:60]:
+            lines.append(f"| {v['family']} | {v['constraint']} | {v['t_start']:.3f} | {v['t_end']:.3f} | "
+                         f"{v['duration_s']:.3f} | {_fmt(v['worst_margin'])} | {v['t_worst']:.3f} | "
+                         f"{v['phase_worst']} | {v['interval']} ({v['tau_interval']:.2f}) | "
+                         f"{v['grid_gap_s']:.3f} |")
+        if len(viols) > 60:
+            lines.append(f"| ... {len(viols) - 60} more in audit.json | | | | | | | | | |")
+    d = report["diagnostics"]
+    dist = d.get("distance", {})
+    lines += ["", "## Notes", "",
+              f"- Base wrench residual (centroidal wrench vs RNEA base rows): {d.get('base_wrench_residual', 0):.2e}.",
+              ]
+    if dist.get("prefilter"):
+        lines.append(
+            f"- Distances: a conservative lower bound (capsules cut in {dist['bound_pieces']} pieces) skips the "
+            f"samples where a pair is farther than its margin + {dist['slack_m']:g} m; python-fcl evaluated "
+            f"{dist['fcl_evaluations']} of {dist['checked_entries']} checked (sample, pair) entries. Pass/fail "
+            "and times in violation are exact; a worst margin marked ≥ is the bound's (the pair never came "
+            "within the slack).")
+    else:
+        lines.append(f"- Distances: python-fcl on every checked (sample, pair) entry ({dist.get('checked_entries')}).")
+    lines.append("- Robot-environment pairs are not checked while that body touches that body; within one spline "
+                 "interval of a touch-down or lift-off of such a pair the required margin is 0 (no penetration).")
+    wt = d.get("wall_time_s", {})
+    if isinstance(wt, dict) and "total" in wt:
+        lines.append(f"- Wall time {wt['total']:.2f} s (dynamics {wt['dynamics']:.2f} s, "
+                     f"distances {wt['distances']:.2f} s).")
+    return "\n".join(lines) + "\n"
+
+
+def junit_xml(report: dict) -> str:
+    """``junit.xml``: one test suite, one test case per family; a failing family carries a ``failure`` element
+    whose message gives its worst margin, and the margin itself as the ``worst_margin`` property."""
+    plan = report["plan"]
+    fams = report["families"]
+    failures = sum(not f["pass"] for f in fams.values())
+    wall = report["diagnostics"].get("wall_time_s", {})
+    total = wall.get("total", 0.0) if isinstance(wall, dict) else 0.0
+    suites = ET.Element("testsuites", name="mcsip audit", tests=str(len(fams)), failures=str(failures))
+    suite = ET.SubElement(suites, "testsuite", name=f"audit.{report['scenario']}.{plan['kind']}",
+                          tests=str(len(fams)), failures=str(failures), errors="0", skipped="0",
+                          time=f"{total:.3f}")
+    props = ET.SubElement(suite, "properties")
+    for k, v in (("plan", plan["path"]), ("plan_hash", plan["hash"]), ("rate_hz", f"{report['rate_hz']:g}")):
+        ET.SubElement(props, "property", name=k, value=str(v))
+    for name, f in fams.items():
+        case = ET.SubElement(suite, "testcase", classname=f"audit.{report['scenario']}.{plan['kind']}", name=name,
+                             time="0")
+        cprops = ET.SubElement(case, "properties")
+        for k in ("worst_margin", "tolerance", "t_worst", "phase_worst", "worst_constraint", "time_in_violation_s"):
+            ET.SubElement(cprops, "property", name=k, value="" if f[k] is None else str(f[k]))
+        if not f["pass"]:
+            msg = (f"worst margin {f['worst_margin']:.6g} {f['unit']} < -{f['tolerance']:.3g} at {_where(f)} "
+                   f"[{f['worst_constraint']}]; {f['n_violated']} of {f['n_constraints']} constraints violated "
+                   f"for {f['time_in_violation_s']:.3f} s")
+            fail = ET.SubElement(case, "failure", message=msg, type="ConstraintViolation")
+            bad = sorted(((c, v) for c, v in f["constraints"].items() if v["time_in_violation_s"] > 0
+                          or (v["worst_margin"] is not None and v["worst_margin"] < -f["tolerance"])),
+                         key=lambda cv: cv[1]["worst_margin"])
+            fail.text = "\n".join(f"{c}: worst margin {v['worst_margin']:.6g} at t = {v['t_worst']:.4f} s "
+                                  f"(phase {v['phase_worst']}), {v['time_in_violation_s']:.3f} s in violation"
+                                  for c, v in bad)
+        else:
+            out = ET.SubElement(case, "system-out")
+            out.text = f"worst margin {_fmt(f['worst_margin'], f['unit'])} at {_where(f)} [{f['worst_constraint']}]"
+    ET.indent(suites)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
+
+
+def comparison_markdown(sip: dict, grid: dict) -> str:
+    """``comparison.md``: the audits of the SIP plan and of the grid-baseline plan side by side, and where and
+    by how much the baseline violates between its grid points."""
+    lines = [
+        f"# SIP plan versus grid baseline: `{sip['scenario']}`",
+        "",
+        f"- SIP plan `{sip['plan']['path']}` (hash {sip['plan']['hash']}): **{'PASS' if sip['pass'] else 'FAIL'}**, "
+        f"{sip['duration_s']:.3f} s, audited at {sip['rate_hz']:g} Hz.",
+        f"- Grid baseline `{grid['plan']['path']}` (hash {grid['plan']['hash']}): "
+        f"**{'PASS' if grid['pass'] else 'FAIL'}**, {grid['duration_s']:.3f} s, audited at {grid['rate_hz']:g} Hz.",
+        "",
+        "| family | unit | tolerance | SIP worst margin | SIP time in violation | grid worst margin | "
+        "grid time in violation |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in sip["families"]:
+        a, b = sip["families"][name], grid["families"].get(name)
+        if b is None:
+            continue
+
+        def cell(f):
+            wm = _fmt(f["worst_margin"])
+            if f["worst_margin"] is not None and not f["worst_margin_exact"]:
+                wm = "≥ " + wm
+            return f"{wm}{'' if f['pass'] else ' **FAIL**'}"
+
+        lines.append(f"| {name} | {a['unit']} | {a['tolerance']:.3g} | {cell(a)} | {a['time_in_violation_s']:.3f} s "
+                     f"| {cell(b)} | {b['time_in_violation_s']:.3f} s |")
+    g_viol = grid["violations"]
+    src = "the spline knots (interval boundaries)" if grid["grid"]["source"] == "knots" else \
+        "the constraint grid recorded in the plan's metadata"
+    lines += ["", "## Where the grid baseline violates", "",
+              f"Grid points: {src}, {grid['grid']['n_points']} of them. 'Between grid points' = a violation "
+              "stretch that contains no grid point, i.e. invisible to a check at the grid points.", ""]
+    if not g_viol:
+        lines.append(f"The grid baseline has **no violations** at {grid['rate_hz']:g} Hz: on this scenario, "
+                     "constraining the grid points was enough; the dense audit finds nothing between them.")
+    else:
+        between = [v for v in g_viol if not v["on_grid"]]
+        lines.append(f"{grid['n_violations']} violation stretches, {len(between)} of the listed ones entirely "
+                     "between grid points. Worst per family:")
+        lines.append("")
+        lines += ["| family | constraint | worst margin | tolerance | at [s] | phase | interval (tau) | "
+                  "off grid by [s] | stretch [s] | between grid points |", "|---|---|---|---|---|---|---|---|---|---|"]
+        seen = set()
+        for v in g_viol:
+            if v["family"] in seen:
+                continue
+            seen.add(v["family"])
+            tol = grid["families"][v["family"]]["tolerance"]
+            lines.append(f"| {v['family']} | {v['constraint']} | {_fmt(v['worst_margin'])} "
+                         f"{grid['families'][v['family']]['unit']} | {tol:.3g} | {v['t_worst']:.3f} | "
+                         f"{v['phase_worst']} | {v['interval']} ({v['tau_interval']:.2f}) | {v['grid_gap_s']:.3f} | "
+                         f"{v['t_start']:.3f}-{v['t_end']:.3f} | {'yes' if not v['on_grid'] else 'no'} |")
+    if not sip["pass"]:
+        lines += ["", f"The SIP plan fails too: {failure_message(sip)}."]
+    return "\n".join(lines) + "\n"
