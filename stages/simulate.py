@@ -1,0 +1,264 @@
+"""Simulate the optimized plan in MuJoCo under joint PD tracking, with flexible and with rigid ankles.
+
+Stage 4 (issue 8). Reads ``trajectory.npz`` (the optimize stage's, or ``--plan-dir``), runs the plan open-loop
+as on HRP-2 in Lengagne et al. 2013, Section 6.3 (joint PD on the planned positions and velocities, no torque
+feedforward unless ``--feedforward``, free floating base from the plan's first state), once with the flexible
+ankle bushes of FACTS.md and once with them welded (``--flexible-ankles`` / ``--rigid-ankles`` select one), and
+writes in ``runs/<scenario>/simulate/``:
+
+- ``flexible.npz``, ``rigid.npz``: the 1 kHz recordings (:class:`pipeline.simulation.Recording`: waist pose,
+  joint positions and velocities, actuator torques, bush deflections, the contact wrench on each robot
+  contact surface, unplanned contact forces of the collision bodies, penetration, MuJoCo qpos);
+- ``simulate.json``: settings, and per run the metrics of :func:`pipeline.simulation.evaluate` (fall, tracking,
+  planned vs simulated contact forces, knee torques, contact events against the plan: timing, missing and
+  extra contacts, foot hops, contacts released while planned, the state at the end); with both runs,
+  ``differences``: what differs between them, one sentence each;
+- ``video_<ankles>.mp4`` (if an ffmpeg encoder is installed) or ``.gif``: the motion from the ``side`` camera,
+  at most :data:`MAX_FRAMES` frames of 480x360;
+- ``forces.png``: planned vs simulated vertical force of each foot (the paper's Fig. 5) and knee torques
+  (Fig. 6).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import McsipError, SimulationError
+
+HELP = "simulate the optimized plan in MuJoCo (joint PD tracking, flexible and rigid ankles)"
+DEPENDS = ("optimize",)
+
+#: Video frame size (width, height) [px], frame rate [1/s] and the frame budget (long motions get fewer fps).
+VIDEO_SIZE = (480, 360)
+VIDEO_FPS = 25.0
+MAX_FRAMES = 300
+
+#: Runs, in the order they are simulated.
+ANKLES = ("flexible", "rigid")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--rigid-ankles", action="store_true", help="only the run with the ankle bushes welded")
+    which.add_argument("--flexible-ankles", action="store_true",
+                       help="only the run with the flexible ankle bushes (without either flag: both runs)")
+    parser.add_argument("--feedforward", action="store_true", help="add the planned joint torques to the PD law")
+    parser.add_argument("--plan-dir", default=None,
+                        help="directory holding the trajectory.npz to simulate, or the file itself "
+                             "(None: the optimize stage's output)")
+    parser.add_argument("--hold", type=float, default=1.0,
+                        help="seconds simulated after the plan's end, tracking its final state [s]")
+    parser.add_argument("--no-video", action="store_true", help="do not render the videos")
+
+
+def _opt(ctx, name: str, default):
+    return getattr(ctx.options, name, default)
+
+
+def trajectory_path(ctx) -> Path:
+    """The trajectory file the stage simulates (``--plan-dir``, else the optimize stage's)."""
+    plan_dir = _opt(ctx, "plan_dir", None)
+    base = Path(plan_dir) if plan_dir else ctx.input_dir("optimize")
+    return base if base.suffix == ".npz" else base / "trajectory.npz"
+
+
+def run(ctx) -> dict:
+    from pipeline.mjscene import default_gl_backend
+
+    default_gl_backend()     # before MuJoCo is imported: the videos render offscreen
+    from pipeline.artifacts import atomic_write_json, atomic_write_npz
+    from pipeline.mjscene import ContactSettings, build_scene
+    from pipeline.simulation import (Bounds, SimulationDiverged, compare_runs, evaluate, load_reference,
+                                     settings_dict, simulate)
+    from robots import robot_spec
+    from robots.mjcf import TIMESTEP
+
+    hold = float(_opt(ctx, "hold", 1.0))
+    if not np.isfinite(hold) or hold < 0:
+        raise McsipError(f"--hold must be a duration >= 0 s, got {hold!r}")
+    runs = (("rigid",) if _opt(ctx, "rigid_ankles", False) else
+            ("flexible",) if _opt(ctx, "flexible_ankles", False) else ANKLES)
+    feedforward = bool(_opt(ctx, "feedforward", False))
+    scenario, out = ctx.scenario, Path(ctx.out_dir)
+    spec = robot_spec(scenario.robot)
+    source = trajectory_path(ctx)
+    ref = load_reference(source, spec, dt=TIMESTEP, hold=hold, scenario=scenario)
+    bounds, contact = Bounds(), ContactSettings()
+    torque_limit = np.array([spec.joint(j).torque for j in spec.joint_names])
+
+    results, recordings = {}, {}
+    for ankles in runs:
+        model, index = build_scene(scenario, rigid_ankles=ankles == "rigid", contact=contact, timestep=TIMESTEP)
+        total_mass = float(model.body_mass.sum())
+        print(f"[simulate] {ankles} ankles{' + feedforward' if feedforward else ''}: {ref.t[-1]:.2f} s "
+              f"({ref.duration:.2f} s plan + {hold:g} s hold)", flush=True)
+
+        def progress(t, T, wall, _a=ankles):
+            print(f"[simulate]   {_a}: {t:.1f} / {T:.1f} s ({t / max(wall, 1e-9):.0f}x real time)", flush=True)
+
+        try:
+            rec = simulate(model, index, ref, feedforward=feedforward, bounds=bounds, progress=progress)
+        except SimulationDiverged as exc:
+            kept = atomic_write_npz(out / f"{ankles}.npz", **exc.recording.arrays())
+            raise SimulationError(f"{ankles} ankles: {exc}; recording in {kept}") from None
+        atomic_write_npz(out / f"{ankles}.npz", **rec.arrays())
+        results[ankles] = evaluate(ref, rec, total_mass=total_mass, torque_limit=torque_limit, bounds=bounds)
+        recordings[ankles] = (model, rec)
+        m = results[ankles]
+        balance = f"FELL at {m['fall_time_s']:.2f} s" if m["fell"] else "stayed up"
+        print(f"[simulate]   {ankles}: {balance}, {m['real_time_factor']:.0f}x real time, joint RMS error "
+              f"{1e3 * m['tracking']['joint_rms_rad']:.1f} mrad", flush=True)
+
+    artifacts = {ankles: f"{ankles}.npz" for ankles in runs}
+    if not _opt(ctx, "no_video", False):
+        for ankles, (model, rec) in recordings.items():
+            video = render_video(model, rec, out / f"video_{ankles}")
+            artifacts[f"video_{ankles}"] = video.name if isinstance(video, Path) else video
+    artifacts["plot"] = plot_forces(out / "forces.png", ref, {a: r for a, (_, r) in recordings.items()}).name
+    doc = {
+        "scenario": scenario.name,
+        "trajectory": str(source),
+        "plan_duration_s": round(ref.duration, 4),
+        "hold_s": hold,
+        "timestep_s": TIMESTEP,
+        "feedforward": feedforward,
+        "contact": dict(contact.as_dict(),
+                        friction={name: b.friction for name, b in scenario.environment.items()},
+                        # MuJoCo takes mu per geom: a contact's own mu, if it differs from its body's, is not used
+                        friction_not_simulated={c.name: c.friction for c in scenario.contacts.values()
+                                                if c.friction != scenario.environment[c.env].friction}),
+        "bounds": settings_dict(bounds),
+        "robot_mass_kg": round(total_mass, 4),
+        "artifacts": artifacts,
+        "runs": results,
+    }
+    if len(results) == 2:
+        doc["differences"] = compare_runs(results["flexible"], results["rigid"])
+        for line in doc["differences"]:
+            print(f"[simulate] {line}")
+    atomic_write_json(out / "simulate.json", doc)
+    return {"runs": {a: _summary(m) for a, m in results.items()}, "differences": doc.get("differences", [])}
+
+
+def _summary(m: dict) -> dict:
+    """The manifest's short version of one run's metrics."""
+    ev = m["events"]
+    return {"fell": m["fell"], "fall_time_s": m["fall_time_s"], "real_time_factor": m["real_time_factor"],
+            "joint_rms_rad": m["tracking"]["joint_rms_rad"],
+            "fz_rms_error_N": {s: f["fz_rms_error_N"] for s, f in m["contact_forces"].items()},
+            "events_missing": len(ev["missing"]), "events_extra": len(ev["extra"]),
+            "hops": sum(h["hops"] for h in ev["hops"]),
+            "released_while_planned": [r["surface"] for r in ev["released_while_planned"]]}
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Video and plot (artifacts only; the simulation does not depend on them)
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def _ffmpeg() -> str | None:
+    """An ffmpeg executable from the installed packages (imageio-ffmpeg) or the PATH, else None."""
+    try:
+        import imageio_ffmpeg
+
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError):
+        return shutil.which("ffmpeg")
+
+
+def _replace(tmp: Path, path: Path) -> Path:
+    os.replace(tmp, path)
+    return path
+
+
+def render_video(model, rec, stem: Path, *, size=VIDEO_SIZE, fps: float = VIDEO_FPS,
+                 max_frames: int = MAX_FRAMES) -> Path | str:
+    """Render ``rec`` from the ``side`` camera to ``stem``.mp4 (ffmpeg) or ``stem``.gif (Pillow).
+
+    Returns the file, or a one-line reason (str) if offscreen rendering is not available here."""
+    import mujoco
+
+    duration = float(rec.t[-1])
+    n_frames = int(min(max_frames, np.floor(duration * fps) + 1))
+    fps = min(fps, (n_frames - 1) / duration) if duration > 0 and n_frames > 1 else fps
+    samples = np.round(np.linspace(0, rec.n - 1, n_frames)).astype(int)
+    width, height = size
+    t0 = time.perf_counter()
+    try:
+        renderer = mujoco.Renderer(model, height=height, width=width)
+    except Exception as exc:   # no GL context on this machine (MUJOCO_GL): the run's other artifacts stand
+        print(f"[simulate] no video: offscreen rendering unavailable ({type(exc).__name__}: {exc}); "
+              f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} (egl or osmesa render without a display)")
+        return f"skipped: offscreen rendering unavailable ({type(exc).__name__})"
+    d = mujoco.MjData(model)
+    frames = []
+    try:
+        for k in samples:
+            d.qpos[:] = rec.qpos[k]
+            mujoco.mj_forward(model, d)
+            renderer.update_scene(d, camera="side")
+            frames.append(renderer.render().copy())          # (height, width, 3) uint8
+    finally:
+        renderer.close()
+    stem = Path(stem)
+    exe = _ffmpeg()
+    if exe:
+        path, tmp = stem.with_suffix(".mp4"), stem.parent / f".{stem.name}.tmp.mp4"
+        cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}",
+               "-r", f"{fps:.4f}", "-i", "-", "-pix_fmt", "yuv420p", "-vcodec", "libx264", str(tmp)]
+        subprocess.run(cmd, input=np.stack(frames).tobytes(), check=True)
+    else:
+        from PIL import Image
+
+        path, tmp = stem.with_suffix(".gif"), stem.parent / f".{stem.name}.tmp.gif"
+        images = [Image.fromarray(f).quantize(colors=128, method=Image.Quantize.FASTOCTREE) for f in frames]
+        images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
+    _replace(tmp, path)
+    print(f"[simulate] wrote {path} ({n_frames} frames, {time.perf_counter() - t0:.1f} s)")
+    return path
+
+
+def plot_forces(path: Path, ref, recordings: dict) -> Path:
+    """Planned vs simulated vertical force of each foot (Fig. 5) and knee torques (Fig. 6), to a PNG."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from pipeline.simulation import KNEES
+
+    fig = Figure(figsize=(11, 7), layout="constrained")
+    canvas = FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 2, sharex=True)
+    colors = {"flexible": "tab:blue", "rigid": "tab:orange"}
+    feet = (("l_sole", "left foot"), ("r_sole", "right foot"))
+    knees = ((KNEES[1], "left knee"), (KNEES[0], "right knee"))
+    for col, ((surface, foot), (knee, knee_name)) in enumerate(zip(feet, knees)):
+        i = ref.surfaces.index(surface)
+        j = ref.joint_names.index(knee)
+        ax_f, ax_t = axes[0, col], axes[1, col]
+        ax_f.plot(ref.t, ref.force[:, i, 2], "k--", lw=1.2, label="planned")
+        ax_t.plot(ref.t, ref.tau[:, j], "k--", lw=1.2, label="planned")
+        for ankles, rec in recordings.items():
+            ax_f.plot(rec.t, rec.wrench[:, i, 2], color=colors.get(ankles), lw=0.9, label=f"simulated, {ankles}")
+            ax_t.plot(rec.t, rec.tau[:, j], color=colors.get(ankles), lw=0.9, label=f"simulated, {ankles}")
+        ax_f.set_title(f"{foot}: vertical contact force (cf. Fig. 5)")
+        ax_t.set_title(f"{knee_name} ({knee}) torque (cf. Fig. 6)")
+        ax_f.set_ylabel("force [N]")
+        ax_t.set_ylabel("torque [N.m]")
+        ax_t.set_xlabel("time [s]")
+        for ax in (ax_f, ax_t):
+            for tb in ref.phase_start[1:-1]:
+                ax.axvline(tb, color="0.8", lw=0.6, zorder=0)
+            if ref.duration < ref.t[-1]:
+                ax.axvspan(ref.duration, ref.t[-1], color="0.93", zorder=0)
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(loc="best", fontsize=8)
+    tmp = path.parent / f".{path.name}.tmp.png"
+    canvas.print_png(str(tmp))
+    return _replace(tmp, path)

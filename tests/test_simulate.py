@@ -1,0 +1,393 @@
+"""The simulation stage: scene composition, PD-tracking rollouts of built plans, contact events, bad input.
+
+Plans are built by bench/simulate.py (the optimizer's plans do not exist yet): half-sitting held, a lateral
+CoM sway in double support, and the quasi-static ``shift_weight`` step (the right foot lifted and put back).
+Tolerances are in % of the robot's weight W = m g = 558 N.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from bench.simulate import reach_plan, standing_plan, sway_plan, weight_shift_plan, write_trajectory
+from pipeline.errors import ArtifactError, McsipError, SimulationError
+from pipeline.mjscene import ENV_PREFIX, build_scene, compose_scene
+from pipeline.robot import load_robot
+from pipeline.scenario import load_scenario
+from pipeline.simulation import (Bounds, SimulationDiverged, compare_events, contact_intervals, evaluate,
+                                 load_reference, simulate)
+
+WEIGHT = None  # set by the robot fixture
+
+
+@pytest.fixture(scope="module")
+def robot():
+    global WEIGHT
+    r = load_robot("hrp2")
+    WEIGHT = r.total_mass * 9.81
+    return r
+
+
+@pytest.fixture(scope="module")
+def shift():
+    return load_scenario("shift_weight")
+
+
+@pytest.fixture(scope="module")
+def plans(robot, shift, tmp_path_factory):
+    """name -> (trajectory.npz path, scenario of the plan)."""
+    out = tmp_path_factory.mktemp("plans")
+    built = {
+        "stand": standing_plan(robot, shift, duration=1.0),
+        "sway": sway_plan(robot, shift, amplitude=0.03, duration=3.0),
+        "step": (weight_shift_plan(robot, shift), shift),
+        # the right foot lifted with the CoM left between the feet: the robot must fall
+        "no_shift": (weight_shift_plan(robot, shift, shift=0.0, durations=(0.6, 1.5, 0.6)), shift),
+        # sit_on_chair's first two phases: the left wrist put on the table (planned creation at 2.5 s)
+        "reach": reach_plan(robot, load_scenario("sit_on_chair")),
+    }
+    return {name: (write_trajectory(plan, sc, robot, out / name / "trajectory.npz"), sc)
+            for name, (plan, sc) in built.items()}
+
+
+_RUNS: dict = {}
+
+
+def run(robot, plans, name, *, rigid, feedforward=False, hold=0.2):
+    """(reference, recording, metrics) of a plan, cached."""
+    key = (name, rigid, feedforward, hold)
+    if key not in _RUNS:
+        path, sc = plans[name]
+        model, index = build_scene(sc, rigid_ankles=rigid)
+        ref = load_reference(path, robot.spec, dt=model.opt.timestep, hold=hold, scenario=sc)
+        rec = simulate(model, index, ref, feedforward=feedforward)
+        _RUNS[key] = (ref, rec, evaluate(ref, rec, total_mass=robot.total_mass, torque_limit=robot.torque_limit))
+    return _RUNS[key]
+
+
+# ---------------------------------------------------------------------------------------------------- scene
+
+
+def test_scene_holds_the_scenario_environment():
+    """sit_on_chair composed with dm_control: every environment body is a static geom of its shape, size, pose
+    and friction, with priority over the robot's geoms; the robot keeps its names and keyframe; step <= 1 ms."""
+    import mujoco
+
+    sc = load_scenario("sit_on_chair")
+    model, index = build_scene(sc)
+    assert model.opt.timestep <= 1e-3 and model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    assert model.nu == 30 and model.key("half_sitting").id == 0 and set(index.env_geoms.values()) == set(sc.environment)
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    for name, body in sc.environment.items():
+        g = model.geom(ENV_PREFIX + name)
+        assert model.geom_friction[g.id][0] == body.friction and model.geom_priority[g.id] == 1
+        assert model.geom_contype[g.id] == 0 and model.geom_conaffinity[g.id] == 1
+        assert np.allclose(d.geom_xpos[g.id], body.pose.translation())
+        assert np.allclose(d.geom_xmat[g.id].reshape(3, 3), body.pose.rotation())
+        if body.shape == "box":
+            assert model.geom_type[g.id] == mujoco.mjtGeom.mjGEOM_BOX
+            assert np.allclose(2 * model.geom_size[g.id], body.size)
+        else:
+            assert model.geom_type[g.id] == mujoco.mjtGeom.mjGEOM_CYLINDER
+            assert np.allclose(model.geom_size[g.id][:2], [body.radius, body.length / 2])
+    assert index.slots[:5] == ("r_sole", "l_sole", "r_wrist", "l_wrist", "seat")
+    assert (index.geom_slot >= 0).sum() == 5 + sum(1 for g in range(model.ngeom)
+                                                    if model.geom_contype[g] and model.geom(g).name.rsplit("_", 1)[0]
+                                                    in index.bodies)
+
+
+def test_scene_adds_a_ground_when_the_scenario_has_no_floor(shift):
+    """Without a `floor` body the scene gets a ground plane at z = 0."""
+    sc = dataclasses.replace(shift, environment={})
+    root = compose_scene(sc, rigid_ankles=True)
+    geoms = {g.name: g for g in root.find_all("geom") if g.name}
+    assert geoms["ground"].type == "plane"
+
+
+def test_contacts_take_the_scenario_friction(robot, plans):
+    """Standing on the shift_weight floor: every contact uses the floor's mu (0.7), not MuJoCo's max rule (1.0)."""
+    import mujoco
+
+    path, sc = plans["stand"]
+    model, _ = build_scene(sc, rigid_ankles=True)
+    d = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, d, 0)
+    for _ in range(50):
+        mujoco.mj_step(model, d)
+    assert d.ncon >= 8
+    assert np.allclose(d.contact.friction[:, :2], sc.environment["floor"].friction)
+
+
+# ---------------------------------------------------------------------------------------------------- rollouts
+
+
+@pytest.mark.parametrize("rigid", [False, True], ids=["flexible", "rigid"])
+def test_standing_plan_stays_up_and_forces_match(robot, plans, rigid):
+    """Half-sitting held for 1 s (+ 0.2 s hold): no fall, waist within 1 deg, each foot's vertical force within
+    1 % W RMS and 3 % W max of the plan's, no contact event, penetration below 1 mm."""
+    ref, rec, m = run(robot, plans, "stand", rigid=rigid)
+    assert not m["fell"] and m["completed"] and rec.n == ref.n
+    assert m["max_tilt_deg"] < 1.0
+    for foot in ("l_sole", "r_sole"):
+        f = m["contact_forces"][foot]
+        assert f["fz_rms_error_N"] < 0.01 * WEIGHT and f["fz_max_error_N"] < 0.03 * WEIGHT, (foot, f)
+    assert m["events"]["planned"] == [] and m["events"]["simulated"] == []
+    assert m["max_penetration_mm"] < 1.0
+
+
+@pytest.mark.parametrize("rigid", [False, True], ids=["flexible", "rigid"])
+def test_sway_in_double_support_stays_up_and_forces_agree(robot, plans, rigid):
+    """The CoM 3 cm toward the left foot and back in 3 s: no fall, joints tracked within 10 mrad RMS, each
+    foot's vertical force within 5 % W RMS and 10 % W max (the split between the feet is statically
+    indeterminate: it depends on the joint PD and bush compliance), their sum within 1 % W RMS."""
+    ref, rec, m = run(robot, plans, "sway", rigid=rigid)
+    assert not m["fell"] and m["completed"]
+    assert m["tracking"]["joint_rms_rad"] < 0.010
+    for foot in ("l_sole", "r_sole"):
+        f = m["contact_forces"][foot]
+        assert f["fz_rms_error_N"] < 0.05 * WEIGHT and f["fz_max_error_N"] < 0.10 * WEIGHT, (foot, f)
+    assert m["total_vertical_force"]["fz_rms_error_N"] < 0.01 * WEIGHT
+    assert m["events"]["simulated"] == []
+    # the planned transfer of load happens: at mid-sway the left foot gained at least half the planned extra load
+    k, i = int(np.argmin(np.abs(rec.t - 1.5))), rec.surfaces.index("l_sole")
+    gained, planned = rec.wrench[k, i, 2] - rec.wrench[0, i, 2], ref.force[k, i, 2] - ref.force[0, i, 2]
+    assert planned > 0.1 * WEIGHT and gained > 0.5 * planned
+
+
+def test_planted_hop_is_reported_at_the_planned_times(robot, plans):
+    """shift_weight step, rigid ankles, torque feedforward: the right foot's release (planned 2.0 s) and
+    creation (3.2 s) are found within 50 and 150 ms, no event missing or extra; in single support the left
+    foot carries the planned load within 5 % W RMS."""
+    ref, rec, m = run(robot, plans, "step", rigid=True, feedforward=True)
+    ev = m["events"]
+    assert not m["fell"]
+    assert [(e["surface"], e["kind"]) for e in ev["planned"]] == [("r_sole", "release"), ("r_sole", "creation")]
+    delays = {e["kind"]: e["delay_s"] for e in ev["matched"]}
+    assert abs(delays["release"]) <= 0.05 and abs(delays["creation"]) <= 0.15, delays
+    assert ev["missing"] == [] and ev["extra"] == []
+    assert [h["t_planned"] for h in ev["hops"]] == [3.2]
+    single = (rec.t > 2.1) & (rec.t < 3.0)
+    i = rec.surfaces.index("l_sole")
+    err = rec.wrench[single, i, 2] - ref.force[:rec.n][single, i, 2]
+    assert np.sqrt(np.mean(err ** 2)) < 0.05 * WEIGHT
+
+
+def test_planted_hop_under_pd_only_is_matched(robot, plans):
+    """The same step under joint PD only (as on the robot): the robot stays up with rigid ankles and both
+    planned events are matched (the PD sag lowers the swing foot: it touches down early)."""
+    ref, rec, m = run(robot, plans, "step", rigid=True)
+    assert not m["fell"]
+    assert {e["kind"] for e in m["events"]["matched"]} == {"release", "creation"}
+    assert m["events"]["missing"] == []
+
+
+@pytest.mark.parametrize("rigid", [False, True], ids=["flexible", "rigid"])
+def test_wrist_put_on_the_table_stays_there(robot, plans, rigid):
+    """sit_on_chair scene, the left wrist put on the table: its contact is created within 0.3 s of the plan
+    (with flexible ankles the robot leans ~1 deg forward and the wrist touches early and bounces), it holds
+    to the end with a positive force, no other robot body touches the table or the chair."""
+    ref, rec, m = run(robot, plans, "reach", rigid=rigid, hold=0.5)
+    ev = m["events"]
+    assert not m["fell"]
+    assert [(e["surface"], e["kind"]) for e in ev["matched"]] == [("l_wrist", "creation")] and ev["missing"] == []
+    assert ev["end"]["l_wrist"] == {"planned": True, "simulated": True, "released_at_s": None}
+    assert ev["released_while_planned"] == [] and m["unplanned_contacts"] == []
+    i = rec.surfaces.index("l_wrist")
+    assert rec.wrench[-500:, i, 2].min() > 5.0
+
+
+def test_wrist_contact_force_with_feedforward_matches(robot, plans):
+    """The same with rigid ankles and torque feedforward: the creation within 50 ms, no extra event, the
+    wrist's vertical force within 1 % W RMS of the planned ~10 N."""
+    ref, rec, m = run(robot, plans, "reach", rigid=True, feedforward=True, hold=0.5)
+    ev = m["events"]
+    assert abs(ev["matched"][0]["delay_s"]) <= 0.05 and ev["extra"] == []
+    assert m["contact_forces"]["l_wrist"]["fz_rms_error_N"] < 0.01 * WEIGHT
+
+
+def test_lifting_a_foot_without_shifting_the_weight_falls(robot, plans):
+    """The right foot lifted with the CoM between the feet: reported as a fall during the single support, and
+    the rollout stops 0.5 s after it."""
+    ref, rec, m = run(robot, plans, "no_shift", rigid=True)
+    assert m["fell"] and 0.6 < m["fall_time_s"] < 2.1
+    assert not m["completed"] and "after the fall" in m["stop_reason"]
+    assert rec.t[-1] <= m["fall_time_s"] + Bounds().after_fall + 0.05
+
+
+def test_divergence_is_a_simulation_error_with_the_recording(robot, plans):
+    """A rollout whose speeds exceed the bound stops with a SimulationError naming the time; it keeps the
+    samples before."""
+    path, sc = plans["stand"]
+    model, index = build_scene(sc, rigid_ankles=True)
+    ref = load_reference(path, robot.spec, dt=model.opt.timestep)
+    with pytest.raises(SimulationError, match=r"diverged: speeds reached .* at t = 0\.\d+ s") as info:
+        simulate(model, index, ref, max_speed=1e-12)
+    assert isinstance(info.value, SimulationDiverged) and info.value.recording.n >= 1
+    model.jnt_stiffness[model.joint("RLEG_JOINT3").id] = 1e14   # an absurd knee spring: MuJoCo rejects the state
+    with pytest.raises(SimulationError, match="diverged .*MuJoCo rejected the state"):
+        simulate(model, index, ref)
+    with pytest.raises(SimulationError, match=r"diverged: MuJoCo rejected the state \(bad \w+: .*\) at t = 0\.\d+ s"):
+        simulate(model, index, ref, presettle=0.0)
+
+
+# ---------------------------------------------------------------------------------------------------- events
+
+
+def test_contact_intervals_merge_chatter_and_drop_blips():
+    """Gaps and blips shorter than min_samples vanish, also a short gap at the start."""
+    a = np.array([0, 1, 1, 1, 0, 1, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 1, 1, 1], dtype=bool)
+    assert contact_intervals(a, min_samples=2) == [(0, 7), (16, 20)]
+    assert contact_intervals(a, min_samples=1) == [(1, 4), (5, 7), (11, 12), (16, 20)]
+
+
+def _synthetic(dt=0.001, T=2.0):
+    """A right sole planned to touch down at 1.0 s, a left wrist planned in contact throughout."""
+    t = np.arange(0, T + dt / 2, dt)
+    n = t.size
+    planned = np.zeros((n, 2), dtype=bool)
+    planned[t >= 1.0, 0] = True
+    planned[:, 1] = True
+    fn = np.zeros((n, 2))
+    fn[(t >= 1.02) & ~((t >= 1.05) & (t < 1.08)) & ~((t >= 1.2) & (t < 1.21)), 0] = 200.0
+    # touchdown at 1.02, a 30 ms hop at 1.05, a 10 ms force dip at 1.2 with the sole staying down
+    fn[t < 1.5, 1] = 30.0                                        # the wrist leaves at 1.5 s, for good
+    z = np.zeros((n, 2, 3))
+    z[(t >= 1.05) & (t < 1.08), 0, 2] = 0.004                    # 4 mm in the air
+    ref = SimpleNamespace(dt=dt, active=planned)
+    rec = SimpleNamespace(t=t, n=n, surfaces=("r_sole", "l_wrist"), normal_force=fn, surface_xyz=z)
+    return ref, rec
+
+
+def test_hops_and_releases_while_planned_are_reported():
+    """A touchdown followed by a 30 ms flight is one hop (4 mm), a force dip without lift is chatter; a wrist
+    leaving while planned in contact is a release while planned, and released at the end."""
+    ref, rec = _synthetic()
+    ev = compare_events(ref, rec, Bounds())
+    assert ev["matched"] == [{"surface": "r_sole", "kind": "creation", "t_planned": 1.0, "t_simulated": 1.02,
+                              "delay_s": 0.02}]
+    (hop,) = ev["hops"]
+    assert hop["hops"] == 1 and hop["flight_s"] == pytest.approx(0.03) and hop["max_lift_mm"] == pytest.approx(4.0)
+    assert hop["chatter"] == 1 and ev["extra"] == [{"surface": "l_wrist", "kind": "release", "t": 1.5}]
+    assert ev["released_while_planned"] == [{"surface": "l_wrist", "t_release": 1.5, "t_recontact": None}]
+    assert ev["end"]["l_wrist"] == {"planned": True, "simulated": False, "released_at_s": 1.5}
+    assert ev["end"]["r_sole"]["simulated"] and ev["missing"] == []
+
+
+def test_a_late_contact_beyond_the_window_is_missing_and_extra():
+    """A touchdown 0.5 s after the planned one is not matched: the creation is missing, the simulated one extra."""
+    ref, rec = _synthetic()
+    rec.normal_force[:, 0] = np.where(rec.t >= 1.5, 200.0, 0.0)
+    ev = compare_events(ref, rec, Bounds())
+    assert ev["missing"] == [{"surface": "r_sole", "kind": "creation", "t": 1.0}]
+    assert {"surface": "r_sole", "kind": "creation", "t": 1.5} in ev["extra"]
+
+
+# ---------------------------------------------------------------------------------------------------- stage
+
+
+def _ctx(sc, tmp_path, **options):
+    import stages.simulate as stage
+    from pipeline.runner import StageContext, default_options
+
+    opts = default_options(stage)
+    for k, v in options.items():
+        setattr(opts, k, v)
+    out = tmp_path / "runs" / sc.name / "simulate"
+    out.mkdir(parents=True, exist_ok=True)
+    return StageContext(scenario=sc, scenario_path=Path(sc.source), runs_dir=tmp_path / "runs", out_dir=out,
+                        options=opts)
+
+
+def test_stage_writes_recordings_report_video_and_plot(plans, tmp_path):
+    """`mcsip simulate` on the standing plan: both runs, simulate.json with the documented fields, 1 kHz
+    recordings, a video per run (unless offscreen rendering is unavailable) and the force/torque plot."""
+    import json
+
+    import stages.simulate as stage
+
+    path, sc = plans["stand"]
+    ctx = _ctx(sc, tmp_path, plan_dir=str(path.parent), hold=0.2)
+    summary = stage.run(ctx)
+    assert set(summary["runs"]) == {"flexible", "rigid"} and not any(r["fell"] for r in summary["runs"].values())
+    doc = json.loads((ctx.out_dir / "simulate.json").read_text())
+    assert {"scenario", "trajectory", "plan_duration_s", "hold_s", "timestep_s", "contact", "bounds", "artifacts",
+            "runs", "differences"} <= set(doc)
+    assert doc["contact"]["friction"] == {"floor": 0.7} and doc["contact"]["condim"] == 3
+    for ankles in ("flexible", "rigid"):
+        m = doc["runs"][ankles]
+        assert {"fell", "tracking", "contact_forces", "total_vertical_force", "knee_torque", "torque", "events",
+                "unplanned_contacts", "real_time_factor"} <= set(m)
+        assert {"planned", "simulated", "matched", "missing", "extra", "hops", "retouches",
+                "released_while_planned", "end"} <= set(m["events"])
+        with np.load(ctx.out_dir / f"{ankles}.npz") as z:
+            assert np.allclose(np.diff(z["t"]), 1e-3) and z["wrench"].shape == (z["t"].size, 5, 6)
+            assert z["tau"].shape == (z["t"].size, 30) and z["base_quat"].shape == (z["t"].size, 4)
+        video = doc["artifacts"][f"video_{ankles}"]
+        assert video.startswith("skipped") or (ctx.out_dir / video).stat().st_size > 1000
+    assert (ctx.out_dir / "forces.png").stat().st_size > 10000
+    assert any("hops" in line for line in doc["differences"])
+
+
+def test_stage_rigid_only_with_feedforward(plans, tmp_path):
+    """--rigid-ankles --feedforward: one run, flagged, no video with --no-video."""
+    import json
+
+    import stages.simulate as stage
+
+    path, sc = plans["stand"]
+    ctx = _ctx(sc, tmp_path, plan_dir=str(path), hold=0.0, rigid_ankles=True, feedforward=True, no_video=True)
+    stage.run(ctx)
+    doc = json.loads((ctx.out_dir / "simulate.json").read_text())
+    assert set(doc["runs"]) == {"rigid"} and doc["runs"]["rigid"]["feedforward"] and "differences" not in doc
+    assert not list(ctx.out_dir.glob("video_*"))
+
+
+def test_missing_trajectory_names_what_to_run(shift, tmp_path):
+    """No optimize output: a one-line McsipError naming the file and `mcsip optimize SCENARIO`."""
+    import stages.simulate as stage
+
+    with pytest.raises(McsipError, match=r"no trajectory at .*optimize/trajectory\.npz: run `mcsip optimize "
+                                         r"shift_weight` first") as info:
+        stage.run(_ctx(shift, tmp_path))
+    assert "\n" not in str(info.value)
+
+
+def test_trajectory_of_another_robot_is_rejected(robot, plans, tmp_path):
+    """A trajectory whose joint names differ from the model's names the missing and the unknown joints."""
+    path, sc = plans["stand"]
+    with np.load(path) as z:
+        data = {k: z[k] for k in z.files}
+    names = data["joint_names"].astype(object)
+    names[0] = "RLEG_HIP_Y"
+    data["joint_names"] = names.astype(str)
+    bad = tmp_path / "trajectory.npz"
+    np.savez(bad, **data)
+    with pytest.raises(ArtifactError, match=r"does not match robot 'hrp2': joints missing: RLEG_JOINT0; "
+                                            r"unknown: RLEG_HIP_Y"):
+        load_reference(bad, robot.spec, dt=1e-3, scenario=sc)
+    data["contact_points"] = np.array(["XX." + p.split(".", 1)[1] for p in data["contact_points"]])
+    data["joint_names"] = np.array(robot.joint_names)
+    np.savez(bad, **data)
+    with pytest.raises(ArtifactError, match="contact 'XX', which scenario 'shift_weight' does not define"):
+        load_reference(bad, robot.spec, dt=1e-3, scenario=sc)
+
+
+def test_cli_registers_the_stage_and_its_options():
+    """`mcsip simulate` exists with --rigid-ankles, --feedforward, --plan-dir, --hold, --no-video; the two
+    ankle selections exclude each other."""
+    from pipeline.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(["simulate", "shift_weight", "--rigid-ankles", "--feedforward", "--plan-dir", "x",
+                              "--hold", "0.5", "--no-video"])
+    assert args.rigid_ankles and args.feedforward and args.plan_dir == "x" and args.hold == 0.5 and args.no_video
+    with pytest.raises(SystemExit):
+        parser.parse_args(["simulate", "--rigid-ankles", "--flexible-ankles"])
+    assert isinstance(args, argparse.Namespace)
