@@ -20,6 +20,8 @@ BENCHMARKS: dict[str, str] = {
     "model": "bench.model:bench_model",
     "kernel": "bench.kernel:bench_kernel",
     "collision": "bench.collision:bench_collision",
+    "audit": "bench.audit:bench_audit",
+    "simulate": "bench.simulate:bench_simulate",
 }
 
 

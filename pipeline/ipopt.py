@@ -4,7 +4,9 @@ The PyPI Pinocchio has no ``pinocchio.casadi``, so CasADi cannot differentiate t
 supplies exact derivatives and CasADi only carries them to IPOPT. The objective and the constraints are
 :class:`casadi.Callback` objects whose Jacobians are other callbacks with a *fixed sparse* output pattern
 (declared once, so IPOPT sees the true sparsity, not a dense block), and all of them use ``eval_buffer``
-(about 3x cheaper per call than ``eval``). The Hessian is IPOPT's L-BFGS approximation.
+(about 3x cheaper per call than ``eval``). The Hessian is IPOPT's L-BFGS approximation, unless the problem
+supplies its own (``hessian_structure`` / ``hessian_values``, e.g. Gauss-Newton for least-squares costs),
+passed to CasADi as ``hess_lag``.
 
 A problem implements :class:`NlpProblem`. IPOPT evaluates f, grad f, g and jac g at the same x in separate
 calls: problems should cache their kernel evaluations per x (see :class:`EvaluationCache`).
@@ -41,6 +43,10 @@ class NlpProblem(Protocol):
     def constraints(self, x: np.ndarray) -> np.ndarray: ...        # (m,)
     def jacobian_structure(self) -> tuple[np.ndarray, np.ndarray]: ...  # rows, cols (nnz,) each, fixed
     def jacobian_values(self, x: np.ndarray) -> np.ndarray: ...    # (nnz,) in the order of the structure
+
+    # Optional: a Hessian of the Lagrangian (or an approximation, e.g. Gauss-Newton) instead of L-BFGS:
+    #   hessian_structure() -> rows, cols (upper triangle, row <= col), fixed
+    #   hessian_values(x, obj_factor, lam_g) -> (nnz,) in that order
 
 
 class EvaluationCache:
@@ -115,6 +121,35 @@ class _Jac(ca.Callback):
         x = np.frombuffer(arg[0], dtype=float, count=self._n)
         out = np.frombuffer(res[0], dtype=float, count=self._sp.nnz())
         out[:] = self._jac_fn(x)
+        return 0
+
+
+class _Hess(ca.Callback):
+    """(x, p, lam_f, lam_g) -> upper triangle of the problem's Hessian approximation, fixed sparsity."""
+
+    def __init__(self, n, m, fn, sparsity):
+        ca.Callback.__init__(self)
+        self._n, self._m, self._fn, self._sp = n, m, fn, sparsity
+        self.construct("nlp_hess_l", {})
+
+    def get_n_in(self): return 4
+    def get_n_out(self): return 1
+    def get_name_in(self, i): return ("x", "p", "lam_f", "lam_g")[i]
+    def get_name_out(self, i): return "triu_hess_gamma_x_x"
+
+    def get_sparsity_in(self, i):
+        return (ca.Sparsity.dense(self._n, 1), ca.Sparsity.dense(0, 1), ca.Sparsity.dense(1, 1),
+                ca.Sparsity.dense(self._m, 1))[i]
+
+    def get_sparsity_out(self, i): return self._sp
+    def has_eval_buffer(self): return True
+
+    def eval_buffer(self, arg, res):
+        x = np.frombuffer(arg[0], dtype=float, count=self._n)
+        lam_f = float(np.frombuffer(arg[2], dtype=float, count=1)[0])
+        lam_g = np.frombuffer(arg[3], dtype=float, count=self._m)
+        out = np.frombuffer(res[0], dtype=float, count=self._sp.nnz())
+        out[:] = self._fn(x, lam_f, lam_g)
         return 0
 
 
@@ -223,9 +258,20 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
 
     it_cb = _Iteration(n, m, on_iterate)
     x = ca.MX.sym("x", n)
-    opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.print_level": 0, "print_time": False,
+    hess_cb = None
+    if hasattr(problem, "hessian_structure"):
+        hr, hc = (np.asarray(a, dtype=np.int64) for a in problem.hessian_structure())
+        if np.any(hr > hc):
+            raise ValueError("hessian_structure must be the upper triangle (row <= col)")
+        h_order = np.lexsort((hr, hc))
+        sp_h = ca.Sparsity.triplet(n, n, hr[h_order].tolist(), hc[h_order].tolist())
+        hess_cb = _Hess(n, m, lambda xx, lf, lg: np.asarray(problem.hessian_values(xx, lf, lg))[h_order], sp_h)
+    opts = {"ipopt.hessian_approximation": "exact" if hess_cb is not None else "limited-memory",
+            "ipopt.print_level": 0, "print_time": False,
             "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": feasibility_tol,
             "ipopt.max_iter": 3000, "iteration_callback": it_cb, "iteration_callback_ignore_errors": False}
+    if hess_cb is not None:
+        opts["hess_lag"] = hess_cb
     for k, v in (options or {}).items():
         opts[k if "." in k or k in ("print_time",) else f"ipopt.{k}"] = v
     solver = ca.nlpsol("solver", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)

@@ -1,0 +1,534 @@
+"""The semi-infinite program of Lengagne et al. (2013, §4-6) as one sparse NLP for IPOPT.
+
+Variables x (:class:`VariableLayout`):
+
+- the control points of every DoF that moves (base included; the scenario's constant joints are left out),
+  ``ctrl[c, i]`` for all c: the first three are fixed by their bounds (the start posture, at rest);
+- the beta coefficients of every (phase, contact): values at the phase start and end, beta linear in time;
+  the first contact's are fixed at 1 (the forces depend on the ratios of the betas only);
+- the phase durations T_k (bounded by the scenario's ``duration_bounds``; a fixed duration has lb = ub).
+
+Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
+
+- ``torque``, ``friction`` (continuous inequalities, §5.2.2): on each interval, the constraint is evaluated at
+  the n + 1 Chebyshev-Lobatto nodes and its interpolating polynomial's Bernstein coefficients
+  (:mod:`pipeline.interval_bounds`) are bounded: torque within ±limit, -Fn <= 0 and |Ft|² - mu² Fn² <= 0;
+- ``contact`` (continuous equalities, §5.2.3): the monomial coefficients 0..Ne of every contact residual vanish;
+- ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
+- ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
+  search, :mod:`pipeline.collision`) >= margin; at lift-off and touch-down intervals of a pair whose body
+  touches that environment body at the boundary (``transition`` entries), >= TRANSITION_BOUND (d is 0 at the
+  boundary, where the contact equality already holds it);
+- ``rest``: zero velocity and acceleration at the end (the last three control points equal).
+Joint position limits are bounds on the control points (convex hull, App. B.2).
+
+Cost (eq. 6.1): a ∫Σtau² + b ∫Σjerk² + c T, integrated per interval by the quadrature of the Lobatto nodes
+(exact for the interpolating polynomial; the jerk of a cubic spline is constant per interval, so exact).
+
+``discretization="grid"`` is the classical baseline the paper criticizes: the same problem with torque,
+friction and contact constraints only at the grid points (the interval starts) and collision distances only
+there; velocity limits stay as above. Rows are scaled to O(1): torques by their limits, forces by m g,
+residuals to cm, distances to dm.
+
+Jacobian: exact, from the kernel's analytic derivatives chained through the spline basis; its pattern is fixed
+(dense blocks per interval and family), so IPOPT sees the true sparsity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from pipeline import GRAVITY
+from pipeline.bspline import SplineLayout
+from pipeline.interval_bounds import interval_polynomial
+from pipeline.plan import Plan, phase_kernels
+
+DISCRETIZATIONS = ("sip", "grid")
+FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "rest")
+CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
+COLLISION_SCALE = 10.0     # distance rows in dm
+TRANSITION_BOUND = -0.002  # [m] swing foot vs floor in its lift-off and touch-down intervals: at the boundary d = 0 is
+                           # already imposed by the contact equality; a bound of 0 duplicates it (parallel active
+                           # gradients, IPOPT multipliers blow up), so these rows only stop the foot digging in
+
+
+@dataclass(frozen=True)
+class SipOptions:
+    """Settings of the NLP that are not in the scenario."""
+
+    discretization: str = "sip"          # "sip" or "grid"
+    beta_bounds: tuple[float, float] = (0.01, 100.0)
+    friction_form: str = "cone"
+    min_normal_force: float = 2.0        # [N] per contact point: keeps the centre of pressure strictly inside the
+                                         # support, where the friction rows are not degenerate (at F = 0 every row
+                                         # of a point is active and the cone's gradient vanishes)
+    hessian: str = "lbfgs"               # "lbfgs" (IPOPT's) or "gauss-newton" (cost only, see hessian_values)
+
+
+class VariableLayout(NamedTuple):
+    """Where each parameter lives in x."""
+
+    free_dofs: np.ndarray        # (nf,) columns of P (Pinocchio v order) that are variables
+    ctrl: np.ndarray             # (n_ctrl, nf) index in x of P[c, free_dofs[i]]
+    beta: list                   # per phase, (nc_k, 2) indices in x
+    durations: np.ndarray        # (K,) indices in x
+    n: int
+
+
+class _Block(NamedTuple):
+    """A dense Jacobian block family of one phase: rows x cols per interval, values row-major."""
+
+    rows: np.ndarray             # (m_k, R) global row indices
+    cols: np.ndarray             # (m_k, C) global variable indices
+
+
+class SipProblem:
+    """min f(x) s.t. g_lb <= g(x) <= g_ub, x_lb <= x <= x_ub (see the module docstring).
+
+    ``scenario``: a :class:`~pipeline.scenario.Scenario`; ``robot``: the ZYX-root
+    :class:`~pipeline.robot.RobotModel`; ``initial``: the :class:`~pipeline.plan.Plan` to start from (its first
+    control points fix the start posture).
+    """
+
+    def __init__(self, scenario, robot, initial: Plan, options: SipOptions | None = None):
+        from pipeline.collision import CollisionModel
+
+        self.options = options = options or SipOptions()
+        if options.discretization not in DISCRETIZATIONS:
+            from pipeline.errors import McsipError, unknown_name_message
+
+            raise McsipError(unknown_name_message("discretization", options.discretization, DISCRETIZATIONS))
+        self.scenario, self.robot, self.initial = scenario, robot, initial
+        sc = scenario
+        self.K = K = sc.num_phases
+        self.m = m = sc.sip.intervals_per_phase
+        if initial.intervals_per_phase != m or initial.num_phases != K:
+            raise ValueError("initial plan does not match the scenario's phases and intervals")
+        self.n_ctrl = n_ctrl = K * m + 3
+        self.poly = interval_polynomial(sc.sip.poly_order)
+        self.tau = self.poly.tau                                           # (n+1,) Lobatto nodes
+        self.w_quad = self.poly.to_monomial.T @ (1.0 / np.arange(1, self.poly.order + 2))   # (n+1,) ∫ weights
+        Ne = sc.sip.equality_order
+        if options.discretization == "sip":
+            self.map_ineq = self.poly.to_bernstein                         # (n+1, n+1)
+            self.map_eq = self.poly.to_monomial[: Ne + 1]                  # (Ne+1, n+1)
+        else:
+            e0 = np.zeros((1, self.poly.order + 1))
+            e0[0, 0] = 1.0
+            self.map_ineq = self.map_eq = e0
+        self.kernels = phase_kernels(sc, robot, friction_form=options.friction_form)
+        self.collision = CollisionModel(robot, sc)
+        self.mg = robot.total_mass * GRAVITY
+
+        # ---------------------------------------------------------------- variables
+        constant = {robot.v_index[robot.joint_index(j)] for j in sc.constant_joints}
+        free = np.array([i for i in range(robot.nv) if i not in constant], dtype=int)
+        nf = free.size
+        n = 0
+        ctrl_idx = np.arange(n_ctrl * nf).reshape(n_ctrl, nf)
+        n += n_ctrl * nf
+        beta_idx = []
+        for k in range(K):
+            nc = len(sc.phases[k].contacts)
+            beta_idx.append(n + np.arange(2 * nc).reshape(nc, 2))
+            n += 2 * nc
+        dur_idx = n + np.arange(K)
+        n += K
+        self.vars = VariableLayout(free, ctrl_idx, beta_idx, dur_idx, n)
+        self.n = n
+        self.P_fixed = initial.ctrl.copy()
+        lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+        joint_of_v = {int(v): j for j, v in enumerate(robot.v_index)}
+        for i, dof in enumerate(free):
+            if dof in joint_of_v:
+                lb[ctrl_idx[:, i]] = robot.lower[joint_of_v[dof]]
+                ub[ctrl_idx[:, i]] = robot.upper[joint_of_v[dof]]
+            elif dof in (4, 5):                                            # base pitch, roll: away from gimbal lock
+                lb[ctrl_idx[:, i]], ub[ctrl_idx[:, i]] = -1.2, 1.2
+        for c in range(3):                                                 # start posture at rest
+            lb[ctrl_idx[c]] = ub[ctrl_idx[c]] = initial.ctrl[c, free]
+        for k in range(K):
+            lb[beta_idx[k]], ub[beta_idx[k]] = options.beta_bounds
+            # the forces are invariant to scaling every beta of a phase by one factor (F = W^-1 G^T Psi^-1 w is
+            # homogeneous of degree 0 in beta): fix the gauge with the first contact's beta = 1
+            lb[beta_idx[k][0]] = ub[beta_idx[k][0]] = 1.0
+        lo, hi = sc.duration_bounds
+        lb[dur_idx], ub[dur_idx] = lo, hi
+        for p in sc.phases:
+            if p.fixed_duration:
+                lb[dur_idx[p.index]] = ub[dur_idx[p.index]] = p.duration
+        self.x_lb, self.x_ub = lb, ub
+
+        # ---------------------------------------------------------------- constraint rows and pattern
+        self._rows_lb: list[np.ndarray] = []
+        self._rows_ub: list[np.ndarray] = []
+        self._row_info: list[tuple] = []     # per block: (family, phase, labels, n_coef or None, first row)
+        self.m_rows = 0
+        self.blocks: dict[tuple[str, int], _Block] = {}
+        for k in range(K):
+            kern = self.kernels[k]
+            js = np.arange(k * m, (k + 1) * m)
+            tcols = dur_idx[[p for p in (k - 1, k, k + 1) if 0 <= p < K]]
+            bcols = beta_idx[k].ravel()
+            fric_ub = np.zeros(len(kern.friction_rows))
+            if kern.contacts.friction_form == "cone":                      # rows (-Fn, cone) per point
+                fric_ub[0::2] = -options.min_normal_force / (robot.total_mass * GRAVITY)
+            for fam, labels, lo_, hi_, ncoef in (
+                ("torque", kern.torque_rows, -np.ones(30), np.ones(30), self.map_ineq.shape[0]),
+                ("friction", kern.friction_rows, None, fric_ub, self.map_ineq.shape[0]),
+                ("contact", kern.contact_rows, np.zeros(len(kern.contact_rows)), np.zeros(len(kern.contact_rows)),
+                 self.map_eq.shape[0]),
+            ):
+                R = len(labels) * ncoef
+                if R == 0:
+                    continue
+                rows = self.m_rows + np.arange(m * R).reshape(m, R)
+                cols = np.array([np.concatenate([ctrl_idx[j:j + 4].ravel(), bcols, tcols]) for j in js])
+                self.blocks[(fam, k)] = _Block(rows, cols)
+                lo_row = np.full(len(labels), -np.inf) if lo_ is None else lo_
+                self._rows_lb.append(np.tile(np.repeat(lo_row, ncoef), m))
+                self._rows_ub.append(np.tile(np.repeat(hi_, ncoef), m))
+                self._row_info.append((fam, k, tuple(labels), ncoef, self.m_rows))
+                self.m_rows += m * R
+        # velocity: derivative control points of the actuated free joints
+        self.vel_dofs = np.array([i for i, d in enumerate(free) if int(d) in joint_of_v], dtype=int)   # into free
+        self.vel_limit = np.array([robot.velocity_limit[joint_of_v[int(free[i])]] for i in self.vel_dofs])
+        nvr = (n_ctrl - 1) * self.vel_dofs.size
+        self.vel_first = self.m_rows
+        vr = self.m_rows + np.arange(nvr).reshape(n_ctrl - 1, self.vel_dofs.size)
+        self.vel_rows = vr
+        self._rows_lb.append(-np.ones(nvr))
+        self._rows_ub.append(np.ones(nvr))
+        self._row_info.append(("velocity", -1, tuple(robot.joint_names[joint_of_v[int(free[i])]]
+                                                    for i in self.vel_dofs), None, self.m_rows))
+        self.m_rows += nvr
+        # collision entries: fixed set (every checked (interval, pair)); transition entries bounded by 0
+        layout0 = initial.layout()
+        mins0 = self.collision.interval_minima(initial.ctrl, layout0, gradients=False)
+        self.col_interval = mins0.interval.copy()
+        self.col_pair = mins0.pair.copy()
+        self.col_transition = mins0.transition.copy()
+        ncol = self.col_interval.size
+        self.col_first = self.m_rows
+        margin = sc.collision.margin
+        self._rows_lb.append(np.where(self.col_transition, TRANSITION_BOUND, margin) * COLLISION_SCALE)
+        self._rows_ub.append(np.full(ncol, np.inf))
+        self._row_info.append(("collision", -1, tuple(self.collision.names), None, self.m_rows))
+        self.m_rows += ncol
+        # rest at the end: P[-1] = P[-2] = P[-3] for every free DoF
+        self.rest_first = self.m_rows
+        self._rows_lb.append(np.zeros(2 * nf))
+        self._rows_ub.append(np.zeros(2 * nf))
+        self._row_info.append(("rest", -1, tuple(str(d) for d in free), None, self.m_rows))
+        self.m_rows += 2 * nf
+        self.m = self.m_rows
+        self.g_lb = np.concatenate(self._rows_lb)
+        self.g_ub = np.concatenate(self._rows_ub)
+        self.intervals_per_phase = m
+        self._structure = self._build_structure()
+        self._hess_structure, self._hess_map = self._build_hessian_structure()
+        self._key: bytes | None = None
+
+    # -------------------------------------------------------------------- packing
+    def pack(self, plan: Plan) -> np.ndarray:
+        """x of a plan (its constant-joint columns must equal the initial plan's)."""
+        x = np.zeros(self.n)
+        x[self.vars.ctrl] = plan.ctrl[:, self.vars.free_dofs]
+        for k in range(self.K):
+            x[self.vars.beta[k]] = plan.beta[k]
+        x[self.vars.durations] = plan.durations
+        return x
+
+    def unpack(self, x: np.ndarray) -> Plan:
+        """The plan of x."""
+        P = self.P_fixed.copy()
+        P[:, self.vars.free_dofs] = x[self.vars.ctrl]
+        return Plan(scenario=self.scenario.name, robot=self.scenario.robot, durations=x[self.vars.durations].copy(),
+                    intervals_per_phase=self.intervals_per_phase, ctrl=P, dof_names=self.initial.dof_names,
+                    beta=[x[b].copy() for b in self.vars.beta], meta={})
+
+    # -------------------------------------------------------------------- structure
+    def _build_structure(self):
+        rows, cols = [], []
+        for fam, k, labels, ncoef, first in self._row_info:
+            if fam in ("torque", "friction", "contact"):
+                blk = self.blocks[(fam, k)]
+                R, C = blk.rows.shape[1], blk.cols.shape[1]
+                rows.append(np.repeat(blk.rows, C, axis=1).ravel())
+                cols.append(np.tile(blk.cols, (1, R)).ravel())
+        V = self.vars
+        nvd = self.vel_dofs.size
+        # velocity row (r, i): ctrl r and r+1 of DoF i, and every duration
+        for r in range(self.n_ctrl - 1):
+            for i in range(nvd):
+                row = self.vel_rows[r, i]
+                cs = np.concatenate([V.ctrl[[r, r + 1], self.vel_dofs[i]], V.durations])
+                rows.append(np.full(cs.size, row))
+                cols.append(cs)
+        # collision entry e: ctrl j..j+3 of every free DoF and every duration
+        j = self.col_interval
+        ce = np.concatenate([V.ctrl[j[:, None] + np.arange(4)].reshape(j.size, -1),
+                             np.broadcast_to(V.durations, (j.size, self.K))], axis=1)
+        rows.append(np.repeat(self.col_first + np.arange(j.size), ce.shape[1]))
+        cols.append(ce.ravel())
+        nf = V.free_dofs.size
+        rr = self.rest_first + np.arange(2 * nf)
+        rows.append(np.repeat(rr, 2))
+        a = np.concatenate([V.ctrl[-1], V.ctrl[-2]])
+        b = np.concatenate([V.ctrl[-2], V.ctrl[-3]])
+        cols.append(np.stack([a, b], axis=1).ravel())
+        return np.concatenate(rows), np.concatenate(cols)
+
+    def jacobian_structure(self):
+        return self._structure
+
+    def _build_hessian_structure(self):
+        """Upper-triangle pattern of the Gauss-Newton Hessian: the torque-block columns of every interval
+        (sorted ascending by construction), plus the full diagonal."""
+        pairs = []
+        for (fam, k), blk in self.blocks.items():
+            if fam != "torque":
+                continue
+            C = blk.cols.shape[1]
+            a, b = np.triu_indices(C)
+            pairs.append(np.stack([blk.cols[:, a].ravel(), blk.cols[:, b].ravel()], axis=1))
+        diag = np.arange(self.n)
+        pairs.append(np.stack([diag, diag], axis=1))
+        allp = np.concatenate(pairs)
+        key = allp[:, 0] * self.n + allp[:, 1]
+        uniq, inv = np.unique(key, return_inverse=True)
+        n_block = allp.shape[0] - self.n
+        return (uniq // self.n, uniq % self.n), inv[:n_block]
+
+    def __getattr__(self, name):
+        # the Gauss-Newton Hessian is offered to IPOPT only when asked for (pipeline.ipopt looks for it)
+        if name == "hessian_structure" and self.__dict__.get("options") and self.options.hessian == "gauss-newton":
+            return lambda: self._hess_structure
+        raise AttributeError(name)
+
+    def hessian_values(self, x, obj_factor, lam_g):
+        """Gauss-Newton approximation of the objective's Hessian (times obj_factor); the constraints' curvature
+        is neglected. 2 a Σ h w J_tau^T J_tau + 2 b Σ h J_jerk^T J_jerk over the intervals."""
+        blocks = self._evaluate(x)[4]
+        vals = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
+        return obj_factor * vals
+
+    # -------------------------------------------------------------------- evaluation
+    def _evaluate(self, x: np.ndarray):
+        key = x.tobytes()
+        if key == self._key:
+            return self._cache
+        V, K, m = self.vars, self.K, self.intervals_per_phase
+        plan = self.unpack(x)
+        layout = SplineLayout(plan.durations, m)
+        P = plan.ctrl
+        nq = self.poly.order + 1
+        free = V.free_dofs
+        g = np.zeros(self.m_rows)
+        jac_parts = []
+        f = 0.0
+        terms = {"torque": 0.0, "jerk": 0.0}
+        hess_parts = []
+        grad = np.zeros(self.n)
+        a_w, b_w, c_w = self.scenario.cost.torque, self.scenario.cost.jerk, self.scenario.cost.duration
+        h = plan.durations / m                                            # (K,) interval lengths
+        for k in range(K):
+            kern = self.kernels[k]
+            js = np.arange(k * m, (k + 1) * m)
+            ev = kern.evaluate_intervals(layout, P, plan.beta[k], js, self.tau,
+                                         families=("torque", "friction", "contact", "cost_torque", "cost_jerk",
+                                                   "jerk"))
+            tlocal = [p for p in (k - 1, k, k + 1) if 0 <= p < K]
+            # Gauss-Newton blocks over the torque-block columns (ctrl j..j+3 x free, beta_k, local durations)
+            tq = ev.torque
+            r30 = tq.value.shape[1]
+            Jt = np.concatenate([tq.d_ctrl[..., free].reshape(m, nq, r30, -1), tq.d_beta.reshape(m, nq, r30, -1),
+                                 tq.d_T[..., tlocal].reshape(m, nq, r30, -1)], axis=3)       # (m, nq, 30, C)
+            G = (2.0 * a_w * h[k]) * np.einsum("q,mqrc,mqrd->mcd", self.w_quad, Jt, Jt)
+            jk = ev.jerk
+            Jj = np.concatenate([jk.d_ctrl[..., free].reshape(m, nq, r30, -1)[:, 0],
+                                 np.zeros((m, r30, Jt.shape[3] - 4 * free.size - len(tlocal))),
+                                 jk.d_T[..., tlocal].reshape(m, nq, r30, -1)[:, 0]], axis=2)   # (m, 30, C)
+            G += (2.0 * b_w * h[k]) * np.einsum("mrc,mrd->mcd", Jj, Jj)
+            iu = np.triu_indices(G.shape[1])
+            hess_parts.append(G[:, iu[0], iu[1]].ravel())
+            for fam in ("torque", "friction", "contact"):
+                if (fam, k) not in self.blocks:
+                    continue
+                fa = getattr(ev, fam)
+                M = self.map_eq if fam == "contact" else self.map_ineq
+                scale = self._row_scale(fam, kern)                        # (r,)
+                r = fa.value.shape[1]
+                val = fa.value.reshape(m, nq, r) * scale
+                dc = fa.d_ctrl[..., free].reshape(m, nq, r, -1) * scale[:, None]
+                db = fa.d_beta.reshape(m, nq, r, -1) * scale[:, None]
+                dt = fa.d_T[..., tlocal].reshape(m, nq, r, -1) * scale[:, None]
+                coef = np.einsum("ci,mir->mrc", M, val)                   # (m, r, ncoef)
+                blk = self.blocks[(fam, k)]
+                g[blk.rows] = coef.reshape(m, -1)
+                J = np.concatenate([np.einsum("ci,mirx->mrcx", M, d) for d in (dc, db, dt)], axis=3)
+                jac_parts.append(J.reshape(-1))
+            # cost
+            w = self.w_quad
+            for fam_name, weight in (("cost_torque", a_w), ("cost_jerk", b_w)):
+                fa = getattr(ev, fam_name)
+                val = fa.value[:, 0].reshape(m, nq)                       # (m, nq)
+                wk = weight * h[k] * w                                    # (nq,)
+                f += float(np.sum(val * wk))
+                terms[fam_name.removeprefix("cost_")] += float(np.sum(val * wk))
+                dc = fa.d_ctrl[:, 0][..., free].reshape(m, nq, 4, -1)     # (m, nq, 4, nf)
+                gc = np.einsum("q,mqcx->mcx", wk, dc)                     # (m, 4, nf)
+                idx = V.ctrl[js[:, None] + np.arange(4)]                  # (m, 4, nf)
+                np.add.at(grad, idx.ravel(), gc.ravel())
+                if fa.d_beta.size:
+                    grad[V.beta[k].ravel()] += np.einsum("q,mqx->x", wk, fa.d_beta[:, 0].reshape(m, nq, -1))
+                grad[V.durations] += np.einsum("q,mqx->x", wk, fa.d_T[:, 0].reshape(m, nq, -1))
+                grad[V.durations[k]] += weight * float(np.sum(val * w)) / m
+        f += c_w * float(np.sum(plan.durations))
+        grad[V.durations] += c_w
+        # velocity
+        dctrl = layout.derivative_ctrl(P, order=1)
+        R = dctrl.R[:, free[self.vel_dofs]] / self.vel_limit                # (n_ctrl-1, nvd)
+        g[self.vel_rows] = R
+        D = dctrl.dR_dP
+        d0, d1 = D.diagonal(0), D.diagonal(1)                             # (n_ctrl-1,) each
+        dT = dctrl.dR_dT[:, free[self.vel_dofs], :] / self.vel_limit[None, :, None]   # (n_ctrl-1, nvd, K)
+        vel_vals = np.concatenate([np.broadcast_to((d0[:, None] / self.vel_limit)[..., None], R.shape + (1,)),
+                                   np.broadcast_to((d1[:, None] / self.vel_limit)[..., None], R.shape + (1,)),
+                                   dT], axis=2)
+        jac_parts.append(vel_vals.reshape(-1))
+        # collision
+        if self.options.discretization == "sip":
+            mins = self.collision.interval_minima(P, layout, gradients=True)
+            if not (np.array_equal(mins.interval, self.col_interval) and np.array_equal(mins.pair, self.col_pair)):
+                raise RuntimeError("collision entries changed between evaluations")
+            gv, gc, gT = mins.value, mins.grad_ctrl[..., free], mins.grad_durations
+        else:
+            gv, gc, gT = self._grid_distances(P, layout)
+        g[self.col_first: self.col_first + gv.size] = gv * COLLISION_SCALE
+        jac_parts.append(np.concatenate([gc.reshape(gv.size, -1), gT], axis=1).ravel() * COLLISION_SCALE)
+        # rest
+        nf = free.size
+        g[self.rest_first: self.rest_first + nf] = P[-1, free] - P[-2, free]
+        g[self.rest_first + nf: self.rest_first + 2 * nf] = P[-2, free] - P[-3, free]
+        jac_parts.append(np.tile([1.0, -1.0], 2 * nf))
+        terms["duration"] = c_w * float(np.sum(plan.durations))
+        self._terms = terms
+        self._cache = (f, grad, g, np.concatenate(jac_parts), np.concatenate(hess_parts))
+        self._key = key
+        return self._cache
+
+    def _grid_distances(self, P, layout):
+        """Baseline collision rows: each (interval, pair) entry's distance at the interval start only."""
+        free = self.vars.free_dofs
+        n_e = self.col_interval.size
+        val = np.empty(n_e)
+        gc = np.zeros((n_e, 4, free.size))
+        gT = np.zeros((n_e, self.K))
+        for j in np.unique(self.col_interval):
+            sel = np.flatnonzero(self.col_interval == j)
+            b = layout.basis(int(j), np.array([0.0]), 0)
+            q = b.N[0, 0] @ P[b.ctrl]                                      # (nv,)
+            pd = self.collision.pair_distances(q, gradients=True)
+            pairs = self.col_pair[sel]
+            val[sel] = pd.value[pairs]
+            G = pd.gradient[pairs]                                         # (s, nv)
+            gc[sel] = b.N[0, 0][None, :, None] * G[:, None, free]
+            gT[sel] = G @ (P[b.ctrl].T @ b.dN_dT[0, 0])                    # (s, K)
+        return val, gc, gT
+
+    def _row_scale(self, fam: str, kern) -> np.ndarray:
+        if fam == "torque":
+            return 1.0 / self.robot.torque_limit
+        if fam == "friction":
+            per = kern.contacts.friction_per_point
+            if kern.contacts.friction_form == "cone":
+                return np.tile([1.0 / self.mg, 1.0 / self.mg**2], kern.contacts.n_points)
+            return np.full(per * kern.contacts.n_points, 1.0 / self.mg)
+        return np.full(len(kern.contact_rows), CONTACT_SCALE)
+
+    # -------------------------------------------------------------------- NlpProblem
+    def objective(self, x):
+        return self._evaluate(x)[0]
+
+    def gradient(self, x):
+        return self._evaluate(x)[1]
+
+    def constraints(self, x):
+        return self._evaluate(x)[2]
+
+    def jacobian_values(self, x):
+        return self._evaluate(x)[3]
+
+    # -------------------------------------------------------------------- reporting
+    def cost_terms(self, x) -> dict[str, float]:
+        """The terms of eq. 6.1 at x: a ∫Στ², b ∫Σjerk², c T, their total, and T [s]."""
+        f = self._evaluate(x)[0]
+        return {"torque_term": self._terms["torque"], "jerk_term": self._terms["jerk"],
+                "duration_term": self._terms["duration"], "total": f,
+                "total_duration_s": float(np.sum(x[self.vars.durations]))}
+
+    def describe_row(self, i: int) -> dict:
+        """Family, name, phase and interval of constraint row i."""
+        for fam, k, labels, ncoef, first in reversed(self._row_info):
+            if i >= first:
+                break
+        off = i - first
+        info = {"family": fam}
+        if fam in ("torque", "friction", "contact"):
+            blk = self.blocks[(fam, k)]
+            R = blk.rows.shape[1]
+            jj, r = divmod(off, R)
+            label, coef = divmod(r, ncoef)
+            info.update(name=f"{fam}/{labels[label]}", phase=k, interval=k * self.intervals_per_phase + jj,
+                        coefficient=coef)
+        elif fam == "velocity":
+            c, d = divmod(off, len(labels))
+            info.update(name=f"velocity/{labels[d]}", control_point=c)
+        elif fam == "collision":
+            j = int(self.col_interval[off])
+            info.update(name=self.collision.names[int(self.col_pair[off])], interval=j,
+                        phase=j // self.intervals_per_phase, transition=bool(self.col_transition[off]))
+        else:
+            info.update(name=f"rest/dof{labels[off % len(labels)]}")
+        return info
+
+    def violations(self, x, top: int = 5) -> list[dict]:
+        """The ``top`` most violated rows at x, described, with their violation and time span [s]."""
+        g = self.constraints(x)
+        viol = np.maximum(self.g_lb - g, 0.0) + np.maximum(g - self.g_ub, 0.0)
+        order = np.argsort(-viol)[:top]
+        durations = x[self.vars.durations]
+        starts = np.concatenate([[0.0], np.cumsum(np.repeat(durations / self.intervals_per_phase,
+                                                            self.intervals_per_phase))])
+        out = []
+        for i in order:
+            if viol[i] <= 0:
+                break
+            d = self.describe_row(int(i))
+            d["violation_scaled"] = float(viol[i])
+            if "interval" in d:
+                d["t_start"], d["t_end"] = float(starts[d["interval"]]), float(starts[d["interval"] + 1])
+            out.append(d)
+        return out
+
+    def family_violations(self, x) -> dict[str, float]:
+        """Max scaled violation per family at x (as the solver sees it)."""
+        g = self.constraints(x)
+        viol = np.maximum(self.g_lb - g, 0.0) + np.maximum(g - self.g_ub, 0.0)
+        out = {}
+        bounds = [(info[0], info[4]) for info in self._row_info] + [("end", self.m_rows)]
+        for (fam, first), (_, nxt) in zip(bounds[:-1], bounds[1:]):
+            out[fam] = max(out.get(fam, 0.0), float(np.max(viol[first:nxt], initial=0.0)))
+        return out
+
+    def family_sizes(self) -> dict[str, int]:
+        """Number of constraint rows per family."""
+        out: dict[str, int] = {}
+        bounds = [(info[0], info[4]) for info in self._row_info] + [("end", self.m_rows)]
+        for (fam, first), (_, nxt) in zip(bounds[:-1], bounds[1:]):
+            out[fam] = out.get(fam, 0) + (nxt - first)
+        return out

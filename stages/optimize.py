@@ -1,0 +1,145 @@
+"""Optimize stage: the semi-infinite program of the scenario, solved by IPOPT from the import stage's plan.
+
+Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/`` (``--discretization grid``:
+``optimize-grid/``, the classical time-grid baseline):
+
+- ``plan.npz``: the optimal plan (control points, beta, durations; :class:`pipeline.plan.Plan`), or the best
+  iterate if IPOPT failed or was stopped; ``checkpoint.npz``: the best iterate, saved while solving
+  (``--resume`` restarts from it);
+- ``trajectory.npz``: the plan sampled at 1 kHz (:func:`pipeline.plan.export_trajectory`);
+- ``ipopt.log`` (IPOPT's own log) and ``progress.log`` (one line per iteration);
+- ``summary.json``: ``status``, ``success``, ``iterations``, ``wall_time_s``, ``n_variables``,
+  ``n_constraints``, constraint rows per family, the cost terms of eq. 6.1, the max violation per family as the
+  solver saw it (scaled rows: torque / limit, force / (m g), residuals in cm, distances in dm), and, on failure,
+  the worst constraints by name, phase and time.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+
+from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text, stage_dir
+from pipeline.errors import ArtifactError, SolverError
+
+HELP = "plan the motion: semi-infinite program with interval polynomial bounds, IPOPT"
+DEPENDS = ("import",)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--discretization", choices=("sip", "grid"), default="sip",
+                        help="sip: constraints over every interval (Bernstein bounds); grid: only at grid points "
+                             "(baseline, written to optimize-grid/)")
+    parser.add_argument("--time-budget", type=float, default=None, help="stop cleanly after this wall time [s]")
+    parser.add_argument("--resume", action="store_true", help="start from the saved best iterate (checkpoint.npz)")
+    parser.add_argument("--max-iter", type=int, default=1000, help="IPOPT iteration limit")
+    parser.add_argument("--hessian", choices=("lbfgs", "gauss-newton"), default="lbfgs",
+                        help="IPOPT's L-BFGS, or a Gauss-Newton model of the cost (constraint curvature ignored)")
+    parser.add_argument("--friction", choices=("pyramid", "cone"), default="cone",
+                        help="friction rows: linear 4-face pyramid inscribed in the cone, or the smooth quadratic "
+                             "cone (degenerate where a contact unloads)")
+    parser.add_argument("--tol", type=float, default=1e-4, help="IPOPT optimality tolerance (scaled problem)")
+    parser.add_argument("--constr-viol-tol", type=float, default=1e-5,
+                        help="IPOPT constraint violation tolerance (scaled rows, see summary.json)")
+
+
+def output_dir(ctx):
+    """optimize/ for the SIP, optimize-grid/ for the baseline."""
+    if getattr(ctx.options, "discretization", "sip") == "grid":
+        return stage_dir(ctx.runs_dir, ctx.scenario.name, "optimize-grid")
+    return ctx.out_dir
+
+
+def run(ctx) -> dict:
+    from pipeline.ipopt import solve
+    from pipeline.plan import Plan, export_trajectory
+    from pipeline.robot import load_robot
+    from pipeline.sip import SipOptions, SipProblem
+
+    sc, opts = ctx.scenario, ctx.options
+    out = output_dir(ctx)
+    init_path = ctx.input_dir("import") / "plan.npz"
+    if not init_path.exists():
+        raise ArtifactError(f"no initial plan at {init_path}: run `mcsip import {sc.name}` first")
+    initial = Plan.load(init_path)
+    robot = load_robot(sc.robot)
+    t_build = time.perf_counter()
+    problem = SipProblem(sc, robot, initial, SipOptions(discretization=opts.discretization, friction_form=opts.friction,
+                                                    hessian=opts.hessian))
+    x0 = problem.pack(initial)
+    ckpt = out / "checkpoint.npz"
+    if opts.resume:
+        if not ckpt.exists():
+            raise ArtifactError(f"--resume: no checkpoint at {ckpt}; run without --resume first")
+        x0 = problem.pack(Plan.load(ckpt))
+        print(f"[optimize] resuming from {ckpt}")
+    rows, _ = problem.jacobian_structure()
+    n_free = int(np.sum(problem.x_lb < problem.x_ub))
+    sizes = problem.family_sizes()
+    print(f"[optimize] {opts.discretization}: {problem.n} variables ({n_free} free), {problem.m} constraints "
+          f"({', '.join(f'{k} {v}' for k, v in sizes.items())}), {rows.size} Jacobian nonzeros; built in "
+          f"{time.perf_counter() - t_build:.1f} s", flush=True)
+
+    log_lines: list[str] = []
+    state = {"last_print": 0.0, "best_saved": -1}
+
+    def progress(rec):
+        line = (f"iter {rec['iter']:4d}  f {rec['f']:12.5e}  max violation {rec['violation']:9.2e}  "
+                f"{rec['elapsed_s']:7.1f} s")
+        log_lines.append(line)
+        now = time.perf_counter()
+        if now - state["last_print"] > 1.0 or rec["iter"] < 3:
+            print(f"[optimize] {line}", flush=True)
+            state["last_print"] = now
+        if rec["iter"] % 10 == 0 and rec["iter"] != state["best_saved"]:
+            state["best_saved"] = rec["iter"]
+            best = getattr(progress, "best_x", None)
+            if best is not None:
+                problem.unpack(best).save(ckpt)
+
+    t0 = time.perf_counter()
+    ipopt_opts = {"max_iter": opts.max_iter, "tol": opts.tol, "acceptable_tol": 10 * opts.tol,
+                  "constr_viol_tol": opts.constr_viol_tol, "mu_strategy": "adaptive",
+                  "limited_memory_max_history": 30,
+                  "output_file": str(out / "ipopt.log"), "file_print_level": 5}
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        result = solve(problem, x0, options=ipopt_opts, time_budget=opts.time_budget, progress=progress,
+                       feasibility_tol=opts.constr_viol_tol)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    wall = time.perf_counter() - t0
+    x = result.x if result.success else result.best_x
+    plan = problem.unpack(x)
+    plan.meta.update(stage="optimize", discretization=opts.discretization, status=result.status,
+                     success=bool(result.success))
+    plan.save(out / "plan.npz")
+    plan.save(ckpt)
+    atomic_write_text(out / "progress.log", "\n".join(log_lines) + "\n")
+    traj = export_trajectory(plan, sc, robot, rate=1000.0)
+    atomic_write_npz(out / "trajectory.npz", **traj)
+    viol = problem.family_violations(x)
+    summary = {
+        "scenario": sc.name, "discretization": opts.discretization, "status": result.status,
+        "success": bool(result.success), "stopped_by": result.stopped_by, "iterations": result.iterations,
+        "wall_time_s": round(wall, 2), "n_variables": problem.n, "n_free_variables": n_free,
+        "n_constraints": problem.m, "constraints_by_family": sizes, "jacobian_nonzeros": int(rows.size),
+        "objective": problem.cost_terms(x), "max_violation_by_family": viol,
+        "max_violation": float(max(viol.values())), "durations_s": plan.durations.tolist(),
+        "worst_constraints": problem.violations(x, top=8),
+    }
+    atomic_write_json(out / "summary.json", summary)
+    print(f"[optimize] {result.status} after {result.iterations} iterations in {wall:.1f} s; objective "
+          f"{summary['objective']['total']:.4g}, max violation {summary['max_violation']:.2e}, total duration "
+          f"{plan.durations.sum():.2f} s -> {out}")
+    if not result.success:
+        worst = "; ".join(f"{w['name']} (phase {w.get('phase', '-')}, t {w.get('t_start', 0):.2f}-"
+                          f"{w.get('t_end', 0):.2f} s) by {w['violation_scaled']:.2e}"
+                          for w in summary["worst_constraints"][:3]) or "none"
+        why = f"stopped by {result.stopped_by}" if result.stopped_by else f"IPOPT {result.status}"
+        raise SolverError(f"{why} after {result.iterations} iterations; worst constraints: {worst}; best iterate "
+                          f"kept in {out / 'plan.npz'} (resume with --resume)")
+    return {k: summary[k] for k in ("status", "success", "iterations", "wall_time_s", "n_variables",
+                                    "n_constraints", "max_violation")}
