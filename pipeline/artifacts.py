@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> Path:
+def atomic_write_bytes(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (temporary file in the same directory + rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -35,7 +36,7 @@ def _atomic_write_bytes(path: Path, data: bytes) -> Path:
 
 def atomic_write_text(path: Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically (temporary file + rename)."""
-    return _atomic_write_bytes(path, text.encode())
+    return atomic_write_bytes(path, text.encode())
 
 
 def atomic_write_json(path: Path, obj) -> Path:
@@ -47,7 +48,7 @@ def atomic_write_npz(path: Path, **arrays) -> Path:
     """Write arrays to a compressed ``.npz`` atomically."""
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
-    return _atomic_write_bytes(path, buf.getvalue())
+    return atomic_write_bytes(path, buf.getvalue())
 
 
 def _json_default(o):

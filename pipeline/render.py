@@ -66,7 +66,7 @@ def plot_stances(robot, scenario, postures: np.ndarray, path: Path, *, columns: 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pipeline.artifacts import _atomic_write_bytes
+    from pipeline.artifacts import atomic_write_bytes
 
     n = len(postures)
     rows = int(np.ceil(n / columns))
@@ -91,4 +91,4 @@ def plot_stances(robot, scenario, postures: np.ndarray, path: Path, *, columns: 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=80)
     plt.close(fig)
-    return _atomic_write_bytes(Path(path), buf.getvalue())
+    return atomic_write_bytes(Path(path), buf.getvalue())

@@ -46,18 +46,26 @@ def default_options(module) -> argparse.Namespace:
     return parser.parse_args([])
 
 
+def _manifest_dir(module, ctx: StageContext) -> Path:
+    """A stage's output directory: ``ctx.out_dir`` unless the module redirects it (``output_dir(ctx)``, e.g. the
+    grid baseline's ``optimize-grid/``)."""
+    hook = getattr(module, "output_dir", None)
+    return Path(hook(ctx)) if hook is not None else ctx.out_dir
+
+
 def _run_stage(name: str, module, ctx: StageContext, digest: str) -> dict:
     """Run one stage and write its manifest (status ok or failed); re-raise its McsipError."""
     t0 = time.perf_counter()
+    where = _manifest_dir(module, ctx)
     try:
         summary = module.run(ctx)
     except McsipError as exc:
-        atomic_write_json(ctx.out_dir / "manifest.json", {"stage": name, "status": "failed", "input_hash": digest,
-                                                          "error": str(exc)})
+        atomic_write_json(where / "manifest.json", {"stage": name, "status": "failed", "input_hash": digest,
+                                                    "error": str(exc)})
         raise
-    atomic_write_json(ctx.out_dir / "manifest.json", {"stage": name, "status": "ok", "input_hash": digest,
-                                                      "wall_time_s": round(time.perf_counter() - t0, 3),
-                                                      "summary": summary})
+    atomic_write_json(where / "manifest.json", {"stage": name, "status": "ok", "input_hash": digest,
+                                                "wall_time_s": round(time.perf_counter() - t0, 3),
+                                                "summary": summary})
     print(f"[{name}] done in {time.perf_counter() - t0:.1f} s")
     return summary
 
@@ -121,7 +129,9 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
         try:
             _run_stage(name, module, ctx, digest)
         except McsipError as exc:
-            raise McsipError(f"stage {name!r} failed: {exc}") from None
+            wrapped = McsipError(f"stage {name!r} failed: {exc}")
+            wrapped.exit_code = exc.exit_code          # keep the stage's exit code (e.g. 4: audit failed)
+            raise wrapped from None
     if missing:
         print(f"not implemented yet: {', '.join(missing)} (see the open issues)")
     print(f"run of {scenario.name!r} finished in {time.perf_counter() - t_start:.1f} s; artifacts in "

@@ -65,6 +65,11 @@ def _plan_path(ctx, kind: str) -> Path:
     return Path(ctx.runs_dir) / ctx.scenario.name / src / "plan.npz"
 
 
+def output_dir(ctx) -> Path:
+    """Where this run writes (audit/ or audit-grid/): the runner puts the manifest there."""
+    return _out_dir(ctx, getattr(ctx.options, "plan", "sip"))
+
+
 def _out_dir(ctx, kind: str) -> Path:
     name = PLAN_SOURCES[kind][1]
     return Path(ctx.out_dir) if name == "audit" else stage_dir(ctx.runs_dir, ctx.scenario.name, name)
@@ -148,11 +153,11 @@ def _print_summary(kind: str, report: dict) -> None:
 
 # ---------------------------------------------------------------------------------------------------- plots
 def _save(fig, path: Path) -> None:
-    from pipeline.artifacts import _atomic_write_bytes   # no public bytes writer yet
+    from pipeline.artifacts import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
-    _atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def _phases(ax, result) -> None:
