@@ -1,0 +1,75 @@
+"""The stage runner: up-to-date stages are skipped, --force reruns, failures are named, writes are atomic."""
+
+import json
+
+import pytest
+
+import stages
+from pipeline.artifacts import atomic_write_json, atomic_write_text
+from pipeline.errors import McsipError
+from pipeline.runner import run_pipeline
+
+
+@pytest.fixture
+def import_only(monkeypatch):
+    """A pipeline of the import stage alone (the later stages have their own tests)."""
+    monkeypatch.setattr(stages, "ORDER", ("import",))
+
+
+def test_second_run_with_nothing_changed_skips_the_stage(tmp_path, capsys, import_only):
+    """Run twice: the second run reports the import stage up to date; --force reruns it."""
+    run_pipeline("shift_weight", runs_dir=tmp_path)
+    first = capsys.readouterr().out
+    assert "[import] running" in first
+    manifest = json.loads((tmp_path / "shift_weight" / "import" / "manifest.json").read_text())
+    assert manifest["status"] == "ok" and manifest["input_hash"]
+    run_pipeline("shift_weight", runs_dir=tmp_path)
+    assert "[import] up to date" in capsys.readouterr().out
+    run_pipeline("shift_weight", runs_dir=tmp_path, force=True)
+    assert "[import] running" in capsys.readouterr().out
+
+
+def test_changed_scenario_reruns_the_stage(tmp_path, capsys, import_only):
+    """Editing the scenario file changes the input hash."""
+    from pipeline import REPO_ROOT
+
+    path = tmp_path / "sw.yaml"
+    path.write_text((REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text())
+    run_pipeline(str(path), runs_dir=tmp_path)
+    capsys.readouterr()
+    path.write_text(path.read_text().replace("margin: 0.01", "margin: 0.012"))
+    run_pipeline(str(path), runs_dir=tmp_path)
+    assert "[import] running" in capsys.readouterr().out
+
+
+def test_failing_stage_is_named_and_recorded(tmp_path, monkeypatch):
+    """A stage raising McsipError stops the run with its name; its manifest says failed; nothing is skipped next."""
+    import stages.import_stage as imp
+
+    def boom(ctx):
+        raise McsipError("planted failure")
+
+    monkeypatch.setattr(stages, "ORDER", ("import",))
+    monkeypatch.setattr(imp, "run", boom)
+    with pytest.raises(McsipError, match="stage 'import' failed: planted failure"):
+        run_pipeline("shift_weight", runs_dir=tmp_path)
+    manifest = json.loads((tmp_path / "shift_weight" / "import" / "manifest.json").read_text())
+    assert manifest["status"] == "failed" and "planted" in manifest["error"]
+
+
+def test_interrupted_write_leaves_the_old_file_intact(tmp_path, monkeypatch):
+    """Ctrl-C in the middle of a write (after the data went to disk, before the rename) leaves the previous file
+    unchanged and no temporary file behind."""
+    import os
+
+    target = tmp_path / "summary.json"
+    atomic_write_text(target, "old")
+
+    def interrupted(fd):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "fsync", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_json(target, {"new": 1})
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["summary.json"]
