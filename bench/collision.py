@@ -6,6 +6,8 @@ import time
 
 import numpy as np
 
+from bench.common import smooth_motion
+
 
 def _best_ms(fn, repeat: int) -> tuple[float, float]:
     times = []
@@ -17,16 +19,8 @@ def _best_ms(fn, repeat: int) -> tuple[float, float]:
 
 
 def initial_guess(robot, scenario, layout, *, scale: float = 0.05, seed: int = 0) -> np.ndarray:
-    """Half-sitting plus small smooth joint deviations N(0, scale) [rad] at the phase boundaries (in limits),
-    at rest at both ends; control points (n_ctrl, nv)."""
-    from pipeline.bspline import interpolate_waypoints
-
-    rng = np.random.default_rng(seed)
-    q0 = robot.half_sitting()
-    Q = np.tile(q0, (scenario.num_phases + 1, 1))
-    dev = rng.normal(scale=scale, size=(scenario.num_phases + 1, robot.q_index.size))
-    Q[:, robot.q_index] = np.clip(q0[robot.q_index] + dev, robot.lower, robot.upper)
-    return interpolate_waypoints(layout, Q)
+    """Half-sitting plus small smooth joint deviations (see :func:`bench.common.smooth_motion`)."""
+    return smooth_motion(robot, scenario, layout, seed=seed, scale=scale)
 
 
 def bench_collision(repeat: int = 15) -> dict:

@@ -9,9 +9,10 @@ control points, the beta coefficients and the durations.
 from __future__ import annotations
 
 import resource
-import time
 
 import numpy as np
+
+from bench.common import best_time
 import pinocchio as pin
 
 #: What the NLP needs at every evaluation: the constraints and the cost integrands (no force, no jerk rows).
@@ -19,14 +20,7 @@ NLP_FAMILIES = ("torque", "friction", "contact", "cost_torque", "cost_jerk")
 
 
 def _best(fn, repeat: int, number: int) -> float:
-    """Best mean time of ``fn()`` over ``repeat`` runs of ``number`` calls [s]."""
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
+    return best_time(fn, repeat, number)
 
 
 def _page_faults(fn) -> int:

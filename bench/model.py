@@ -6,15 +6,11 @@ import time
 
 import numpy as np
 
+from bench.common import best_time
+
 
 def _best_us(fn, repeat: int = 5, number: int = 200) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best * 1e6
+    return best_time(fn, repeat, number) * 1e6
 
 
 def bench_model() -> dict:

@@ -27,15 +27,7 @@ def layout(scenario):
     return SplineLayout(scenario.duration_guesses(), scenario.sip.intervals_per_phase)
 
 
-def smooth_motion(robot, scenario, layout, seed: int, scale: float) -> np.ndarray:
-    """Control points through half-sitting + N(0, scale) joint deviations (clipped to the limits) at the
-    phase boundaries, at rest at both ends: a smooth motion. Shape (n_ctrl, nv)."""
-    rng = np.random.default_rng(seed)
-    q0 = robot.half_sitting()
-    Q = np.tile(q0, (scenario.num_phases + 1, 1))
-    dev = rng.normal(scale=scale, size=(scenario.num_phases + 1, robot.q_index.size))
-    Q[:, robot.q_index] = np.clip(q0[robot.q_index] + dev, robot.lower, robot.upper)
-    return interpolate_waypoints(layout, Q)
+from bench.common import smooth_motion  # noqa: E402  (shared with bench/collision.py)
 
 
 @pytest.fixture(scope="module")
