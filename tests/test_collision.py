@@ -4,8 +4,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from bench.common import smooth_motion
 from fd import assert_jacobian_close, central_difference
-from pipeline.bspline import SplineLayout, interpolate_waypoints
+from pipeline.bspline import SplineLayout
 from pipeline.collision import CollisionModel, a_posteriori, golden_section
 from pipeline.fcl_distance import FclDistance
 from pipeline.robot import load_robot
@@ -27,7 +28,6 @@ def layout(scenario):
     return SplineLayout(scenario.duration_guesses(), scenario.sip.intervals_per_phase)
 
 
-from bench.common import smooth_motion  # noqa: E402  (shared with bench/collision.py)
 
 
 @pytest.fixture(scope="module")
