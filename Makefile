@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 SCENARIO ?= sit_on_chair
 export MUJOCO_GL ?= egl
 
-.PHONY: install run test test-slow bench model clean
+.PHONY: install run test test-slow bench model view clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -30,6 +30,9 @@ bench: $(STAMP)    ## every benchmark, saved to runs/bench.json
 
 model: $(STAMP)    ## write the HRP-2 URDF and MJCF to build/hrp2/
 	$(VENV)/bin/mcsip model hrp2 --out build/hrp2
+
+view: $(STAMP)     ## open the plan-vs-simulation recording in the Rerun viewer (needs a display)
+	$(VENV)/bin/rerun runs/$(SCENARIO)/compare/plan_vs_sim.rrd
 
 clean:             ## remove runs, build outputs and the virtualenv
 	rm -rf runs build $(VENV) *.egg-info .pytest_cache
