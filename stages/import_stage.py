@@ -9,6 +9,7 @@
    (:func:`pipeline.bspline.interpolate_waypoints`), and beta = 1 for every contact.
 
 Artifacts in ``runs/<scenario>/import/``: ``plan.npz`` (the initial :class:`~pipeline.plan.Plan`),
+``trajectory.npz`` (it, sampled at 1 kHz like the optimizer's, for ``mcsip simulate --plan-dir``),
 ``stances.npz`` (postures, durations), ``summary.json`` (per stance: ``contact_residual`` [m],
 ``friction_margin`` [N, >= 0 inside the cones], ``min_distance`` [m]), ``stances.png``.
 """
@@ -75,6 +76,9 @@ def run(ctx) -> dict:
                 ctrl=ctrl, dof_names=dof_names, beta=[np.ones((len(p.contacts), 2)) for p in sc.phases],
                 meta={"stage": "import"})
     plan.save(ctx.out_dir / "plan.npz")
+    from pipeline.plan import export_trajectory
+
+    atomic_write_npz(ctx.out_dir / "trajectory.npz", **export_trajectory(plan, sc, robot, rate=1000.0))
     Q_ff = np.array([robot.to_freeflyer(q) for q in Q])
     atomic_write_npz(ctx.out_dir / "stances.npz", postures=Q, postures_freeflyer=Q_ff, durations=durations,
                      topp_min=timing.topp_min, duration_source=np.array(timing.source))
