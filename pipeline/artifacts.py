@@ -26,6 +26,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> Path:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)                     # mkstemp makes 0600 files; artifacts are for everyone to read
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

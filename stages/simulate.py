@@ -96,7 +96,7 @@ def run(ctx) -> dict:
     results, recordings = {}, {}
     for ankles in runs:
         model, index = build_scene(scenario, rigid_ankles=ankles == "rigid", contact=contact, timestep=TIMESTEP)
-        total_mass = float(model.body_mass.sum())
+        total_mass = float(model.body_subtreemass[model.body("BODY").id])   # the robot only (not the environment)
         print(f"[simulate] {ankles} ankles{' + feedforward' if feedforward else ''}: {ref.t[-1]:.2f} s "
               f"({ref.duration:.2f} s plan + {hold:g} s hold)", flush=True)
 

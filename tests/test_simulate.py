@@ -317,6 +317,7 @@ def test_stage_writes_recordings_report_video_and_plot(plans, tmp_path):
     summary = stage.run(ctx)
     assert set(summary["runs"]) == {"flexible", "rigid"} and not any(r["fell"] for r in summary["runs"].values())
     doc = json.loads((ctx.out_dir / "simulate.json").read_text())
+    assert doc["robot_mass_kg"] == pytest.approx(56.858, abs=1e-3)   # the robot, not the environment bodies
     assert {"scenario", "trajectory", "plan_duration_s", "hold_s", "timestep_s", "contact", "bounds", "artifacts",
             "runs", "differences"} <= set(doc)
     assert doc["contact"]["friction"] == {"floor": 0.7} and doc["contact"]["condim"] == 3

@@ -1,0 +1,239 @@
+"""``runs/<scenario>/report.md``: what a reader wants first, built from the stages' artifacts.
+
+:func:`build_report` reads ``optimize/summary.json`` (problem size, solve time), ``audit/audit.json`` and
+``audit-grid/audit.json`` (verdicts; ``audit/comparison.md`` linked), ``simulate/simulate.json`` (fall, force
+and knee-torque errors, contact events, flexible vs rigid differences) and lists the plots, videos, the Rerun
+recording and the JSON artifacts that exist, as links relative to the report. Every number is printed as it
+is in the JSON (its ``json.dumps`` text), never retyped or rounded again; a stage whose artifact is missing is
+reported as "not run", an unreadable one as "unreadable", and the report is still written.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+#: Images and videos shown, relative to the scenario's run directory, in this order (those that exist).
+PLOTS = (
+    ("compare/plan_vs_sim.png", "planned vs simulated contact forces and knee torques"),
+    ("simulate/forces.png", "planned vs simulated foot forces and knee torques (Figs. 5, 6)"),
+    ("simulate/video_flexible.mp4", "simulation, flexible ankles"),
+    ("simulate/video_flexible.gif", "simulation, flexible ankles"),
+    ("simulate/video_rigid.mp4", "simulation, rigid ankles"),
+    ("simulate/video_rigid.gif", "simulation, rigid ankles"),
+    ("audit/contact_forces.png", "audit: forces per contact surface (Fig. 5)"),
+    ("audit/knee_torques.png", "audit: knee torques (Fig. 6)"),
+    ("audit/distances.png", "audit: collision distances (Fig. 7)"),
+    ("audit/torques.png", "audit: torques against their limits"),
+    ("audit/friction.png", "audit: friction margins"),
+)
+
+#: Machine-readable artifacts linked at the end (those that exist).
+ARTIFACTS = ("optimize/summary.json", "optimize/plan.npz", "optimize/trajectory.npz", "audit/audit.json",
+             "audit/audit.md", "audit/junit.xml", "audit/comparison.md", "audit-grid/audit.json",
+             "simulate/simulate.json", "simulate/flexible.npz", "simulate/rigid.npz", "compare/plan_vs_sim.rrd")
+
+
+def v(x) -> str:
+    """A JSON value as the report prints it: numbers exactly as in the JSON, None as "-", booleans yes/no."""
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, (int, float)):
+        return json.dumps(x)
+    if isinstance(x, (list, tuple)):
+        return ", ".join(v(y) for y in x) or "-"
+    return str(x)
+
+
+def _read(path: Path) -> tuple[dict | None, str]:
+    """(the JSON dict or None, "" or why it is missing)."""
+    if not path.exists():
+        return None, "not run"
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        return None, f"unreadable ({type(exc).__name__}: {exc})"
+    if not isinstance(doc, dict):
+        return None, "unreadable (not a JSON object)"
+    return doc, ""
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return out
+
+
+def _optimize_section(base: Path) -> list[str]:
+    doc, why = _read(base / "optimize" / "summary.json")
+    out = ["## Plan (optimize)", ""]
+    if doc is None:
+        return out + [f"{why} (no `optimize/summary.json`).", ""]
+    obj = doc.get("objective") or {}
+    out += [f"- solver status: {v(doc.get('status'))}, success: {v(doc.get('success'))}, "
+            f"{v(doc.get('iterations'))} iterations in {v(doc.get('wall_time_s'))} s",
+            f"- problem size: {v(doc.get('n_variables'))} variables, {v(doc.get('n_constraints'))} constraints",
+            f"- objective: {v(obj.get('total'))}; max violation: {v(doc.get('max_violation'))}", ""]
+    sizes = doc.get("constraints_by_family") or {}
+    viol = doc.get("max_violation_by_family") or {}
+    fams = list(dict.fromkeys(list(sizes) + list(viol)))
+    if fams:
+        out += _table(["constraint family", "rows", "max violation (scaled)"],
+                      [[f, v(sizes.get(f)), v(viol.get(f))] for f in fams]) + [""]
+    return out
+
+
+def _audit_lines(doc: dict) -> list[str]:
+    verdict = "PASS" if doc.get("pass") else "FAIL"
+    failing = doc.get("failing_families") or []
+    out = [f"- verdict: **{verdict}** at {v(doc.get('rate_hz'))} Hz over {v(doc.get('duration_s'))} s"
+           + (f"; failing: {', '.join(failing)}" if failing else ""), ""]
+    rows = []
+    for name, f in (doc.get("families") or {}).items():
+        rows.append([name, "pass" if f.get("pass") else "FAIL", v(f.get("worst_margin")), v(f.get("unit")),
+                     v(f.get("t_worst")), v(f.get("phase_worst")), v(f.get("time_in_violation_s"))])
+    if rows:
+        out += _table(["family", "verdict", "worst margin", "unit", "t worst [s]", "phase", "time in violation [s]"],
+                      rows) + [""]
+    return out
+
+
+def _audit_section(base: Path) -> list[str]:
+    out = ["## Audit (dense time grid)", ""]
+    for sub, title in (("audit", "SIP plan"), ("audit-grid", "grid baseline")):
+        doc, why = _read(base / sub / "audit.json")
+        out += [f"### {title}", ""]
+        if doc is None:
+            out += [f"{why} (no `{sub}/audit.json`).", ""]
+            continue
+        out += _audit_lines(doc)
+        links = [f"[{sub}/{f}]({sub}/{f})" for f in ("audit.md", "audit.json", "junit.xml")
+                 if (base / sub / f).exists()]
+        out += [f"Details: {', '.join(links)}.", ""]
+    if (base / "audit" / "comparison.md").exists():
+        out += ["SIP vs grid: [audit/comparison.md](audit/comparison.md).", ""]
+    return out
+
+
+def _simulate_section(base: Path) -> list[str]:
+    doc, why = _read(base / "simulate" / "simulate.json")
+    out = ["## Simulation (MuJoCo, joint PD tracking)", ""]
+    if doc is None:
+        return out + [f"{why} (no `simulate/simulate.json`).", ""]
+    runs = doc.get("runs") or {}
+    out += [f"- plan {v(doc.get('plan_duration_s'))} s + hold {v(doc.get('hold_s'))} s, step "
+            f"{v(doc.get('timestep_s'))} s, torque feedforward: {v(doc.get('feedforward'))}, robot mass "
+            f"{v(doc.get('robot_mass_kg'))} kg", ""]
+    rows = []
+    for name, m in runs.items():
+        ev = m.get("events") or {}
+        tr = m.get("tracking") or {}
+        rows.append([name, f"FELL at {v(m.get('fall_time_s'))} s" if m.get("fell") else "stayed up",
+                     v(m.get("simulated_s")), v(tr.get("joint_rms_rad")), v(tr.get("base_position_max_m")),
+                     v(m.get("max_tilt_deg")), str(len(ev.get("matched", []))), str(len(ev.get("missing", []))),
+                     str(len(ev.get("extra", []))), str(sum(h.get("hops", 0) for h in ev.get("hops", []))),
+                     ", ".join(f"{r.get('surface')} at {v(r.get('t_release'))} s"
+                               for r in ev.get("released_while_planned", [])) or "none"])
+    if rows:
+        out += _table(["ankles", "balance", "simulated [s]", "joint RMS error [rad]", "waist max error [m]",
+                       "max tilt [deg]", "events matched", "missing", "extra", "hops", "released while planned"],
+                      rows) + [""]
+    frows = []
+    for name, m in runs.items():
+        for s, f in (m.get("contact_forces") or {}).items():
+            frows.append([s, name, v(f.get("fz_rms_error_N")), v(f.get("fz_max_error_N")),
+                          v(f.get("planned_fz_max_N")), v(f.get("simulated_fz_max_N"))])
+        tot = m.get("total_vertical_force") or {}
+        if tot:
+            frows.append(["total", name, v(tot.get("fz_rms_error_N")), v(tot.get("fz_max_error_N")), "-", "-"])
+    if frows:
+        out += ["Vertical contact force, simulated - planned:", ""]
+        out += _table(["surface", "ankles", "RMS error [N]", "max error [N]", "planned peak [N]",
+                       "simulated peak [N]"], frows) + [""]
+    krows = []
+    for name, m in runs.items():
+        for j, k in (m.get("knee_torque") or {}).items():
+            krows.append([j, name, v(k.get("rms_error_Nm")), v(k.get("max_error_Nm")),
+                          v(k.get("planned_max_abs_Nm")), v(k.get("simulated_max_abs_Nm"))])
+    if krows:
+        out += ["Knee torques, simulated - planned:", ""]
+        out += _table(["knee", "ankles", "RMS error [N.m]", "max error [N.m]", "planned max abs [N.m]",
+                       "simulated max abs [N.m]"], krows) + [""]
+    erows = []
+    for name, m in runs.items():
+        for e in (m.get("events") or {}).get("matched", []):
+            erows.append([name, v(e.get("surface")), v(e.get("kind")), v(e.get("t_planned")),
+                          v(e.get("t_simulated")), v(e.get("delay_s"))])
+        for key in ("missing", "extra"):
+            for e in (m.get("events") or {}).get(key, []):
+                erows.append([name, v(e.get("surface")), f"{v(e.get('kind'))} ({key})",
+                              v(e.get("t")) if key == "missing" else "-", v(e.get("t")) if key == "extra" else "-",
+                              "-"])
+    if erows:
+        out += ["Contact events:", ""]
+        out += _table(["ankles", "surface", "event", "planned t [s]", "simulated t [s]", "delay [s]"], erows) + [""]
+    diffs = doc.get("differences") or []
+    if diffs:
+        out += ["Flexible vs rigid ankles:", ""] + [f"- {d}" for d in diffs] + [""]
+    elif len(runs) < 2:
+        out += ["Flexible vs rigid ankles: not run (only the "
+                + (", ".join(runs) or "no") + " run).", ""]
+    return out
+
+
+def _plots_section(base: Path) -> list[str]:
+    out = ["## Plots", ""]
+    shown = [(rel, cap) for rel, cap in PLOTS if (base / rel).exists()]
+    if not shown:
+        out += ["none yet.", ""]
+    for rel, cap in shown:
+        out += [f"![{cap}]({rel})" if rel.endswith((".png", ".gif")) else f"[{cap}]({rel})", ""]
+    rrd = base / "compare" / "plan_vs_sim.rrd"
+    if rrd.exists():
+        out += [f"3-D replay, planned vs simulated: [compare/plan_vs_sim.rrd](compare/plan_vs_sim.rrd) "
+                f"(`rerun {rrd}`).", ""]
+    return out
+
+
+def _artifacts_section(base: Path) -> list[str]:
+    out = ["## Artifacts", ""]
+    for rel in ARTIFACTS:
+        out.append(f"- [{rel}]({rel})" if (base / rel).exists() else f"- {rel}: not run")
+    return out + [""]
+
+
+def _verdicts(base: Path) -> list[str]:
+    """One line per stage: the verdict a reader wants first."""
+    out = ["## Verdict", ""]
+    doc, why = _read(base / "optimize" / "summary.json")
+    out.append(f"- plan: {why}" if doc is None else
+               f"- plan: solver {'converged' if doc.get('success') else 'did not converge'} "
+               f"({v(doc.get('status'))}, {v(doc.get('iterations'))} iterations, {v(doc.get('wall_time_s'))} s)")
+    for sub, title in (("audit", "audit of the SIP plan"), ("audit-grid", "audit of the grid baseline")):
+        doc, why = _read(base / sub / "audit.json")
+        failing = ", ".join((doc or {}).get("failing_families") or [])
+        out.append(f"- {title}: {why}" if doc is None else
+                   f"- {title}: {'PASS' if doc.get('pass') else 'FAIL'}" + (f" ({failing})" if failing else ""))
+    doc, why = _read(base / "simulate" / "simulate.json")
+    if doc is None:
+        out.append(f"- simulation: {why}")
+    else:
+        runs = doc.get("runs") or {}
+        out.append("- simulation: " + ("; ".join(
+            f"{name} ankles {'FELL at ' + v(m.get('fall_time_s')) + ' s' if m.get('fell') else 'stayed up'}"
+            for name, m in runs.items()) or "no run"))
+    return out + [""]
+
+
+def build_report(runs_dir, scenario_name: str) -> str:
+    """The Markdown of ``<runs_dir>/<scenario_name>/report.md`` (see the module docstring)."""
+    base = Path(runs_dir) / scenario_name
+    lines = [f"# {scenario_name}: run report", "",
+             f"Built by `mcsip compare` from the artifacts in `{base}`; every number below is read from the "
+             "linked JSON files.", ""]
+    for section in (_verdicts, _optimize_section, _audit_section, _simulate_section, _plots_section,
+                    _artifacts_section):
+        lines += section(base)
+    return "\n".join(lines).rstrip() + "\n"

@@ -1,0 +1,176 @@
+"""Compare the plan with its simulations: a Rerun recording, a plot, and the run's report.md.
+
+Stage 5 (issue 9). Reads the plan's ``trajectory.npz`` (the optimize stage's, or ``--plan-dir``) and the
+simulate stage's ``flexible.npz`` / ``rigid.npz`` (and ``simulate.json``), and writes:
+
+- ``runs/<scenario>/compare/plan_vs_sim.rrd``: the planned and the simulated motions side by side
+  (:mod:`pipeline.recording`: collision capsules, environment, contact force arrows at ``--rate`` Hz; planned
+  vs simulated vertical force per surface and knee torques at every sample); open it with
+  ``rerun runs/<scenario>/compare/plan_vs_sim.rrd``;
+- ``plan_vs_sim.png``: the same time series, for readers without a viewer;
+- ``runs/<scenario>/report.md``: the summary of every stage's artifacts (:func:`pipeline.report.build_report`),
+  written even when the recording cannot be (artifacts missing are reported as "not run").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import ArtifactError
+
+HELP = "compare the plan with its simulations: Rerun recording, plot and the run's report.md"
+DEPENDS = ("optimize", "audit", "simulate")   # the audit for report.md
+
+#: Simulated runs, in the order they are shown.
+RUNS = ("flexible", "rigid")
+
+
+def _positive_rate(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a rate in Hz, got {text!r}") from None
+    if not math.isfinite(x) or x <= 0:
+        raise argparse.ArgumentTypeError(f"the rate must be a finite number > 0 [Hz], got {text!r}")
+    return x
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--plan-dir", default=None,
+                        help="directory holding the trajectory.npz to compare, or the file itself "
+                             "(None: the optimize stage's output)")
+    parser.add_argument("--rate", type=_positive_rate, default=50.0, metavar="HZ",
+                        help="rate of the recording's 3-D part [Hz] (the time series keep every sample)")
+    parser.add_argument("--no-recording", action="store_true", help="only the plot and report.md, no .rrd")
+
+
+def _opt(ctx, name: str, default):
+    return getattr(ctx.options, name, default)
+
+
+def trajectory_path(ctx) -> Path:
+    """The trajectory file compared (``--plan-dir``, else the optimize stage's)."""
+    plan_dir = _opt(ctx, "plan_dir", None)
+    base = Path(plan_dir) if plan_dir else ctx.input_dir("optimize")
+    return base if base.suffix == ".npz" else base / "trajectory.npz"
+
+
+def _freeflyer_q(ff, base_xyz: np.ndarray, base_quat: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """Free-flyer configurations (n, nq) from waist position (n, 3), quaternion xyzw (n, 4), joints (n, nj) in
+    robot (SoT) order."""
+    import pinocchio as pin
+
+    Q = np.tile(pin.neutral(ff.model), (base_xyz.shape[0], 1))        # (n, nq)
+    Q[:, :3] = base_xyz
+    Q[:, 3:7] = base_quat / np.linalg.norm(base_quat, axis=1, keepdims=True)
+    Q[:, ff.q_index] = joints
+    return Q
+
+
+def plan_motion(path: Path, ref, ff, *, rate: float):
+    """The planned motion (:class:`pipeline.recording.Motion`): series on the reference grid ``ref`` (the plan
+    held after its end), 3-D part from ``trajectory.npz`` at ``rate`` [Hz] with one arrow per active point."""
+    from pipeline.recording import Motion, point_positions, sample_indices
+    from pipeline.simulation import KNEES
+
+    with np.load(path, allow_pickle=False) as z:
+        t, q = z["t"], z["q"]                                          # (N,), (N, nq)
+        forces, active = z["contact_forces"], z["contact_active"]      # (N, P, 3), (N, P)
+        points = [str(p).partition(".")[2] for p in z["contact_points"]]
+    idx = sample_indices(t, rate)
+    pos = point_positions(ff, q[idx], points)                          # (m, P, 3)
+    origins = [pos[i][active[k]] for i, k in enumerate(idx)]
+    arrows = [forces[k][active[k]] for k in idx]
+    return Motion(name="plan", t=ref.t, fz={s: ref.force[:, i, 2] for i, s in enumerate(ref.surfaces)},
+                  knee_tau={j: ref.tau[:, ref.joint_names.index(j)] for j in KNEES},
+                  t3=t[idx], q3=q[idx], bush3=None, arrow_origins=origins, arrow_forces=arrows)
+
+
+def sim_motion(name: str, path: Path, ff, spec, *, rate: float, contact_force: float):
+    """A simulated run (``flexible.npz`` / ``rigid.npz``) as a :class:`pipeline.recording.Motion`; an arrow per
+    surface whose normal force exceeds ``contact_force`` [N]."""
+    from pipeline.recording import Motion, sample_indices
+    from pipeline.simulation import KNEES
+
+    keys = ("t", "base_xyz", "base_quat", "joint_q", "tau", "wrench", "normal_force", "surface_xyz", "surfaces")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in keys if k not in z.files]
+            if missing:
+                raise ArtifactError(f"{path} is not a simulation recording (no {', '.join(missing)}); it is "
+                                    f"written by `mcsip simulate`")
+            d = {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise ArtifactError(f"cannot read simulation recording {path}: {exc}") from None
+    surfaces = [str(s) for s in d["surfaces"]]
+    t = d["t"]
+    idx = sample_indices(t, rate)
+    on = d["normal_force"][idx] > contact_force                        # (m, ns)
+    bush = d.get("bush")
+    bush3 = bush[idx] if bush is not None and bush.ndim == 2 and bush.shape[1] == 6 else None
+    return Motion(name=name, t=t, fz={s: d["wrench"][:, i, 2] for i, s in enumerate(surfaces)},
+                  knee_tau={j: d["tau"][:, spec.joint_names.index(j)] for j in KNEES},
+                  t3=t[idx], q3=_freeflyer_q(ff, d["base_xyz"][idx], d["base_quat"][idx], d["joint_q"][idx]),
+                  bush3=bush3, arrow_origins=[d["surface_xyz"][k][on[i]] for i, k in enumerate(idx)],
+                  arrow_forces=[d["wrench"][k, on[i], :3] for i, k in enumerate(idx)])
+
+
+def _write_report(ctx) -> Path:
+    from pipeline.artifacts import atomic_write_text
+    from pipeline.report import build_report
+
+    path = Path(ctx.runs_dir) / ctx.scenario.name / "report.md"
+    atomic_write_text(path, build_report(ctx.runs_dir, ctx.scenario.name))
+    print(f"[compare] wrote {path}")
+    return path
+
+
+def run(ctx) -> dict:
+    from pipeline.recording import plot_series, write_recording
+    from pipeline.robot import freeflyer_model
+    from pipeline.simulation import Bounds, load_reference
+    from robots import robot_spec
+    from robots.mjcf import TIMESTEP
+
+    scenario, out = ctx.scenario, Path(ctx.out_dir)
+    sim_dir = ctx.input_dir("simulate")
+    runs = [a for a in RUNS if (sim_dir / f"{a}.npz").exists()]
+    if not runs:
+        _write_report(ctx)
+        raise ArtifactError(f"no simulation in {sim_dir} (flexible.npz or rigid.npz): run "
+                            f"`mcsip simulate {scenario.name}` first")
+    sim_doc = {}
+    if (sim_dir / "simulate.json").exists():
+        try:
+            sim_doc = json.loads((sim_dir / "simulate.json").read_text())
+        except ValueError as exc:
+            raise ArtifactError(f"cannot read {sim_dir / 'simulate.json'}: {exc}; rerun "
+                                f"`mcsip simulate {scenario.name}`") from None
+    contact_force = float(sim_doc.get("bounds", {}).get("contact_force", Bounds().contact_force))
+    rate = float(_opt(ctx, "rate", 50.0))
+    spec = robot_spec(scenario.robot)
+    ff = freeflyer_model(scenario.robot)
+    source = trajectory_path(ctx)
+    ref = load_reference(source, spec, dt=float(sim_doc.get("timestep_s", TIMESTEP)),
+                         hold=float(sim_doc.get("hold_s", 0.0)), scenario=scenario)
+    motions = [plan_motion(source, ref, ff, rate=rate)]
+    motions += [sim_motion(a, sim_dir / f"{a}.npz", ff, spec, rate=rate, contact_force=contact_force) for a in runs]
+
+    out.mkdir(parents=True, exist_ok=True)
+    artifacts = {}
+    if not _opt(ctx, "no_recording", False):
+        rrd = write_recording(out / "plan_vs_sim.rrd", scenario=scenario, spec=spec, ff=ff, motions=motions)
+        artifacts["recording"] = rrd.name
+        print(f"[compare] wrote {rrd} ({rrd.stat().st_size / 1e6:.1f} MB); view it with `rerun {rrd}`")
+    png = plot_series(out / "plan_vs_sim.png", motions, title=f"{scenario.name}: planned vs simulated",
+                      phase_start=ref.phase_start)
+    artifacts["plot"] = png.name
+    print(f"[compare] wrote {png}")
+    report = _write_report(ctx)
+    return {"trajectory": str(source), "runs": runs, "rate_3d_hz": rate, "artifacts": artifacts,
+            "report": str(report)}
