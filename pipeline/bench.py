@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, str] = {
     "collision": "bench.collision:bench_collision",
     "audit": "bench.audit:bench_audit",
     "simulate": "bench.simulate:bench_simulate",
+    "solve": "bench.solve:bench_solve",
 }
 
 

@@ -220,7 +220,7 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
 
     options: IPOPT options (without the ``ipopt.`` prefix), on top of sensible defaults; time_budget [s]
     stops cleanly after that wall time; progress(record) is called once per iteration with ``iter``, ``f``,
-    ``violation``, ``elapsed_s``. Ctrl-C also stops cleanly: the result then has ``stopped_by="interrupt"``.
+    ``violation``, ``elapsed_s`` and ``best_x`` (the best iterate so far). Ctrl-C also stops cleanly: the result then has ``stopped_by="interrupt"``.
     """
     n, m = problem.n, problem.m
     rows, cols = problem.jacobian_structure()
@@ -250,7 +250,7 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
                                                           and best["violation"] <= feasibility_tol):
             best.update(x=x.copy(), violation=viol, f=f)
         if progress is not None:
-            progress(rec)
+            progress(dict(rec, best_x=best["x"]))      # best_x: for checkpoints (not kept in the history)
         if time_budget is not None and rec["elapsed_s"] > time_budget:
             stop_reason["why"] = "time budget"
             return True

@@ -13,7 +13,22 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
 - ``torque``, ``friction`` (continuous inequalities, §5.2.2): on each interval, the constraint is evaluated at
   the n + 1 Chebyshev-Lobatto nodes and its interpolating polynomial's Bernstein coefficients
   (:mod:`pipeline.interval_bounds`) are bounded: torque within ±limit, -Fn <= 0 and |Ft|² - mu² Fn² <= 0;
-- ``contact`` (continuous equalities, §5.2.3): the monomial coefficients 0..Ne of every contact residual vanish;
+- ``contact`` (continuous equalities, §5.2.3), in one of two forms (``SipOptions.contact_form``):
+
+  * ``"equality"`` (the paper's): the monomial coefficients 0..Ne of every contact residual vanish. With the
+    default Ne = 2 a fixed foot gives 18 rows per interval while the C2 cubic spline adds one control point per
+    DoF per interval: on ``shift_weight`` 270 contact + 64 rest equalities face 224 effective free variables, so
+    the equality Jacobian is rank-deficient, the point is feasible only within a tolerance (§5.2.3 admits it) and
+    IPOPT's multipliers do not converge (400 iterations, objective 85, still 5e-4 infeasible);
+  * ``"tolerance"``: every Bernstein coefficient of the residual's interpolating polynomial (the same map as
+    the inequalities) lies in ±``contact_tol`` [m, rad]: a two-sided inequality that is a *guaranteed* drift
+    bound of that polynomial over the whole interval (Bernstein convex hull), no longer over-determined, with
+    a feasible set that has an interior. ``contact_tol`` = 0.5 mm / 5e-4 rad, half the audit's 1 mm (the
+    interpolation error of the order-n polynomial comes on top: on ``shift_weight`` solved with 2 intervals per
+    phase the residual sampled 40 times per interval peaks at 0.496 mm). Measured on ``shift_weight``
+    (L-BFGS, 300 iterations): equality (Ne = 2) objective 85 and still 5e-4 infeasible; tolerance 0.2 mm: 16.3,
+    0.5 mm: 14.2, 1 mm: 12.1, all feasible. This is the default; ``"equality"`` stays available
+    (``mcsip optimize --contact equality``);
 - ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
 - ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
   search, :mod:`pipeline.collision`) >= margin; at lift-off and touch-down intervals of a pair whose body
@@ -47,6 +62,7 @@ from pipeline.interval_bounds import interval_polynomial
 from pipeline.plan import Plan, phase_kernels
 
 DISCRETIZATIONS = ("sip", "grid")
+CONTACT_FORMS = ("equality", "tolerance")
 FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "rest")
 CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
 COLLISION_SCALE = 10.0     # distance rows in dm
@@ -66,6 +82,9 @@ class SipOptions:
                                          # support, where the friction rows are not degenerate (at F = 0 every row
                                          # of a point is active and the cone's gradient vanishes)
     hessian: str = "lbfgs"               # "lbfgs" (IPOPT's) or "gauss-newton" (cost only, see hessian_values)
+    contact_form: str = "tolerance"      # "equality": monomial coefficients 0..Ne = 0 (§5.2.3); "tolerance":
+                                         # Bernstein coefficients within ±contact_tol (see the module docstring)
+    contact_tol: float = 5e-4            # [m, rad] drift bound of the "tolerance" form (half the audit's 1 mm)
 
 
 class VariableLayout(NamedTuple):
@@ -101,6 +120,10 @@ class SipProblem:
             from pipeline.errors import McsipError, unknown_name_message
 
             raise McsipError(unknown_name_message("discretization", options.discretization, DISCRETIZATIONS))
+        if options.contact_form not in CONTACT_FORMS:
+            from pipeline.errors import McsipError, unknown_name_message
+
+            raise McsipError(unknown_name_message("contact form", options.contact_form, CONTACT_FORMS))
         self.scenario, self.robot, self.initial = scenario, robot, initial
         sc = scenario
         self.K = K = sc.num_phases
@@ -119,6 +142,8 @@ class SipProblem:
             e0 = np.zeros((1, self.poly.order + 1))
             e0[0, 0] = 1.0
             self.map_ineq = self.map_eq = e0
+        self.map_contact = self.map_eq if options.contact_form == "equality" else self.map_ineq
+        ctol = 0.0 if options.contact_form == "equality" else options.contact_tol * CONTACT_SCALE
         self.kernels = phase_kernels(sc, robot, friction_form=options.friction_form)
         self.collision = CollisionModel(robot, sc)
         self.mg = robot.total_mass * GRAVITY
@@ -179,8 +204,8 @@ class SipProblem:
             for fam, labels, lo_, hi_, ncoef in (
                 ("torque", kern.torque_rows, -np.ones(30), np.ones(30), self.map_ineq.shape[0]),
                 ("friction", kern.friction_rows, None, fric_ub, self.map_ineq.shape[0]),
-                ("contact", kern.contact_rows, np.zeros(len(kern.contact_rows)), np.zeros(len(kern.contact_rows)),
-                 self.map_eq.shape[0]),
+                ("contact", kern.contact_rows, np.full(len(kern.contact_rows), -ctol),
+                 np.full(len(kern.contact_rows), ctol), self.map_contact.shape[0]),
             ):
                 R = len(labels) * ncoef
                 if R == 0:
@@ -359,7 +384,7 @@ class SipProblem:
                 if (fam, k) not in self.blocks:
                     continue
                 fa = getattr(ev, fam)
-                M = self.map_eq if fam == "contact" else self.map_ineq
+                M = self.map_contact if fam == "contact" else self.map_ineq
                 scale = self._row_scale(fam, kern)                        # (r,)
                 r = fa.value.shape[1]
                 val = fa.value.reshape(m, nq, r) * scale

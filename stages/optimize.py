@@ -40,9 +40,35 @@ def add_arguments(parser) -> None:
     parser.add_argument("--friction", choices=("pyramid", "cone"), default="cone",
                         help="friction rows: linear 4-face pyramid inscribed in the cone, or the smooth quadratic "
                              "cone (degenerate where a contact unloads)")
+    parser.add_argument("--contact", choices=("tolerance", "equality"), default="tolerance",
+                        help="contact rows: Bernstein coefficients of the residual within ±--contact-tol (a drift "
+                             "bound over each interval), or the paper's monomial coefficients 0..Ne = 0 "
+                             "(over-determined for Ne > 0, see pipeline/sip.py)")
+    parser.add_argument("--contact-tol", type=float, default=5e-4,
+                        help="drift bound of the tolerance form [m, rad]")
     parser.add_argument("--tol", type=float, default=1e-4, help="IPOPT optimality tolerance (scaled problem)")
     parser.add_argument("--constr-viol-tol", type=float, default=1e-5,
                         help="IPOPT constraint violation tolerance (scaled rows, see summary.json)")
+
+
+def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: float = 1e-5) -> dict:
+    """IPOPT settings of the SIP (also used by ``bench/solve.py`` and the tests).
+
+    L-BFGS history 6: each iteration's low-rank update costs backsolves, and on ``shift_weight`` 6 is both cheaper
+    (0.34 vs 0.52 s per iteration) and no worse than 30.
+
+    Acceptable termination (IPOPT's ``Solved_To_Acceptable_Level``) is a *stall test on a feasible point*:
+    ``acceptable_iter`` consecutive iterates with constraint violation <= ``constr_viol_tol`` / 10 (unscaled),
+    complementarity <= 1e-3 and a relative objective change <= 1e-3; the dual infeasibility is not part of it
+    (``acceptable_tol`` 1e20, ``acceptable_dual_inf_tol`` IPOPT's default 1e10). Why: with the L-BFGS Hessian the
+    dual infeasibility does not go below ~1e0-1e2 on these problems (it is dominated by the model error times the
+    step, largest on the phase durations), while the iterates settle on a feasible point whose objective no
+    longer changes; ``tol`` still ends the solve as ``Solve_Succeeded`` when first-order optimality is reached.
+    """
+    return {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol,
+            "mu_strategy": "adaptive", "limited_memory_max_history": 6,
+            "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10, "acceptable_constr_viol_tol": constr_viol_tol / 10,
+            "acceptable_compl_inf_tol": 1e-3, "acceptable_obj_change_tol": 1e-3, "acceptable_iter": 5}
 
 
 def output_dir(ctx):
@@ -67,7 +93,8 @@ def run(ctx) -> dict:
     robot = load_robot(sc.robot)
     t_build = time.perf_counter()
     problem = SipProblem(sc, robot, initial, SipOptions(discretization=opts.discretization, friction_form=opts.friction,
-                                                    hessian=opts.hessian))
+                                                    hessian=opts.hessian, contact_form=opts.contact,
+                                                    contact_tol=opts.contact_tol))
     x0 = problem.pack(initial)
     ckpt = out / "checkpoint.npz"
     if opts.resume:
@@ -95,15 +122,11 @@ def run(ctx) -> dict:
             state["last_print"] = now
         if rec["iter"] % 10 == 0 and rec["iter"] != state["best_saved"]:
             state["best_saved"] = rec["iter"]
-            best = getattr(progress, "best_x", None)
-            if best is not None:
-                problem.unpack(best).save(ckpt)
+            problem.unpack(rec["best_x"]).save(ckpt)
 
     t0 = time.perf_counter()
-    ipopt_opts = {"max_iter": opts.max_iter, "tol": opts.tol, "acceptable_tol": 10 * opts.tol,
-                  "constr_viol_tol": opts.constr_viol_tol, "mu_strategy": "adaptive",
-                  "limited_memory_max_history": 30,
-                  "output_file": str(out / "ipopt.log"), "file_print_level": 5}
+    ipopt_opts = ipopt_options(max_iter=opts.max_iter, tol=opts.tol, constr_viol_tol=opts.constr_viol_tol)
+    ipopt_opts.update({"output_file": str(out / "ipopt.log"), "file_print_level": 5})
     previous = signal.getsignal(signal.SIGINT)
     try:
         result = solve(problem, x0, options=ipopt_opts, time_budget=opts.time_budget, progress=progress,

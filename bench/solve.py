@@ -1,0 +1,75 @@
+"""Benchmark of the optimize stage's solve: the semi-infinite program of a scenario (default ``sit_on_chair``),
+IPOPT with the stage's settings, from the import stage's initial plan (built here the same way).
+
+:func:`bench_solve` returns the problem size, the cost of one NLP evaluation (values, gradient, Jacobian), the
+IPOPT status, iterations, wall time and time per iteration, and the final objective and violation. It may take
+minutes (``time_budget``, default 600 s, stops IPOPT cleanly).
+"""
+
+from __future__ import annotations
+
+import time
+import types
+
+import numpy as np
+
+
+def initial_plan(scenario, robot):
+    """The import stage's initial plan (stances, TOPP-RA durations with its default options, interpolating
+    spline, beta = 1), without artifacts."""
+    from pipeline.bspline import SplineLayout, interpolate_waypoints
+    from pipeline.collision import CollisionModel
+    from pipeline.plan import Plan
+    from pipeline.stance import solve_stances
+    from pipeline.timing import initial_durations
+    from stages.import_stage import velocity_and_acceleration_limits
+
+    sc = scenario
+    opts = types.SimpleNamespace(safety_factor=2.0, acceleration_limit=4.0, base_speed=0.4, min_duration=0.5)
+    stances = solve_stances(robot, sc, CollisionModel(robot, sc))
+    Q = np.array([s.q for s in stances])
+    vel, acc = velocity_and_acceleration_limits(robot, opts)
+    lo, hi = sc.duration_bounds
+    timing = initial_durations(Q, vel, acc, safety_factor=opts.safety_factor, min_duration=max(lo, opts.min_duration),
+                               fixed={p.index: p.duration for p in sc.phases if p.duration is not None})
+    durations = np.clip(timing.durations, lo, hi)
+    ctrl = interpolate_waypoints(SplineLayout(durations, sc.sip.intervals_per_phase), Q)
+    return Plan(scenario=sc.name, robot=sc.robot, durations=durations, intervals_per_phase=sc.sip.intervals_per_phase,
+                ctrl=ctrl, dof_names=tuple(robot.model.names[j] for j in range(1, robot.model.njoints)),
+                beta=[np.ones((len(p.contacts), 2)) for p in sc.phases], meta={"stage": "bench.solve"})
+
+
+def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 600.0, max_iter: int = 1000) -> dict:
+    from pipeline.ipopt import solve
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+    from pipeline.sip import SipProblem
+    from stages.optimize import ipopt_options
+
+    sc = load_scenario(scenario)
+    robot = load_robot(sc.robot)
+    t0 = time.perf_counter()
+    plan = initial_plan(sc, robot)
+    t_import = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    problem = SipProblem(sc, robot, plan)
+    t_build = time.perf_counter() - t0
+    x0 = problem.pack(plan)
+    t0 = time.perf_counter()
+    problem._key = None
+    problem.constraints(x0)
+    t_eval = time.perf_counter() - t0                   # one kernel pass: f, grad f, g and jac g together
+    res = solve(problem, x0, options=ipopt_options(max_iter=max_iter), time_budget=time_budget,
+                feasibility_tol=1e-5)
+    rows, _ = problem.jacobian_structure()
+    return {
+        "scenario": sc.name, "n_variables": problem.n, "n_free_variables": int(np.sum(problem.x_lb < problem.x_ub)),
+        "n_constraints": problem.m, "jacobian_nonzeros": int(rows.size),
+        "constraints_by_family": problem.family_sizes(),
+        "import_s": round(t_import, 2), "build_s": round(t_build, 2), "evaluation_s": round(t_eval, 4),
+        "status": res.status, "success": bool(res.success), "stopped_by": res.stopped_by,
+        "iterations": res.iterations, "wall_time_s": round(res.wall_time_s, 2),
+        "time_per_iteration_s": round(res.wall_time_s / max(res.iterations, 1), 4),
+        "objective": round(float(res.f), 6), "max_violation": float(res.max_violation),
+        "best_violation": float(res.best_violation),
+    }

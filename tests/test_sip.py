@@ -1,0 +1,110 @@
+"""The semi-infinite program (pipeline.sip): exact derivatives against finite differences, and IPOPT solves it.
+
+Both tests use ``shift_weight`` (3 phases, feet only) with its initial plan built like the import stage's
+(stances, TOPP-RA durations, interpolating spline, beta = 1).
+"""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from fd import assert_jacobian_close, central_difference
+
+
+@pytest.fixture(scope="module")
+def shift_weight():
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+
+    sc = load_scenario("shift_weight")
+    robot = load_robot(sc.robot)
+    from bench.solve import initial_plan
+
+    return sc, robot, initial_plan(sc, robot)
+
+
+@pytest.mark.parametrize("contact_form", ["tolerance", "equality"])
+def test_jacobian_and_gradient_match_finite_differences(shift_weight, contact_form):
+    """At a perturbed point, every row of the sparse Jacobian (collision: the active entries, the others report a
+    zero gradient by design) and the cost gradient match central differences; FD finds nothing outside the
+    declared pattern."""
+    from pipeline.sip import SipOptions, SipProblem
+
+    sc, robot, plan = shift_weight
+    prob = SipProblem(sc, robot, plan, SipOptions(contact_form=contact_form))
+    rng = np.random.default_rng(0)
+    x = prob.pack(plan) + 1e-2 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub)
+    x[prob.vars.durations] = np.clip(x[prob.vars.durations], 0.5, 2.0)
+    r, c = prob.jacobian_structure()
+    # columns: every duration and free beta, and 30 random free control points (a full FD takes minutes)
+    V = prob.vars
+    free = prob.x_lb < prob.x_ub
+    ctrl_free = V.ctrl.ravel()[free[V.ctrl.ravel()]]
+    cols = np.unique(np.concatenate([V.durations, np.concatenate([b.ravel() for b in V.beta]),
+                                     rng.choice(ctrl_free, 30, replace=False)]))
+    cols = cols[free[cols]]
+
+    def g_of(sub):
+        y = x.copy()
+        y[cols] = sub
+        return prob.constraints(y).copy()
+
+    J = sp.coo_matrix((prob.jacobian_values(x), (r, c)), shape=(prob.m, prob.n)).toarray()[:, cols]
+    # durations: a larger step (their columns mix large monomial/Bernstein coefficients: round-off ~1e-16 |g| / eps)
+    eps = np.where(np.isin(cols, V.durations), 1e-5, 1e-6)
+    Jfd = central_difference(g_of, x[cols], eps=eps)
+    p = prob.unpack(x)
+    mins = prob.collision.interval_minima(p.ctrl, p.layout(), gradients=True)
+    ncol = prob.col_interval.size
+    keep = np.ones(prob.m, dtype=bool)
+    keep[prob.col_first + np.flatnonzero(~mins.active)] = False
+    assert np.any(mins.active)
+    mask = np.zeros((prob.m, prob.n), dtype=bool)
+    mask[r, c] = True
+    mask = mask[:, cols]
+    assert np.abs(Jfd[keep][~mask[keep]]).max(initial=0.0) < 1e-6, "finite differences outside the pattern"
+    for fam, first, nxt in _family_ranges(prob):
+        rows = np.flatnonzero(keep[first:nxt]) + first
+        for i in rows:                      # row by row: each row relative to its own largest entry
+            assert_jacobian_close(J[i], Jfd[i], rtol=1e-5, atol=5e-7, name=f"{fam} row {prob.describe_row(int(i))}")
+    assert ncol == mins.value.size
+    def f_of(sub):
+        y = x.copy()
+        y[cols] = sub
+        return np.array([prob.objective(y)])
+
+    gfd = central_difference(f_of, x[cols])[0]
+    assert_jacobian_close(prob.gradient(x)[cols], gfd, rtol=1e-6, atol=1e-8, name="cost gradient")
+
+
+def _family_ranges(prob):
+    bounds = [(info[0], info[4]) for info in prob._row_info] + [("end", prob.m)]
+    return [(f, a, b) for (f, a), (_, b) in zip(bounds[:-1], bounds[1:])]
+
+
+def test_shift_weight_solves(shift_weight):
+    """IPOPT, with the optimize stage's settings, solves ``shift_weight`` (2 intervals per phase to keep the test
+    around 30 s) to success from the import plan: a feasible point (every row within 1e-5, scaled) with a lower
+    cost than the initial plan's."""
+    import yaml
+
+    from bench.solve import initial_plan
+    from pipeline import REPO_ROOT
+    from pipeline.ipopt import SUCCESS_STATUSES, solve
+    from pipeline.scenario import scenario_from_data
+    from pipeline.sip import SipProblem
+    from stages.optimize import ipopt_options
+
+    _, robot, _ = shift_weight
+    path = REPO_ROOT / "scenarios" / "shift_weight.yaml"
+    data = yaml.safe_load(path.read_text())
+    data["sip"]["intervals_per_phase"] = 2
+    sc = scenario_from_data(data, where="shift_weight (2 intervals per phase)", source=path)
+    plan = initial_plan(sc, robot)
+    prob = SipProblem(sc, robot, plan)
+    x0 = prob.pack(plan)
+    res = solve(prob, x0, options=ipopt_options(max_iter=500), feasibility_tol=1e-5)
+    assert res.status in SUCCESS_STATUSES and res.success, (res.status, res.iterations, prob.violations(res.x))
+    assert res.max_violation <= 1e-5
+    assert max(prob.family_violations(res.x).values()) <= 1e-5
+    assert res.f < prob.objective(x0)
