@@ -15,13 +15,13 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.artifacts import atomic_write_json, atomic_write_text, content_hash, stage_dir
 from pipeline.errors import ArtifactError
+from stages.common import positive_rate
 
 HELP = "check a plan's constraints on a dense time grid; exits 4 if it fails"
 DEPENDS = ("optimize",)
@@ -37,22 +37,12 @@ PLAN_SOURCES = {
 KNEES = {"hrp2": ("LLEG_JOINT3", "RLEG_JOINT3")}
 
 
-def _positive_rate(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a rate in Hz, got {text!r}") from None
-    if not math.isfinite(x) or x <= 0:
-        raise argparse.ArgumentTypeError(f"the rate must be a finite number > 0 [Hz], got {text!r}")
-    return x
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plan", choices=tuple(PLAN_SOURCES), default="sip",
                         help="which plan: the SIP optimum, the grid baseline or the imported initial plan")
     parser.add_argument("--plan-file", default=None, metavar="PATH",
                         help="audit this plan.npz instead (reports still go to the --plan kind's directory)")
-    parser.add_argument("--rate", type=_positive_rate, default=1000.0, metavar="HZ", help="dense grid rate [Hz]")
+    parser.add_argument("--rate", type=positive_rate, default=1000.0, metavar="HZ", help="dense grid rate [Hz]")
     parser.add_argument("--exact-distances", action="store_true",
                         help="python-fcl on every pair at every sample (no conservative prefilter)")
     parser.add_argument("--no-compare", action="store_true",

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.errors import ArtifactError
+from stages.common import option, positive_rate, trajectory_path
 
 HELP = "compare the plan with its simulations: Rerun recording, plot and the run's report.md"
 DEPENDS = ("optimize", "audit", "simulate")   # the audit for report.md
@@ -30,34 +30,14 @@ DEPENDS = ("optimize", "audit", "simulate")   # the audit for report.md
 RUNS = ("flexible", "rigid")
 
 
-def _positive_rate(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a rate in Hz, got {text!r}") from None
-    if not math.isfinite(x) or x <= 0:
-        raise argparse.ArgumentTypeError(f"the rate must be a finite number > 0 [Hz], got {text!r}")
-    return x
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plan-dir", default=None,
                         help="directory holding the trajectory.npz to compare, or the file itself "
                              "(None: the optimize stage's output)")
-    parser.add_argument("--rate", type=_positive_rate, default=50.0, metavar="HZ",
+    parser.add_argument("--rate", type=positive_rate, default=50.0, metavar="HZ",
                         help="rate of the recording's 3-D part [Hz] (the time series keep every sample)")
     parser.add_argument("--no-recording", action="store_true", help="only the plot and report.md, no .rrd")
 
-
-def _opt(ctx, name: str, default):
-    return getattr(ctx.options, name, default)
-
-
-def trajectory_path(ctx) -> Path:
-    """The trajectory file compared (``--plan-dir``, else the optimize stage's)."""
-    plan_dir = _opt(ctx, "plan_dir", None)
-    base = Path(plan_dir) if plan_dir else ctx.input_dir("optimize")
-    return base if base.suffix == ".npz" else base / "trajectory.npz"
 
 
 def _freeflyer_q(ff, base_xyz: np.ndarray, base_quat: np.ndarray, joints: np.ndarray) -> np.ndarray:
@@ -152,7 +132,7 @@ def run(ctx) -> dict:
             raise ArtifactError(f"cannot read {sim_dir / 'simulate.json'}: {exc}; rerun "
                                 f"`mcsip simulate {scenario.name}`") from None
     contact_force = float(sim_doc.get("bounds", {}).get("contact_force", Bounds().contact_force))
-    rate = float(_opt(ctx, "rate", 50.0))
+    rate = float(option(ctx, "rate", 50.0))
     spec = robot_spec(scenario.robot)
     ff = freeflyer_model(scenario.robot)
     source = trajectory_path(ctx)
@@ -163,7 +143,7 @@ def run(ctx) -> dict:
 
     out.mkdir(parents=True, exist_ok=True)
     artifacts = {}
-    if not _opt(ctx, "no_recording", False):
+    if not option(ctx, "no_recording", False):
         rrd = write_recording(out / "plan_vs_sim.rrd", scenario=scenario, spec=spec, ff=ff, motions=motions)
         artifacts["recording"] = rrd.name
         print(f"[compare] wrote {rrd} ({rrd.stat().st_size / 1e6:.1f} MB); view it with `rerun {rrd}`")

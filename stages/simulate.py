@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import McsipError, SimulationError
+from stages.common import option, trajectory_path
 
 HELP = "simulate the optimized plan in MuJoCo (joint PD tracking, flexible and rigid ankles)"
 DEPENDS = ("optimize",)
@@ -58,16 +59,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-video", action="store_true", help="do not render the videos")
 
 
-def _opt(ctx, name: str, default):
-    return getattr(ctx.options, name, default)
-
-
-def trajectory_path(ctx) -> Path:
-    """The trajectory file the stage simulates (``--plan-dir``, else the optimize stage's)."""
-    plan_dir = _opt(ctx, "plan_dir", None)
-    base = Path(plan_dir) if plan_dir else ctx.input_dir("optimize")
-    return base if base.suffix == ".npz" else base / "trajectory.npz"
-
 
 def run(ctx) -> dict:
     from pipeline.mjscene import default_gl_backend
@@ -80,12 +71,12 @@ def run(ctx) -> dict:
     from robots import robot_spec
     from robots.mjcf import TIMESTEP
 
-    hold = float(_opt(ctx, "hold", 1.0))
+    hold = float(option(ctx, "hold", 1.0))
     if not np.isfinite(hold) or hold < 0:
         raise McsipError(f"--hold must be a duration >= 0 s, got {hold!r}")
-    runs = (("rigid",) if _opt(ctx, "rigid_ankles", False) else
-            ("flexible",) if _opt(ctx, "flexible_ankles", False) else ANKLES)
-    feedforward = bool(_opt(ctx, "feedforward", False))
+    runs = (("rigid",) if option(ctx, "rigid_ankles", False) else
+            ("flexible",) if option(ctx, "flexible_ankles", False) else ANKLES)
+    feedforward = bool(option(ctx, "feedforward", False))
     scenario, out = ctx.scenario, Path(ctx.out_dir)
     spec = robot_spec(scenario.robot)
     source = trajectory_path(ctx)
@@ -117,7 +108,7 @@ def run(ctx) -> dict:
               f"{1e3 * m['tracking']['joint_rms_rad']:.1f} mrad", flush=True)
 
     artifacts = {ankles: f"{ankles}.npz" for ankles in runs}
-    if not _opt(ctx, "no_video", False):
+    if not option(ctx, "no_video", False):
         for ankles, (model, rec) in recordings.items():
             video = render_video(model, rec, out / f"video_{ankles}")
             artifacts[f"video_{ankles}"] = video.name if isinstance(video, Path) else video
