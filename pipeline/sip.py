@@ -46,7 +46,10 @@ there; velocity limits stay as above. Rows are scaled to O(1): torques by their 
 residuals to cm, distances to dm.
 
 Jacobian: exact, from the kernel's analytic derivatives chained through the spline basis; its pattern is fixed
-(dense blocks per interval and family), so IPOPT sees the true sparsity.
+(dense blocks per interval and family), so IPOPT sees the true sparsity. The ``contact`` rows of a contact keep only
+the columns of the DoFs that support its surface frame (and the durations; not beta), the ``collision`` rows those
+of the DoFs supporting either body of the pair: the dropped entries are structurally zero, so the NLP is unchanged
+(sit_on_chair: 4.22 M -> 3.38 M nonzeros; contact 0.85 M -> 0.35 M, collision 0.67 M -> 0.32 M).
 """
 
 from __future__ import annotations
@@ -102,6 +105,7 @@ class _Block(NamedTuple):
 
     rows: np.ndarray             # (m_k, R) global row indices
     cols: np.ndarray             # (m_k, C) global variable indices
+    mask: np.ndarray | None = None   # (R, C) entries kept (row-major), None: all; the same for every interval
 
 
 class SipProblem:
@@ -212,7 +216,8 @@ class SipProblem:
                     continue
                 rows = self.m_rows + np.arange(m * R).reshape(m, R)
                 cols = np.array([np.concatenate([ctrl_idx[j:j + 4].ravel(), bcols, tcols]) for j in js])
-                self.blocks[(fam, k)] = _Block(rows, cols)
+                mask = self._contact_mask(kern, free, ncoef, bcols.size, tcols.size) if fam == "contact" else None
+                self.blocks[(fam, k)] = _Block(rows, cols, mask)
                 lo_row = np.full(len(labels), -np.inf) if lo_ is None else lo_
                 self._rows_lb.append(np.tile(np.repeat(lo_row, ncoef), m))
                 self._rows_ub.append(np.tile(np.repeat(hi_, ncoef), m))
@@ -276,14 +281,50 @@ class SipProblem:
                     beta=[x[b].copy() for b in self.vars.beta], meta={})
 
     # -------------------------------------------------------------------- structure
+    def _support_dofs(self, joints) -> np.ndarray:
+        """(nf,) bool: the free DoFs that move any of ``joints`` (Pinocchio joint ids; 0, the universe, has none)."""
+        from pipeline.dynamics import _support_mask
+
+        model = self.robot.model
+        sup = np.zeros(model.nv, dtype=bool)
+        for j in joints:
+            sup |= _support_mask(model, int(j)).astype(bool)
+        return sup[self.vars.free_dofs]
+
+    def _contact_mask(self, kern, free, ncoef: int, nb: int, nt: int) -> np.ndarray:
+        """(R, C) pattern of a phase's contact block: a contact's residual rows depend only on the DoFs that
+        support its surface frame (base + one leg, base + chest + one arm, ...) and on the durations (not on
+        beta). Same NLP, fewer structural nonzeros (see the module docstring)."""
+        model = self.robot.model
+        parts = []
+        for c in kern.contacts.contacts:
+            sup = self._support_dofs([model.frames[self.robot.frame_id(c.frame)].parentJoint])
+            row = np.concatenate([np.tile(sup, 4), np.zeros(nb, dtype=bool), np.ones(nt, dtype=bool)])
+            parts.append(np.broadcast_to(row, (len(c.residual_names()) * ncoef, row.size)))
+        return np.concatenate(parts, axis=0)
+
+    def _collision_mask(self) -> np.ndarray:
+        """(n_entries, 4 nf + K) pattern of the collision rows: the DoFs supporting either body of the entry's
+        pair (environment bodies: none), and every duration."""
+        col = self.collision
+        per_pair = np.array([self._support_dofs(np.concatenate([col._joint_a[pr], col._joint_b[pr]]))
+                             for pr in col._prims]).reshape(col.n_pairs, -1)
+        m = per_pair[self.col_pair]                                         # (ne, nf)
+        return np.concatenate([np.tile(m, (1, 4)), np.ones((m.shape[0], self.K), dtype=bool)], axis=1)
+
     def _build_structure(self):
         rows, cols = [], []
         for fam, k, labels, ncoef, first in self._row_info:
             if fam in ("torque", "friction", "contact"):
                 blk = self.blocks[(fam, k)]
                 R, C = blk.rows.shape[1], blk.cols.shape[1]
-                rows.append(np.repeat(blk.rows, C, axis=1).ravel())
-                cols.append(np.tile(blk.cols, (1, R)).ravel())
+                if blk.mask is None:
+                    rows.append(np.repeat(blk.rows, C, axis=1).ravel())
+                    cols.append(np.tile(blk.cols, (1, R)).ravel())
+                else:
+                    mm = blk.rows.shape[0]
+                    rows.append(np.broadcast_to(blk.rows[:, :, None], (mm, R, C))[:, blk.mask].ravel())
+                    cols.append(np.broadcast_to(blk.cols[:, None, :], (mm, R, C))[:, blk.mask].ravel())
         V = self.vars
         nvd = self.vel_dofs.size
         # velocity row (r, i): ctrl r and r+1 of DoF i, and every duration
@@ -297,8 +338,9 @@ class SipProblem:
         j = self.col_interval
         ce = np.concatenate([V.ctrl[j[:, None] + np.arange(4)].reshape(j.size, -1),
                              np.broadcast_to(V.durations, (j.size, self.K))], axis=1)
-        rows.append(np.repeat(self.col_first + np.arange(j.size), ce.shape[1]))
-        cols.append(ce.ravel())
+        self._col_mask = self._collision_mask()
+        rows.append(np.broadcast_to((self.col_first + np.arange(j.size))[:, None], ce.shape)[self._col_mask])
+        cols.append(ce[self._col_mask])
         nf = V.free_dofs.size
         rr = self.rest_first + np.arange(2 * nf)
         rows.append(np.repeat(rr, 2))
@@ -395,7 +437,10 @@ class SipProblem:
                 blk = self.blocks[(fam, k)]
                 g[blk.rows] = coef.reshape(m, -1)
                 J = np.concatenate([np.einsum("ci,mirx->mrcx", M, d) for d in (dc, db, dt)], axis=3)
-                jac_parts.append(J.reshape(-1))
+                if blk.mask is None:
+                    jac_parts.append(J.reshape(-1))
+                else:
+                    jac_parts.append(J.reshape(m, blk.mask.shape[0], -1)[:, blk.mask].ravel())
             # cost
             w = self.w_quad
             for fam_name, weight in (("cost_torque", a_w), ("cost_jerk", b_w)):
@@ -434,7 +479,7 @@ class SipProblem:
         else:
             gv, gc, gT = self._grid_distances(P, layout)
         g[self.col_first: self.col_first + gv.size] = gv * COLLISION_SCALE
-        jac_parts.append(np.concatenate([gc.reshape(gv.size, -1), gT], axis=1).ravel() * COLLISION_SCALE)
+        jac_parts.append(np.concatenate([gc.reshape(gv.size, -1), gT], axis=1)[self._col_mask] * COLLISION_SCALE)
         # rest
         nf = free.size
         g[self.rest_first: self.rest_first + nf] = P[-1, free] - P[-2, free]

@@ -32,7 +32,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--discretization", choices=("sip", "grid"), default="sip",
                         help="sip: constraints over every interval (Bernstein bounds); grid: only at grid points "
                              "(baseline, written to optimize-grid/)")
-    parser.add_argument("--time-budget", type=float, default=None, help="stop cleanly after this wall time [s]")
+    parser.add_argument("--time-budget", type=float, default=600.0,
+                        help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues)")
     parser.add_argument("--resume", action="store_true", help="start from the saved best iterate (checkpoint.npz)")
     parser.add_argument("--max-iter", type=int, default=1000, help="IPOPT iteration limit")
     parser.add_argument("--hessian", choices=("lbfgs", "gauss-newton"), default="lbfgs",
@@ -64,9 +65,18 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     dual infeasibility does not go below ~1e0-1e2 on these problems (it is dominated by the model error times the
     step, largest on the phase durations), while the iterates settle on a feasible point whose objective no
     longer changes; ``tol`` still ends the solve as ``Solve_Succeeded`` when first-order optimality is reached.
+
+    MUMPS ordering AMD (``mumps_pivot_order`` 0 instead of 7, automatic choice): on ``sit_on_chair`` (2365 variables,
+    36190 rows, 3.38 M Jacobian nonzeros), 8 iterations from the import plan, the same iterates: 2.0 vs 3.9 s per
+    iteration wall (time inside IPOPT, evaluations excluded, 1.0 vs 2.85 s; the augmented-system solves 6.7 vs 21.5 s
+    in all), reproduced 4 times (2.0-2.1 s); with the former 4.22 M-nonzero pattern 2.6 vs 4.2 s. Over 15
+    iterations, this and the sparser pattern together: 38 vs 72 s (IPOPT without evaluations 15.5 vs 48.6 s).
+    AMF (2) 4.1 s, SCOTCH (3), PORD (4), METIS (5), QAMD (6), ``mumps_permuting_scaling`` 0, ``mumps_scaling`` 0 / 8,
+    ``mumps_mem_percent`` 100, ``linear_system_scaling`` slack-based, ``nlp_scaling_method`` none: 4.1-5.0 s with
+    the automatic ordering, no clear gain (run-to-run noise ~15 %); with AMD, ``mumps_scaling`` 0: 1.9 s (kept off).
     """
     return {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol,
-            "mu_strategy": "adaptive", "limited_memory_max_history": 6,
+            "mu_strategy": "adaptive", "limited_memory_max_history": 6, "mumps_pivot_order": 0,
             "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10, "acceptable_constr_viol_tol": constr_viol_tol / 10,
             "acceptable_compl_inf_tol": 1e-3, "acceptable_obj_change_tol": 1e-3, "acceptable_iter": 5}
 
