@@ -52,6 +52,28 @@ def atomic_write_npz(path: Path, **arrays) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
+def read_npz(path: Path, required: tuple[str, ...], *, what: str, producer: str) -> dict[str, np.ndarray]:
+    """All arrays of an .npz artifact, checked for the ``required`` keys.
+
+    Raises :class:`pipeline.errors.ArtifactError` naming the file, the missing keys and ``producer`` (the
+    command that writes it) when the file is absent, unreadable or not a ``what``.
+    """
+    from pipeline.errors import ArtifactError
+
+    path = Path(path)
+    if not path.exists():
+        raise ArtifactError(f"no {what} at {path}: run `{producer}` first")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in required if k not in z.files]
+            if missing:
+                raise ArtifactError(f"{path} is not a {what} (no {', '.join(missing)}); it is written by "
+                                    f"`{producer}`")
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise ArtifactError(f"cannot read {what} {path}: {exc}") from None
+
+
 def _json_default(o):
     if isinstance(o, np.generic):
         return o.item()

@@ -140,19 +140,10 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
     """
     from pipeline.robot import freeflyer_model
 
-    path = Path(path)
+    from pipeline.artifacts import read_npz
+
     scen = scenario.name if scenario is not None else "SCENARIO"
-    if not path.exists():
-        raise ArtifactError(f"no trajectory at {path}: run `mcsip optimize {scen}` first")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in TRAJECTORY_KEYS if k not in z.files]
-            if missing:
-                raise ArtifactError(f"{path} is not a trajectory (no {', '.join(missing)}); it is written by "
-                                    f"`mcsip optimize {scen}`")
-            raw = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise ArtifactError(f"cannot read trajectory {path}: {exc}") from None
+    raw = read_npz(Path(path), TRAJECTORY_KEYS, what="trajectory", producer=f"mcsip optimize {scen}")
 
     names = tuple(str(n) for n in raw["joint_names"])
     expected = spec.joint_names

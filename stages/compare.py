@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import ArtifactError
+from pipeline.artifacts import read_npz
 from stages.common import option, positive_rate, trajectory_path
 
 HELP = "compare the plan with its simulations: Rerun recording, plot and the run's report.md"
@@ -78,15 +79,7 @@ def sim_motion(name: str, path: Path, ff, spec, *, rate: float, contact_force: f
     from pipeline.simulation import KNEES
 
     keys = ("t", "base_xyz", "base_quat", "joint_q", "tau", "wrench", "normal_force", "surface_xyz", "surfaces")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in keys if k not in z.files]
-            if missing:
-                raise ArtifactError(f"{path} is not a simulation recording (no {', '.join(missing)}); it is "
-                                    f"written by `mcsip simulate`")
-            d = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise ArtifactError(f"cannot read simulation recording {path}: {exc}") from None
+    d = read_npz(path, keys, what="simulation recording", producer="mcsip simulate")
     surfaces = [str(s) for s in d["surfaces"]]
     t = d["t"]
     idx = sample_indices(t, rate)
