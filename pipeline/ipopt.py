@@ -44,7 +44,8 @@ class NlpProblem(Protocol):
     def jacobian_structure(self) -> tuple[np.ndarray, np.ndarray]: ...  # rows, cols (nnz,) each, fixed
     def jacobian_values(self, x: np.ndarray) -> np.ndarray: ...    # (nnz,) in the order of the structure
 
-    # Optional: a Hessian of the Lagrangian (or an approximation, e.g. Gauss-Newton) instead of L-BFGS:
+    # Optional: a Hessian of the Lagrangian (or an approximation, e.g. Gauss-Newton) instead of L-BFGS, used when
+    # the problem has these methods (and, if it defines it, ``provides_hessian`` is true):
     #   hessian_structure() -> rows, cols (upper triangle, row <= col), fixed
     #   hessian_values(x, obj_factor, lam_g) -> (nnz,) in that order
 
@@ -259,7 +260,7 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     it_cb = _Iteration(n, m, on_iterate)
     x = ca.MX.sym("x", n)
     hess_cb = None
-    if hasattr(problem, "hessian_structure"):
+    if getattr(problem, "provides_hessian", hasattr(problem, "hessian_structure")):
         hr, hc = (np.asarray(a, dtype=np.int64) for a in problem.hessian_structure())
         if np.any(hr > hc):
             raise ValueError("hessian_structure must be the upper triangle (row <= col)")

@@ -370,11 +370,13 @@ class SipProblem:
         n_block = allp.shape[0] - self.n
         return (uniq // self.n, uniq % self.n), inv[:n_block]
 
-    def __getattr__(self, name):
-        # the Gauss-Newton Hessian is offered to IPOPT only when asked for (pipeline.ipopt looks for it)
-        if name == "hessian_structure" and self.__dict__.get("options") and self.options.hessian == "gauss-newton":
-            return lambda: self._hess_structure
-        raise AttributeError(name)
+    @property
+    def provides_hessian(self) -> bool:
+        """True when IPOPT should use :meth:`hessian_values` (Gauss-Newton) instead of its L-BFGS."""
+        return self.options.hessian == "gauss-newton"
+
+    def hessian_structure(self):
+        return self._hess_structure
 
     def hessian_values(self, x, obj_factor, lam_g):
         """Gauss-Newton approximation of the objective's Hessian (times obj_factor); the constraints' curvature
