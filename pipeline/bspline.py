@@ -432,11 +432,14 @@ def hold_constant(layout: SplineLayout, value) -> np.ndarray:
     return np.broadcast_to(v, (layout.n_ctrl,) + v.shape).copy()
 
 
-def interpolate_waypoints(layout: SplineLayout, Q, *, rest_ends: bool = True) -> np.ndarray:
+def interpolate_waypoints(layout: SplineLayout, Q, *, rest_ends: bool = True, rest_at_waypoints: bool = False,
+                          data=None, smoothing: float = 1e-4) -> np.ndarray:
     """Control points through waypoints at the phase boundaries, minimizing the integral of q''^2.
 
     ``Q``: values at ``layout.phase_start``, shape (n_phases+1, ndof) (or (n_phases+1,)). With
-    ``rest_ends`` the velocity and acceleration are zero at t = 0 and t = T. Solves the
+    ``rest_ends`` the velocity and acceleration are zero at t = 0 and t = T; with ``rest_at_waypoints``, at
+    every waypoint. ``data = (t, values)``, times (ns,) [s] and values (ns, ndof): then the cost is the
+    least-squares misfit to the data plus ``smoothing`` times the (normalized) integral of q''^2. Solves the
     equality-constrained least squares by a KKT system; the integral is exact (2-point Gauss per
     interval). Returns P with shape (n_ctrl, ndof) (or (n_ctrl,)).
     """
@@ -455,8 +458,14 @@ def interpolate_waypoints(layout: SplineLayout, Q, *, rest_ends: bool = True) ->
         row[b.ctrl] = b.N[0, 0]
         rows.append(row)
         rhs.append(qk)
-    if rest_ends:
-        for j, tau in ((0, 0.0), (layout.n_intervals - 1, 1.0)):
+    if rest_at_waypoints:
+        at_rest = [(layout.locate(float(t))) for t in layout.phase_start]
+    elif rest_ends:
+        at_rest = [(0, 0.0), (layout.n_intervals - 1, 1.0)]
+    else:
+        at_rest = []
+    if at_rest:
+        for j, tau in at_rest:
             b = layout.basis(j, np.array([tau]), 2)
             for r in (1, 2):
                 row = np.zeros(n)
@@ -477,9 +486,17 @@ def interpolate_waypoints(layout: SplineLayout, Q, *, rest_ends: bool = True) ->
     ctrl = np.arange(layout.n_intervals)[:, None] + np.arange(_NB)[None, :]
     np.add.at(H, (ctrl[:, :, None], ctrl[:, None, :]), local)
     H /= np.abs(H).max()
+    c = np.zeros((n, ndof))
+    if data is not None:
+        td, yd = np.asarray(data[0], dtype=float), np.asarray(data[1], dtype=float).reshape(len(data[0]), ndof)
+        ctrl_d, Nd, _ = layout._sample_basis(td, 0)
+        Bd = np.zeros((td.size, n))
+        np.add.at(Bd, (np.arange(td.size)[:, None], ctrl_d), Nd[0])
+        H = smoothing * H + Bd.T @ Bd
+        c = Bd.T @ yd
 
     m = A.shape[0]
     kkt = np.block([[H, A.T], [A, np.zeros((m, m))]])
-    sol = np.linalg.solve(kkt, np.vstack((np.zeros((n, ndof)), B)))
+    sol = np.linalg.solve(kkt, np.vstack((c, B)))
     P = sol[:n]
     return P[:, 0] if Q.ndim == 1 else P

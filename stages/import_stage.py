@@ -5,8 +5,8 @@
    with the optimizer's force distribution inside tightened friction cones, joint limits, collision margin);
 3. initial phase durations by TOPP-RA between consecutive postures, times a safety factor (a duration given
    in the scenario wins; :mod:`pipeline.timing`);
-4. control points of every DoF (base included) passing through the postures, at rest at both ends
-   (:func:`pipeline.bspline.interpolate_waypoints`), and beta = 1 for every contact.
+4. control points of every DoF (base included) through the postures, at rest at each of them, holding each
+   phase's contacts in between (:mod:`pipeline.guess`), and beta = 1 for every contact.
 
 Artifacts in ``runs/<scenario>/import/``: ``plan.npz`` (the initial :class:`~pipeline.plan.Plan`),
 ``trajectory.npz`` (it, sampled at 1 kHz like the optimizer's, for ``mcsip simulate --plan-dir``),
@@ -49,8 +49,9 @@ def velocity_and_acceleration_limits(robot, options) -> tuple[np.ndarray, np.nda
 
 
 def run(ctx) -> dict:
-    from pipeline.bspline import SplineLayout, interpolate_waypoints
+    from pipeline.bspline import SplineLayout
     from pipeline.collision import CollisionModel
+    from pipeline.guess import contact_consistent_ctrl
     from pipeline.plan import Plan
     from pipeline.robot import load_robot
     from pipeline.stance import solve_stances
@@ -70,7 +71,9 @@ def run(ctx) -> dict:
                                fixed=fixed)
     durations = np.clip(timing.durations, lo, hi)
     layout = SplineLayout(durations, sc.sip.intervals_per_phase)
-    ctrl = interpolate_waypoints(layout, Q)
+    ctrl, guess = contact_consistent_ctrl(robot, sc, layout, Q)
+    print(f"[import] initial trajectory holds the contacts to {guess.max_residual_fitted:.1e} (plain interpolation: "
+          f"{guess.max_residual_reference:.1e}) [m, rad]", flush=True)
     dof_names = tuple(robot.model.names[j] for j in range(1, robot.model.njoints))
     plan = Plan(scenario=sc.name, robot=sc.robot, durations=durations, intervals_per_phase=sc.sip.intervals_per_phase,
                 ctrl=ctrl, dof_names=dof_names, beta=[np.ones((len(p.contacts), 2)) for p in sc.phases],
@@ -95,6 +98,7 @@ def run(ctx) -> dict:
         "total_duration_s": float(durations.sum()),
         "margin_m": sc.collision.margin,
         "max_contact_residual": max(s.contact_residual for s in stances),
+        "trajectory_contact_residual": guess.max_residual_fitted,
         "min_friction_margin": min(s.friction_margin for s in stances),
         "min_distance": min(s.min_distance for s in stances),
         "wall_time_s": round(wall, 3),

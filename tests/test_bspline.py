@@ -231,6 +231,32 @@ def test_interpolate_waypoints_minimizes_curvature(rng):
         assert curvature(P + 1e-3 * z) >= c0 - 1e-12 * c0
 
 
+def test_interpolate_waypoints_at_rest_at_every_waypoint_fits_data(rng):
+    """rest_at_waypoints stops at every waypoint; with data the spline follows it (a smooth curve through the same
+    waypoints is reproduced far better than by the curvature-minimizing interpolation)."""
+    L = SplineLayout([1.0, 0.7, 1.3], 6)
+    f = lambda t: np.sin(2.0 * t) + 0.3 * t**2                                   # noqa: E731
+    # a curve at rest at the phase boundaries: f composed with a smooth-step time map per phase
+    def curve(t):
+        k = np.clip(np.searchsorted(L.phase_start, t, side="right") - 1, 0, 2)
+        s = (t - L.phase_start[k]) / L.durations[k]
+        s = s**3 * (10 - 15 * s + 6 * s**2)
+        return f(L.phase_start[k] + s * L.durations[k])
+    Q = curve(L.phase_start)
+    P0 = interpolate_waypoints(L, Q, rest_at_waypoints=True)
+    q = L.evaluate(P0, L.phase_start, 2)
+    np.testing.assert_allclose(q[0], Q, atol=1e-10)
+    np.testing.assert_allclose(q[1:], 0.0, atol=1e-9)
+    t = np.linspace(0, L.total_time, 200)[1:-1]
+    P = interpolate_waypoints(L, Q, rest_at_waypoints=True, data=(t, curve(t)))
+    q = L.evaluate(P, L.phase_start, 2)
+    np.testing.assert_allclose(q[0], Q, atol=1e-10)
+    np.testing.assert_allclose(q[1:], 0.0, atol=1e-9)
+    err = np.abs(L.evaluate(P, t, 0)[0] - curve(t)).max()
+    err0 = np.abs(L.evaluate(P0, t, 0)[0] - curve(t)).max()
+    assert err < 0.03 * err0, (err, err0)          # 0.017 vs 0.86 (3 free control points per phase)
+
+
 def test_interpolate_waypoints_with_too_few_intervals_raises():
     """Rest conditions at both ends cannot be met with fewer than 3 intervals in a single phase."""
     with pytest.raises(ValueError, match="too few"):

@@ -60,6 +60,31 @@ def test_initial_trajectory_passes_through_the_stances_at_rest_ends(imported):
     assert all(np.all(b == 1.0) for b in plan.beta)
 
 
+@pytest.mark.parametrize("name", ["shift_weight", "sit_on_chair"])
+def test_initial_trajectory_holds_each_phase_contacts(imported, name):
+    """Between the stances the initial trajectory keeps every contact of the phase within 0.5 mm / 5e-4 rad
+    (dense sampling, 20 samples per interval), where a plain joint-space interpolation drifts by centimetres."""
+    from pipeline.dynamics import DynamicsKernel
+    from pipeline.guess import held_contacts
+    from pipeline.scenario import load_scenario
+
+    sc = load_scenario(name)
+    robot = load_robot(sc.robot)
+    plan = Plan.load(imported[name] / "plan.npz")
+    Q = np.load(imported[name] / "stances.npz")["postures"]
+    worst = 0.0
+    for k, pc in enumerate(held_contacts(robot, sc, Q)):
+        kernel = DynamicsKernel(robot, pc)
+        t = np.linspace(plan.phase_start[k], plan.phase_start[k + 1], 20 * plan.intervals_per_phase + 1)
+        q = plan.sample(t, order=0)[0]
+        z = np.zeros_like(q)
+        ev = kernel.evaluate(q, z, z, np.ones((t.size, kernel.nc)))
+        worst = max(worst, float(np.abs(ev.contact.value).max()))
+    assert worst < 5e-4, worst
+    summary = json.loads((imported[name] / "summary.json").read_text())
+    assert summary["trajectory_contact_residual"] < 5e-4
+
+
 def test_scenario_duration_wins_and_others_come_from_toppra(imported):
     """shift_weight gives phase 1 a duration (1.0 s): kept; phases 0 and 2 are timed by TOPP-RA."""
     s = json.loads((imported["shift_weight"] / "summary.json").read_text())

@@ -1,0 +1,143 @@
+"""The initial trajectory: stance postures joined by motions that hold each phase's contacts.
+
+Joining the boundary postures by a smooth joint-space interpolation (:func:`pipeline.bspline.interpolate_waypoints`)
+breaks every contact in between: on ``sit_on_chair`` a wrist drifts 8 cm off the table mid-phase, so IPOPT starts
+8 cm infeasible and spends ~120 iterations in its restoration phase before the optimization proper begins. Here,
+per phase:
+
+1. the reference is the interpolation through the postures, at rest at every boundary (a quasi-static guess:
+   each posture is statically balanced, so stopping there is consistent, and a contact created or released at a
+   boundary then starts or ends at zero velocity, which a C2 spline can reproduce);
+2. samples of the reference inside the phase are projected onto the phase's contacts (:func:`project`: damped
+   Gauss-Newton on the contact residuals, minimum-norm correction so the posture stays near the reference);
+3. the control points are refitted to the projected samples, still through the postures and at rest there
+   (:func:`pipeline.bspline.interpolate_waypoints` with ``data``).
+
+A contact is held at the pose of its surface frame in the first stance that has it: its fixed components are on
+target there, and its ``constant`` components (a wrist anywhere on the table) take the value that stance chose,
+as the optimizer's constant-velocity residuals then keep it.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from pipeline.bspline import SplineLayout, interpolate_waypoints
+from pipeline.contact import ContactModel, PhaseContacts
+from pipeline.dynamics import DynamicsKernel
+
+
+class GuessReport(NamedTuple):
+    """How well the initial trajectory holds its contacts."""
+
+    max_residual_reference: float     # [m or rad] max contact residual of the plain interpolation at the samples
+    max_residual_projected: float     # ... of the projected samples (the IK's own accuracy)
+    max_residual_fitted: float        # ... of the refitted spline, at samples between the projected ones
+
+
+def held_contacts(robot, scenario, postures: np.ndarray) -> list[PhaseContacts]:
+    """Per phase, its contacts as fully fixed residuals at the pose they have in the first stance holding them.
+
+    ``postures``: (K+1, nv) boundary postures (ZYX root). Only the components the scenario constrains (fixed or
+    constant) are held; the free ones (a wrist pad's orientation on the table) are left free.
+    """
+    decided: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    K = scenario.num_phases
+    for b in range(K + 1):
+        names = [c for k in (b - 1, b) if 0 <= k < K for c in scenario.phases[k].contacts]
+        pin.framesForwardKinematics(robot.model, robot.data, postures[b])
+        for c in names:
+            if c not in decided:
+                oMf = robot.data.oMf[robot.frame_id(scenario.contacts[c].surface)]
+                decided[c] = (oMf.translation.copy(), oMf.rotation.copy())
+    out = []
+    for phase in scenario.phases:
+        models = []
+        for c in phase.contacts:
+            sc_c = scenario.contacts[c]
+            p, R = decided[c]
+            comps = tuple(x for x in ("x", "y", "z", "roll", "pitch", "yaw") if x in sc_c.fixed or x in sc_c.constant)
+            models.append(ContactModel.create(robot, c, sc_c.surface, target_position=p, target_rotation=R,
+                                              fixed=comps, constant=(), friction=sc_c.friction, alpha=sc_c.alpha,
+                                              points=sc_c.points, env_rotation=sc_c.target.rotation()))
+        out.append(PhaseContacts(tuple(models)))
+    return out
+
+
+def project(kernel: DynamicsKernel, q_ref: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: np.ndarray, *,
+            iterations: int = 30, tol: float = 1e-10, damping: float = 1e-8) -> tuple[np.ndarray, np.ndarray]:
+    """Project postures onto the contacts of ``kernel`` (all residuals fixed, see :func:`held_contacts`).
+
+    q_ref (n, nv); free (nv,) bool: the coordinates that may move; lower, upper (nv,) bounds (clipped to).
+    Each Gauss-Newton step is the minimum-norm correction dq = -J^T (J J^T + damping I)^-1 r. Returns the
+    projected postures (n, nv) and the max |residual| per sample (n,) [m or rad].
+    """
+    q = np.array(q_ref, dtype=float)
+    zeros = np.zeros_like(q)
+    ones = np.ones((q.shape[0], kernel.nc))
+    for _ in range(iterations):
+        ev = kernel.evaluate(q, zeros, zeros, ones)
+        r, J = ev.contact.value, ev.contact.dq[:, :, free]           # (n, nr), (n, nr, nf)
+        err = np.max(np.abs(r), axis=1)
+        todo = err > tol
+        if not np.any(todo):
+            break
+        Jt = J[todo]
+        A = Jt @ Jt.transpose(0, 2, 1) + damping * np.eye(r.shape[1])
+        y = np.linalg.solve(A, r[todo][..., None])
+        step = (Jt.transpose(0, 2, 1) @ y)[..., 0]
+        qf = q[todo]
+        qf[:, free] -= step
+        q[todo] = np.clip(qf, lower, upper)
+    ev = kernel.evaluate(q, zeros, zeros, ones)
+    return q, np.max(np.abs(ev.contact.value), axis=1)
+
+
+def contact_consistent_ctrl(robot, scenario, layout: SplineLayout, postures: np.ndarray, *,
+                            samples_per_interval: int = 3) -> tuple[np.ndarray, GuessReport]:
+    """Control points (n_ctrl, nv) through ``postures`` at rest at every boundary, holding each phase's contacts
+    (see the module docstring), and the :class:`GuessReport` of the result."""
+    K, m = scenario.num_phases, layout.intervals_per_phase
+    ctrl_ref = interpolate_waypoints(layout, postures, rest_at_waypoints=True)
+    kernels = [DynamicsKernel(robot, pc) for pc in held_contacts(robot, scenario, postures)]
+    free = np.ones(robot.nv, dtype=bool)
+    free[[robot.v_index[robot.joint_index(j)] for j in scenario.constant_joints]] = False
+    lower, upper = np.full(robot.nv, -np.inf), np.full(robot.nv, np.inf)
+    lower[robot.v_index], upper[robot.v_index] = robot.lower, robot.upper
+
+    def samples(offset):
+        tau = (np.arange(samples_per_interval) + offset) / samples_per_interval
+        t, ph = [], []
+        for j in range(layout.n_intervals):
+            tt = layout.interval_start[j] + tau * layout.interval_length[j]
+            keep = tt > layout.interval_start[j] + 1e-9 if j % m == 0 else np.ones(tau.size, dtype=bool)
+            t.append(tt[keep])
+            ph.append(np.full(int(keep.sum()), j // m))
+        return np.concatenate(t), np.concatenate(ph)
+
+    def residuals(ctrl, t, ph):
+        q = layout.evaluate(ctrl, t, order=0)[0]
+        out = np.empty(t.size)
+        zeros = np.zeros_like(q)
+        for k in range(K):
+            sel = ph == k
+            ev = kernels[k].evaluate(q[sel], zeros[sel], zeros[sel], np.ones((int(sel.sum()), kernels[k].nc)))
+            out[sel] = np.max(np.abs(ev.contact.value), axis=1)
+        return out
+
+    t, ph = samples(0.0)
+    q_ref = layout.evaluate(ctrl_ref, t, order=0)[0]
+    q_proj = np.empty_like(q_ref)
+    res_proj = np.empty(t.size)
+    for k in range(K):
+        sel = ph == k
+        q_proj[sel], res_proj[sel] = project(kernels[k], q_ref[sel], free, lower, upper)
+    ctrl = interpolate_waypoints(layout, postures, rest_at_waypoints=True, data=(t, q_proj))
+    t_mid, ph_mid = samples(0.5)
+    report = GuessReport(max_residual_reference=float(residuals(ctrl_ref, t, ph).max()),
+                         max_residual_projected=float(res_proj.max()),
+                         max_residual_fitted=float(residuals(ctrl, t_mid, ph_mid).max()))
+    return ctrl, report
