@@ -51,6 +51,10 @@ PRESETTLE = 0.5
 #: Knee joints, whose torques the paper plots (Fig. 6), right then left.
 KNEES = ("RLEG_JOINT3", "LLEG_JOINT3")
 
+#: Robot contact surfaces a seated robot rests on (HRP-2: the ``seat`` under the waist, robots/hrp2/params.yaml).
+#: A plan whose final phase has a contact on one of them is judged by the ``seated`` verdict of :func:`evaluate`.
+SEAT_SURFACES = ("seat",)
+
 
 class SimulationDiverged(SimulationError):
     """The rollout produced non-finite or absurd values; ``recording`` holds what was recorded before."""
@@ -87,6 +91,14 @@ class Bounds:
     hop_lift: float = 0.0005
     # Errors are measured from this time on [s] (0: the pre-settling of simulate() removes the start transient).
     settle: float = 0.0
+    # A contact of the plan's final phase is held if its surface is in contact (after the debounce) over the
+    # last this much of the run [s]: 250 samples, longer than any bounce seen at a touchdown (< 0.1 s) and
+    # shorter than the 1 s default hold of `mcsip simulate`, so that it judges the resting state.
+    end_window: float = 0.25
+    # A planned contact is unreachable if its robot pad is farther than this from every environment body at
+    # some planned configuration of its stretch [m]: 4x the 0.5 mm contact tolerance of the SIP (README), far
+    # below the 20 mm pads; the simulated robot cannot lean on such a contact, it falls or drifts instead.
+    contact_gap: float = 0.002
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -320,6 +332,56 @@ def initial_state(model, index, ref: Reference, *, feedforward: bool = False) ->
     if sinks:
         qpos[r + 2] -= float(np.mean(sinks))
     return qpos, qvel
+
+
+def plan_contact_gaps(model, index, ref: Reference, *, bounds: Bounds = Bounds(), every: float = 0.01) -> dict:
+    """Whether the plan's contacts can physically be made: pad-to-environment distances at the planned states.
+
+    For every planned contact stretch of every surface (over the plan, not the hold), the signed distance
+    [m] between the surface's pad geom and the nearest environment geom (``mujoco.mj_geomDistance``; < 0:
+    penetration) at the planned configuration (bushes undeflected, no PD sag), every ``every`` [s] and at the
+    stretch's last sample. The planner's contact constraints only fix the surface frame's pose components
+    (e.g. a wrist's height, its x, y free): nothing there keeps the point on the environment body's face, so
+    a contact planned beside the table is "feasible" for the planner and the audit, and the simulated robot,
+    which cannot lean on air, falls.
+
+    Returns ``{"stretches": [...], "unreachable": [...], "tolerance_m": bounds.contact_gap}``; each stretch
+    has ``surface``, ``t_start``, ``t_end`` [s], ``max_gap_mm`` (its worst sample), ``t_worst`` [s],
+    ``nearest`` (the environment body nearest to the pad then) and ``min_gap_mm``; ``unreachable`` lists the
+    stretches whose ``max_gap_mm`` exceeds ``bounds.contact_gap``.
+    """
+    import mujoco
+
+    d = mujoco.MjData(model)
+    env = np.array(sorted(index.env_geoms), dtype=int)
+    r = index.root_qpos
+    n_plan = min(ref.n, int(round(ref.duration / ref.dt)) + 1)
+    step = max(1, int(round(every / ref.dt)))
+    distmax = 1.0                                   # [m] mj_geomDistance returns this when farther
+    stretches = []
+    for i, s in enumerate(ref.surfaces):
+        pad = model.geom(f"{s}_pad").id
+        for a, b in _runs(ref.active[:n_plan, i]):
+            ks = sorted(set(range(a, b, step)) | {b - 1})
+            gaps = np.empty(len(ks))
+            nearest = []
+            for j, k in enumerate(ks):
+                qpos = model.qpos0.copy()
+                qpos[r:r + 3] = ref.base_xyz[k]
+                x, y, z, w = ref.base_quat[k]
+                qpos[r + 3:r + 7] = [w, x, y, z]
+                qpos[index.joint_qpos] = ref.q[k]
+                d.qpos[:] = qpos
+                mujoco.mj_kinematics(model, d)
+                dist = np.array([mujoco.mj_geomDistance(model, d, pad, int(g), distmax, None) for g in env])
+                gaps[j] = dist.min()
+                nearest.append(index.env_geoms[int(env[int(np.argmin(dist))])])
+            w = int(np.argmax(gaps))
+            stretches.append({"surface": s, "t_start": round(float(ref.t[a]), 4), "t_end": round(float(ref.t[b - 1]), 4),
+                              "max_gap_mm": round(1e3 * float(gaps[w]), 2), "t_worst": round(float(ref.t[ks[w]]), 4),
+                              "nearest": nearest[w], "min_gap_mm": round(1e3 * float(gaps.min()), 2)})
+    unreachable = [st for st in stretches if st["max_gap_mm"] > 1e3 * bounds.contact_gap]
+    return {"stretches": stretches, "unreachable": unreachable, "tolerance_m": bounds.contact_gap}
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -647,6 +709,46 @@ def compare_events(ref: Reference, rec: Recording, bounds: Bounds = Bounds()) ->
             "hops": hops, "retouches": retouches, "released_while_planned": released, "end": end}
 
 
+def final_contacts(ref: Reference, rec: Recording, bounds: Bounds = Bounds()) -> dict:
+    """The contacts of the plan's final phase against those the simulated robot rests on at the end of the run.
+
+    ``planned``: the surfaces planned in contact at the reference's last sample (the final phase, held after
+    the plan's end); ``held``: those of them in contact (after the ``bounds.debounce``) over the last
+    ``bounds.end_window`` [s] of the recording; ``released``: the others, each with the time its last contact
+    ended (None: never touched), e.g. the paper's left hand leaving the table at the end; ``extra``: surfaces
+    in contact over that window though not planned at the end; ``seat_planned``: the final phase has a
+    contact on a :data:`SEAT_SURFACES` surface.
+    """
+    n, dt = rec.n, ref.dt
+    ms = max(1, int(round(bounds.debounce / dt)))
+    w = max(1, min(n, int(round(bounds.end_window / dt))))
+    planned, held, released, extra = [], [], [], []
+    for i, s in enumerate(rec.surfaces):
+        iv = contact_intervals(rec.normal_force[:, i] > bounds.contact_force, min_samples=ms) if n else []
+        on = bool(iv) and iv[-1][1] == n and iv[-1][0] <= n - w
+        if bool(ref.active[-1, i]):
+            planned.append(s)
+            if on:
+                held.append(s)
+            else:
+                last = next((b for a, b in reversed(iv) if b < n), None) if iv else None
+                released.append({"surface": s, "t_release": None if last is None else round(float(rec.t[last]), 4)})
+        elif on:
+            extra.append(s)
+    return {"planned": planned, "held": held, "released": released, "extra": extra,
+            "seat_planned": any(s in SEAT_SURFACES for s in planned), "window_s": bounds.end_window}
+
+
+def end_verdicts(final: dict, *, completed: bool, fell: bool) -> tuple[bool | None, bool]:
+    """``(seated, ended_in_planned_contacts)`` of a run from its :func:`final_contacts` (see :func:`evaluate`):
+    both need the run completed without a fall; ``seated`` (None without a planned seat contact) needs every
+    planned :data:`SEAT_SURFACES` contact held, ``ended_in_planned_contacts`` every planned final contact."""
+    upright = bool(completed) and not fell
+    seated = (upright and all(s in final["held"] for s in final["planned"] if s in SEAT_SURFACES)
+              if final["seat_planned"] else None)
+    return seated, upright and not final["released"]
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # Metrics
 # ----------------------------------------------------------------------------------------------------------------
@@ -668,6 +770,13 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
     delay, ``missing``, ``extra``, ``hops`` after each planned creation, ``retouches`` after each planned
     release, ``released_while_planned`` (e.g. the hand leaving the table) and the contact state at the
     ``end``; ``unplanned_contacts`` of the collision bodies (capsules touching the environment).
+
+    Verdicts on the end of the run (:func:`final_contacts` in ``final_contacts``):
+    ``ended_in_planned_contacts``: the run completed without a fall and every contact of the plan's final
+    phase is held over the last ``bounds.end_window``; ``seated`` (None if the final phase has no contact on a
+    :data:`SEAT_SURFACES` surface): the run completed without a fall and the seat contact is held at the end.
+    ``seated`` does not require the other final contacts: the paper's robot sat although its left hand had
+    left the table (``final_contacts.released`` says which contacts were lost, and when).
     """
     n = rec.n
     sel = rec.t >= bounds.settle
@@ -732,9 +841,12 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
                               "t_first": round(float(rec.t[np.argmax(on)]), 4),
                               "duration_s": round(float(on.sum() * ref.dt), 4),
                               "max_force_N": round(float(fn.max()), 2)})
+    final = final_contacts(ref, rec, bounds)
+    seated, ended = end_verdicts(final, completed=rec.completed, fell=fall_time is not None)
     return {
         "ankles": rec.ankles, "feedforward": rec.feedforward,
         "fell": fall_time is not None, "fall_time_s": fall_time,
+        "seated": seated, "ended_in_planned_contacts": ended, "final_contacts": final,
         "completed": rec.completed, "stop_reason": rec.stop_reason, "simulated_s": round(float(rec.t[-1]), 4),
         "max_height_drop_m": round(float(max(z_err.max(), 0.0)), 5), "max_tilt_deg": round(float(tilt.max()), 4),
         "final_base_xyz": [round(float(x), 5) for x in rec.base_xyz[-1]],
@@ -746,6 +858,14 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
     }
 
 
+def final_summary(m: dict) -> str:
+    """One run's final contacts in words: "3/4 (l_wrist released at 5.41 s)"."""
+    f = m["final_contacts"]
+    lost = ", ".join(f"{r['surface']} " + (f"released at {r['t_release']:.2f} s" if r["t_release"] is not None
+                                           else "never touched") for r in f["released"])
+    return f"{len(f['held'])}/{len(f['planned'])}" + (f" ({lost})" if lost else "")
+
+
 def compare_runs(flexible: dict, rigid: dict) -> list[str]:
     """What differs between the flexible- and the rigid-ankle runs, one sentence each."""
     out = []
@@ -754,6 +874,10 @@ def compare_runs(flexible: dict, rigid: dict) -> list[str]:
         return f"fell at {m['fall_time_s']:.2f} s" if m["fell"] else "stayed up"
 
     out.append(f"balance: flexible {fell(flexible)}, rigid {fell(rigid)}")
+    if flexible.get("seated") is not None or rigid.get("seated") is not None:
+        yes = {True: "seated", False: "NOT seated", None: "no seat contact planned"}
+        out.append(f"end of the run: flexible {yes[flexible.get('seated')]}, rigid {yes[rigid.get('seated')]}")
+    out.append(f"final contacts held: flexible {final_summary(flexible)}; rigid {final_summary(rigid)}")
     for name, m in (("flexible", flexible), ("rigid", rigid)):
         hops = [h for h in m["events"]["hops"] if h["hops"]]
         if hops:

@@ -11,7 +11,10 @@ writes in ``runs/<scenario>/simulate/``:
   contact surface, unplanned contact forces of the collision bodies, penetration, MuJoCo qpos);
 - ``simulate.json``: settings, and per run the metrics of :func:`pipeline.simulation.evaluate` (fall, tracking,
   planned vs simulated contact forces, knee torques, contact events against the plan: timing, missing and
-  extra contacts, foot hops, contacts released while planned, the state at the end); with both runs,
+  extra contacts, foot hops, contacts released while planned, the state at the end, and the verdicts
+  ``seated`` and ``ended_in_planned_contacts`` on the final phase's contacts), ``plan_contacts`` (whether each
+  planned contact's pad touches the environment at the planned states: contacts planned in the air are
+  ``unreachable`` and explain a fall); with both runs,
   ``differences``: what differs between them, one sentence each;
 - ``video_<ankles>.mp4`` (if an ffmpeg encoder is installed) or ``.gif``: the motion from the ``side`` camera,
   at most :data:`MAX_FRAMES` frames of 480x360;
@@ -66,8 +69,8 @@ def run(ctx) -> dict:
     default_gl_backend()     # before MuJoCo is imported: the videos render offscreen
     from pipeline.artifacts import atomic_write_json, atomic_write_npz
     from pipeline.mjscene import ContactSettings, build_scene
-    from pipeline.simulation import (Bounds, SimulationDiverged, compare_runs, evaluate, load_reference,
-                                     settings_dict, simulate)
+    from pipeline.simulation import (Bounds, SimulationDiverged, compare_runs, evaluate, final_summary,
+                                     load_reference, plan_contact_gaps, settings_dict, simulate)
     from robots import robot_spec
     from robots.mjcf import TIMESTEP
 
@@ -84,10 +87,17 @@ def run(ctx) -> dict:
     bounds, contact = Bounds(), ContactSettings()
     torque_limit = np.array([spec.joint(j).torque for j in spec.joint_names])
 
-    results, recordings = {}, {}
+    results, recordings, placement = {}, {}, None
     for ankles in runs:
         model, index = build_scene(scenario, rigid_ankles=ankles == "rigid", contact=contact, timestep=TIMESTEP)
         total_mass = float(model.body_subtreemass[model.body("BODY").id])   # the robot only (not the environment)
+        if placement is None:    # a property of the plan: the same in both scenes (bushes undeflected)
+            placement = plan_contact_gaps(model, index, ref, bounds=bounds)
+            for st in placement["unreachable"]:
+                print(f"[simulate] WARNING plan: {st['surface']} planned in contact {st['t_start']:.2f}-"
+                      f"{st['t_end']:.2f} s, but its pad is {st['max_gap_mm'] / 1e3:.3f} m from the nearest "
+                      f"environment body ({st['nearest']}) at {st['t_worst']:.2f} s: the simulated robot cannot "
+                      f"lean on it", flush=True)
         print(f"[simulate] {ankles} ankles{' + feedforward' if feedforward else ''}: {ref.t[-1]:.2f} s "
               f"({ref.duration:.2f} s plan + {hold:g} s hold)", flush=True)
 
@@ -104,8 +114,15 @@ def run(ctx) -> dict:
         recordings[ankles] = (model, rec)
         m = results[ankles]
         balance = f"FELL at {m['fall_time_s']:.2f} s" if m["fell"] else "stayed up"
-        print(f"[simulate]   {ankles}: {balance}, {m['real_time_factor']:.0f}x real time, joint RMS error "
-              f"{1e3 * m['tracking']['joint_rms_rad']:.1f} mrad", flush=True)
+        seated = {True: ", seated", False: ", NOT seated", None: ""}[m["seated"]]
+        hops = sum(h["hops"] for h in m["events"]["hops"])
+        released = ", ".join(f"{r['surface']} {r['t_release']:.2f} s" for r in m["events"]["released_while_planned"])
+        forces = ", ".join(f"{k} {f['fz_rms_error_N']:.0f} N" for k, f in m["contact_forces"].items())
+        print(f"[simulate]   {ankles}: {balance}{seated}, final contacts held {final_summary(m)}, "
+              f"{m['real_time_factor']:.0f}x real time, joint RMS error {1e3 * m['tracking']['joint_rms_rad']:.1f} "
+              f"mrad", flush=True)
+        print(f"[simulate]   {ankles}: hops at contact creation {hops}; released while planned: {released or 'none'}; "
+              f"vertical force RMS error: {forces}", flush=True)
 
     artifacts = {ankles: f"{ankles}.npz" for ankles in runs}
     if not option(ctx, "no_video", False):
@@ -126,6 +143,7 @@ def run(ctx) -> dict:
                         friction_not_simulated={c.name: c.friction for c in scenario.contacts.values()
                                                 if c.friction != scenario.environment[c.env].friction}),
         "bounds": settings_dict(bounds),
+        "plan_contacts": placement,
         "robot_mass_kg": round(total_mass, 4),
         "artifacts": artifacts,
         "runs": results,
@@ -141,7 +159,10 @@ def run(ctx) -> dict:
 def _summary(m: dict) -> dict:
     """The manifest's short version of one run's metrics."""
     ev = m["events"]
-    return {"fell": m["fell"], "fall_time_s": m["fall_time_s"], "real_time_factor": m["real_time_factor"],
+    return {"fell": m["fell"], "fall_time_s": m["fall_time_s"], "seated": m["seated"],
+            "ended_in_planned_contacts": m["ended_in_planned_contacts"],
+            "final_contacts_released": [r["surface"] for r in m["final_contacts"]["released"]],
+            "real_time_factor": m["real_time_factor"],
             "joint_rms_rad": m["tracking"]["joint_rms_rad"],
             "fz_rms_error_N": {s: f["fz_rms_error_N"] for s, f in m["contact_forces"].items()},
             "events_missing": len(ev["missing"]), "events_extra": len(ev["extra"]),

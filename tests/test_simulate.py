@@ -20,8 +20,8 @@ from pipeline.errors import ArtifactError, McsipError, SimulationError
 from pipeline.mjscene import ENV_PREFIX, build_scene, compose_scene
 from pipeline.robot import load_robot
 from pipeline.scenario import load_scenario
-from pipeline.simulation import (Bounds, SimulationDiverged, compare_events, contact_intervals, evaluate,
-                                 load_reference, simulate)
+from pipeline.simulation import (Bounds, SimulationDiverged, compare_events, contact_intervals, end_verdicts,
+                                 evaluate, final_contacts, load_reference, plan_contact_gaps, simulate)
 
 WEIGHT = None  # set by the robot fixture
 
@@ -140,6 +140,9 @@ def test_standing_plan_stays_up_and_forces_match(robot, plans, rigid):
         assert f["fz_rms_error_N"] < 0.01 * WEIGHT and f["fz_max_error_N"] < 0.03 * WEIGHT, (foot, f)
     assert m["events"]["planned"] == [] and m["events"]["simulated"] == []
     assert m["max_penetration_mm"] < 1.0
+    # ends in its planned contacts; no seat contact planned, so no seated verdict
+    assert m["ended_in_planned_contacts"] and m["seated"] is None
+    assert sorted(m["final_contacts"]["held"]) == ["l_sole", "r_sole"] and m["final_contacts"]["released"] == []
 
 
 @pytest.mark.parametrize("rigid", [False, True], ids=["flexible", "rigid"])
@@ -219,6 +222,7 @@ def test_lifting_a_foot_without_shifting_the_weight_falls(robot, plans):
     assert m["fell"] and 0.6 < m["fall_time_s"] < 2.1
     assert not m["completed"] and "after the fall" in m["stop_reason"]
     assert rec.t[-1] <= m["fall_time_s"] + Bounds().after_fall + 0.05
+    assert not m["ended_in_planned_contacts"]
 
 
 def test_divergence_is_a_simulation_error_with_the_recording(robot, plans):
@@ -289,6 +293,72 @@ def test_a_late_contact_beyond_the_window_is_missing_and_extra():
     assert {"surface": "r_sole", "kind": "creation", "t": 1.5} in ev["extra"]
 
 
+def _seated_synthetic(dt=0.001, T=2.0):
+    """Feet, left wrist and seat planned in contact at the end (the seat from 1.0 s); in the simulation the seat
+    touches down at 1.02 s, the wrist leaves at 1.5 s for good, the right sole only lands 0.1 s before the end."""
+    t = np.arange(0, T + dt / 2, dt)
+    n = t.size
+    surfaces = ("r_sole", "l_sole", "l_wrist", "seat")
+    planned = np.ones((n, 4), dtype=bool)
+    planned[t < 1.0, 3] = False
+    fn = np.full((n, 4), 150.0)
+    fn[t < 1.02, 3] = 0.0
+    fn[t >= 1.5, 2] = 0.0
+    fn[t < T - 0.1, 0] = 0.0
+    ref = SimpleNamespace(dt=dt, active=planned)
+    rec = SimpleNamespace(t=t, n=n, surfaces=surfaces, normal_force=fn)
+    return ref, rec
+
+
+def test_final_contacts_say_which_are_held_and_when_the_others_left():
+    """A contact of the final phase is held only if in contact over the whole end window: the seat and left
+    sole are, the wrist left at 1.5 s, the right sole landing 0.1 s before the end (< 0.25 s) is not held."""
+    ref, rec = _seated_synthetic()
+    f = final_contacts(ref, rec, Bounds())
+    assert f["planned"] == ["r_sole", "l_sole", "l_wrist", "seat"] and f["seat_planned"]
+    assert f["held"] == ["l_sole", "seat"] and f["extra"] == []
+    assert f["released"] == [{"surface": "r_sole", "t_release": None}, {"surface": "l_wrist", "t_release": 1.5}]
+    assert final_contacts(ref, rec, Bounds(end_window=0.05))["held"] == ["r_sole", "l_sole", "seat"]
+
+
+def test_seated_needs_the_seat_held_and_no_fall_but_not_the_hand():
+    """Seated: completed, no fall, the seat held, even with the hand released (the paper's run); not seated
+    after a fall or a stopped run or with the seat lost; None without a planned seat contact."""
+    ref, rec = _seated_synthetic()
+    f = final_contacts(ref, rec, Bounds())
+    assert end_verdicts(f, completed=True, fell=False) == (True, False)
+    assert end_verdicts(f, completed=True, fell=True) == (False, False)
+    assert end_verdicts(f, completed=False, fell=False) == (False, False)
+    rec.normal_force[-100:, 3] = 0.0                          # the waist leaves the seat 0.1 s before the end
+    assert end_verdicts(final_contacts(ref, rec, Bounds()), completed=True, fell=False) == (False, False)
+    ref.active[:, 3] = False
+    rec.normal_force[:] = 150.0
+    assert end_verdicts(final_contacts(ref, rec, Bounds()), completed=True, fell=False) == (None, True)
+
+
+def test_plan_contacts_off_the_environment_are_unreachable(robot, plans):
+    """The reach plan's wrist lands on the table top (pad within 1 mm of it, the feet on the floor): nothing is
+    unreachable; with the table top moved 0.3 m farther (its near edge 0.3 m beyond the wrist), the same plan's
+    wrist contact is unreachable: its pad is more than 0.2 m from every environment body."""
+    path, sc = plans["reach"]
+    model, index = build_scene(sc, rigid_ankles=True)
+    ref = load_reference(path, robot.spec, dt=model.opt.timestep, scenario=sc)
+    gaps = plan_contact_gaps(model, index, ref)
+    assert gaps["unreachable"] == []
+    by_surface = {st["surface"]: st for st in gaps["stretches"]}
+    assert set(by_surface) == {"l_sole", "r_sole", "l_wrist"}
+    assert by_surface["l_wrist"]["nearest"] == "table_top" and abs(by_surface["l_wrist"]["max_gap_mm"]) < 1.0
+    assert all(abs(by_surface[f]["max_gap_mm"]) < 1.0 and by_surface[f]["nearest"] == "floor"
+               for f in ("l_sole", "r_sole"))
+    table = sc.environment["table_top"]
+    moved = dataclasses.replace(table, pose=dataclasses.replace(table.pose, xyz=tuple(np.add(table.pose.xyz,
+                                                                                             (0.36, 0.0, 0.0)))))
+    far = dataclasses.replace(sc, environment={**sc.environment, "table_top": moved})
+    model2, index2 = build_scene(far, rigid_ankles=True)
+    (st,) = plan_contact_gaps(model2, index2, ref)["unreachable"]
+    assert st["surface"] == "l_wrist" and 200.0 < st["max_gap_mm"] < 350.0
+
+
 # ---------------------------------------------------------------------------------------------------- stage
 
 
@@ -319,12 +389,15 @@ def test_stage_writes_recordings_report_video_and_plot(plans, tmp_path):
     doc = json.loads((ctx.out_dir / "simulate.json").read_text())
     assert doc["robot_mass_kg"] == pytest.approx(56.858, abs=1e-3)   # the robot, not the environment bodies
     assert {"scenario", "trajectory", "plan_duration_s", "hold_s", "timestep_s", "contact", "bounds", "artifacts",
-            "runs", "differences"} <= set(doc)
+            "runs", "differences", "plan_contacts"} <= set(doc)
+    assert doc["plan_contacts"]["unreachable"] == []
     assert doc["contact"]["friction"] == {"floor": 0.7} and doc["contact"]["condim"] == 3
     for ankles in ("flexible", "rigid"):
         m = doc["runs"][ankles]
-        assert {"fell", "tracking", "contact_forces", "total_vertical_force", "knee_torque", "torque", "events",
-                "unplanned_contacts", "real_time_factor"} <= set(m)
+        assert {"fell", "seated", "ended_in_planned_contacts", "final_contacts", "tracking", "contact_forces",
+                "total_vertical_force", "knee_torque", "torque", "events", "unplanned_contacts",
+                "real_time_factor"} <= set(m)
+        assert m["seated"] is None and m["ended_in_planned_contacts"]
         assert {"planned", "simulated", "matched", "missing", "extra", "hops", "retouches",
                 "released_while_planned", "end"} <= set(m["events"])
         with np.load(ctx.out_dir / f"{ankles}.npz") as z:
@@ -334,6 +407,7 @@ def test_stage_writes_recordings_report_video_and_plot(plans, tmp_path):
         assert video.startswith("skipped") or (ctx.out_dir / video).stat().st_size > 1000
     assert (ctx.out_dir / "forces.png").stat().st_size > 10000
     assert any("hops" in line for line in doc["differences"])
+    assert any(line.startswith("final contacts held: flexible 2/2; rigid 2/2") for line in doc["differences"])
 
 
 def test_stage_rigid_only_with_feedforward(plans, tmp_path):
