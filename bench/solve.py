@@ -9,34 +9,16 @@ minutes (``time_budget``, default 600 s, stops IPOPT cleanly).
 from __future__ import annotations
 
 import time
-import types
 
 import numpy as np
 
 
 def initial_plan(scenario, robot):
-    """The import stage's initial plan (stances, TOPP-RA durations with its default options, interpolating
-    spline, beta = 1), without artifacts."""
-    from pipeline.bspline import SplineLayout, interpolate_waypoints
-    from pipeline.collision import CollisionModel
-    from pipeline.plan import Plan
-    from pipeline.stance import solve_stances
-    from pipeline.timing import initial_durations
-    from stages.import_stage import velocity_and_acceleration_limits
+    """The import stage's initial plan with its default options (:func:`pipeline.guess.initial_plan`), without
+    artifacts."""
+    from pipeline.guess import initial_plan as guess
 
-    sc = scenario
-    opts = types.SimpleNamespace(safety_factor=2.0, acceleration_limit=4.0, base_speed=0.4, min_duration=0.5)
-    stances = solve_stances(robot, sc, CollisionModel(robot, sc))
-    Q = np.array([s.q for s in stances])
-    vel, acc = velocity_and_acceleration_limits(robot, opts)
-    lo, hi = sc.duration_bounds
-    timing = initial_durations(Q, vel, acc, safety_factor=opts.safety_factor, min_duration=max(lo, opts.min_duration),
-                               fixed={p.index: p.duration for p in sc.phases if p.duration is not None})
-    durations = np.clip(timing.durations, lo, hi)
-    ctrl = interpolate_waypoints(SplineLayout(durations, sc.sip.intervals_per_phase), Q)
-    return Plan(scenario=sc.name, robot=sc.robot, durations=durations, intervals_per_phase=sc.sip.intervals_per_phase,
-                ctrl=ctrl, dof_names=tuple(robot.model.names[j] for j in range(1, robot.model.njoints)),
-                beta=[np.ones((len(p.contacts), 2)) for p in sc.phases], meta={"stage": "bench.solve"})
+    return guess(robot, scenario, progress=lambda s: None).plan
 
 
 def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 600.0, max_iter: int = 1000) -> dict:

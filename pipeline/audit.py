@@ -39,6 +39,7 @@ family                        margin of each named constraint                   
 ``friction`` (point.cone)     ``mu Fn - |Ft|`` (Coulomb cone, eq. 3.4)                   N
 ``contact_position``          ``-|e|``, e = x, y, z of ``R_t^T (p - p_t)``               m
 ``contact_orientation``       ``-|e|``, e = components of ``log3(R_t^T R)``              rad
+``contact_region`` (c.u, c.v) ``h - |a (p - c)|``: inside the surface (pipeline.region)    m
 ``collision`` (pair)          ``d - margin_required``                                    m
 ============================  =========================================================  =====
 
@@ -88,11 +89,11 @@ from pipeline.scenario import POSE_COMPONENTS
 
 #: Constraint families, in report order.
 FAMILIES = ("joint_position", "joint_velocity", "torque", "friction", "contact_position", "contact_orientation",
-            "collision")
+            "contact_region", "collision")
 
 #: Unit of each family's margins.
 FAMILY_UNITS = {"joint_position": "rad", "joint_velocity": "-", "torque": "-", "friction": "N",
-                "contact_position": "m", "contact_orientation": "rad", "collision": "m"}
+                "contact_position": "m", "contact_orientation": "rad", "contact_region": "m", "collision": "m"}
 
 #: Pieces per capsule in the distance lower bounds (bound slack <= L / (2 k) per capsule).
 BOUND_PIECES = 4
@@ -129,6 +130,8 @@ class Tolerances:
     contact_position: float = 1e-3
     # Contact drift of fixed and constant rotation components [rad].
     contact_orientation: float = 1e-2
+    # A partially defined contact's surface frame within its environment face (pipeline.region) [m].
+    contact_region: float = 1e-4
     # Collision: d >= margin_required - this [m].
     collision: float = 1e-4
 
@@ -137,7 +140,7 @@ class Tolerances:
         return {"joint_position": self.joint_position, "joint_velocity": self.joint_velocity,
                 "torque": self.torque, "friction": self.friction_relative_to_weight * weight,
                 "contact_position": self.contact_position, "contact_orientation": self.contact_orientation,
-                "collision": self.collision}
+                "contact_region": self.contact_region, "collision": self.collision}
 
 
 class Samples(NamedTuple):
@@ -527,6 +530,7 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
         "friction": series("friction", dyn["friction_names"], dyn["friction"]),
         "contact_position": series("contact_position", *drift_pos),
         "contact_orientation": series("contact_orientation", *drift_rot),
+        "contact_region": series("contact_region", *_contact_region(scenario, S, dyn["surface_p"])),
     }
 
     req = required_margins(scenario, S, plan.phase_start, plan.durations, plan.intervals_per_phase, fd.pairs,
@@ -708,6 +712,26 @@ def _skew(w: np.ndarray) -> np.ndarray:
     return np.stack((np.stack((z, -w[..., 2], w[..., 1]), -1),
                      np.stack((w[..., 2], z, -w[..., 0]), -1),
                      np.stack((-w[..., 1], w[..., 0], z), -1)), -2)
+
+
+def _contact_region(scenario, S: Samples, surf_p):
+    """Margins [m] of every partially defined contact's surface frame inside its environment face
+    (:func:`pipeline.region.contact_regions`) over the contact's span: (names ``<contact>.u``/``.v``, (n, m))."""
+    from pipeline.region import contact_regions
+
+    names, cols = [], []
+    n = S.t.size
+    spans = scenario.contact_spans()
+    for name, reg in contact_regions(scenario).items():
+        k0, k1 = spans[name]
+        idx = np.flatnonzero((S.phase >= k0) & (S.phase <= k1))
+        marg = reg.margins(surf_p[name][idx])                              # (m, 2)
+        for a in range(2):
+            col = np.full(n, np.nan)
+            col[idx] = marg[:, a]
+            names.append(f"{name}.{'uv'[a]}")
+            cols.append(col)
+    return names, np.column_stack(cols) if cols else np.zeros((n, 0))
 
 
 def _contact_drift(scenario, S: Samples, surf_R, surf_p):

@@ -7,7 +7,8 @@ per phase:
 
 1. the reference is the interpolation through the postures, at rest at every boundary (a quasi-static guess:
    each posture is statically balanced, so stopping there is consistent, and a contact created or released at a
-   boundary then starts or ends at zero velocity, which a C2 spline can reproduce);
+   boundary then starts or ends at zero velocity, which a C2 spline can reproduce); this needs at least 4
+   intervals per phase (3 control points per phase and DoF stay free), with fewer only the ends are at rest;
 2. samples of the reference inside the phase are projected onto the phase's contacts (:func:`project`: damped
    Gauss-Newton on the contact residuals, minimum-norm correction so the posture stays near the reference);
 3. the control points are refitted to the projected samples, still through the postures and at rest there
@@ -20,6 +21,7 @@ as the optimizer's constant-velocity residuals then keep it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -28,6 +30,7 @@ import pinocchio as pin
 from pipeline.bspline import SplineLayout, interpolate_waypoints
 from pipeline.contact import ContactModel, PhaseContacts
 from pipeline.dynamics import DynamicsKernel
+from pipeline.plan import Plan
 
 
 class GuessReport(NamedTuple):
@@ -98,10 +101,11 @@ def project(kernel: DynamicsKernel, q_ref: np.ndarray, free: np.ndarray, lower: 
 
 def contact_consistent_ctrl(robot, scenario, layout: SplineLayout, postures: np.ndarray, *,
                             samples_per_interval: int = 3) -> tuple[np.ndarray, GuessReport]:
-    """Control points (n_ctrl, nv) through ``postures`` at rest at every boundary, holding each phase's contacts
-    (see the module docstring), and the :class:`GuessReport` of the result."""
+    """Control points (n_ctrl, nv) through ``postures`` (K+1, nv) at rest at every boundary, holding each phase's
+    contacts (see the module docstring), and the :class:`GuessReport` of the result."""
     K, m = scenario.num_phases, layout.intervals_per_phase
-    ctrl_ref = interpolate_waypoints(layout, postures, rest_at_waypoints=True)
+    rest = m >= 4
+    ctrl_ref = interpolate_waypoints(layout, postures, rest_at_waypoints=rest)
     kernels = [DynamicsKernel(robot, pc) for pc in held_contacts(robot, scenario, postures)]
     free = np.ones(robot.nv, dtype=bool)
     free[[robot.v_index[robot.joint_index(j)] for j in scenario.constant_joints]] = False
@@ -135,9 +139,64 @@ def contact_consistent_ctrl(robot, scenario, layout: SplineLayout, postures: np.
     for k in range(K):
         sel = ph == k
         q_proj[sel], res_proj[sel] = project(kernels[k], q_ref[sel], free, lower, upper)
-    ctrl = interpolate_waypoints(layout, postures, rest_at_waypoints=True, data=(t, q_proj))
+    ctrl = interpolate_waypoints(layout, postures, rest_at_waypoints=rest, data=(t, q_proj))
     t_mid, ph_mid = samples(0.5)
     report = GuessReport(max_residual_reference=float(residuals(ctrl_ref, t, ph).max()),
                          max_residual_projected=float(res_proj.max()),
                          max_residual_fitted=float(residuals(ctrl, t_mid, ph_mid).max()))
     return ctrl, report
+
+
+@dataclass(frozen=True)
+class GuessSettings:
+    """How the import stage times the motion (``mcsip import`` options of the same names)."""
+
+    safety_factor: float = 2.0          # durations = TOPP-RA minimum time x this
+    acceleration_limit: float = 4.0     # joint acceleration limit for the timing [rad/s^2]
+    base_speed: float = 0.4             # base translation speed limit [m/s] (rotation: twice, in rad/s)
+    min_duration: float = 0.5           # floor of the durations [s] (within the scenario's duration_bounds)
+
+
+class InitialGuess(NamedTuple):
+    plan: Plan
+    stances: list                       # pipeline.stance.Stance, one per boundary
+    timing: object                      # pipeline.timing.PhaseTiming
+    report: GuessReport
+
+
+def velocity_and_acceleration_limits(robot, settings: GuessSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(nv,) limits for TOPP-RA in the ZYX-root coordinates: base [m/s, rad/s], joints [rad/s]."""
+    vel = np.empty(robot.nv)
+    acc = np.empty(robot.nv)
+    vel[:3], vel[3:6] = settings.base_speed, 2.0 * settings.base_speed
+    acc[:3], acc[3:6] = 0.25 * settings.acceleration_limit, 0.5 * settings.acceleration_limit
+    vel[robot.v_index] = robot.velocity_limit
+    acc[robot.v_index] = settings.acceleration_limit
+    return vel, acc
+
+
+def initial_plan(robot, scenario, settings: GuessSettings | None = None, *, progress=None) -> InitialGuess:
+    """The import stage's plan: stance postures (:func:`pipeline.stance.solve_stances`), TOPP-RA durations
+    (:func:`pipeline.timing.initial_durations`; a duration given in the scenario wins), contact-consistent control
+    points (:func:`contact_consistent_ctrl`), beta = 1."""
+    from pipeline.collision import CollisionModel
+    from pipeline.stance import solve_stances
+    from pipeline.timing import initial_durations
+
+    settings = settings or GuessSettings()
+    sc = scenario
+    kwargs = {} if progress is None else {"progress": progress}
+    stances = solve_stances(robot, sc, CollisionModel(robot, sc), **kwargs)
+    Q = np.array([s.q for s in stances])                                    # (K+1, nv)
+    vel, acc = velocity_and_acceleration_limits(robot, settings)
+    lo, hi = sc.duration_bounds
+    timing = initial_durations(Q, vel, acc, safety_factor=settings.safety_factor,
+                               min_duration=max(lo, settings.min_duration),
+                               fixed={p.index: p.duration for p in sc.phases if p.duration is not None})
+    durations = np.clip(timing.durations, lo, hi)
+    layout = SplineLayout(durations, sc.sip.intervals_per_phase)
+    ctrl, report = contact_consistent_ctrl(robot, sc, layout, Q)
+    plan = Plan(scenario=sc.name, robot=sc.robot, durations=durations, intervals_per_phase=sc.sip.intervals_per_phase,
+                ctrl=ctrl, dof_names=tuple(robot.model.names[j] for j in range(1, robot.model.njoints)),
+                beta=[np.ones((len(p.contacts), 2)) for p in sc.phases], meta={"stage": "import"})
+    return InitialGuess(plan, stances, timing, report)

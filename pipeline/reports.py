@@ -39,6 +39,7 @@ MARGINS = {
     "friction": "normal: Fn; cone: mu Fn - |Ft| (contact frame)",
     "contact_position": "-|drift| of fixed (vs target) and constant (vs contact start) x, y, z",
     "contact_orientation": "-|drift| of fixed and constant components of log3(R_target^T R)",
+    "contact_region": "half extent - |in-plane offset| of a partially defined contact on its environment face",
     "collision": "python-fcl signed distance - required margin (0 near touch-down / lift-off)",
 }
 

@@ -34,6 +34,9 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   search, :mod:`pipeline.collision`) >= margin; at lift-off and touch-down intervals of a pair whose body
   touches that environment body at the boundary (``transition`` entries), >= TRANSITION_BOUND (d is 0 at the
   boundary, where the contact equality already holds it);
+- ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface,
+  :data:`pipeline.region.REGION_MARGIN` from the edges (:mod:`pipeline.region`): the surface frame's in-plane
+  coordinates at the start of the contact's first phase; the contact rows then hold it there;
 - ``rest``: zero velocity and acceleration at the end (the last three control points equal).
 Joint position limits are bounds on the control points (convex hull, App. B.2).
 
@@ -63,10 +66,11 @@ from pipeline import GRAVITY
 from pipeline.bspline import SplineLayout
 from pipeline.interval_bounds import interval_polynomial
 from pipeline.plan import Plan, phase_kernels
+from pipeline.region import REGION_MARGIN, contact_regions
 
 DISCRETIZATIONS = ("sip", "grid")
 CONTACT_FORMS = ("equality", "tolerance")
-FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "rest")
+FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "region", "rest")
 CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
 COLLISION_SCALE = 10.0     # distance rows in dm
 TRANSITION_BOUND = -0.002  # [m] swing foot vs floor in its lift-off and touch-down intervals: at the boundary d = 0 is
@@ -248,6 +252,19 @@ class SipProblem:
         self._rows_ub.append(np.full(ncol, np.inf))
         self._row_info.append(("collision", -1, tuple(self.collision.names), None, self.m_rows))
         self.m_rows += ncol
+        # region: in-plane coordinates of a partially defined contact where it is created
+        spans = sc.contact_spans()
+        self.regions = [(r, spans[c][0] * m, robot.frame_id(sc.contacts[c].surface))
+                        for c, r in contact_regions(sc).items()]
+        self.region_first = self.m_rows
+        if self.regions:
+            half = np.concatenate([r.half - REGION_MARGIN for r, _, _ in self.regions]) * COLLISION_SCALE
+            self._rows_lb.append(-half)
+            self._rows_ub.append(half)
+            self._row_info.append(("region", -1, tuple(f"{r.contact}.{a}" for r, _, _ in self.regions
+                                                       for a in ("u", "v")), None, self.m_rows))
+            self.m_rows += half.size
+        self._pin_data = robot.model.createData()
         # rest at the end: P[-1] = P[-2] = P[-3] for every free DoF
         self.rest_first = self.m_rows
         self._rows_lb.append(np.zeros(2 * nf))
@@ -342,6 +359,11 @@ class SipProblem:
         rows.append(np.broadcast_to((self.col_first + np.arange(j.size))[:, None], ce.shape)[self._col_mask])
         cols.append(ce[self._col_mask])
         nf = V.free_dofs.size
+        for i, (_, j0, _) in enumerate(self.regions):
+            cs = np.concatenate([V.ctrl[j0:j0 + 4].ravel(), V.durations])
+            for a in range(2):
+                rows.append(np.full(cs.size, self.region_first + 2 * i + a))
+                cols.append(cs)
         rr = self.rest_first + np.arange(2 * nf)
         rows.append(np.repeat(rr, 2))
         a = np.concatenate([V.ctrl[-1], V.ctrl[-2]])
@@ -482,6 +504,11 @@ class SipProblem:
             gv, gc, gT = self._grid_distances(P, layout)
         g[self.col_first: self.col_first + gv.size] = gv * COLLISION_SCALE
         jac_parts.append(np.concatenate([gc.reshape(gv.size, -1), gT], axis=1)[self._col_mask] * COLLISION_SCALE)
+        # region
+        if self.regions:
+            rv, rj = self.region_rows(P, layout)
+            g[self.region_first: self.region_first + rv.size] = rv
+            jac_parts.append(rj.ravel())
         # rest
         nf = free.size
         g[self.rest_first: self.rest_first + nf] = P[-1, free] - P[-2, free]
@@ -492,6 +519,28 @@ class SipProblem:
         self._cache = (f, grad, g, np.concatenate(jac_parts), np.concatenate(hess_parts))
         self._key = key
         return self._cache
+
+    def region_rows(self, P, layout) -> tuple[np.ndarray, np.ndarray]:
+        """The ``region`` rows (scaled to dm) and their Jacobian values, (2 nr,) and (2 nr, 4 nf + K) in the order of
+        the pattern: the in-plane coordinates of each region contact's surface frame at the start of its first
+        phase, whose posture q(t) = sum_c N_c P_c depends on 4 control points and, through the knots, on the
+        durations."""
+        import pinocchio as pin
+
+        model, data, free = self.robot.model, self._pin_data, self.vars.free_dofs
+        val = np.empty(2 * len(self.regions))
+        jac = np.empty((val.size, 4 * free.size + self.K))
+        for i, (reg, j0, fid) in enumerate(self.regions):
+            b = layout.basis(j0, np.array([0.0]), 0)
+            Pc = P[b.ctrl]                                                 # (4, nv)
+            q = b.N[0, 0] @ Pc
+            pin.computeJointJacobians(model, data, q)                      # 1-DoF root joints: v = dq/dt
+            pin.updateFramePlacements(model, data)
+            A = reg.axes @ pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]   # (2, nv)
+            val[2 * i: 2 * i + 2] = reg.coordinates(data.oMf[fid].translation)
+            jac[2 * i: 2 * i + 2, : 4 * free.size] = (b.N[0, 0][None, :, None] * A[:, None, free]).reshape(2, -1)
+            jac[2 * i: 2 * i + 2, 4 * free.size:] = A @ (Pc.T @ b.dN_dT[0, 0])       # (2, K)
+        return val * COLLISION_SCALE, jac * COLLISION_SCALE
 
     def _grid_distances(self, P, layout):
         """Baseline collision rows: each (interval, pair) entry's distance at the interval start only."""
@@ -564,6 +613,9 @@ class SipProblem:
             j = int(self.col_interval[off])
             info.update(name=self.collision.names[int(self.col_pair[off])], interval=j,
                         phase=j // self.intervals_per_phase, transition=bool(self.col_transition[off]))
+        elif fam == "region":
+            _, j0, _ = self.regions[off // 2]
+            info.update(name=f"region/{labels[off]}", interval=j0, phase=j0 // self.intervals_per_phase)
         else:
             info.update(name=f"rest/dof{labels[off % len(labels)]}")
         return info

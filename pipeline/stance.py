@@ -15,6 +15,7 @@ Each posture solves, with IPOPT (:mod:`pipeline.ipopt`), warm-started from the p
          Fn_i >= f_min,  |Ft_i| <= s mu Fn_i   static forces of the optimizer's distribution (Appendix A,
                                         beta = 1) inside a tightened friction cone (s < 1) at every point
          d_pair >= margin               collision pairs checked in both adjacent phases
+         |a (p - c)| <= h - margin      a partially defined contact lands inside its surface (pipeline.region)
          joint limits (bounds), constant joints at their initial value.
 
 The first boundary's posture is the scenario's initial posture projected onto its contacts.
@@ -32,6 +33,7 @@ from pipeline.contact import ContactModel, PhaseContacts
 from pipeline.dynamics import DynamicsKernel
 from pipeline.errors import InfeasibleError
 from pipeline.ipopt import solve
+from pipeline.region import REGION_MARGIN, contact_regions
 
 #: Joint-limit margin kept by stance postures [rad].
 LIMIT_MARGIN = np.radians(1.0)
@@ -78,7 +80,7 @@ class StanceProblem:
 
     def __init__(self, robot, kin: PhaseContacts, bal: PhaseContacts, collision, pair_mask: np.ndarray,
                  margin: float, q_prev: np.ndarray, q_initial: np.ndarray, free: np.ndarray,
-                 settings: StanceSettings):
+                 settings: StanceSettings, regions=()):
         self.robot, self.settings = robot, settings
         self.kin_kernel = DynamicsKernel(robot, kin)
         self.bal_kernel = DynamicsKernel(robot, bal)
@@ -90,7 +92,10 @@ class StanceProblem:
         self.n_res = len(self.kin_kernel.contact_rows)
         self.n_pts = bal.n_points
         self.n_pairs = int(pair_mask.sum())
-        self.m = self.n_res + 2 * self.n_pts + self.n_pairs
+        self.regions = tuple(regions)                                      # pipeline.region.ContactRegion
+        self._region_frames = [robot.frame_id(kin.contacts[[c.name for c in kin.contacts].index(r.contact)].frame)
+                               for r in self.regions]
+        self.m = self.n_res + 2 * self.n_pts + self.n_pairs + 2 * len(self.regions)
         self.normals = bal.env_rotation[bal.point_contact][:, :, 2]      # (np, 3)
         self.mu = bal.friction[bal.point_contact]                         # (np,)
         lo = robot.lower + LIMIT_MARGIN
@@ -100,10 +105,11 @@ class StanceProblem:
         x_lb[:6] = [-np.inf] * 3 + [-np.pi, -1.2, -1.2]
         x_ub[:6] = [np.inf] * 3 + [np.pi, 1.2, 1.2]
         self.x_lb, self.x_ub = x_lb[free], x_ub[free]
+        reg = np.concatenate([r.half - REGION_MARGIN for r in self.regions]) if self.regions else np.zeros(0)
         self.g_lb = np.concatenate([np.zeros(self.n_res), np.zeros(2 * self.n_pts),
-                                    np.full(self.n_pairs, margin + settings.distance_slack)])
+                                    np.full(self.n_pairs, margin + settings.distance_slack), -reg])
         self.g_ub = np.concatenate([np.zeros(self.n_res), np.full(2 * self.n_pts, np.inf),
-                                    np.full(self.n_pairs, np.inf)])
+                                    np.full(self.n_pairs, np.inf), reg])
         w = np.ones(nv)
         w[:6] = settings.base_weight
         self.w = w
@@ -140,6 +146,13 @@ class StanceProblem:
             pd = self.collision.pair_distances(q[0], gradients=True)
             g.append(pd.value[self.pair_mask])
             J.append(pd.gradient[self.pair_mask])
+        if self.regions:
+            model, data = self.robot.model, self.robot.data
+            pin.computeJointJacobians(model, data, q[0])
+            pin.updateFramePlacements(model, data)
+            for r, fid in zip(self.regions, self._region_frames):
+                g.append(r.coordinates(data.oMf[fid].translation))
+                J.append(r.axes @ pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3])
         self._cache = (np.concatenate(g), np.vstack(J)[:, self.free], F)
         self._cache_key = key
         return self._cache
@@ -199,6 +212,7 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
     constant[[robot.v_index[robot.joint_index(j)] for j in scenario.constant_joints]] = True
     free = ~constant
     decided: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    regions = contact_regions(scenario)
     out: list[Stance] = []
     for b in range(K + 1):
         phases = [k for k in (b - 1, b) if 0 <= k < K]
@@ -208,13 +222,13 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
         bal = PhaseContacts(tuple(ContactModel.from_scenario(robot, scenario.contacts[c]) for c in bal_names))
         mask = np.all(collision.checked[phases], axis=0) if collision is not None else np.zeros(0, dtype=bool)
         problem = StanceProblem(robot, kin, bal, collision, mask, scenario.collision.margin, q_prev, q_initial, free,
-                                settings)
+                                settings, regions=[regions[c] for c in kin_names if c in regions])
         res = solve(problem, q_prev[free], options={"max_iter": 500, "tol": 1e-9})
         q = problem.full(res.x)
         g, _, F = problem._evaluate(res.x)
         residual = float(np.max(np.abs(g[: problem.n_res]), initial=0.0))
         margins = friction_margins(F, problem.normals, problem.mu)
-        dists = g[problem.n_res + 2 * problem.n_pts:]
+        dists = g[problem.n_res + 2 * problem.n_pts: problem.n_res + 2 * problem.n_pts + problem.n_pairs]
         names = [n for n, m_ in zip(collision.names, mask) if m_] if collision is not None else []
         worst = int(np.argmin(dists)) if len(dists) else -1
         stance = Stance(boundary=b, q=q, kinematic_contacts=kin_names, balance_contacts=bal_names,
@@ -247,7 +261,8 @@ def _violations(problem: StanceProblem, g: np.ndarray, pair_names) -> str:
     names = ([f"contact {r}" for r in problem.kin_kernel.contact_rows]
              + [f"normal force {p}" for p in problem.bal_kernel.contacts.point_names()]
              + [f"friction {p}" for p in problem.bal_kernel.contacts.point_names()]
-             + [f"distance {n.removeprefix('collision/')}" for n in pair_names])
+             + [f"distance {n.removeprefix('collision/')}" for n in pair_names]
+             + [f"{r.contact} inside {r.env} ({a})" for r in problem.regions for a in ("u", "v")])
     viol = np.maximum(problem.g_lb - g, 0) + np.maximum(g - problem.g_ub, 0)
     order = np.argsort(-viol)[:3]
     return ", ".join(f"{names[i]} by {viol[i]:.3g}" for i in order if viol[i] > 1e-9) or "none (not converged)"

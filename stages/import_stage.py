@@ -37,47 +37,24 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-plot", action="store_true", help="skip stances.png")
 
 
-def velocity_and_acceleration_limits(robot, options) -> tuple[np.ndarray, np.ndarray]:
-    """(nv,) limits for TOPP-RA in the ZYX-root coordinates: base [m/s, rad/s], joints [rad/s]."""
-    vel = np.empty(robot.nv)
-    acc = np.empty(robot.nv)
-    vel[:3], vel[3:6] = options.base_speed, 2.0 * options.base_speed
-    acc[:3], acc[3:6] = 0.25 * options.acceleration_limit, 0.5 * options.acceleration_limit
-    vel[robot.v_index] = robot.velocity_limit
-    acc[robot.v_index] = options.acceleration_limit
-    return vel, acc
-
-
 def run(ctx) -> dict:
-    from pipeline.bspline import SplineLayout
     from pipeline.collision import CollisionModel
-    from pipeline.guess import contact_consistent_ctrl
-    from pipeline.plan import Plan
+    from pipeline.guess import GuessSettings, initial_plan
     from pipeline.robot import load_robot
-    from pipeline.stance import solve_stances
-    from pipeline.timing import initial_durations
 
     t0 = time.perf_counter()
     sc, opts = ctx.scenario, ctx.options
     robot = load_robot(sc.robot)
-    collision = CollisionModel(robot, sc)
-    print(f"[import] {sc.num_phases} phases, {sc.num_phases + 1} stances, {collision.names.__len__()} collision pairs")
-    stances = solve_stances(robot, sc, collision, progress=lambda s: print(f"[import] {s.strip()}", flush=True))
+    print(f"[import] {sc.num_phases} phases, {sc.num_phases + 1} stances, "
+          f"{len(CollisionModel(robot, sc).names)} collision pairs")
+    settings = GuessSettings(safety_factor=opts.safety_factor, acceleration_limit=opts.acceleration_limit,
+                             base_speed=opts.base_speed, min_duration=opts.min_duration)
+    guess = initial_plan(robot, sc, settings, progress=lambda s: print(f"[import] {s.strip()}", flush=True))
+    plan, stances, timing = guess.plan, guess.stances, guess.timing
     Q = np.array([s.q for s in stances])                                    # (K+1, nv)
-    vel, acc = velocity_and_acceleration_limits(robot, opts)
-    fixed = {p.index: p.duration for p in sc.phases if p.duration is not None}
-    lo, hi = sc.duration_bounds
-    timing = initial_durations(Q, vel, acc, safety_factor=opts.safety_factor, min_duration=max(lo, opts.min_duration),
-                               fixed=fixed)
-    durations = np.clip(timing.durations, lo, hi)
-    layout = SplineLayout(durations, sc.sip.intervals_per_phase)
-    ctrl, guess = contact_consistent_ctrl(robot, sc, layout, Q)
-    print(f"[import] initial trajectory holds the contacts to {guess.max_residual_fitted:.1e} (plain interpolation: "
-          f"{guess.max_residual_reference:.1e}) [m, rad]", flush=True)
-    dof_names = tuple(robot.model.names[j] for j in range(1, robot.model.njoints))
-    plan = Plan(scenario=sc.name, robot=sc.robot, durations=durations, intervals_per_phase=sc.sip.intervals_per_phase,
-                ctrl=ctrl, dof_names=dof_names, beta=[np.ones((len(p.contacts), 2)) for p in sc.phases],
-                meta={"stage": "import"})
+    durations = plan.durations
+    print(f"[import] initial trajectory holds the contacts to {guess.report.max_residual_fitted:.1e} (plain "
+          f"interpolation: {guess.report.max_residual_reference:.1e}) [m, rad]", flush=True)
     plan.save(ctx.out_dir / "plan.npz")
     from pipeline.plan import export_trajectory
 
@@ -98,7 +75,7 @@ def run(ctx) -> dict:
         "total_duration_s": float(durations.sum()),
         "margin_m": sc.collision.margin,
         "max_contact_residual": max(s.contact_residual for s in stances),
-        "trajectory_contact_residual": guess.max_residual_fitted,
+        "trajectory_contact_residual": guess.report.max_residual_fitted,
         "min_friction_margin": min(s.friction_margin for s in stances),
         "min_distance": min(s.min_distance for s in stances),
         "wall_time_s": round(wall, 3),

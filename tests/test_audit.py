@@ -310,7 +310,7 @@ def test_distance_bounds_are_below_fcl_at_random_configurations(robot):
 
 # ------------------------------------------------------------------------------------------------ reports
 def test_junit_has_one_testcase_per_family_and_failures_carry_the_worst_margin(robot, stand):
-    """junit.xml parses, has 7 test cases, and each failing family's failure message and property give its
+    """junit.xml parses, has one test case per family, and each failing family's failure message and property give its
     worst margin."""
     res = audit_plan(arm_plan(robot, stand, base_shift=(0.0, 0.005)), stand, robot, rate=RATE)
     report = audit_report(res, plan_kind="sip", plan_path="plan.npz", plan_hash="0")
@@ -323,6 +323,9 @@ def test_junit_has_one_testcase_per_family_and_failures_carry_the_worst_margin(r
         fail = case.find("failure")
         assert (fail is None) == fam["pass"]
         prop = {p.get("name"): p.get("value") for p in case.iter("property")}
+        if fam["worst_margin"] is None:             # a family with no constraint here (no region contact)
+            assert prop["worst_margin"] == "" and fam["pass"]
+            continue
         assert float(prop["worst_margin"]) == fam["worst_margin"]
         if fail is not None:
             assert f"{fam['worst_margin']:.6g}" in fail.get("message") and fam["worst_constraint"] in fail.text

@@ -85,6 +85,28 @@ def test_initial_trajectory_holds_each_phase_contacts(imported, name):
     assert summary["trajectory_contact_residual"] < 5e-4
 
 
+def test_partially_defined_contacts_land_inside_their_surface(imported):
+    """sit_on_chair's wrists are "anywhere on the table top" (x, y constant): each stance puts the pads on the
+    table, REGION_MARGIN inside its edges (without the region rows a pad landed 18 cm in front of the table)."""
+    from pipeline.region import REGION_MARGIN, contact_regions
+    from pipeline.scenario import load_scenario
+
+    sc = load_scenario("sit_on_chair")
+    robot = load_robot(sc.robot)
+    regions = contact_regions(sc)
+    assert sorted(regions) == ["LW", "RW"]
+    Q = np.load(imported["sit_on_chair"] / "stances.npz")["postures"]
+    seen = 0
+    for b, names in enumerate(sc.stances()):
+        pin.framesForwardKinematics(robot.model, robot.data, Q[b])
+        for c in names:
+            if c in regions:
+                p = robot.data.oMf[robot.frame_id(sc.contacts[c].surface)].translation
+                assert np.all(regions[c].margins(p) >= REGION_MARGIN - 1e-6), (b, c, regions[c].margins(p))
+                seen += 1
+    assert seen > 0
+
+
 def test_scenario_duration_wins_and_others_come_from_toppra(imported):
     """shift_weight gives phase 1 a duration (1.0 s): kept; phases 0 and 2 are timed by TOPP-RA."""
     s = json.loads((imported["shift_weight"] / "summary.json").read_text())

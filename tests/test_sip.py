@@ -108,3 +108,39 @@ def test_shift_weight_solves(shift_weight):
     assert res.max_violation <= 1e-5
     assert max(prob.family_violations(res.x).values()) <= 1e-5
     assert res.f < prob.objective(x0)
+
+
+def test_region_rows_match_finite_differences_and_hold_the_wrists_on_the_table():
+    """sit_on_chair's wrists are only "somewhere on the table top": the region rows (pipeline.region) are the
+    in-plane coordinates of the wrist pads where they touch down; their Jacobian (control points, durations)
+    matches central differences, and the initial plan satisfies them (the stances put the pads on the table)."""
+    from pipeline.guess import initial_plan
+    from pipeline.region import REGION_MARGIN
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+    from pipeline.sip import COLLISION_SCALE, SipProblem
+
+    sc = load_scenario("sit_on_chair")
+    robot = load_robot(sc.robot)
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    prob = SipProblem(sc, robot, plan)
+    assert [r.contact for r, _, _ in prob.regions] == ["LW", "RW"]
+    x = prob.pack(plan)
+    g = prob.constraints(x)
+    rows = slice(prob.region_first, prob.region_first + 4)
+    assert np.all(g[rows] >= prob.g_lb[rows] - 1e-6) and np.all(g[rows] <= prob.g_ub[rows] + 1e-6)   # 0.1 um
+    assert np.allclose(prob.g_ub[rows], (np.array([0.3, 0.6, 0.3, 0.6]) - REGION_MARGIN) * COLLISION_SCALE)
+    rng = np.random.default_rng(1)
+    P = plan.ctrl + 1e-2 * rng.normal(size=plan.ctrl.shape)
+    T = plan.durations * (1 + 0.1 * rng.uniform(-1, 1, plan.durations.size))
+    free = prob.vars.free_dofs
+    _, jac = prob.region_rows(P, plan.layout().with_durations(T))
+    for i, (_, j0, _) in enumerate(prob.regions):
+        def f(z, j0=j0, i=i):
+            Pz = P.copy()
+            Pz[j0:j0 + 4, free] = z[: 4 * free.size].reshape(4, -1)
+            return prob.region_rows(Pz, plan.layout().with_durations(z[4 * free.size:]))[0][2 * i: 2 * i + 2]
+
+        z0 = np.concatenate([P[j0:j0 + 4, free].ravel(), T])
+        assert_jacobian_close(jac[2 * i: 2 * i + 2], central_difference(f, z0, eps=1e-6), rtol=1e-6, atol=1e-8,
+                              name=f"region rows of {prob.regions[i][0].contact}")
