@@ -195,6 +195,17 @@ def a_posteriori(x_refined, f_refined, x_sample, f_sample, interior, atol: float
     return x, f, keep_sample & interior & (f_refined - f_sample > atol)
 
 
+#: Minimum width [m] of a level box treated as a ground plane by ``split_ground`` (HRP-2 is 1.54 m tall: on a slab
+#: this wide, its capsules are always above the top face's interior, where the face is a plane for them).
+GROUND_EXTENT = 2.0
+
+
+def is_ground(env) -> bool:
+    """True for a level box (no rotation) at least :data:`GROUND_EXTENT` wide in x and y: a floor."""
+    return (env.shape == "box" and min(env.size[0], env.size[1]) >= GROUND_EXTENT
+            and np.allclose(env.pose.rotation(), np.eye(3), atol=1e-9))
+
+
 def _segment_frame(p_from, p_to) -> pin.SE3:
     """Placement of a capsule in its link frame: centre at the midpoint, z axis along the segment."""
     a, b = np.asarray(p_from, dtype=float), np.asarray(p_to, dtype=float)
@@ -220,10 +231,17 @@ class CollisionModel:
     is ~ 0.5 d''(t) (1e-3 h)^2, below 1e-7 m for h <= 0.2 s and |d''| <= 10 m/s^2).
     ``gjk_tolerance``, ``epa_tolerance``: coal's convergence thresholds; tighter than coal's 1e-6 default
     because capsule-cylinder distances converge linearly and the value error is of that order.
+    ``split_ground``: a robot body against a *ground* (:func:`is_ground`: a level box at least
+    :data:`GROUND_EXTENT` wide, the floor) becomes one pair per end sphere of its capsules, named
+    ``collision/<body>-<env>#<i>``. A capsule's distance to a plane is the smaller of its end spheres'
+    distances, so these rows say exactly what the capsule row says; but a level foot (pitch 0, where a planned
+    swing foot sits) is at the kink of that minimum, where IPOPT's iterates zigzag, while each sphere's distance
+    is smooth. The optimizer uses it; :attr:`parent` maps each pair to the scenario's body pair.
     """
 
     def __init__(self, robot, scenario, *, samples: int | None = None, activation_distance: float | None = None,
-                 tau_tolerance: float = 1e-3, gjk_tolerance: float = 1e-11, epa_tolerance: float = 1e-9):
+                 tau_tolerance: float = 1e-3, gjk_tolerance: float = 1e-11, epa_tolerance: float = 1e-9,
+                 split_ground: bool = False):
         if scenario.robot != robot.spec.name:
             raise ScenarioError(f"scenario {scenario.name!r} is for robot {scenario.robot!r}, not {robot.spec.name!r}")
         self.robot = robot
@@ -263,18 +281,41 @@ class CollisionModel:
             body_geoms[name] = [gm.addGeometryObject(obj)]
 
         col = scenario.collision
-        pairs = tuple(col.robot_environment) + tuple(col.self_pairs)
+        body_pairs = tuple(col.robot_environment) + tuple(col.self_pairs)
+        n_env = len(col.robot_environment)
         starts, geom_a, geom_b = [0], [], []
-        for a, b in pairs:
+        pairs, names, parent = [], [], []
+        spheres: dict[str, list[int]] = {}
+        for idx, (a, b) in enumerate(body_pairs):
             for body, valid in ((a, robot_bodies), (b, tuple(body_geoms))):
                 if body not in body_geoms:
                     raise ModelError(unknown_name_message(f"collision body of {robot.spec.name}", body, valid))
-            for ga in body_geoms[a]:
-                for gb in body_geoms[b]:
-                    gm.addCollisionPair(pin.CollisionPair(ga, gb))
-                    geom_a.append(ga)
-                    geom_b.append(gb)
-            starts.append(len(gm.collisionPairs))
+            split = split_ground and idx < n_env and is_ground(scenario.environment[b])
+            if split:
+                if a not in spheres:
+                    spheres[a] = []
+                    for cap in (c for c in robot.spec.capsules if c.body == a):
+                        fid = robot.frame_id(cap.link)
+                        frame = self.model.frames[fid]
+                        for end in (cap.p_from, cap.p_to):
+                            obj = pin.GeometryObject(f"{a}/end{len(spheres[a])}", frame.parentJoint, fid,
+                                                     frame.placement * pin.SE3(np.eye(3), np.array(end, dtype=float)),
+                                                     coal.Sphere(cap.radius))
+                            spheres[a].append(gm.addGeometryObject(obj))
+                groups = [[g] for g in spheres[a]]
+            else:
+                groups = [body_geoms[a]]
+            for i, ga_list in enumerate(groups):
+                for ga in ga_list:
+                    for gb in body_geoms[b]:
+                        gm.addCollisionPair(pin.CollisionPair(ga, gb))
+                        geom_a.append(ga)
+                        geom_b.append(gb)
+                starts.append(len(gm.collisionPairs))
+                pairs.append((a, b))
+                names.append(f"{NAME_PREFIX}{a}-{b}" + (f"#{i}" if split else ""))
+                parent.append(idx)
+        pairs = tuple(pairs)
         self.geometry_model = gm
         self.geometry_data = pin.GeometryData(gm)
         for req in self.geometry_data.distanceRequests:
@@ -283,10 +324,13 @@ class CollisionModel:
             req.epa_tolerance = epa_tolerance
         self._results = list(self.geometry_data.distanceResults)  # proxies: ~0.1 us per read instead of 0.3
 
-        #: Body pairs (a, b) in constraint order: robot-environment pairs, then self pairs.
+        #: Body pairs (a, b) in constraint order: robot-environment pairs, then self pairs (a body pair against a
+        #: ground appears once per end sphere with ``split_ground``).
         self.pairs: tuple[tuple[str, str], ...] = pairs
         #: Constraint name of each pair.
-        self.names: tuple[str, ...] = tuple(f"{NAME_PREFIX}{a}-{b}" for a, b in pairs)
+        self.names: tuple[str, ...] = tuple(names)
+        #: Index of each pair's body pair in the scenario's (robot_environment + self) order.
+        self.parent = np.array(parent, dtype=int)
         self.n_pairs = len(pairs)
         self.n_primitive_pairs = len(gm.collisionPairs)
         self._start = np.array(starts)  # primitive pairs of body pair p: start[p] .. start[p+1]-1
@@ -296,12 +340,11 @@ class CollisionModel:
         self._joint_a = np.array([gm.geometryObjects[g].parentJoint for g in geom_a])  # joint of body a's primitive
         self._joint_b = np.array([gm.geometryObjects[g].parentJoint for g in geom_b])
         # (n_phases, n_pairs): pair checked in phase k.
-        checked = np.ones((scenario.num_phases, self.n_pairs), dtype=bool)
-        n_env = len(col.robot_environment)
+        checked = np.ones((scenario.num_phases, len(body_pairs)), dtype=bool)
         for k in range(scenario.num_phases):
             kept = set(scenario.robot_environment_pairs(k))
             checked[k, :n_env] = [p in kept for p in col.robot_environment]
-        self.checked = checked
+        self.checked = checked[:, self.parent]
         self._active_now = np.ones(self.n_primitive_pairs, dtype=bool)
         self._prim_to_pair = np.repeat(np.arange(self.n_pairs), np.diff(self._start))
 

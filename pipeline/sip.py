@@ -12,7 +12,11 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
 
 - ``torque``, ``friction`` (continuous inequalities, §5.2.2): on each interval, the constraint is evaluated at
   the n + 1 Chebyshev-Lobatto nodes and its interpolating polynomial's Bernstein coefficients
-  (:mod:`pipeline.interval_bounds`) are bounded: torque within ±limit, -Fn <= 0 and |Ft|² - mu² Fn² <= 0;
+  (:mod:`pipeline.interval_bounds`) are bounded: torque within ±limit, -Fn <= 0 and |Ft|² - mu² Fn² <= 0.
+  The first coefficient of an interval is the value at its start and the last the value at its end; inside a
+  phase the C2 spline makes them the same function of x for consecutive intervals, so the first coefficient of
+  every interval but a phase's first is left out (identical rows make the Jacobian rank-deficient and their
+  multipliers undetermined; sit_on_chair: 1/6 fewer rows in these families);
 - ``contact`` (continuous equalities, §5.2.3), in one of two forms (``SipOptions.contact_form``):
 
   * ``"equality"`` (the paper's): the monomial coefficients 0..Ne of every contact residual vanish. With the
@@ -31,7 +35,9 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
     (``mcsip optimize --contact equality``);
 - ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
 - ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
-  search, :mod:`pipeline.collision`) >= margin; at lift-off and touch-down intervals of a pair whose body
+  search, :mod:`pipeline.collision`) >= margin (an entry whose coarse minimum is beyond ``activation_distance``
+  is not refined and reads as the activation distance, constant); a body against the floor is one row per end
+  sphere of its capsules (``split_ground``: the same constraint, without the kink of a level foot); at lift-off and touch-down intervals of a pair whose body
   touches that environment body at the boundary (``transition`` entries), >= TRANSITION_BOUND (d is 0 at the
   boundary, where the contact equality already holds it);
 - ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface,
@@ -107,9 +113,11 @@ class VariableLayout(NamedTuple):
 class _Block(NamedTuple):
     """A dense Jacobian block family of one phase: rows x cols per interval, values row-major."""
 
-    rows: np.ndarray             # (m_k, R) global row indices
+    rows: np.ndarray             # (m_k, R) global row indices, -1 where ``keep`` is False
     cols: np.ndarray             # (m_k, C) global variable indices
-    mask: np.ndarray | None = None   # (R, C) entries kept (row-major), None: all; the same for every interval
+    keep: np.ndarray             # (m_k, R) rows that exist (see the module docstring: no duplicate knot rows)
+    entries: np.ndarray          # (m_k, R, C) Jacobian entries kept: rows kept x the pattern of each row
+    kept: np.ndarray             # (n_rows, 2) (interval in the phase, r) of each existing row, in row order
 
 
 class SipProblem:
@@ -153,7 +161,7 @@ class SipProblem:
         self.map_contact = self.map_eq if options.contact_form == "equality" else self.map_ineq
         ctol = 0.0 if options.contact_form == "equality" else options.contact_tol * CONTACT_SCALE
         self.kernels = phase_kernels(sc, robot, friction_form=options.friction_form)
-        self.collision = CollisionModel(robot, sc)
+        self.collision = CollisionModel(robot, sc, split_ground=True)
         self.mg = robot.total_mass * GRAVITY
 
         # ---------------------------------------------------------------- variables
@@ -218,15 +226,22 @@ class SipProblem:
                 R = len(labels) * ncoef
                 if R == 0:
                     continue
-                rows = self.m_rows + np.arange(m * R).reshape(m, R)
+                keep = np.ones((m, R), dtype=bool)
+                if ncoef > 1:          # the first Bernstein coefficient of interval j > 0 is the value at its start,
+                    keep[1:, np.arange(R) % ncoef == 0] = False   # = the last one of interval j - 1 (C2 spline)
+                rows = np.full((m, R), -1)
+                rows[keep] = self.m_rows + np.arange(int(keep.sum()))
                 cols = np.array([np.concatenate([ctrl_idx[j:j + 4].ravel(), bcols, tcols]) for j in js])
-                mask = self._contact_mask(kern, free, ncoef, bcols.size, tcols.size) if fam == "contact" else None
-                self.blocks[(fam, k)] = _Block(rows, cols, mask)
+                C = cols.shape[1]
+                pattern = (self._contact_mask(kern, free, ncoef, bcols.size, tcols.size) if fam == "contact"
+                           else np.ones((R, C), dtype=bool))
+                entries = keep[:, :, None] & pattern[None]
+                self.blocks[(fam, k)] = _Block(rows, cols, keep, entries, np.argwhere(keep))
                 lo_row = np.full(len(labels), -np.inf) if lo_ is None else lo_
-                self._rows_lb.append(np.tile(np.repeat(lo_row, ncoef), m))
-                self._rows_ub.append(np.tile(np.repeat(hi_, ncoef), m))
+                self._rows_lb.append(np.tile(np.repeat(lo_row, ncoef), m)[keep.ravel()])
+                self._rows_ub.append(np.tile(np.repeat(hi_, ncoef), m)[keep.ravel()])
                 self._row_info.append((fam, k, tuple(labels), ncoef, self.m_rows))
-                self.m_rows += m * R
+                self.m_rows += int(keep.sum())
         # velocity: derivative control points of the actuated free joints
         self.vel_dofs = np.array([i for i, d in enumerate(free) if int(d) in joint_of_v], dtype=int)   # into free
         self.vel_limit = np.array([robot.velocity_limit[joint_of_v[int(free[i])]] for i in self.vel_dofs])
@@ -334,14 +349,9 @@ class SipProblem:
         for fam, k, labels, ncoef, first in self._row_info:
             if fam in ("torque", "friction", "contact"):
                 blk = self.blocks[(fam, k)]
-                R, C = blk.rows.shape[1], blk.cols.shape[1]
-                if blk.mask is None:
-                    rows.append(np.repeat(blk.rows, C, axis=1).ravel())
-                    cols.append(np.tile(blk.cols, (1, R)).ravel())
-                else:
-                    mm = blk.rows.shape[0]
-                    rows.append(np.broadcast_to(blk.rows[:, :, None], (mm, R, C))[:, blk.mask].ravel())
-                    cols.append(np.broadcast_to(blk.cols[:, None, :], (mm, R, C))[:, blk.mask].ravel())
+                shape = blk.entries.shape
+                rows.append(np.broadcast_to(blk.rows[:, :, None], shape)[blk.entries])
+                cols.append(np.broadcast_to(blk.cols[:, None, :], shape)[blk.entries])
         V = self.vars
         nvd = self.vel_dofs.size
         # velocity row (r, i): ctrl r and r+1 of DoF i, and every duration
@@ -407,6 +417,21 @@ class SipProblem:
         vals = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
         return obj_factor * vals
 
+    def variable_scale(self, x: np.ndarray, *, spread: float = 1e3) -> np.ndarray:
+        """(n,) scale of each variable for IPOPT (:func:`pipeline.ipopt.solve`): 1 / sqrt of the Gauss-Newton
+        cost curvature at x (the diagonal of :meth:`hessian_values`), floored at its median / ``spread`` (the
+        beta of a contact that carries little and the constant columns have almost none), normalized to a
+        median of 1. On sit_on_chair the curvatures span 1e-1 (wrists, durations) to 1e4 (base x, y)."""
+        hv = self.hessian_values(x, 1.0, None)
+        r, c = self._hess_structure
+        diag = np.zeros(self.n)
+        on = r == c
+        diag[r[on]] = hv[on]
+        free = self.x_lb < self.x_ub
+        med = float(np.median(diag[free])) if np.any(free) else 1.0
+        d = 1.0 / np.sqrt(np.maximum(diag, med / spread))
+        return d / np.median(d[free]) if np.any(free) else d
+
     # -------------------------------------------------------------------- evaluation
     def _evaluate(self, x: np.ndarray):
         key = x.tobytes()
@@ -459,12 +484,9 @@ class SipProblem:
                 dt = fa.d_T[..., tlocal].reshape(m, nq, r, -1) * scale[:, None]
                 coef = np.einsum("ci,mir->mrc", M, val)                   # (m, r, ncoef)
                 blk = self.blocks[(fam, k)]
-                g[blk.rows] = coef.reshape(m, -1)
+                g[blk.rows[blk.keep]] = coef.reshape(m, -1)[blk.keep]
                 J = np.concatenate([np.einsum("ci,mirx->mrcx", M, d) for d in (dc, db, dt)], axis=3)
-                if blk.mask is None:
-                    jac_parts.append(J.reshape(-1))
-                else:
-                    jac_parts.append(J.reshape(m, blk.mask.shape[0], -1)[:, blk.mask].ravel())
+                jac_parts.append(J.reshape(blk.entries.shape)[blk.entries])
             # cost
             w = self.w_quad
             for fam_name, weight in (("cost_torque", a_w), ("cost_jerk", b_w)):
@@ -499,7 +521,11 @@ class SipProblem:
             mins = self.collision.interval_minima(P, layout, gradients=True)
             if not (np.array_equal(mins.interval, self.col_interval) and np.array_equal(mins.pair, self.col_pair)):
                 raise RuntimeError("collision entries changed between evaluations")
-            gv, gc, gT = mins.value, mins.grad_ctrl[..., free], mins.grad_durations
+            # an inactive entry's coarse minimum moves with x but carries no gradient: report the constant
+            # activation distance instead, so that every row's value is consistent with its derivative (the
+            # coarse values made IPOPT's line search see changes its Jacobian does not: shift_weight stalled)
+            gv = np.where(mins.active, mins.value, self.scenario.sip.activation_distance)
+            gc, gT = mins.grad_ctrl[..., free], mins.grad_durations
         else:
             gv, gc, gT = self._grid_distances(P, layout)
         g[self.col_first: self.col_first + gv.size] = gv * COLLISION_SCALE
@@ -601,8 +627,7 @@ class SipProblem:
         info = {"family": fam}
         if fam in ("torque", "friction", "contact"):
             blk = self.blocks[(fam, k)]
-            R = blk.rows.shape[1]
-            jj, r = divmod(off, R)
+            jj, r = (int(v) for v in blk.kept[off])
             label, coef = divmod(r, ncoef)
             info.update(name=f"{fam}/{labels[label]}", phase=k, interval=k * self.intervals_per_phase + jj,
                         coefficient=coef)

@@ -59,7 +59,7 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     (0.34 vs 0.52 s per iteration) and no worse than 30.
 
     Acceptable termination (IPOPT's ``Solved_To_Acceptable_Level``) is a *stall test on a feasible point*:
-    ``acceptable_iter`` consecutive iterates with constraint violation <= ``constr_viol_tol`` / 10 (unscaled),
+    ``acceptable_iter`` consecutive iterates with constraint violation <= ``constr_viol_tol`` (unscaled),
     complementarity <= 1e-3 and a relative objective change <= 1e-3; the dual infeasibility is not part of it
     (``acceptable_tol`` 1e20, ``acceptable_dual_inf_tol`` IPOPT's default 1e10). Why: with the L-BFGS Hessian the
     dual infeasibility does not go below ~1e0-1e2 on these problems (it is dominated by the model error times the
@@ -77,7 +77,7 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     """
     return {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol,
             "mu_strategy": "adaptive", "limited_memory_max_history": 6, "mumps_pivot_order": 0,
-            "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10, "acceptable_constr_viol_tol": constr_viol_tol / 10,
+            "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10, "acceptable_constr_viol_tol": constr_viol_tol,
             "acceptable_compl_inf_tol": 1e-3, "acceptable_obj_change_tol": 1e-3, "acceptable_iter": 5}
 
 

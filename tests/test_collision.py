@@ -282,3 +282,41 @@ def test_shift_weight_scenario_runs_on_both_paths(robot):
     assert active == {(j, "collision/r_foot-floor") for j in range(m, 2 * m)}
     assert set(res.interval[res.transition]) == {m, 2 * m - 1}
     np.testing.assert_allclose(fcl_distances(fd, robot, q), cm.pair_distances(q).value, atol=1e-9)
+
+
+def test_split_ground_rows_are_the_capsule_distance_and_smooth(robot, scenario):
+    """With split_ground, a foot against the floor is one row per capsule end sphere: their minimum is the
+    capsule's distance (the floor is a plane for it), every other pair is unchanged, and the rows' gradients
+    match finite differences; at a level foot the sphere rows are smooth where the capsule row has a kink."""
+    plain = CollisionModel(robot, scenario)
+    split = CollisionModel(robot, scenario, split_ground=True)
+    assert split.n_pairs > plain.n_pairs
+    assert [n for n in split.names if "#" not in n] == [n for n in plain.names if n.split("#")[0] not in
+                                                         {m.split("#")[0] for m in split.names if "#" in m}]
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        q = robot.half_sitting()
+        q[2] += 0.05                                                      # feet 5 cm above the floor
+        q[robot.q_index] += rng.normal(scale=0.1, size=robot.q_index.size)
+        dp, ds = plain.pair_distances(q).value, split.pair_distances(q).value
+        for p, name in enumerate(plain.names):
+            kids = np.flatnonzero(split.parent == p)
+            assert split.checked.shape[1] == split.n_pairs
+            np.testing.assert_allclose(ds[kids].min(), dp[p], atol=1e-9, err_msg=name)
+        out = split.pair_distances(q, gradients=True)
+        J_fd = central_difference(lambda x: split.pair_distances(x).value, q, eps=1e-5)
+        assert_jacobian_close(out.gradient, J_fd, rtol=1e-5, atol=1e-8, name="dd/dq split")
+    # level foot: the capsule row's derivative in base pitch jumps at pitch 0, the sphere rows' does not
+    p = plain.names.index("collision/r_foot-floor")
+    kids = np.flatnonzero(split.parent == p)
+    q = robot.half_sitting()
+    q[2] += 0.05
+
+    def slope(model, rows, pitch, h=1e-6):
+        qa, qb = q.copy(), q.copy()
+        qa[4], qb[4] = pitch - h, pitch + h
+        return (model.pair_distances(qb).value[rows] - model.pair_distances(qa).value[rows]) / (2 * h)
+
+    jump_capsule = abs(slope(plain, [p], q[4] + 1e-4) - slope(plain, [p], q[4] - 1e-4))[0]
+    jump_spheres = np.abs(slope(split, kids, q[4] + 1e-4) - slope(split, kids, q[4] - 1e-4)).max()
+    assert jump_capsule > 0.05 and jump_spheres < 1e-3, (jump_capsule, jump_spheres)
