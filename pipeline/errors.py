@@ -36,6 +36,14 @@ class SolverError(McsipError):
     exit_code = 3
 
 
+class NotConverged(SolverError):
+    """The optimizer stopped (time budget, iteration limit) on a *feasible* best iterate, not proven optimal.
+
+    The plan is kept and usable: ``mcsip run`` goes on with it (later stages and the report say so) and ends
+    with this error's exit code.
+    """
+
+
 class SimulationError(McsipError):
     """A simulation diverged or produced non-finite values."""
 

@@ -2,7 +2,10 @@
 
 A stage is skipped when its manifest records a successful run with the same input hash (scenario file,
 robot parameter file, the manifests of the stages it depends on); ``force`` reruns it. A failing stage stops
-the run with its name; what earlier stages wrote stays.
+the run with its name; what earlier stages wrote stays. One exception: an optimizer that stops on a feasible
+plan it has not proven optimal (:class:`~pipeline.errors.NotConverged`) records ``status: "not_converged"``;
+the run goes on with that plan, skips the stage next time like a successful one (the solve is deterministic:
+same inputs, same plan), and ends with the NotConverged exit code (3) after naming it.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.artifacts import atomic_write_json, content_hash, stage_dir
-from pipeline.errors import McsipError
+from pipeline.errors import McsipError, NotConverged
 
 
 @dataclass
@@ -59,6 +62,11 @@ def _run_stage(name: str, module, ctx: StageContext, digest: str) -> dict:
     where = _manifest_dir(module, ctx)
     try:
         summary = module.run(ctx)
+    except NotConverged as exc:
+        atomic_write_json(where / "manifest.json", {"stage": name, "status": "not_converged", "input_hash": digest,
+                                                    "wall_time_s": round(time.perf_counter() - t0, 3),
+                                                    "error": str(exc)})
+        raise
     except McsipError as exc:
         atomic_write_json(where / "manifest.json", {"stage": name, "status": "failed", "input_hash": digest,
                                                     "error": str(exc)})
@@ -109,7 +117,7 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
     for p in build_robot_files(scenario.robot, model_dir):
         print(f"[model] wrote {p}")
 
-    missing = []
+    missing, warnings = [], []
     for name in stages.ORDER:
         module = stages.stage_module(name)
         if module is None:
@@ -120,14 +128,19 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
         out = stage_dir(runs_dir, scenario.name, name)
         digest = _input_hash(module, name, scenario, scenario_path, Path(runs_dir), default_options(module))
         old = _manifest(out)
-        if not force and old and old.get("status") == "ok" and old.get("input_hash") == digest:
+        if not force and old and old.get("status") in ("ok", "not_converged") and old.get("input_hash") == digest:
             print(f"[{name}] up to date (input hash {digest}), skipped")
+            if old.get("status") == "not_converged":
+                warnings.append(NotConverged(f"stage {name!r}: {old.get('error', 'not converged')}"))
             continue
         print(f"[{name}] running ...", flush=True)
         ctx = StageContext(scenario=scenario, scenario_path=scenario_path, runs_dir=Path(runs_dir), out_dir=out,
                            options=default_options(module))
         try:
             _run_stage(name, module, ctx, digest)
+        except NotConverged as exc:
+            print(f"[{name}] WARNING: {exc}; going on with that plan", flush=True)
+            warnings.append(NotConverged(f"stage {name!r}: {exc}"))
         except McsipError as exc:
             wrapped = McsipError(f"stage {name!r} failed: {exc}")
             wrapped.exit_code = exc.exit_code          # keep the stage's exit code (e.g. 4: audit failed)
@@ -136,4 +149,9 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
         print(f"not implemented yet: {', '.join(missing)} (see the open issues)")
     print(f"run of {scenario.name!r} finished in {time.perf_counter() - t_start:.1f} s; artifacts in "
           f"{Path(runs_dir) / scenario.name}")
+    report = Path(runs_dir) / scenario.name / "report.md"
+    if report.exists():
+        print(f"report: {report}")
+    if warnings:
+        raise warnings[0]
     return 0

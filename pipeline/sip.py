@@ -645,8 +645,9 @@ class SipProblem:
             info.update(name=f"rest/dof{labels[off % len(labels)]}")
         return info
 
-    def violations(self, x, top: int = 5) -> list[dict]:
-        """The ``top`` most violated rows at x, described, with their violation and time span [s]."""
+    def violations(self, x, top: int = 5, *, threshold: float = 1e-9) -> list[dict]:
+        """The ``top`` most violated rows at x (violation > ``threshold``, scaled), described, with their
+        violation and time span [s]."""
         g = self.constraints(x)
         viol = np.maximum(self.g_lb - g, 0.0) + np.maximum(g - self.g_ub, 0.0)
         order = np.argsort(-viol)[:top]
@@ -655,7 +656,7 @@ class SipProblem:
                                                             self.intervals_per_phase))])
         out = []
         for i in order:
-            if viol[i] <= 0:
+            if viol[i] <= threshold:
                 break
             d = self.describe_row(int(i))
             d["violation_scaled"] = float(viol[i])

@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text, stage_dir
-from pipeline.errors import ArtifactError, SolverError
+from pipeline.errors import ArtifactError, NotConverged, SolverError
 
 HELP = "plan the motion: semi-infinite program with interval polynomial bounds, IPOPT"
 DEPENDS = ("import",)
@@ -172,6 +172,10 @@ def run(ctx) -> dict:
                           f"{w.get('t_end', 0):.2f} s) by {w['violation_scaled']:.2e}"
                           for w in summary["worst_constraints"][:3]) or "none"
         why = f"stopped by {result.stopped_by}" if result.stopped_by else f"IPOPT {result.status}"
+        if summary["max_violation"] <= opts.constr_viol_tol:
+            raise NotConverged(f"{why} after {result.iterations} iterations; best iterate feasible (max violation "
+                               f"{summary['max_violation']:.1e}), not proven optimal, kept in {out / 'plan.npz'} "
+                               f"(resume with --resume)")
         raise SolverError(f"{why} after {result.iterations} iterations; worst constraints: {worst}; best iterate "
                           f"kept in {out / 'plan.npz'} (resume with --resume)")
     return {k: summary[k] for k in ("status", "success", "iterations", "wall_time_s", "n_variables",

@@ -57,6 +57,37 @@ def test_failing_stage_is_named_and_recorded(tmp_path, monkeypatch):
     assert manifest["status"] == "failed" and "planted" in manifest["error"]
 
 
+def test_not_converged_stage_lets_the_run_go_on_and_exits_non_zero(tmp_path, monkeypatch, capsys):
+    """A stage raising NotConverged (a feasible plan, not proven optimal) does not stop the run: the later stages
+    run, the run ends with NotConverged (exit code 3), and the next run skips the stage but warns again."""
+    import stages.import_stage as imp
+    from pipeline.errors import NotConverged
+
+    calls = []
+
+    def stalled(ctx):
+        raise NotConverged("planted: feasible, not converged")
+
+    def later(ctx):
+        calls.append("later")
+        return {}
+
+    monkeypatch.setattr(stages, "ORDER", ("import", "audit"))
+    monkeypatch.setattr(imp, "run", stalled)
+    import stages.audit as aud
+    monkeypatch.setattr(aud, "run", later)
+    with pytest.raises(NotConverged, match="planted") as err:
+        run_pipeline("shift_weight", runs_dir=tmp_path)
+    assert err.value.exit_code == 3 and calls == ["later"]
+    assert "WARNING" in capsys.readouterr().out
+    manifest = json.loads((tmp_path / "shift_weight" / "import" / "manifest.json").read_text())
+    assert manifest["status"] == "not_converged"
+    with pytest.raises(NotConverged):
+        run_pipeline("shift_weight", runs_dir=tmp_path)
+    out = capsys.readouterr().out
+    assert "[import] up to date" in out and "[audit] up to date" in out
+
+
 def test_interrupted_write_leaves_the_old_file_intact(tmp_path, monkeypatch):
     """Ctrl-C in the middle of a write (after the data went to disk, before the rename) leaves the previous file
     unchanged and no temporary file behind."""
