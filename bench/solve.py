@@ -3,7 +3,7 @@ IPOPT with the stage's settings, from the import stage's initial plan (built her
 
 :func:`bench_solve` returns the problem size, the cost of one NLP evaluation (values, gradient, Jacobian), the
 IPOPT status, iterations, wall time and time per iteration, and the final objective and violation. It may take
-minutes (``time_budget``, default 600 s, stops IPOPT cleanly).
+minutes (``time_budget``, default 1800 s, the optimize stage's, stops IPOPT cleanly).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ def initial_plan(scenario, robot):
     return guess(robot, scenario, progress=lambda s: None).plan
 
 
-def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 600.0, max_iter: int = 1000) -> dict:
+def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1800.0, max_iter: int = 1000) -> dict:
     from pipeline.ipopt import solve
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario

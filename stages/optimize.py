@@ -32,7 +32,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--discretization", choices=("sip", "grid"), default="sip",
                         help="sip: constraints over every interval (Bernstein bounds); grid: only at grid points "
                              "(baseline, written to optimize-grid/)")
-    parser.add_argument("--time-budget", type=float, default=600.0,
+    parser.add_argument("--time-budget", type=float, default=1800.0,
                         help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues)")
     parser.add_argument("--resume", action="store_true", help="start from the saved best iterate (checkpoint.npz)")
     parser.add_argument("--max-iter", type=int, default=1000, help="IPOPT iteration limit")
