@@ -208,9 +208,16 @@ def _verdicts(base: Path) -> list[str]:
     """One line per stage: the verdict a reader wants first."""
     out = ["## Verdict", ""]
     doc, why = _read(base / "optimize" / "summary.json")
-    out.append(f"- plan: {why}" if doc is None else
-               f"- plan: solver {'converged' if doc.get('success') else 'did not converge'} "
-               f"({v(doc.get('status'))}, {v(doc.get('iterations'))} iterations, {v(doc.get('wall_time_s'))} s)")
+    if doc is None:
+        out.append(f"- plan: {why}")
+    else:
+        status = doc.get("status")
+        state = {"Solve_Succeeded": "solver converged (first-order optimal to tolerance)",
+                 "Solved_To_Acceptable_Level": "solver stopped at IPOPT's acceptable level (a feasible point whose "
+                                               "objective stalled; not a first-order optimality proof)"}.get(
+            status, "solver converged" if doc.get("success") else "solver did not converge")
+        out.append(f"- plan: {state} ({v(status)}, {v(doc.get('iterations'))} iterations, "
+                   f"{v(doc.get('wall_time_s'))} s)")
     for sub, title in (("audit", "audit of the SIP plan"), ("audit-grid", "audit of the grid baseline")):
         doc, why = _read(base / sub / "audit.json")
         failing = ", ".join((doc or {}).get("failing_families") or [])
@@ -221,9 +228,10 @@ def _verdicts(base: Path) -> list[str]:
         out.append(f"- simulation: {why}")
     else:
         runs = doc.get("runs") or {}
+        seated = {True: ", seated", False: ", not seated", None: ""}
         out.append("- simulation: " + ("; ".join(
             f"{name} ankles {'FELL at ' + v(m.get('fall_time_s')) + ' s' if m.get('fell') else 'stayed up'}"
-            for name, m in runs.items()) or "no run"))
+            f"{seated.get(m.get('seated'), '')}" for name, m in runs.items()) or "no run"))
     return out + [""]
 
 
