@@ -618,6 +618,43 @@ class SipProblem:
                 "duration_term": self._terms["duration"], "total": f,
                 "total_duration_s": float(np.sum(x[self.vars.durations]))}
 
+    def approximation_remainder(self, x: np.ndarray, *, samples: int = 41) -> dict[str, dict]:
+        """How far each continuous constraint strays from its interpolating polynomial between the nodes (§5.2):
+        per family (torque, friction, contact) the max over intervals and rows of |g - p| on ``samples`` equally
+        spaced tau per interval, in the rows' scaled units (torque / limit, force / (m g), cone / (m g)^2,
+        residual [cm]), with the worst row's name and interval. The Bernstein bound holds for p; the audit then
+        checks g itself on its dense grid."""
+        from pipeline.interval_bounds import remainder
+
+        plan = self.unpack(x)
+        layout = SplineLayout(plan.durations, self.intervals_per_phase)
+        m = self.intervals_per_phase
+        tau_d = np.linspace(0.0, 1.0, samples)
+        out: dict[str, dict] = {}
+        for k in range(self.K):
+            kern = self.kernels[k]
+            js = np.arange(k * m, (k + 1) * m)
+            fams = [f for f in ("torque", "friction", "contact") if (f, k) in self.blocks]
+            ev_n = kern.evaluate_intervals(layout, plan.ctrl, plan.beta[k], js, self.tau, families=tuple(fams))
+            ev_d = kern.evaluate_intervals(layout, plan.ctrl, plan.beta[k], js, tau_d, families=tuple(fams))
+            for fam in fams:
+                scale = self._row_scale(fam, kern)
+                gn = getattr(ev_n, fam).value.reshape(m, self.tau.size, -1) * scale
+                gd = getattr(ev_d, fam).value.reshape(m, samples, -1) * scale
+                rem = np.array([remainder(self.poly, gn[i], gd[i], tau_d) for i in range(m)])   # (m, r)
+                i, r = np.unravel_index(int(np.argmax(rem)), rem.shape)
+                labels = self._row_labels(fam, k)
+                if rem[i, r] > out.get(fam, {}).get("max", -1.0):
+                    out[fam] = {"max": float(rem[i, r]), "row": f"{fam}/{labels[r]}", "interval": int(js[i]),
+                                "phase": k}
+        return out
+
+    def _row_labels(self, fam: str, k: int) -> tuple:
+        for f, kk, labels, _, _ in self._row_info:
+            if f == fam and kk == k:
+                return labels
+        return ()
+
     def describe_row(self, i: int) -> dict:
         """Family, name, phase and interval of constraint row i."""
         for fam, k, labels, ncoef, first in reversed(self._row_info):

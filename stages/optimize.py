@@ -11,7 +11,8 @@ Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/
 - ``summary.json``: ``status``, ``success``, ``iterations``, ``wall_time_s``, ``n_variables``,
   ``n_constraints``, constraint rows per family, the cost terms of eq. 6.1, the max violation per family as the
   solver saw it (scaled rows: torque / limit, force / (m g), residuals in cm, distances in dm), and, on failure,
-  the worst constraints by name, phase and time.
+  the worst constraints by name, phase and time, and ``approximation_remainder``: per family, the max of
+  |g - p| between the interpolation nodes on 41 samples per interval (the remainder of §5.2, scaled units).
 """
 
 from __future__ import annotations
@@ -154,13 +155,17 @@ def run(ctx) -> dict:
     traj = export_trajectory(plan, sc, robot, rate=1000.0)
     atomic_write_npz(out / "trajectory.npz", **traj)
     viol = problem.family_violations(x)
+    rem = problem.approximation_remainder(x)
+    print("[optimize] approximation remainder |g - p| between the nodes (scaled rows): " + ", ".join(
+        f"{fam} {r['max']:.1e} ({r['row']}, interval {r['interval']})" for fam, r in rem.items()), flush=True)
     summary = {
         "scenario": sc.name, "discretization": opts.discretization, "status": result.status,
         "success": bool(result.success), "stopped_by": result.stopped_by, "iterations": result.iterations,
         "wall_time_s": round(wall, 2), "n_variables": problem.n, "n_free_variables": n_free,
         "n_constraints": problem.m, "constraints_by_family": sizes, "jacobian_nonzeros": int(rows.size),
         "objective": problem.cost_terms(x), "max_violation_by_family": viol,
-        "max_violation": float(max(viol.values())), "durations_s": plan.durations.tolist(),
+        "max_violation": float(max(viol.values())), "approximation_remainder": rem,
+        "durations_s": plan.durations.tolist(),
         "worst_constraints": problem.violations(x, top=8),
     }
     atomic_write_json(out / "summary.json", summary)

@@ -108,6 +108,10 @@ def test_shift_weight_solves(shift_weight):
     assert res.max_violation <= 1e-5
     assert max(prob.family_violations(res.x).values()) <= 1e-5
     assert res.f < prob.objective(x0)
+    # between the nodes the constraints stay close to their polynomials (scaled units; sit_on_chair: 2e-5)
+    rem = prob.approximation_remainder(res.x)
+    assert set(rem) == {"torque", "friction", "contact"}
+    assert all(0.0 < r["max"] < 1e-2 for r in rem.values()), rem
 
 
 def test_region_rows_match_finite_differences_and_hold_the_wrists_on_the_table():
