@@ -67,6 +67,16 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     step, largest on the phase durations), while the iterates settle on a feasible point whose objective no
     longer changes; ``tol`` still ends the solve as ``Solve_Succeeded`` when first-order optimality is reached.
 
+    Tried on ``shift_weight`` (3 intervals per phase, 400 iterations, final objective; L-BFGS with these settings:
+    13.08) and not adopted: L-BFGS history 20 (12.84, 18 % slower per iteration), variable scaling by the
+    Gauss-Newton diagonal (13.22), ``mu_strategy`` monotone from ``mu_init`` 1e-2 / 1e-3 (14.35 / 13.08, mu never
+    decreases), SR1 updates (a false stall at 21.6); an exact-Hessian mode with the cost's Gauss-Newton model plus
+    per-interval partitioned quasi-Newton models of the constraint curvature (SR1: IPOPT regularizes by 1e3 and
+    stalls at 29.2; Powell-damped BFGS: 27.4 after 300 iterations); the Gauss-Newton model alone from a feasible
+    sit_on_chair point (it leaves the feasible set, 0.37 scaled). None converges to IPOPT's tolerance: the slow
+    tail comes from the many active curved rows (contacts held to ±0.5 mm, friction at the support edges) that a
+    quasi-Newton model of the Lagrangian does not capture; exact second derivatives are the next step.
+
     MUMPS ordering AMD (``mumps_pivot_order`` 0 instead of 7, automatic choice): on ``sit_on_chair`` (2365 variables,
     36190 rows, 3.38 M Jacobian nonzeros), 8 iterations from the import plan, the same iterates: 2.0 vs 3.9 s per
     iteration wall (time inside IPOPT, evaluations excluded, 1.0 vs 2.85 s; the augmented-system solves 6.7 vs 21.5 s
