@@ -69,8 +69,8 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
 
     Tried on ``shift_weight`` (3 intervals per phase, 400 iterations, final objective; L-BFGS with these settings:
     13.08) and not adopted: L-BFGS history 20 (12.84, 18 % slower per iteration), variable scaling by the
-    Gauss-Newton diagonal (13.22), ``mu_strategy`` monotone from ``mu_init`` 1e-2 / 1e-3 (14.35 / 13.08, mu never
-    decreases), SR1 updates (a false stall at 21.6); an exact-Hessian mode with the cost's Gauss-Newton model plus
+    Gauss-Newton diagonal (13.22), ``mu_strategy`` monotone from ``mu_init`` 1e-3 (13.08, mu never decreases),
+    limited-memory SR1 updates (a false stall at 21.6); an exact-Hessian mode with the cost's Gauss-Newton model plus
     per-interval partitioned quasi-Newton models of the constraint curvature (SR1: IPOPT regularizes by 1e3 and
     stalls at 29.2; Powell-damped BFGS: 27.4 after 300 iterations); the Gauss-Newton model alone from a feasible
     sit_on_chair point (it leaves the feasible set, 0.37 scaled). None converges to IPOPT's tolerance: the slow
