@@ -13,15 +13,8 @@ import time
 import numpy as np
 
 
-def initial_plan(scenario, robot):
-    """The import stage's initial plan with its default options (:func:`pipeline.guess.initial_plan`), without
-    artifacts."""
-    from pipeline.guess import initial_plan as guess
-
-    return guess(robot, scenario, progress=lambda s: None).plan
-
-
 def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1800.0, max_iter: int = 1000) -> dict:
+    from pipeline.guess import initial_plan
     from pipeline.ipopt import solve
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario
@@ -31,7 +24,7 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
     sc = load_scenario(scenario)
     robot = load_robot(sc.robot)
     t0 = time.perf_counter()
-    plan = initial_plan(sc, robot)
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
     t_import = time.perf_counter() - t0
     t0 = time.perf_counter()
     problem = SipProblem(sc, robot, plan)

@@ -28,9 +28,10 @@ import numpy as np
 import pinocchio as pin
 
 from pipeline.bspline import SplineLayout, interpolate_waypoints
-from pipeline.contact import ContactModel, PhaseContacts
+from pipeline.contact import PhaseContacts
 from pipeline.dynamics import DynamicsKernel
 from pipeline.plan import Plan
+from pipeline.stance import held_contact
 
 
 class GuessReport(NamedTuple):
@@ -56,18 +57,8 @@ def held_contacts(robot, scenario, postures: np.ndarray) -> list[PhaseContacts]:
             if c not in decided:
                 oMf = robot.data.oMf[robot.frame_id(scenario.contacts[c].surface)]
                 decided[c] = (oMf.translation.copy(), oMf.rotation.copy())
-    out = []
-    for phase in scenario.phases:
-        models = []
-        for c in phase.contacts:
-            sc_c = scenario.contacts[c]
-            p, R = decided[c]
-            comps = tuple(x for x in ("x", "y", "z", "roll", "pitch", "yaw") if x in sc_c.fixed or x in sc_c.constant)
-            models.append(ContactModel.create(robot, c, sc_c.surface, target_position=p, target_rotation=R,
-                                              fixed=comps, constant=(), friction=sc_c.friction, alpha=sc_c.alpha,
-                                              points=sc_c.points, env_rotation=sc_c.target.rotation()))
-        out.append(PhaseContacts(tuple(models)))
-    return out
+    return [PhaseContacts(tuple(held_contact(robot, scenario.contacts[c], decided) for c in phase.contacts))
+            for phase in scenario.phases]
 
 
 def project(kernel: DynamicsKernel, q_ref: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: np.ndarray, *,

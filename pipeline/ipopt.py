@@ -216,22 +216,14 @@ def violation(problem: NlpProblem, x: np.ndarray, g: np.ndarray) -> float:
 
 
 def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, time_budget: float | None = None,
-          progress: Callable[[dict], None] | None = None, feasibility_tol: float = 1e-6,
-          variable_scale: np.ndarray | None = None) -> IpoptResult:
+          progress: Callable[[dict], None] | None = None, feasibility_tol: float = 1e-6) -> IpoptResult:
     """Solve ``problem`` with IPOPT (L-BFGS Hessian) from ``x0``.
-
-    ``variable_scale`` (n,) > 0: IPOPT works on z = x / variable_scale (its L-BFGS starts from a multiple of the
-    identity, so variables whose curvatures differ by orders of magnitude slow it down; CasADi passes no variable
-    scaling to IPOPT, hence this change of variables). Everything returned and reported is in x.
 
     options: IPOPT options (without the ``ipopt.`` prefix), on top of sensible defaults; time_budget [s]
     stops cleanly after that wall time; progress(record) is called once per iteration with ``iter``, ``f``,
     ``violation``, ``elapsed_s`` and ``best_x`` (the best iterate so far). Ctrl-C also stops cleanly: the result then has ``stopped_by="interrupt"``.
     """
     n, m = problem.n, problem.m
-    D = np.ones(n) if variable_scale is None else np.asarray(variable_scale, dtype=float)
-    if D.shape != (n,) or not np.all(D > 0):
-        raise ValueError("variable_scale must be (n,) and > 0")
     rows, cols = problem.jacobian_structure()
     rows = np.asarray(rows, dtype=np.int64)
     cols = np.asarray(cols, dtype=np.int64)
@@ -243,19 +235,15 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     sp_g = ca.Sparsity.triplet(m, n, rows[order].tolist(), cols[order].tolist())
     assert sp_g.nnz() == len(rows)
 
-    Dj = D[cols[order]]
-    g_fun = _Fun("g", n, m, lambda z: problem.constraints(D * z),
-                 lambda z: np.asarray(problem.jacobian_values(D * z))[order] * Dj, sp_g)
-    f_fun = _Fun("f", n, 1, lambda z: problem.objective(D * z), lambda z: problem.gradient(D * z) * D,
-                 ca.Sparsity.dense(1, n))
+    g_fun = _Fun("g", n, m, problem.constraints, lambda x: np.asarray(problem.jacobian_values(x))[order], sp_g)
+    f_fun = _Fun("f", n, 1, lambda x: problem.objective(x), lambda x: problem.gradient(x), ca.Sparsity.dense(1, n))
 
     t0 = time.perf_counter()
     best = {"x": np.array(x0, dtype=float), "violation": math.inf, "f": math.inf}
     history: list[dict] = []
     stop_reason = {"why": None}
 
-    def on_iterate(z, f, g):
-        x = D * z
+    def on_iterate(x, f, g):
         viol = violation(problem, x, g)
         rec = {"iter": len(history), "f": f, "violation": viol, "elapsed_s": time.perf_counter() - t0}
         history.append(rec)
@@ -278,9 +266,7 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
             raise ValueError("hessian_structure must be the upper triangle (row <= col)")
         h_order = np.lexsort((hr, hc))
         sp_h = ca.Sparsity.triplet(n, n, hr[h_order].tolist(), hc[h_order].tolist())
-        Dh = (D[hr] * D[hc])[h_order]
-        hess_cb = _Hess(n, m, lambda zz, lf, lg: np.asarray(problem.hessian_values(D * zz, lf, lg))[h_order] * Dh,
-                        sp_h)
+        hess_cb = _Hess(n, m, lambda xx, lf, lg: np.asarray(problem.hessian_values(xx, lf, lg))[h_order], sp_h)
     opts = {"ipopt.hessian_approximation": "exact" if hess_cb is not None else "limited-memory",
             "ipopt.print_level": 0, "print_time": False,
             "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": feasibility_tol,
@@ -291,8 +277,8 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
         opts[k if "." in k or k in ("print_time",) else f"ipopt.{k}"] = v
     solver = ca.nlpsol("solver", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
     try:
-        sol = solver(x0=np.asarray(x0, dtype=float) / D, lbx=problem.x_lb / D, ubx=problem.x_ub / D,
-                     lbg=problem.g_lb, ubg=problem.g_ub)
+        sol = solver(x0=np.asarray(x0, dtype=float), lbx=problem.x_lb, ubx=problem.x_ub, lbg=problem.g_lb,
+                     ubg=problem.g_ub)
     except KeyboardInterrupt:
         stop_reason["why"] = "interrupt"
         sol = None
@@ -307,7 +293,7 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
                            max_violation=violation(problem, xs, g), best_x=best["x"],
                            best_violation=best["violation"], stopped_by="interrupt", history=history)
     stats = solver.stats()
-    xs = D * np.array(sol["x"]).ravel()
+    xs = np.array(sol["x"]).ravel()
     g = np.array(sol["g"]).ravel()
     viol = violation(problem, xs, g)
     status = str(stats.get("return_status", "unknown"))

@@ -417,21 +417,6 @@ class SipProblem:
         vals = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
         return obj_factor * vals
 
-    def variable_scale(self, x: np.ndarray, *, spread: float = 1e3) -> np.ndarray:
-        """(n,) scale of each variable for IPOPT (:func:`pipeline.ipopt.solve`): 1 / sqrt of the Gauss-Newton
-        cost curvature at x (the diagonal of :meth:`hessian_values`), floored at its median / ``spread`` (the
-        beta of a contact that carries little and the constant columns have almost none), normalized to a
-        median of 1. On sit_on_chair the curvatures span 1e-1 (wrists, durations) to 1e4 (base x, y)."""
-        hv = self.hessian_values(x, 1.0, None)
-        r, c = self._hess_structure
-        diag = np.zeros(self.n)
-        on = r == c
-        diag[r[on]] = hv[on]
-        free = self.x_lb < self.x_ub
-        med = float(np.median(diag[free])) if np.any(free) else 1.0
-        d = 1.0 / np.sqrt(np.maximum(diag, med / spread))
-        return d / np.median(d[free]) if np.any(free) else d
-
     # -------------------------------------------------------------------- evaluation
     def _evaluate(self, x: np.ndarray):
         key = x.tobytes()

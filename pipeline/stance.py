@@ -181,7 +181,7 @@ class StanceProblem:
         return self._evaluate(x)[1].ravel()
 
 
-def _contact_for_stance(robot, contact, decided: dict) -> ContactModel:
+def held_contact(robot, contact, decided: dict) -> ContactModel:
     """The contact as a stance constraint: fixed components at their targets, constant ones at their
     decided value if an earlier stance already chose it (else left free)."""
     if contact.name in decided:
@@ -218,7 +218,7 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
         phases = [k for k in (b - 1, b) if 0 <= k < K]
         kin_names = tuple(dict.fromkeys(c for k in phases for c in scenario.phases[k].contacts))
         bal_names = scenario.phases[min(b, K - 1)].contacts
-        kin = PhaseContacts(tuple(_contact_for_stance(robot, scenario.contacts[c], decided) for c in kin_names))
+        kin = PhaseContacts(tuple(held_contact(robot, scenario.contacts[c], decided) for c in kin_names))
         bal = PhaseContacts(tuple(ContactModel.from_scenario(robot, scenario.contacts[c]) for c in bal_names))
         mask = np.all(collision.checked[phases], axis=0) if collision is not None else np.zeros(0, dtype=bool)
         problem = StanceProblem(robot, kin, bal, collision, mask, scenario.collision.margin, q_prev, q_initial, free,

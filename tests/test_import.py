@@ -157,3 +157,23 @@ def test_unreachable_contact_is_a_one_line_error(tmp_path):
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr
     assert "no stance posture at boundary" in lines[0] and "RF1" in lines[0]
+
+
+def test_contact_region_needs_a_face_normal_to_the_target(tmp_path):
+    """A partially defined contact whose target z axis is normal to no face of its environment box is a scenario
+    error naming the contact, the body and what to change; `mcsip import` reports it on one line, exit 2."""
+    from pipeline.errors import ScenarioError
+    from pipeline.region import contact_regions
+    from pipeline.scenario import scenario_from_data
+
+    path = REPO_ROOT / "scenarios" / "sit_on_chair.yaml"
+    data = yaml.safe_load(path.read_text())
+    data["contacts"]["LW"]["target"]["rpy"] = [0.5, 0.0, 0.0]                # tilted 29 degrees off the table top
+    sc = scenario_from_data(data, where="tilted wrist", source=path)
+    with pytest.raises(ScenarioError, match=r"contact 'LW': no face of 'table_top' is normal to the target's z axis"):
+        contact_regions(sc)
+    bad = tmp_path / "tilted.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    res = run_cli("import", str(bad), "--runs-dir", str(tmp_path / "runs"))
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "no face of 'table_top'" in res.stderr

@@ -1,7 +1,7 @@
 """The semi-infinite program (pipeline.sip): exact derivatives against finite differences, and IPOPT solves it.
 
-Both tests use ``shift_weight`` (3 phases, feet only) with its initial plan built like the import stage's
-(stances, TOPP-RA durations, interpolating spline, beta = 1).
+Most tests use ``shift_weight`` (3 phases, feet only) with the import stage's initial plan
+(:func:`pipeline.guess.initial_plan`).
 """
 
 import numpy as np
@@ -18,9 +18,9 @@ def shift_weight():
 
     sc = load_scenario("shift_weight")
     robot = load_robot(sc.robot)
-    from bench.solve import initial_plan
+    from pipeline.guess import initial_plan
 
-    return sc, robot, initial_plan(sc, robot)
+    return sc, robot, initial_plan(robot, sc, progress=lambda s: None).plan
 
 
 @pytest.mark.parametrize("contact_form", ["tolerance", "equality"])
@@ -88,8 +88,8 @@ def test_shift_weight_solves(shift_weight):
     cost than the initial plan's."""
     import yaml
 
-    from bench.solve import initial_plan
     from pipeline import REPO_ROOT
+    from pipeline.guess import initial_plan
     from pipeline.ipopt import SUCCESS_STATUSES, solve
     from pipeline.scenario import scenario_from_data
     from pipeline.sip import SipProblem
@@ -100,7 +100,7 @@ def test_shift_weight_solves(shift_weight):
     data = yaml.safe_load(path.read_text())
     data["sip"]["intervals_per_phase"] = 2
     sc = scenario_from_data(data, where="shift_weight (2 intervals per phase)", source=path)
-    plan = initial_plan(sc, robot)
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
     prob = SipProblem(sc, robot, plan)
     x0 = prob.pack(plan)
     res = solve(prob, x0, options=ipopt_options(max_iter=500), feasibility_tol=1e-5)
