@@ -1,5 +1,6 @@
 """Benchmark of the optimize stage's solve: the semi-infinite program of a scenario (default ``sit_on_chair``),
-IPOPT with the stage's settings, from the import stage's initial plan (built here the same way).
+IPOPT with the stage's settings (:func:`stages.optimize.solve_sip`: exact Hessian after an L-BFGS warm-up, unless
+``hessian="lbfgs"``), from the import stage's initial plan (built here the same way).
 
 :func:`bench_solve` returns the problem size, the cost of one NLP evaluation (values, gradient, Jacobian), the
 IPOPT status, iterations, wall time and time per iteration, and the final objective and violation. It may take
@@ -13,13 +14,13 @@ import time
 import numpy as np
 
 
-def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1800.0, max_iter: int = 1000) -> dict:
+def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1800.0, max_iter: int = 1000,
+                hessian: str = "exact") -> dict:
     from pipeline.guess import initial_plan
-    from pipeline.ipopt import solve
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario
-    from pipeline.sip import SipProblem
-    from stages.optimize import ipopt_options
+    from pipeline.sip import SipOptions, SipProblem
+    from stages.optimize import solve_sip
 
     sc = load_scenario(scenario)
     robot = load_robot(sc.robot)
@@ -27,18 +28,18 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
     t_import = time.perf_counter() - t0
     t0 = time.perf_counter()
-    problem = SipProblem(sc, robot, plan)
+    problem = SipProblem(sc, robot, plan, SipOptions(hessian=hessian))
     t_build = time.perf_counter() - t0
     x0 = problem.pack(plan)
     t0 = time.perf_counter()
     problem._key = None
     problem.constraints(x0)
     t_eval = time.perf_counter() - t0                   # one kernel pass: f, grad f, g and jac g together
-    res = solve(problem, x0, options=ipopt_options(max_iter=max_iter), time_budget=time_budget,
-                feasibility_tol=1e-5)
+    res = solve_sip(problem, x0, hessian=hessian, max_iter=max_iter, time_budget=time_budget, constr_viol_tol=1e-5)
     rows, _ = problem.jacobian_structure()
     return {
-        "scenario": sc.name, "n_variables": problem.n, "n_free_variables": int(np.sum(problem.x_lb < problem.x_ub)),
+        "scenario": sc.name, "hessian": hessian, "n_variables": problem.n,
+        "n_free_variables": int(np.sum(problem.x_lb < problem.x_ub)),
         "n_constraints": problem.m, "jacobian_nonzeros": int(rows.size),
         "constraints_by_family": problem.family_sizes(),
         "import_s": round(t_import, 2), "build_s": round(t_build, 2), "evaluation_s": round(t_eval, 4),

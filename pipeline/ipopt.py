@@ -193,6 +193,7 @@ class IpoptResult:
     f: float
     g: np.ndarray
     lam_g: np.ndarray
+    lam_x: np.ndarray           # bound multipliers (for a warm start)
     status: str
     success: bool               # IPOPT status in SUCCESS_STATUSES and the returned x is feasible to tol
     iterations: int
@@ -216,7 +217,9 @@ def violation(problem: NlpProblem, x: np.ndarray, g: np.ndarray) -> float:
 
 
 def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, time_budget: float | None = None,
-          progress: Callable[[dict], None] | None = None, feasibility_tol: float = 1e-6) -> IpoptResult:
+          progress: Callable[[dict], None] | None = None, feasibility_tol: float = 1e-6,
+          lam_g0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
+          use_problem_hessian: bool | None = None) -> IpoptResult:
     """Solve ``problem`` with IPOPT (L-BFGS Hessian) from ``x0``.
 
     options: IPOPT options (without the ``ipopt.`` prefix), on top of sensible defaults; time_budget [s]
@@ -260,7 +263,8 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     it_cb = _Iteration(n, m, on_iterate)
     x = ca.MX.sym("x", n)
     hess_cb = None
-    if getattr(problem, "provides_hessian", hasattr(problem, "hessian_structure")):
+    wants = getattr(problem, "provides_hessian", hasattr(problem, "hessian_structure"))
+    if wants and use_problem_hessian is not False:
         hr, hc = (np.asarray(a, dtype=np.int64) for a in problem.hessian_structure())
         if np.any(hr > hc):
             raise ValueError("hessian_structure must be the upper triangle (row <= col)")
@@ -277,8 +281,11 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
         opts[k if "." in k or k in ("print_time",) else f"ipopt.{k}"] = v
     solver = ca.nlpsol("solver", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
     try:
+        warm = {} if lam_g0 is None else {"lam_g0": np.asarray(lam_g0, dtype=float)}
+        if lam_x0 is not None:
+            warm["lam_x0"] = np.asarray(lam_x0, dtype=float)
         sol = solver(x0=np.asarray(x0, dtype=float), lbx=problem.x_lb, ubx=problem.x_ub, lbg=problem.g_lb,
-                     ubg=problem.g_ub)
+                     ubg=problem.g_ub, **warm)
     except KeyboardInterrupt:
         stop_reason["why"] = "interrupt"
         sol = None
@@ -288,7 +295,8 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     if sol is None:
         xs = best["x"]
         g = problem.constraints(xs)
-        return IpoptResult(x=xs, f=problem.objective(xs), g=g, lam_g=np.zeros(m), status="Interrupted",
+        return IpoptResult(x=xs, f=problem.objective(xs), g=g, lam_g=np.zeros(m), lam_x=np.zeros(n),
+                           status="Interrupted",
                            success=False, iterations=len(history), wall_time_s=wall,
                            max_violation=violation(problem, xs, g), best_x=best["x"],
                            best_violation=best["violation"], stopped_by="interrupt", history=history)
@@ -299,7 +307,8 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     status = str(stats.get("return_status", "unknown"))
     if status == "User_Requested_Stop" and stop_reason["why"] is None:
         stop_reason["why"] = "interrupt"
-    return IpoptResult(x=xs, f=float(sol["f"]), g=g, lam_g=np.array(sol["lam_g"]).ravel(), status=status,
+    return IpoptResult(x=xs, f=float(sol["f"]), g=g, lam_g=np.array(sol["lam_g"]).ravel(),
+                       lam_x=np.array(sol["lam_x"]).ravel(), status=status,
                        success=status in SUCCESS_STATUSES and viol <= 10 * feasibility_tol,
                        iterations=int(stats.get("iter_count", len(history))), wall_time_s=wall, max_violation=viol,
                        best_x=best["x"], best_violation=best["violation"], stopped_by=stop_reason["why"],

@@ -35,11 +35,19 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
     (``mcsip optimize --contact equality``);
 - ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
 - ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
-  search, :mod:`pipeline.collision`) >= margin (an entry whose coarse minimum is beyond ``activation_distance``
-  is not refined and reads as the activation distance, constant); a body against the floor is one row per end
-  sphere of its capsules (``split_ground``: the same constraint, without the kink of a level foot); at lift-off and touch-down intervals of a pair whose body
-  touches that environment body at the boundary (``transition`` entries), >= TRANSITION_BOUND (d is 0 at the
-  boundary, where the contact equality already holds it);
+  search, :mod:`pipeline.collision`) >= margin, saturated smoothly to a constant near ``activation_distance``
+  beyond which entries are not refined (:meth:`SipProblem._saturate`: no jump when an entry switches); a body
+  against the floor is one row per end sphere of its capsules (``split_ground``: the same constraint, without
+  the kink of a level foot); at lift-off and touch-down intervals of a pair whose body touches that environment
+  body at the boundary (``transition`` entries), >= TRANSITION_BOUND (d is 0 at the boundary, where the contact
+  equality already holds it);
+- ``collision_knot``: the same distances at the interval ends (knots) of the non-transition entries, >= margin +
+  KNOT_CLEARANCE. Why: the interval minimum is not differentiable where its argmin jumps, and at the optimum it
+  typically does: a swing foot that must clear the floor over its middle interval has its minimum at *both* ends
+  (a hump). Newton's method cycles on that kink (shift_weight, exact Hessian: 2-cycles at mu = 0.1, still
+  5e-3 infeasible after 200 iterations; without these rows, Solve_Succeeded in 47). With the ends as smooth rows
+  of their own asking 1 mm more, the interval row is inactive wherever its minimum is at an end (it then equals
+  a knot row, which is >= margin + 1 mm) and active only for a true interior minimum, where it is smooth;
 - ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface,
   :data:`pipeline.region.REGION_MARGIN` from the edges (:mod:`pipeline.region`): the surface frame's in-plane
   coordinates at the start of the contact's first phase; the contact rows then hold it there;
@@ -76,9 +84,13 @@ from pipeline.region import REGION_MARGIN, contact_regions
 
 DISCRETIZATIONS = ("sip", "grid")
 CONTACT_FORMS = ("equality", "tolerance")
-FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "region", "rest")
+HESSIANS = ("lbfgs", "gauss-newton", "exact")
+FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region", "rest")
 CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
 COLLISION_SCALE = 10.0     # distance rows in dm
+KNOT_CLEARANCE = 1e-3      # [m] the collision_knot rows ask this much beyond the margin (see the module docstring)
+SATURATION_BLEND = 0.01    # [m] collision rows saturate smoothly over this width below the activation distance
+ACTIVATION_BAND = 0.005    # [m] entries are refined up to this far beyond the activation distance (see _saturate)
 TRANSITION_BOUND = -0.002  # [m] swing foot vs floor in its lift-off and touch-down intervals: at the boundary d = 0 is
                            # already imposed by the contact equality; a bound of 0 duplicates it (parallel active
                            # gradients, IPOPT multipliers blow up), so these rows only stop the foot digging in
@@ -94,7 +106,8 @@ class SipOptions:
     min_normal_force: float = 2.0        # [N] per contact point: keeps the centre of pressure strictly inside the
                                          # support, where the friction rows are not degenerate (at F = 0 every row
                                          # of a point is active and the cone's gradient vanishes)
-    hessian: str = "lbfgs"               # "lbfgs" (IPOPT's) or "gauss-newton" (cost only, see hessian_values)
+    hessian: str = "lbfgs"               # one of HESSIANS: "lbfgs" (IPOPT's), "gauss-newton" (cost only) or
+                                         # "exact" (the Lagrangian's, see exact_hessian_blocks)
     contact_form: str = "tolerance"      # "equality": monomial coefficients 0..Ne = 0 (§5.2.3); "tolerance":
                                          # Bernstein coefficients within ±contact_tol (see the module docstring)
     contact_tol: float = 5e-4            # [m, rad] drift bound of the "tolerance" form (half the audit's 1 mm)
@@ -136,6 +149,10 @@ class SipProblem:
             from pipeline.errors import McsipError, unknown_name_message
 
             raise McsipError(unknown_name_message("discretization", options.discretization, DISCRETIZATIONS))
+        if options.hessian not in HESSIANS:
+            from pipeline.errors import McsipError, unknown_name_message
+
+            raise McsipError(unknown_name_message("hessian", options.hessian, HESSIANS))
         if options.contact_form not in CONTACT_FORMS:
             from pipeline.errors import McsipError, unknown_name_message
 
@@ -161,7 +178,10 @@ class SipProblem:
         self.map_contact = self.map_eq if options.contact_form == "equality" else self.map_ineq
         ctol = 0.0 if options.contact_form == "equality" else options.contact_tol * CONTACT_SCALE
         self.kernels = phase_kernels(sc, robot, friction_form=options.friction_form)
-        self.collision = CollisionModel(robot, sc, split_ground=True)
+        A = sc.sip.activation_distance
+        self.col_blend = min(SATURATION_BLEND, 0.5 * (A - sc.collision.margin))
+        self.col_constant = A - 0.5 * self.col_blend                     # value of the entries beyond A
+        self.collision = CollisionModel(robot, sc, split_ground=True, activation_distance=A + ACTIVATION_BAND)
         self.mg = robot.total_mass * GRAVITY
 
         # ---------------------------------------------------------------- variables
@@ -267,6 +287,25 @@ class SipProblem:
         self._rows_ub.append(np.full(ncol, np.inf))
         self._row_info.append(("collision", -1, tuple(self.collision.names), None, self.m_rows))
         self.m_rows += ncol
+        # collision_knot: the distance at each end of the non-transition entries' intervals (one row per knot and
+        # pair), >= margin + KNOT_CLEARANCE
+        have = set()
+        if options.discretization == "sip":
+            have = {(int(j), int(p)) for j, p, t in zip(self.col_interval, self.col_pair, self.col_transition) if not t}
+        knots = []
+        for j, p in sorted(have):
+            knots.append((j, 0.0, p))
+            if (j + 1, p) not in have:
+                knots.append((j, 1.0, p))
+        self.knot_interval = np.array([k[0] for k in knots], dtype=int)
+        self.knot_tau = np.array([k[1] for k in knots], dtype=float)
+        self.knot_pair = np.array([k[2] for k in knots], dtype=int)
+        self.knot_first = self.m_rows
+        if knots:
+            self._rows_lb.append(np.full(len(knots), (margin + KNOT_CLEARANCE) * COLLISION_SCALE))
+            self._rows_ub.append(np.full(len(knots), np.inf))
+            self._row_info.append(("collision_knot", -1, tuple(self.collision.names), None, self.m_rows))
+            self.m_rows += len(knots)
         # region: in-plane coordinates of a partially defined contact where it is created
         spans = sc.contact_spans()
         self.regions = [(r, spans[c][0] * m, robot.frame_id(sc.contacts[c].surface))
@@ -292,6 +331,7 @@ class SipProblem:
         self.intervals_per_phase = m
         self._structure = self._build_structure()
         self._hess_structure, self._hess_map = self._build_hessian_structure()
+        self._second_order = self._build_second_order() if options.hessian == "exact" else None
         self._key: bytes | None = None
 
     # -------------------------------------------------------------------- packing
@@ -335,13 +375,13 @@ class SipProblem:
             parts.append(np.broadcast_to(row, (len(c.residual_names()) * ncoef, row.size)))
         return np.concatenate(parts, axis=0)
 
-    def _collision_mask(self) -> np.ndarray:
-        """(n_entries, 4 nf + K) pattern of the collision rows: the DoFs supporting either body of the entry's
-        pair (environment bodies: none), and every duration."""
+    def _collision_mask(self, pairs=None) -> np.ndarray:
+        """(n_entries, 4 nf + K) pattern of the collision rows of ``pairs`` (default: the entries'): the DoFs
+        supporting either body of the pair (environment bodies: none), and every duration."""
         col = self.collision
         per_pair = np.array([self._support_dofs(np.concatenate([col._joint_a[pr], col._joint_b[pr]]))
                              for pr in col._prims]).reshape(col.n_pairs, -1)
-        m = per_pair[self.col_pair]                                         # (ne, nf)
+        m = per_pair[self.col_pair if pairs is None else pairs]             # (ne, nf)
         return np.concatenate([np.tile(m, (1, 4)), np.ones((m.shape[0], self.K), dtype=bool)], axis=1)
 
     def _build_structure(self):
@@ -368,6 +408,12 @@ class SipProblem:
         self._col_mask = self._collision_mask()
         rows.append(np.broadcast_to((self.col_first + np.arange(j.size))[:, None], ce.shape)[self._col_mask])
         cols.append(ce[self._col_mask])
+        jk = self.knot_interval
+        ck = np.concatenate([V.ctrl[jk[:, None] + np.arange(4)].reshape(jk.size, -1),
+                             np.broadcast_to(V.durations, (jk.size, self.K))], axis=1)
+        self._knot_mask = self._collision_mask(self.knot_pair)
+        rows.append(np.broadcast_to((self.knot_first + np.arange(jk.size))[:, None], ck.shape)[self._knot_mask])
+        cols.append(ck[self._knot_mask])
         nf = V.free_dofs.size
         for i, (_, j0, _) in enumerate(self.regions):
             cs = np.concatenate([V.ctrl[j0:j0 + 4].ravel(), V.durations])
@@ -402,20 +448,263 @@ class SipProblem:
         n_block = allp.shape[0] - self.n
         return (uniq // self.n, uniq % self.n), inv[:n_block]
 
+    def _build_second_order(self):
+        """One :class:`~pipeline.second_order.SampleHessian` per distinct contact set (phases share them)."""
+        from pipeline.second_order import SampleHessian
+
+        made: dict = {}
+        out = []
+        for kern in self.kernels:
+            pc = kern.contacts
+            key = (pc.friction_form, tuple((c.surface, c.points, c.target_position.tobytes(),
+                                            c.target_rotation.tobytes(), c.env_rotation.tobytes(), c.friction,
+                                            c.alpha, c.fixed.tobytes(), c.constant.tobytes()) for c in pc.contacts))
+            if key not in made:
+                made[key] = SampleHessian(kern)
+            out.append(made[key])
+        return out
+
     @property
     def provides_hessian(self) -> bool:
-        """True when IPOPT should use :meth:`hessian_values` (Gauss-Newton) instead of its L-BFGS."""
-        return self.options.hessian == "gauss-newton"
+        """True when IPOPT should use :meth:`hessian_values` instead of its L-BFGS."""
+        return self.options.hessian in ("gauss-newton", "exact")
 
     def hessian_structure(self):
         return self._hess_structure
 
     def hessian_values(self, x, obj_factor, lam_g):
-        """Gauss-Newton approximation of the objective's Hessian (times obj_factor); the constraints' curvature
-        is neglected. 2 a Σ h w J_tau^T J_tau + 2 b Σ h J_jerk^T J_jerk over the intervals."""
+        """The Hessian of the Lagrangian ``obj_factor f + lam_g . g`` (upper triangle, :meth:`hessian_structure`).
+
+        ``"gauss-newton"``: the objective's Gauss-Newton model 2 a Σ h w J_tau^T J_tau + 2 b Σ h J_jerk^T J_jerk,
+        the constraints' curvature neglected. ``"exact"``: :meth:`exact_hessian_blocks`."""
+        if self.options.hessian == "exact":
+            lam = np.asarray(lam_g, dtype=float)
+            blocks = self.exact_hessian_blocks(x, obj_factor, lam)
+            out = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
+            for r, c, v in (self._velocity_hessian(x, lam),):
+                np.add.at(out, self._hess_index(r, c), v)
+            return out
         blocks = self._evaluate(x)[4]
         vals = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
         return obj_factor * vals
+
+    def _hess_index(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Positions in :meth:`hessian_structure` of the entries (rows, cols) (either triangle)."""
+        hr, hc = self._hess_structure
+        if not hasattr(self, "_hess_keys"):
+            self._hess_keys = hr.astype(np.int64) * self.n + hc
+        a, b = np.minimum(rows, cols), np.maximum(rows, cols)
+        key = a.astype(np.int64) * self.n + b
+        pos = np.searchsorted(self._hess_keys, key)
+        if np.any(pos >= self._hess_keys.size) or np.any(self._hess_keys[np.minimum(pos, self._hess_keys.size - 1)]
+                                                         != key):
+            raise RuntimeError("Hessian entry outside the declared pattern")
+        return pos
+
+    def _velocity_hessian(self, x, lam):
+        """Curvature of the velocity rows R = w(T) (P[r+1] - P[r]) / limit, w = 3 / (u[r+4] - u[r+1]), knots u
+        linear in T: d2/dP dT = +-dw/dT, d2/dT2 = (6 / den^3) dden dden^T (P[r+1] - P[r]); (rows, cols, values),
+        upper triangle."""
+        V, free = self.vars, self.vars.free_dofs
+        plan = self.unpack(x)
+        layout = SplineLayout(plan.durations, self.intervals_per_phase)
+        u, du = layout.knots, layout.dknots_dT                            # (n_knots,), (n_knots, K)
+        n_r = self.n_ctrl - 1
+        i = np.arange(n_r)
+        den = u[i + 4] - u[i + 1]
+        dden = du[i + 4] - du[i + 1]                                      # (n_r, K)
+        lv = lam[self.vel_rows] / self.vel_limit[None, :]                 # (n_r, nvd)
+        dofs = free[self.vel_dofs]
+        diff = plan.ctrl[1:, dofs] - plan.ctrl[:-1, dofs]                 # (n_r, nvd)
+        dw = -3.0 / den[:, None] ** 2 * dden                              # (n_r, K)
+        rows, cols, vals = [], [], []
+        K = self.K
+        for sgn, c_off in ((1.0, 1), (-1.0, 0)):
+            pidx = V.ctrl[i + c_off][:, self.vel_dofs]                    # (n_r, nvd)
+            v = sgn * lv[:, :, None] * dw[:, None, :]                     # (n_r, nvd, K)
+            nz = np.abs(dw[:, None, :]) > 0
+            nz = np.broadcast_to(nz, v.shape)
+            rows.append(np.broadcast_to(pidx[..., None], v.shape)[nz])
+            cols.append(np.broadcast_to(V.durations[None, None, :], v.shape)[nz])
+            vals.append(v[nz])
+        tt = np.einsum("r,rK,rL,r->KL", 6.0 / den ** 3, dden, dden, np.sum(lv * diff, axis=1))
+        a, b = np.triu_indices(K)
+        keep = tt[a, b] != 0.0
+        rows.append(V.durations[a[keep]])
+        cols.append(V.durations[b[keep]])
+        vals.append(tt[a, b][keep])
+        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+
+    def exact_hessian_blocks(self, x, sigma: float, lam: np.ndarray) -> np.ndarray:
+        """Per interval, the Hessian of ``sigma f + lam . g`` over the interval's columns (the torque block's: its 4
+        control points of every free DoF, the phase's beta, the local durations), upper triangles concatenated
+        in the order of :meth:`_build_hessian_structure`.
+
+        What it holds, per Lobatto node (the rows are functions of z = (q, v, a, beta) at the nodes, the node
+        weights mu come from the multipliers of the Bernstein rows through the interpolation map):
+
+        - exact in z: the torque, force and contact-residual curvature (:mod:`pipeline.second_order`), the
+          friction rows' (phi(F) quadratic: J_F^T Hess phi J_F plus the force curvature), the torque cost's
+          (2 w J^T J plus w tau . Hess tau);
+        - chained to x exactly in the control points and beta (z is linear in them), with the mixed
+          control-point/duration terms of the basis (grad_z l . d2z/dP dT) and the cost's h = T/m factor;
+        - approximated: d2z/dT2 by the interior-interval scaling (v ~ 1/T, a ~ 1/T^2: 2 v/T^2, 6 a/T^2, own phase);
+        - left out: the jerk cost's curvature beyond Gauss-Newton, and the collision, region and velocity rows'
+          curvature (no second derivatives of the FCL distances; the velocity rows' is in the durations only).
+        """
+        from pipeline.contact import friction_values
+
+        self._evaluate(x)
+        evs = self._cache_ev
+        V, K, m, free = self.vars, self.K, self.intervals_per_phase, self.vars.free_dofs
+        nv, nf, nq = self.robot.nv, free.size, self.poly.order + 1
+        plan = self.unpack(x)
+        layout = SplineLayout(plan.durations, m)
+        h = plan.durations / m
+        a_w = self.scenario.cost.torque
+        out = []
+        for k in range(K):
+            kern, ev, sh = self.kernels[k], evs[k], self._second_order[k]
+            se = ev.sample
+            n, nc, npt = m * nq, kern.nc, kern.n_points
+            mus = {}
+            for fam, width in (("torque", 30), ("friction", len(kern.friction_rows)), ("contact", len(kern.contact_rows))):
+                if (fam, k) not in self.blocks or width == 0:
+                    mus[fam] = np.zeros((n, width))
+                    continue
+                blk = self.blocks[(fam, k)]
+                Mmap = self.map_contact if fam == "contact" else self.map_ineq
+                lam_rows = np.zeros(blk.keep.shape)
+                lam_rows[blk.keep] = lam[blk.rows[blk.keep]]
+                lam_c = lam_rows.reshape(m, width, Mmap.shape[0])
+                mus[fam] = (np.einsum("mrc,ci->mir", lam_c, Mmap) * self._row_scale(fam, kern)).reshape(n, width)
+            wcost = np.tile(sigma * a_w * h[k] * self.w_quad, m)                 # (n,) weight of |tau|^2
+            tau = se.torque.value
+            Jt = se.torque.jac                                                    # (n, 30, nz)
+            mu_tau = mus["torque"] + 2.0 * wcost[:, None] * tau
+            F = se.forces                                                         # (n, np, 3)
+            JF = se.force.jac                                                     # (n, 3 np, nz)
+            _, dg_dF = friction_values(kern.contacts, F)                          # (n, np, kf, 3)
+            kf = dg_dF.shape[2]
+            mu_f = mus["friction"].reshape(n, npt, kf)
+            nu = np.einsum("npk,npkj->npj", mu_f, dg_dF).reshape(n, 3 * npt)
+            z = np.concatenate([se_q for se_q in self._node_z(ev, layout, plan, k)], axis=1)
+            Hz = sh.hessian(z, mu_tau, nu, mus["contact"])                       # (n, nz, nz)
+            Hz += 2.0 * wcost[:, None, None] * (np.swapaxes(Jt, 1, 2) @ Jt)
+            if kern.contacts.friction_form == "cone":
+                pc = kern.contacts.point_contact
+                Re = kern.contacts.env_rotation[pc]                               # (np, 3, 3)
+                mu2 = kern.contacts.friction[pc] ** 2
+                D = np.zeros((npt, 3, 3))
+                D[:, 0, 0] = D[:, 1, 1] = 2.0
+                D[:, 2, 2] = -2.0 * mu2
+                Q = Re @ D @ np.swapaxes(Re, 1, 2)                                # (np, 3, 3) Hess of the cone row
+                JFp = JF.reshape(n, npt, 3, -1)
+                Hz += np.einsum("np,npic,pij,npjd->ncd", mu_f[..., 1], JFp, Q, JFp, optimize=True)
+            gz = (np.einsum("nr,nrc->nc", mu_tau, Jt) + np.einsum("nr,nrc->nc", mus["friction"], se.friction.jac)
+                  + np.einsum("nr,nrc->nc", mus["contact"], se.contact.jac))      # (n, nz) grad of the node l
+            out.append(self._chain_hessian(k, ev, layout, plan, Hz, gz, sigma))
+        return np.concatenate(out)
+
+    def _node_z(self, ev, layout, plan, k):
+        """(q, v, a, beta) at the Lobatto nodes of phase k's intervals, (n, nv) x 3 and (n, nc)."""
+        m, nq = self.intervals_per_phase, self.poly.order + 1
+        js = np.arange(k * m, (k + 1) * m)
+        N = np.concatenate([layout.basis(int(j), self.tau, 2).N for j in js], axis=1)   # (3, n, 4)
+        Pa = plan.ctrl[ev.ctrl]                                               # (n, 4, nv)
+        X = np.einsum("rsc,sci->rsi", N, Pa)
+        return X[0], X[1], X[2], ev.beta
+
+    def _basis_duration_hessian(self, layout, T, js, tl, eps: float = 1e-6) -> np.ndarray:
+        """d2 N / dT_a dT_b of the intervals ``js`` for a, b in ``tl``, orders 0..3, at tau = 0.5 (index 0, for the
+        constant jerk) and at the Lobatto nodes (1..nq): (m, 4, 1 + nq, 4, nt, nt), by central differences of the
+        exact dN_dT."""
+        taus = np.concatenate([[0.5], self.tau])
+        m = self.intervals_per_phase
+        out = np.zeros((len(js), 4, taus.size, 4, len(tl), len(tl)))
+        for b_i, kb in enumerate(tl):
+            step = eps * max(1.0, T[kb])
+            lo_T, hi_T = T.copy(), T.copy()
+            lo_T[kb] -= step
+            hi_T[kb] += step
+            lo, hi = SplineLayout(lo_T, m), SplineLayout(hi_T, m)
+            for jj, j in enumerate(js):
+                d = (hi.basis(int(j), taus, 3).dN_dT - lo.basis(int(j), taus, 3).dN_dT) / (2.0 * step)
+                out[jj, :, :, :, :, b_i] = d[..., tl]
+        return 0.5 * (out + np.swapaxes(out, -1, -2))
+
+    def _chain_hessian(self, k, ev, layout, plan, Hz, gz, sigma):
+        """Node Hessians Hz (n, nz, nz) and gradients gz (n, nz) of phase k chained to each interval's columns,
+        plus the duration terms (see :meth:`exact_hessian_blocks`); returns the upper triangles, (m * C(C+1)/2,)."""
+        V, m, free = self.vars, self.intervals_per_phase, self.vars.free_dofs
+        nv, nf, nq, K = self.robot.nv, free.size, self.poly.order + 1, self.K
+        nc = self.kernels[k].nc
+        tl = [p for p in (k - 1, k, k + 1) if 0 <= p < K]
+        C = 4 * nf + 2 * nc + len(tl)
+        nz = 3 * nv + nc
+        js = np.arange(k * m, (k + 1) * m)
+        sig = ((np.repeat(js, nq) % m) + np.tile(self.tau, m)) / m
+        lin = np.stack((1.0 - sig, sig), axis=-1)                             # (n, 2)
+        T = plan.durations
+        h = T / m
+        a_w, b_w = self.scenario.cost.torque, self.scenario.cost.jerk
+        res = []
+        iu = np.triu_indices(C)
+        d2N = self._basis_duration_hessian(layout, plan.durations, js, tl)   # (m, 4, nq, 4, nt, nt)
+        for jj, j in enumerate(js):
+            b = layout.basis(int(j), self.tau, 2)                             # N (3, nq, 4), dN_dT (3, nq, 4, K)
+            b3 = layout.basis(int(j), np.array([0.5]), 3)
+            Pa = plan.ctrl[j:j + 4]                                           # (4, nv)
+            sl = slice(jj * nq, (jj + 1) * nq)
+            Z = np.zeros((nq, nz, C))
+            for o in range(3):
+                for c in range(4):
+                    Z[:, o * nv + free, c * nf + np.arange(nf)] = b.N[o, :, c][:, None]
+            for ci in range(nc):
+                Z[:, 3 * nv + ci, 4 * nf + 2 * ci] = lin[sl, 0]
+                Z[:, 3 * nv + ci, 4 * nf + 2 * ci + 1] = lin[sl, 1]
+            dX = np.einsum("oicK,cv->oivK", b.dN_dT[..., tl], Pa)             # (3, nq, nv, len(tl))
+            for o in range(3):
+                Z[:, o * nv: (o + 1) * nv, 4 * nf + 2 * nc:] = dX[o]
+            H = np.swapaxes(Z, 1, 2) @ Hz[sl] @ Z                             # (nq, C, C)
+            H = H.sum(axis=0)
+            # mixed control point / duration terms of the basis: grad_z l . d2 z / dP dT
+            g = gz[sl, :3 * nv].reshape(nq, 3, nv)[:, :, free]                # (nq, 3, nf)
+            M = np.einsum("iof,oicK->cfK", g, b.dN_dT[..., tl])               # (4, nf, len(tl))
+            H[:4 * nf, 4 * nf + 2 * nc:] += M.reshape(4 * nf, -1)
+            H[4 * nf + 2 * nc:, :4 * nf] += M.reshape(4 * nf, -1).T
+            # durations: grad_z l . d2 z / dT dT' (basis second derivatives by central differences of dN_dT, which
+            # is exact: the basis is cheap and smooth in the knots)
+            d2X = np.einsum("oicKL,cv->oivKL", d2N[jj, :3, 1:], Pa)                     # (3, nq, nv, nt, nt)
+            gq = gz[sl, :3 * nv].reshape(nq, 3, nv).transpose(1, 0, 2)         # (3, nq, nv)
+            H[4 * nf + 2 * nc:, 4 * nf + 2 * nc:] += np.einsum("oiv,oivKL->KL", gq, d2X)
+            t_own = 4 * nf + 2 * nc + tl.index(k)
+            # cost = h_k S(x): the h factor's cross terms (1/m) dS/dx, both ways
+            dS = np.zeros(C)
+            for fam_name, weight in (("cost_torque", a_w), ("cost_jerk", b_w)):
+                fa = getattr(ev, fam_name)
+                wk = sigma * weight * self.w_quad                             # (nq,)
+                dS[:4 * nf] += np.einsum("i,icx->cx", wk, fa.d_ctrl[sl, 0][..., free]).ravel()
+                if fa.d_beta.size:
+                    dS[4 * nf: 4 * nf + 2 * nc] += np.einsum("i,ix->x", wk, fa.d_beta[sl, 0].reshape(nq, -1))
+                dS[4 * nf + 2 * nc:] += np.einsum("i,iK->K", wk, fa.d_T[sl, 0][:, tl])
+            H[t_own, :] += dS / m
+            H[:, t_own] += dS / m
+            # jerk cost b h |jerk|^2, jerk = N3(T) P (constant over the interval): Gauss-Newton, plus the basis
+            # curvature in the durations (mixed and second) weighted by the gradient 2 b h jerk
+            jk = ev.jerk
+            Jj = np.zeros((30, C))
+            Jj[:, :4 * nf] = jk.d_ctrl[sl][0][..., free].reshape(30, -1)
+            Jj[:, 4 * nf + 2 * nc:] = jk.d_T[sl][0][:, tl]
+            H += (2.0 * sigma * b_w * h[k]) * (Jj.T @ Jj)
+            gj = np.zeros(nv)
+            gj[self.kernels[k].vi] = 2.0 * sigma * b_w * h[k] * jk.value[sl][0]
+            Mj = np.einsum("f,cK->cfK", gj[free], b3.dN_dT[3, 0][:, tl])
+            H[:4 * nf, 4 * nf + 2 * nc:] += Mj.reshape(4 * nf, -1)
+            H[4 * nf + 2 * nc:, :4 * nf] += Mj.reshape(4 * nf, -1).T
+            H[4 * nf + 2 * nc:, 4 * nf + 2 * nc:] += np.einsum("v,cKL,cv->KL", gj, d2N[jj, 3, 0], Pa)
+            res.append(H[iu])
+        return np.concatenate(res)
 
     # -------------------------------------------------------------------- evaluation
     def _evaluate(self, x: np.ndarray):
@@ -433,6 +722,7 @@ class SipProblem:
         f = 0.0
         terms = {"torque": 0.0, "jerk": 0.0}
         hess_parts = []
+        evs = []
         grad = np.zeros(self.n)
         a_w, b_w, c_w = self.scenario.cost.torque, self.scenario.cost.jerk, self.scenario.cost.duration
         h = plan.durations / m                                            # (K,) interval lengths
@@ -442,6 +732,7 @@ class SipProblem:
             ev = kern.evaluate_intervals(layout, P, plan.beta[k], js, self.tau,
                                          families=("torque", "friction", "contact", "cost_torque", "cost_jerk",
                                                    "jerk"))
+            evs.append(ev)
             tlocal = [p for p in (k - 1, k, k + 1) if 0 <= p < K]
             # Gauss-Newton blocks over the torque-block columns (ctrl j..j+3 x free, beta_k, local durations)
             tq = ev.torque
@@ -506,15 +797,23 @@ class SipProblem:
             mins = self.collision.interval_minima(P, layout, gradients=True)
             if not (np.array_equal(mins.interval, self.col_interval) and np.array_equal(mins.pair, self.col_pair)):
                 raise RuntimeError("collision entries changed between evaluations")
-            # an inactive entry's coarse minimum moves with x but carries no gradient: report the constant
-            # activation distance instead, so that every row's value is consistent with its derivative (the
-            # coarse values made IPOPT's line search see changes its Jacobian does not: shift_weight stalled)
-            gv = np.where(mins.active, mins.value, self.scenario.sip.activation_distance)
-            gc, gT = mins.grad_ctrl[..., free], mins.grad_durations
+            # every row is a C1 function of x consistent with its derivative away from the kinks of the interval
+            # minimum (see the module docstring): saturated to a constant beyond the activation distance
+            # (_saturate; an unrefined entry's coarse minimum moves with x but has no gradient: reporting it made
+            # IPOPT's line search see changes its Jacobian does not, shift_weight stalled)
+            sat, dsat, _ = self._saturate(mins.value)
+            gv = np.where(mins.active, sat, self.col_constant)
+            dsat = np.where(mins.active, dsat, 0.0)
+            gc, gT = mins.grad_ctrl[..., free] * dsat[:, None, None], mins.grad_durations * dsat[:, None]
         else:
             gv, gc, gT = self._grid_distances(P, layout)
         g[self.col_first: self.col_first + gv.size] = gv * COLLISION_SCALE
         jac_parts.append(np.concatenate([gc.reshape(gv.size, -1), gT], axis=1)[self._col_mask] * COLLISION_SCALE)
+        if self.knot_interval.size:
+            kv, kc, kT = self.knot_rows(P, layout)
+            g[self.knot_first: self.knot_first + kv.size] = kv * COLLISION_SCALE
+            jac_parts.append(np.concatenate([kc[..., free].reshape(kv.size, -1), kT], axis=1)[self._knot_mask]
+                             * COLLISION_SCALE)
         # region
         if self.regions:
             rv, rj = self.region_rows(P, layout)
@@ -528,8 +827,55 @@ class SipProblem:
         terms["duration"] = c_w * float(np.sum(plan.durations))
         self._terms = terms
         self._cache = (f, grad, g, np.concatenate(jac_parts), np.concatenate(hess_parts))
+        self._cache_ev = evs
         self._key = key
         return self._cache
+
+    def knot_rows(self, P, layout):
+        """The ``collision_knot`` rows before scaling: the saturated distance (:meth:`_saturate`) of each knot's
+        pair at the knot [m], (nk,), and its gradients (nk, 4, nv) (control points of the knot's interval) and
+        (nk, K). Each knot configuration is placed once (pair_distances over all pairs)."""
+        nk, nv, K = self.knot_interval.size, P.shape[1], self.K
+        val = np.empty(nk)
+        gc = np.zeros((nk, 4, nv))
+        gT = np.zeros((nk, K))
+        key = self.knot_interval * 2 + self.knot_tau.astype(int)
+        for kk in np.unique(key):
+            sel = np.flatnonzero(key == kk)
+            j, tau = int(kk // 2), float(kk % 2)
+            b = layout.basis(j, np.array([tau]), 0)
+            pd = self.collision.pair_distances(b.N[0, 0] @ P[b.ctrl], gradients=True)
+            pairs = self.knot_pair[sel]
+            G = pd.gradient[pairs]                                         # (s, nv)
+            val[sel] = pd.value[pairs]
+            gc[sel] = b.N[0, 0][None, :, None] * G[:, None, :]
+            gT[sel] = G @ (P[b.ctrl].T @ b.dN_dT[0, 0])
+        sat, dsat, _ = self._saturate(val)
+        return sat, gc * dsat[:, None, None], gT * dsat[:, None]
+
+    def _saturate(self, d: np.ndarray):
+        """The collision row of a (soft) minimum d [m], and its first and second derivatives in d.
+
+        Entries whose coarse minimum is beyond the activation distance A are not refined and read as a constant.
+        Switching an entry between "constant" and "its minimum" must not make the row jump nor its gradient
+        (at IPOPT's large barrier parameters the barrier of even a far-from-active row then jumps, and Newton's
+        method stalls: shift_weight, 110 iterations at mu = 0.1). So the row is the saturation of d,
+
+            sat(d) = d                           for d <= A - e,
+                     A - e/2 - u^2/(2e), u = A - d,   for A - e < d < A,
+                     A - e/2                     for d >= A,
+
+        with e = SATURATION_BLEND: continuously differentiable with a Lipschitz gradient, sat(d) <= d everywhere
+        (conservative), equal to d wherever a row can be active (A - e > margin). Entries are refined up to
+        A + ACTIVATION_BAND, so an entry switches where its refined minimum is already beyond A (the coarse
+        minimum exceeds the refined one by far less than the band), where sat is constant: no jump at all."""
+        A, e = self.scenario.sip.activation_distance, self.col_blend
+        u = A - d
+        mid = (u > 0.0) & (u < e)
+        val = np.where(u >= e, d, np.where(mid, A - u * u / (2.0 * e) - 0.5 * e, A - 0.5 * e))
+        d1 = np.where(u >= e, 1.0, np.where(mid, u / e, 0.0))
+        d2 = np.where(mid, -1.0 / e, 0.0)
+        return val, d1, d2
 
     def region_rows(self, P, layout) -> tuple[np.ndarray, np.ndarray]:
         """The ``region`` rows (scaled to dm) and their Jacobian values, (2 nr,) and (2 nr, 4 nf + K) in the order of
@@ -660,6 +1006,10 @@ class SipProblem:
             j = int(self.col_interval[off])
             info.update(name=self.collision.names[int(self.col_pair[off])], interval=j,
                         phase=j // self.intervals_per_phase, transition=bool(self.col_transition[off]))
+        elif fam == "collision_knot":
+            j = int(self.knot_interval[off])
+            info.update(name=f"{self.collision.names[int(self.knot_pair[off])]}@knot", interval=j,
+                        phase=j // self.intervals_per_phase, end=int(self.knot_tau[off]))
         elif fam == "region":
             _, j0, _ = self.regions[off // 2]
             info.update(name=f"region/{labels[off]}", interval=j0, phase=j0 // self.intervals_per_phase)

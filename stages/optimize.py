@@ -37,8 +37,12 @@ def add_arguments(parser) -> None:
                         help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues)")
     parser.add_argument("--resume", action="store_true", help="start from the saved best iterate (checkpoint.npz)")
     parser.add_argument("--max-iter", type=int, default=1000, help="IPOPT iteration limit")
-    parser.add_argument("--hessian", choices=("lbfgs", "gauss-newton"), default="lbfgs",
-                        help="IPOPT's L-BFGS, or a Gauss-Newton model of the cost (constraint curvature ignored)")
+    parser.add_argument("--hessian", choices=("exact", "lbfgs", "gauss-newton"), default="exact",
+                        help="exact: the Lagrangian's Hessian (after --warmup-iter L-BFGS iterations); lbfgs: IPOPT's "
+                             "L-BFGS only; gauss-newton: a Gauss-Newton model of the cost (constraint curvature "
+                             "ignored)")
+    parser.add_argument("--warmup-iter", type=int, default=60,
+                        help="with --hessian exact: L-BFGS iterations first, from the import plan (see solve_sip)")
     parser.add_argument("--friction", choices=("pyramid", "cone"), default="cone",
                         help="friction rows: linear 4-face pyramid inscribed in the cone, or the smooth quadratic "
                              "cone (degenerate where a contact unloads)")
@@ -53,8 +57,13 @@ def add_arguments(parser) -> None:
                         help="IPOPT constraint violation tolerance (scaled rows, see summary.json)")
 
 
-def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: float = 1e-5) -> dict:
-    """IPOPT settings of the SIP (also used by ``bench/solve.py`` and the tests).
+def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: float = 1e-5,
+                  hessian: str = "lbfgs") -> dict:
+    """IPOPT settings of the SIP (also used by ``bench/solve.py`` and the tests), for an L-BFGS solve or, with
+    ``hessian="exact"``, the exact-Hessian stage of :func:`solve_sip`.
+
+    Exact Hessian: IPOPT's own acceptable-level test (tolerance 1e-6, 15 iterations) instead of the stall test
+    below, which is only there for L-BFGS; convergence is then to ``tol``.
 
     L-BFGS history 6: each iteration's low-rank update costs backsolves, and on ``shift_weight`` 6 is both cheaper
     (0.34 vs 0.52 s per iteration) and no worse than 30.
@@ -86,10 +95,67 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     ``mumps_mem_percent`` 100, ``linear_system_scaling`` slack-based, ``nlp_scaling_method`` none: 4.1-5.0 s with
     the automatic ordering, no clear gain (run-to-run noise ~15 %); with AMD, ``mumps_scaling`` 0: 1.9 s (kept off).
     """
-    return {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol,
-            "mu_strategy": "adaptive", "limited_memory_max_history": 6, "mumps_pivot_order": 0,
-            "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10, "acceptable_constr_viol_tol": constr_viol_tol,
-            "acceptable_compl_inf_tol": 1e-3, "acceptable_obj_change_tol": 1e-3, "acceptable_iter": 5}
+    common = {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol, "mu_strategy": "adaptive",
+              "mumps_pivot_order": 0}
+    if hessian == "exact":
+        return common | {"acceptable_tol": 1e-6, "acceptable_iter": 15,
+                         "acceptable_constr_viol_tol": constr_viol_tol}
+    return common | {"limited_memory_max_history": 6,
+                     "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10,
+                     "acceptable_constr_viol_tol": constr_viol_tol, "acceptable_compl_inf_tol": 1e-3,
+                     "acceptable_obj_change_tol": 1e-3, "acceptable_iter": 5}
+
+
+def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max_iter: int = 1000, tol: float = 1e-4,
+              constr_viol_tol: float = 1e-5, time_budget: float | None = None, progress=None, log_file=None):
+    """Solve the SIP with IPOPT: an L-BFGS solve, or (``hessian="exact"``) two IPOPT runs.
+
+    Why two: from the import plan (infeasible, far from the optimum) the Lagrangian's Hessian is strongly
+    indefinite and IPOPT's inertia correction adds up to 1e3 I, so Newton's steps are tiny and the barrier parameter
+    climbs (sit_on_chair from the import plan, exact Hessian throughout: objective 451 after 50 iterations); L-BFGS
+    is positive definite by construction and brings the iterate near the feasible set cheaply (sit_on_chair: 60
+    iterations, objective 283, 5e-2 infeasible). The exact-Hessian run then starts warm from that iterate and its
+    multipliers (``warm_start_init_point``, mu_init 1e-3) and converges to IPOPT's tolerance.
+
+    ``progress(record)`` sees one iteration numbering over both runs; ``time_budget`` [s] covers both; ``log_file``:
+    IPOPT's log (both runs, appended). Returns the last :class:`pipeline.ipopt.IpoptResult` with ``iterations``
+    and ``wall_time_s`` summed over both runs.
+    """
+    from pipeline.ipopt import solve
+
+    t0 = time.perf_counter()
+    offset = {"iter": 0}
+
+    def prog(rec):
+        if progress is not None:
+            progress(dict(rec, iter=rec["iter"] + offset["iter"]))
+
+    def opts(h, n):
+        o = ipopt_options(max_iter=n, tol=tol, constr_viol_tol=constr_viol_tol, hessian=h)
+        if log_file is not None:
+            o.update({"output_file": str(log_file), "file_print_level": 5, "file_append": "yes"})
+        return o
+
+    def remaining():
+        return None if time_budget is None else max(time_budget - (time.perf_counter() - t0), 1.0)
+
+    if hessian != "exact" or warmup_iter <= 0:
+        return solve(problem, x0, options=opts("lbfgs" if hessian != "exact" else "exact", max_iter),
+                     time_budget=remaining(), progress=prog, feasibility_tol=constr_viol_tol)
+    first = solve(problem, x0, options=opts("lbfgs", warmup_iter), time_budget=remaining(), progress=prog,
+                  feasibility_tol=constr_viol_tol, use_problem_hessian=False)
+    if first.stopped_by is not None:
+        return first
+    offset["iter"] = first.iterations + 1
+    o = opts("exact", max(max_iter - first.iterations, 1))
+    o.update({"warm_start_init_point": "yes", "mu_init": 1e-3, "warm_start_bound_push": 1e-6,
+              "warm_start_mult_bound_push": 1e-6})
+    second = solve(problem, first.x, options=o, time_budget=remaining(), progress=prog,
+                   feasibility_tol=constr_viol_tol, lam_g0=first.lam_g, lam_x0=first.lam_x)
+    second.iterations += first.iterations
+    second.wall_time_s = time.perf_counter() - t0
+    second.history = first.history + second.history
+    return second
 
 
 def output_dir(ctx):
@@ -100,7 +166,6 @@ def output_dir(ctx):
 
 
 def run(ctx) -> dict:
-    from pipeline.ipopt import solve
     from pipeline.plan import Plan, export_trajectory
     from pipeline.robot import load_robot
     from pipeline.sip import SipOptions, SipProblem
@@ -146,12 +211,13 @@ def run(ctx) -> dict:
             problem.unpack(rec["best_x"]).save(ckpt)
 
     t0 = time.perf_counter()
-    ipopt_opts = ipopt_options(max_iter=opts.max_iter, tol=opts.tol, constr_viol_tol=opts.constr_viol_tol)
-    ipopt_opts.update({"output_file": str(out / "ipopt.log"), "file_print_level": 5})
+    log_file = out / "ipopt.log"
+    log_file.unlink(missing_ok=True)                 # the runs append to it
     previous = signal.getsignal(signal.SIGINT)
     try:
-        result = solve(problem, x0, options=ipopt_opts, time_budget=opts.time_budget, progress=progress,
-                       feasibility_tol=opts.constr_viol_tol)
+        result = solve_sip(problem, x0, hessian=opts.hessian, warmup_iter=opts.warmup_iter, max_iter=opts.max_iter,
+                           tol=opts.tol, constr_viol_tol=opts.constr_viol_tol, time_budget=opts.time_budget,
+                           progress=progress, log_file=log_file)
     finally:
         signal.signal(signal.SIGINT, previous)
     wall = time.perf_counter() - t0

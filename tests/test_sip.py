@@ -83,17 +83,17 @@ def _family_ranges(prob):
 
 
 def test_shift_weight_solves(shift_weight):
-    """IPOPT, with the optimize stage's settings, solves ``shift_weight`` (2 intervals per phase to keep the test
-    around 30 s) to success from the import plan: a feasible point (every row within 1e-5, scaled) with a lower
-    cost than the initial plan's."""
+    """IPOPT, with the optimize stage's settings (exact Hessian after the L-BFGS warm-up), solves ``shift_weight``
+    (2 intervals per phase to keep the test short) to ``Solve_Succeeded`` from the import plan: a first-order
+    optimal, feasible point (every row within 1e-5, scaled) with a lower cost than the initial plan's."""
     import yaml
 
     from pipeline import REPO_ROOT
     from pipeline.guess import initial_plan
-    from pipeline.ipopt import SUCCESS_STATUSES, solve
+    from pipeline.ipopt import SUCCESS_STATUSES
     from pipeline.scenario import scenario_from_data
-    from pipeline.sip import SipProblem
-    from stages.optimize import ipopt_options
+    from pipeline.sip import SipOptions, SipProblem
+    from stages.optimize import solve_sip
 
     _, robot, _ = shift_weight
     path = REPO_ROOT / "scenarios" / "shift_weight.yaml"
@@ -101,10 +101,11 @@ def test_shift_weight_solves(shift_weight):
     data["sip"]["intervals_per_phase"] = 2
     sc = scenario_from_data(data, where="shift_weight (2 intervals per phase)", source=path)
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
-    prob = SipProblem(sc, robot, plan)
+    prob = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
     x0 = prob.pack(plan)
-    res = solve(prob, x0, options=ipopt_options(max_iter=500), feasibility_tol=1e-5)
-    assert res.status in SUCCESS_STATUSES and res.success, (res.status, res.iterations, prob.violations(res.x))
+    res = solve_sip(prob, x0, max_iter=500, constr_viol_tol=1e-5)
+    assert res.status == "Solve_Succeeded" and res.success, (res.status, res.iterations, prob.violations(res.x))
+    assert res.status in SUCCESS_STATUSES
     assert res.max_violation <= 1e-5
     assert max(prob.family_violations(res.x).values()) <= 1e-5
     assert res.f < prob.objective(x0)

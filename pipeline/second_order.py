@@ -1,0 +1,221 @@
+"""Second derivatives of the phase kernel: the Hessian of a weighted sum of its outputs at one sample.
+
+IPOPT's Newton step needs the Hessian of the Lagrangian. Its curvature comes from the sample-level functions of
+:class:`pipeline.dynamics.DynamicsKernel` (torques, contact forces, contact residuals) of ``z = (q, v, a, beta)``:
+the spline layer above them is linear in the control points (the duration terms are added in :mod:`pipeline.sip`).
+This module gives, per sample, the exact Hessian in z of a *linear* functional of those outputs,
+
+    l(z) = mu_tau . tau(z) + nu . F(z) + mu_res . residual(z).
+
+The quadratic functions of them (the friction rows, quadratic in F; the cost |tau|^2) are reduced to it by the
+chain rule in :mod:`pipeline.sip`: Hess phi(F(z)) = J_F^T (Hess phi) J_F + Hess (grad phi . F), with the first
+derivatives from the kernel. (Differentiating them here instead triples the expression: 3.1 M instructions
+against 1.07 M for this functional on a two-feet phase of HRP-2, 13.6 against 3.3 ms per sample.)
+
+Why CasADi here and not Pinocchio: the PyPI Pinocchio has no ``pinocchio.casadi`` and its second-order
+algorithms cover the RNEA alone, not the contact-force distribution of Appendix A that every torque and friction
+row goes through. So the sample-level functions are written once more, in CasADi SX, from the same Pinocchio
+model (joint placements, axes, inertias, frames) and the same :class:`~pipeline.contact.PhaseContacts`, and CasADi
+differentiates them twice. The values, Jacobians and therefore the NLP stay those of the Pinocchio kernel; this
+mirror only supplies curvature, and ``tests/test_second_order.py`` checks it against the kernel: values and
+first derivatives to round-off, Hessians against finite differences of the kernel's exact Jacobians.
+
+One approximation, on purpose: the orientation residual ``log3(R_t^T R)`` is taken as ``(1 + |w|^2 / 6) w`` with
+``w = vee(R_t^T R - R^T R_t) / 2`` (= sin(theta) n): the series of log3 to third order, smooth at the identity
+where the contacts are held (|theta| <= 5e-4 rad), where the exact log3 has a removable 0/0.
+
+Model: the ZYX-root robot (all joints 1-DoF revolute or prismatic, nq == nv). Spatial vectors are written at the
+world origin, [linear; angular] as in Pinocchio, so that the recursive Newton-Euler needs no frame changes: joint
+i's motion subspace is ``S_i = [o_i x z_i; z_i]`` (revolute, world axis z_i through o_i) or ``[z_i; 0]``
+(prismatic); ``V_i = V_parent + S_i v_i``, ``A_i = A_parent + S_i a_i + (V_i x S_i) v_i`` with ``A_0 = -g``;
+``f_i = I_i A_i + V_i x* I_i V_i``; ``D_i = S_i . sum of f over i's subtree``.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+_AXES = {"RX": (0, True), "RY": (1, True), "RZ": (2, True), "PX": (0, False), "PY": (1, False), "PZ": (2, False)}
+
+
+def _rot(axis: int, th):
+    c, s = ca.cos(th), ca.sin(th)
+    if axis == 0:
+        return ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, c, -s), ca.horzcat(0, s, c))
+    if axis == 1:
+        return ca.vertcat(ca.horzcat(c, 0, s), ca.horzcat(0, 1, 0), ca.horzcat(-s, 0, c))
+    return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+def _spd_solve(A, b):
+    """A^-1 b for a symmetric positive definite (k x k) SX matrix by an unrolled Cholesky factorization: far
+    smaller expressions (and second derivatives) than CasADi's generic symbolic ``solve`` (a QR)."""
+    k = A.shape[0]
+    L = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i + 1):
+            s = A[i, j] - sum((L[i][t] * L[j][t] for t in range(j)), ca.SX(0))
+            L[i][j] = ca.sqrt(s) if i == j else s / L[j][j]
+    y = [None] * k
+    for i in range(k):
+        y[i] = (b[i] - sum((L[i][t] * y[t] for t in range(i)), ca.SX(0))) / L[i][i]
+    x = [None] * k
+    for i in reversed(range(k)):
+        x[i] = (y[i] - sum((L[t][i] * x[t] for t in range(i + 1, k)), ca.SX(0))) / L[i][i]
+    return ca.vertcat(*x)
+
+
+def _vee_skew_part(R):
+    return 0.5 * ca.vertcat(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
+
+
+class SampleHessian:
+    """Per-sample Hessian of the phase kernel's weighted outputs (see the module docstring).
+
+    ``kernel``: the phase's :class:`~pipeline.dynamics.DynamicsKernel`. Per sample: ``z`` = (q, v, a, beta),
+    (3 nv + nc,); weights ``mu_tau`` (30,) on the torques (SoT order), ``nu`` (3 np,) on the world contact forces,
+    ``mu_res`` on the contact residuals (the kernel's row orders). :attr:`values` (z -> tau, F, friction,
+    residual) is the mirror itself, for the tests.
+    """
+
+    def __init__(self, kernel):
+        model = kernel.model
+        contacts = kernel.contacts
+        nv, nc, npt = model.nv, kernel.nc, kernel.n_points
+        self.nv, self.nc, self.nz = nv, nc, 3 * nv + nc
+        z = ca.SX.sym("z", self.nz)
+        q, v, a, beta = z[:nv], z[nv:2 * nv], z[2 * nv:3 * nv], z[3 * nv:]
+        # ---- kinematics and RNEA at the world origin
+        nj = model.njoints
+        oR, op, V, A, S = [None] * nj, [None] * nj, [None] * nj, [None] * nj, [None] * nj
+        oR[0], op[0] = ca.SX.eye(3), ca.SX.zeros(3)
+        V[0] = ca.SX.zeros(6)
+        A[0] = ca.vertcat(-ca.DM(model.gravity.linear), ca.DM.zeros(3))
+        f = [None] * nj
+        for i in range(1, nj):
+            jm = model.joints[i]
+            kind = jm.shortname().removeprefix("JointModel")
+            if kind not in _AXES or jm.nv != 1:
+                raise ValueError(f"SampleHessian needs 1-DoF revolute/prismatic joints, got {kind} at joint {i}")
+            ax, revolute = _AXES[kind]
+            par, Mi, iv = model.parents[i], model.jointPlacements[i], jm.idx_v
+            R = oR[par] @ ca.DM(Mi.rotation)
+            p = op[par] + oR[par] @ ca.DM(Mi.translation)
+            zi = R[:, ax]
+            if revolute:
+                R = R @ _rot(ax, q[iv])
+                S[i] = ca.vertcat(ca.cross(p, zi), zi)
+            else:
+                p = p + zi * q[iv]
+                S[i] = ca.vertcat(zi, ca.SX.zeros(3))
+            oR[i], op[i] = R, p
+            V[i] = V[par] + S[i] * v[iv]
+            w_, u_ = V[i][3:], V[i][:3]
+            VxS = ca.vertcat(ca.cross(w_, S[i][:3]) + ca.cross(u_, S[i][3:]), ca.cross(w_, S[i][3:]))
+            A[i] = A[par] + S[i] * a[iv] + VxS * v[iv]
+            I = model.inertias[i]
+            m, c = float(I.mass), R @ ca.DM(I.lever) + p
+            Ic = R @ ca.DM(I.inertia) @ R.T
+            cx = ca.skew(c)
+            I6 = ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -m * cx), ca.horzcat(m * cx, Ic - m * cx @ cx))
+            h = I6 @ V[i]
+            fi = I6 @ A[i] + ca.vertcat(ca.cross(w_, h[:3]), ca.cross(u_, h[:3]) + ca.cross(w_, h[3:]))
+            f[i] = fi
+        D = [None] * nv
+        for i in range(nj - 1, 0, -1):
+            D[model.joints[i].idx_v] = ca.dot(S[i], f[i])
+            par = model.parents[i]
+            if par > 0:
+                f[par] = f[par] + f[i]
+        D = ca.vertcat(*D)
+        # ---- frames: contact points, then surface frames
+        names = [pt for ct in contacts.contacts for pt in ct.points] + [ct.frame for ct in contacts.contacts]
+        pf, Rf, jf = [], [], []
+        for nm in names:
+            fr = model.frames[model.getFrameId(nm)]
+            j = int(fr.parentJoint)
+            pf.append(op[j] + oR[j] @ ca.DM(fr.placement.translation))
+            Rf.append(oR[j] @ ca.DM(fr.placement.rotation))
+            jf.append(j)
+        # ---- forces (Appendix A), as DynamicsKernel.evaluate
+        Ei = self._euler_rate_inverse(q[3], q[4])
+        w = ca.vertcat(D[0:3], Ei.T @ D[3:6])
+        pc = contacts.point_contact
+        Gs, Ws = [], []
+        Psi = ca.SX.zeros(6, 6)
+        for k in range(npt):
+            r = pf[k] - q[0:3]
+            G = ca.vertcat(ca.SX.eye(3), ca.skew(r))
+            W = ca.DM(contacts.weight_inv[pc[k]]) / beta[int(pc[k])]
+            Psi += G @ W @ G.T
+            Gs.append(G)
+            Ws.append(W)
+        lam = _spd_solve(Psi, w)
+        F = [Ws[k] @ Gs[k].T @ lam for k in range(npt)]
+        # ---- torques: D - sum_k J_k^T F_k, J_k^T F_k = S_a . [F_k; p_k x F_k] over the supports of its body
+        ext = [0] * nv
+        for k in range(npt):
+            phi = ca.vertcat(F[k], ca.cross(pf[k], F[k]))
+            for s in model.supports[jf[k]]:
+                if s:
+                    ext[model.joints[s].idx_v] = ext[model.joints[s].idx_v] + ca.dot(S[s], phi)
+        tau_full = D - ca.vertcat(*[e if isinstance(e, ca.SX) else ca.SX(e) for e in ext])
+        tau = tau_full[[int(i) for i in kernel.vi]]
+        # ---- friction
+        fric = []
+        for k in range(npt):
+            Fl = ca.DM(contacts.env_rotation[pc[k]]).T @ F[k]
+            mu = float(contacts.friction[pc[k]])
+            if contacts.friction_form == "cone":
+                fric += [-Fl[2], Fl[0] ** 2 + Fl[1] ** 2 - (mu * Fl[2]) ** 2]
+            else:
+                mp = mu / np.sqrt(2.0)
+                fric += [Fl[0] - mp * Fl[2], -Fl[0] - mp * Fl[2], Fl[1] - mp * Fl[2], -Fl[1] - mp * Fl[2]]
+        fric = ca.vertcat(*fric)
+        # ---- contact residuals, rows as contacts.residual_blocks
+        nr = sum(b[0].size for b in contacts.residual_blocks)
+        res = [None] * nr
+        for blk, (rows, cis, comps) in enumerate(contacts.residual_blocks):
+            for row, ci, comp in zip(rows, cis, comps):
+                ci, comp = int(ci), int(comp)
+                RtT = ca.DM(contacts.target_rotation_T[ci])
+                s = npt + ci
+                if blk == 0:
+                    e = RtT @ (pf[s] - ca.DM(contacts.target_position[ci]))
+                elif blk == 1:
+                    wv = _vee_skew_part(RtT @ Rf[s])
+                    e = (1.0 + ca.dot(wv, wv) / 6.0) * wv
+                elif blk == 2:
+                    Vj = V[jf[s]]
+                    e = RtT @ (Vj[:3] + ca.cross(Vj[3:], pf[s]))
+                else:
+                    e = RtT @ V[jf[s]][3:]
+                res[int(row)] = e[comp]
+        res = ca.vertcat(*res) if nr else ca.SX(0, 1)
+        self.n_fric, self.n_res, self.n_force = fric.numel(), res.numel(), 3 * npt
+        Fv = ca.vertcat(*F)
+        mt = ca.SX.sym("mu_tau", tau.numel())
+        nu = ca.SX.sym("nu_force", self.n_force)
+        mr = ca.SX.sym("mu_res", self.n_res)
+        ell = ca.dot(mt, tau) + ca.dot(nu, Fv) + (ca.dot(mr, res) if nr else 0)
+        self.values = ca.Function("kernel_values", [z], [tau, Fv, fric, res], ["z"],
+                                  ["tau", "force", "friction", "residual"])
+        self.hessian_fn = ca.Function("linear_functional_hessian", [z, mt, nu, mr], [ca.hessian(ell, z)[0]])
+        self._mapped: dict[int, ca.Function] = {}
+
+    @staticmethod
+    def _euler_rate_inverse(yaw, pitch):
+        cy, sy, cp, tp = ca.cos(yaw), ca.sin(yaw), ca.cos(pitch), ca.tan(pitch)
+        return ca.vertcat(ca.horzcat(cy * tp, sy * tp, 1), ca.horzcat(-sy, cy, 0), ca.horzcat(cy / cp, sy / cp, 0))
+
+    def hessian(self, z: np.ndarray, mu_tau: np.ndarray, nu_force: np.ndarray, mu_res: np.ndarray) -> np.ndarray:
+        """Hessians in z of ``mu_tau . tau + nu_force . F + mu_res . residual`` at n samples: ``z`` (n, nz),
+        ``mu_tau`` (n, 30), ``nu_force`` (n, 3 np) (world forces, the kernel's point order), ``mu_res`` (n, nr);
+        returns (n, nz, nz). Evaluated on two threads."""
+        n = z.shape[0]
+        fn = self._mapped.get(n)
+        if fn is None:
+            fn = self._mapped[n] = self.hessian_fn.map(n, "thread", 2)
+        H = fn(z.T, mu_tau.T, nu_force.T, mu_res.T)
+        return np.asarray(H).reshape(self.nz, n, self.nz).transpose(1, 0, 2)

@@ -1,0 +1,163 @@
+"""Second derivatives (pipeline.second_order and SipProblem's exact Hessian) against the Pinocchio kernel and finite
+differences of its exact first derivatives."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+
+@pytest.fixture(scope="module")
+def sitting():
+    from pipeline.plan import phase_kernels
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+
+    sc = load_scenario("sit_on_chair")
+    robot = load_robot(sc.robot)
+    return sc, robot, phase_kernels(sc, robot)
+
+
+def _sample(robot, kernel, rng):
+    nv = robot.nv
+    q = np.zeros(nv)
+    q[2] = 0.6
+    q[3:6] = rng.uniform(-0.3, 0.3, 3)
+    q[6:] = rng.uniform(-0.4, 0.4, nv - 6)
+    return np.concatenate([q, rng.normal(size=nv), rng.normal(size=nv), rng.uniform(0.5, 2.0, kernel.nc)])
+
+
+@pytest.mark.parametrize("phase", [0, 5, 9])
+def test_mirror_matches_the_kernel_and_its_hessian_its_jacobians(sitting, phase):
+    """The CasADi mirror gives the kernel's torques, forces, friction and residuals to round-off at a random
+    sample (feet, seat and wrist contacts, with constant components), and its Hessian of a random linear
+    functional equals central differences of the kernel's exact Jacobians contracted with the same weights."""
+    from pipeline.second_order import SampleHessian
+
+    sc, robot, kernels = sitting
+    kern = kernels[phase]
+    sh = SampleHessian(kern)
+    rng = np.random.default_rng(phase)
+    z = _sample(robot, kern, rng)
+    nv = robot.nv
+
+    def kernel_at(zz):
+        return kern.evaluate(zz[None, :nv], zz[None, nv:2 * nv], zz[None, 2 * nv:3 * nv], zz[None, 3 * nv:])
+
+    se = kernel_at(z)
+    tau, F, fric, res = (np.asarray(o).ravel() for o in sh.values(z))
+    np.testing.assert_allclose(tau, se.torque.value[0], rtol=0, atol=1e-9 * max(1.0, np.abs(tau).max()))
+    np.testing.assert_allclose(F, se.force.value[0], rtol=0, atol=1e-9 * max(1.0, np.abs(F).max()))
+    np.testing.assert_allclose(fric, se.friction.value[0], rtol=0, atol=1e-9 * max(1.0, np.abs(fric).max()))
+    # the orientation residual is log3's third-order series, off at these large angles (theta ~ 0.5 rad): the
+    # other rows here, the orientation rows near the identity in the next test
+    rot = [r for r, name in enumerate(kern.contact_rows) if name.split(".")[-1] in ("roll", "pitch", "yaw")]
+    other = np.setdiff1d(np.arange(res.size), rot)
+    np.testing.assert_allclose(res[other], se.contact.value[0][other], rtol=0, atol=1e-12)
+    mt, nu, mr = rng.normal(size=30), rng.normal(size=sh.n_force), rng.normal(size=sh.n_res)
+
+    def grad(zz):
+        s = kernel_at(zz)
+        return s.torque.jac[0].T @ mt + s.force.jac[0].T @ nu + s.contact.jac[0].T @ mr
+
+    H = sh.hessian(z[None], mt[None], nu[None], mr[None])[0]
+    Hfd = np.empty_like(H)
+    for i in range(z.size):
+        e = np.zeros(z.size)
+        e[i] = 1e-6
+        Hfd[:, i] = (grad(z + e) - grad(z - e)) / 2e-6
+    if rot:                     # the series' curvature differs from log3's at this large angle: compare without it
+        mr_rot = np.zeros_like(mr)
+        mr_rot[rot] = mr[rot]
+        H -= sh.hessian(z[None], 0 * mt[None], 0 * nu[None], mr_rot[None])[0]
+
+        def grad_rot(zz):
+            return kernel_at(zz).contact.jac[0].T @ mr_rot
+
+        for i in range(z.size):
+            e = np.zeros(z.size)
+            e[i] = 1e-6
+            Hfd[:, i] -= (grad_rot(z + e) - grad_rot(z - e)) / 2e-6
+    scale = np.abs(Hfd).max()
+    assert np.abs(H - H.T).max() <= 1e-12 * scale
+    assert np.abs(H - Hfd).max() <= 1e-6 * scale, np.abs(H - Hfd).max() / scale
+
+
+def test_orientation_series_matches_log3_near_the_identity(sitting):
+    """Within the contact tolerance of the held orientation (5e-4 rad) the mirror's residual is log3's to 1e-12."""
+    from pipeline.second_order import SampleHessian
+
+    sc, robot, kernels = sitting
+    kern = kernels[0]
+    sh = SampleHessian(kern)
+    from pipeline.guess import initial_plan
+
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    layout = plan.layout()
+    b = layout.basis(0, np.array([0.5]), 2)
+    X = np.einsum("rsc,sci->rsi", b.N, plan.ctrl[b.ctrl][None])
+    z = np.concatenate([X[0, 0], X[1, 0], X[2, 0], plan.beta[0][:, 0]])
+    se = kern.evaluate(X[0], X[1], X[2], plan.beta[0][:, 0][None])
+    res = np.asarray(sh.values(z)[3]).ravel()
+    assert np.abs(se.contact.value[0]).max() < 1e-3
+    np.testing.assert_allclose(res, se.contact.value[0], rtol=0, atol=1e-12)
+
+
+def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient():
+    """SipProblem's "exact" Hessian of sigma f + lam . g (torque, friction, contact and velocity rows; the collision
+    and region rows carry no curvature in the model, so their multipliers are zero here) equals central
+    differences of the exact Lagrangian gradient, durations included, on shift_weight; nothing lies outside the
+    declared pattern."""
+    from pipeline.guess import initial_plan
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+    from pipeline.sip import SipOptions, SipProblem
+
+    sc = load_scenario("shift_weight")
+    robot = load_robot(sc.robot)
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    prob = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
+    rng = np.random.default_rng(0)
+    free = np.flatnonzero(prob.x_lb < prob.x_ub)
+    x = prob.pack(plan) + 1e-3 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub)
+    lam = rng.normal(size=prob.m)
+    lam[prob.col_first:prob.rest_first] = 0.0       # collision, collision_knot, region: no curvature in the model
+    sigma = 0.7
+    hr, hc = prob.hessian_structure()
+    H = sp.coo_matrix((prob.hessian_values(x, sigma, lam), (hr, hc)), shape=(prob.n, prob.n)).toarray()
+    H = H + np.triu(H, 1).T
+    r, c = prob.jacobian_structure()
+
+    def grad_lagrangian(y):
+        J = sp.csr_matrix((prob.jacobian_values(y), (r, c)), shape=(prob.m, prob.n))
+        return sigma * prob.gradient(y) + J.T @ lam
+
+    cols = np.concatenate([rng.choice(free, 60, replace=False), prob.vars.durations])
+    cols = np.unique(cols[np.isin(cols, free)])
+    for i in cols:
+        e = np.zeros(prob.n)
+        e[i] = 1e-6
+        col = (grad_lagrangian(x + e) - grad_lagrangian(x - e)) / 2e-6
+        scale = max(1.0, np.abs(col).max())
+        np.testing.assert_allclose(H[free, i], col[free], rtol=0, atol=1e-6 * scale,
+                                   err_msg=f"Hessian column {i}")
+
+
+def test_saturation_is_smooth_and_conservative():
+    """The collision rows' saturation: continuous with a continuous slope at both joins, never above d, equal to d
+    below A - e and constant beyond A."""
+    from pipeline.sip import SipProblem
+
+    class _P:
+        pass
+
+    p = _P()
+    p.scenario = type("S", (), {"sip": type("T", (), {"activation_distance": 0.05})()})()
+    p.col_blend = 0.01
+    d = np.linspace(0.0, 0.08, 80001)
+    val, d1, d2 = SipProblem._saturate(p, d)
+    assert np.all(val <= d + 1e-15)
+    np.testing.assert_array_equal(val[d <= 0.04], d[d <= 0.04])
+    assert np.allclose(val[d >= 0.05], 0.045, rtol=0, atol=1e-15) and np.all(d1[d >= 0.05] == 0.0)
+    assert np.abs(np.diff(val)).max() <= 1.0001 * (d[1] - d[0])            # no jump
+    assert np.abs(np.diff(d1)).max() <= 1.0001 * (d[1] - d[0]) / 0.01     # slope Lipschitz: 1 / e
+    np.testing.assert_allclose(np.gradient(val, d)[1:-1], d1[1:-1], atol=2e-3)
