@@ -214,8 +214,31 @@ class SampleHessian:
         ``mu_tau`` (n, 30), ``nu_force`` (n, 3 np) (world forces, the kernel's point order), ``mu_res`` (n, nr);
         returns (n, nz, nz). Evaluated on two threads."""
         n = z.shape[0]
-        fn = self._mapped.get(n)
-        if fn is None:
-            fn = self._mapped[n] = self.hessian_fn.map(n, "thread", 2)
-        H = fn(z.T, mu_tau.T, nu_force.T, mu_res.T)
-        return np.asarray(H).reshape(self.nz, n, self.nz).transpose(1, 0, 2)
+        ev = self._mapped.get(n)
+        if ev is None:
+            ev = self._mapped[n] = _BufferedCall(self.hessian_fn.map(n, "thread", 2))
+        vals = ev(z, mu_tau, nu_force, mu_res)
+        H = np.zeros((n, self.nz, self.nz))
+        H[ev.col // self.nz, ev.row, ev.col % self.nz] = vals
+        return H
+
+
+class _BufferedCall:
+    """A CasADi function evaluated in place on numpy buffers (``Function.buffer``): no DM conversions, which cost
+    as much as a quarter of the evaluation for these outputs. Inputs are dense; the output's nonzeros come back in
+    its sparsity order, with their (row, col) in :attr:`row`, :attr:`col`."""
+
+    def __init__(self, fn: ca.Function):
+        self._buf, self._eval = fn.buffer()
+        self._args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._res = np.zeros(fn.nnz_out(0))
+        for i, a in enumerate(self._args):
+            self._buf.set_arg(i, memoryview(a))
+        self._buf.set_res(0, memoryview(self._res))
+        self.row, self.col = (np.asarray(v, dtype=int) for v in fn.sparsity_out(0).get_triplet())
+
+    def __call__(self, *arrays) -> np.ndarray:
+        for a, x in zip(self._args, arrays):
+            a[:] = np.ascontiguousarray(x, dtype=float).ravel()      # (n, k) row-major = (k, n) column-major
+        self._eval()
+        return self._res.copy()

@@ -556,8 +556,7 @@ class SipProblem:
 
         self._evaluate(x)
         evs = self._cache_ev
-        V, K, m, free = self.vars, self.K, self.intervals_per_phase, self.vars.free_dofs
-        nv, nf, nq = self.robot.nv, free.size, self.poly.order + 1
+        K, m, nq = self.K, self.intervals_per_phase, self.poly.order + 1
         plan = self.unpack(x)
         layout = SplineLayout(plan.durations, m)
         h = plan.durations / m
@@ -566,7 +565,7 @@ class SipProblem:
         for k in range(K):
             kern, ev, sh = self.kernels[k], evs[k], self._second_order[k]
             se = ev.sample
-            n, nc, npt = m * nq, kern.nc, kern.n_points
+            n, npt = m * nq, kern.n_points
             mus = {}
             for fam, width in (("torque", 30), ("friction", len(kern.friction_rows)), ("contact", len(kern.contact_rows))):
                 if (fam, k) not in self.blocks or width == 0:
@@ -608,7 +607,7 @@ class SipProblem:
 
     def _node_z(self, ev, layout, plan, k):
         """(q, v, a, beta) at the Lobatto nodes of phase k's intervals, (n, nv) x 3 and (n, nc)."""
-        m, nq = self.intervals_per_phase, self.poly.order + 1
+        m = self.intervals_per_phase
         js = np.arange(k * m, (k + 1) * m)
         N = np.concatenate([layout.basis(int(j), self.tau, 2).N for j in js], axis=1)   # (3, n, 4)
         Pa = plan.ctrl[ev.ctrl]                                               # (n, 4, nv)
@@ -636,7 +635,7 @@ class SipProblem:
     def _chain_hessian(self, k, ev, layout, plan, Hz, gz, sigma):
         """Node Hessians Hz (n, nz, nz) and gradients gz (n, nz) of phase k chained to each interval's columns,
         plus the duration terms (see :meth:`exact_hessian_blocks`); returns the upper triangles, (m * C(C+1)/2,)."""
-        V, m, free = self.vars, self.intervals_per_phase, self.vars.free_dofs
+        m, free = self.intervals_per_phase, self.vars.free_dofs
         nv, nf, nq, K = self.robot.nv, free.size, self.poly.order + 1, self.K
         nc = self.kernels[k].nc
         tl = [p for p in (k - 1, k, k + 1) if 0 <= p < K]

@@ -83,8 +83,9 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     per-interval partitioned quasi-Newton models of the constraint curvature (SR1: IPOPT regularizes by 1e3 and
     stalls at 29.2; Powell-damped BFGS: 27.4 after 300 iterations); the Gauss-Newton model alone from a feasible
     sit_on_chair point (it leaves the feasible set, 0.37 scaled). None converges to IPOPT's tolerance: the slow
-    tail comes from the many active curved rows (contacts held to ±0.5 mm, friction at the support edges) that a
-    quasi-Newton model of the Lagrangian does not capture; exact second derivatives are the next step.
+    tail comes from the curvature of the rows that a quasi-Newton model of the Lagrangian does not capture. The
+    exact Hessian (``SipOptions(hessian="exact")``, :func:`solve_sip`) does: shift_weight, Solve_Succeeded after
+    55 iterations in 29 s, objective 12.26, where L-BFGS is at 12.94 after 400 iterations (102 s), unconverged.
 
     MUMPS ordering AMD (``mumps_pivot_order`` 0 instead of 7, automatic choice): on ``sit_on_chair`` (2365 variables,
     36190 rows, 3.38 M Jacobian nonzeros), 8 iterations from the import plan, the same iterates: 2.0 vs 3.9 s per
