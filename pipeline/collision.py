@@ -73,6 +73,10 @@ class PairDistances(NamedTuple):
     witness_b: np.ndarray
     normal: np.ndarray
     gradient: np.ndarray | None
+    joint_a: np.ndarray | None = None   # (n_pairs,) Pinocchio joint carrying each witness point (0: environment)
+    joint_b: np.ndarray | None = None
+    radius_a: np.ndarray | None = None  # (n_pairs,) radius of the witness primitive (capsule, sphere; box: 0) [m]
+    radius_b: np.ndarray | None = None
 
 
 class IntervalMinima(NamedTuple):
@@ -116,6 +120,10 @@ class IntervalMinima(NamedTuple):
     witness_b: np.ndarray
     normal: np.ndarray
     stats: "CollisionStats"
+    joint_a: np.ndarray | None = None   # (n,) Pinocchio joint of each witness point (0: environment; -1: inactive)
+    joint_b: np.ndarray | None = None
+    radius_a: np.ndarray | None = None  # (n,) radius of the witness primitive [m]
+    radius_b: np.ndarray | None = None
 
     def entry_name(self, e: int) -> str:
         """Name of entry ``e`` with its interval, e.g. "collision/r_thigh-chair_seat[j=12]"."""
@@ -339,6 +347,9 @@ class CollisionModel:
         self._swapped = np.array([cp.first != ga for cp, ga in zip(gm.collisionPairs, geom_a)])
         self._joint_a = np.array([gm.geometryObjects[g].parentJoint for g in geom_a])  # joint of body a's primitive
         self._joint_b = np.array([gm.geometryObjects[g].parentJoint for g in geom_b])
+        # radius of each primitive (capsules, spheres; 0 for boxes): witness point = core point + radius * normal
+        self._radius_a = np.array([float(getattr(gm.geometryObjects[g].geometry, "radius", 0.0)) for g in geom_a])
+        self._radius_b = np.array([float(getattr(gm.geometryObjects[g].geometry, "radius", 0.0)) for g in geom_b])
         # (n_phases, n_pairs): pair checked in phase k.
         checked = np.ones((scenario.num_phases, len(body_pairs)), dtype=bool)
         for k in range(scenario.num_phases):
@@ -366,7 +377,8 @@ class CollisionModel:
         cache: dict = {}
         for i, k in enumerate(best):
             w.record(i, int(k), cache)
-        return PairDistances(dp[best], w.pa, w.pb, w.normal, w.gradient() if gradients else None)
+        return PairDistances(dp[best], w.pa, w.pb, w.normal, w.gradient() if gradients else None, w.ja, w.jb,
+                             w.ra, w.rb)
 
     def _set_active(self, mask: np.ndarray):
         """Activate exactly the primitive pairs of ``mask`` for ``computeDistances``."""
@@ -513,6 +525,8 @@ class CollisionModel:
         grad_ctrl = np.zeros((n, 4, nv))
         grad_T = np.zeros((n, K))
         wa, wb, nrm = (np.full((n, 3), np.nan) for _ in range(3))
+        ja, jb = np.full(n, -1), np.full(n, -1)
+        ra, rb = np.zeros(n), np.zeros(n)
         if gradients and act.size:
             ta = tau[act]
             groups, qs = _group_configurations(aj, ta, C)
@@ -535,13 +549,15 @@ class CollisionModel:
             grad_ctrl[act] = N0[:, :, None] * g[:, None, :]
             grad_T[act] = np.einsum("mck,mcv,mv->mk", dN0, P[ctrl_all[aj]], g)
             wa[act], wb[act], nrm[act] = w.pa, w.pb, w.normal
+            ja[act], jb[act] = w.ja, w.jb
+            ra[act], rb[act] = w.ra, w.rb
 
         t = layout.interval_start[ej] + tau * layout.interval_length[ej]
         stats = CollisionStats(n_entries=n, n_refined=int(act.size), n_fallback=int(fallback.sum()),
                                n_configurations=int(n_conf), n_distance_calls=int(n_calls),
                                n_golden_iterations=int(n_it))
         return IntervalMinima(self.names, ej, ep, value, tau, t, active, fallback, transition, ctrl_all[ej],
-                              grad_ctrl, grad_T, wa, wb, nrm, stats)
+                              grad_ctrl, grad_T, wa, wb, nrm, stats, ja, jb, ra, rb)
 
 
 def _group_configurations(j: np.ndarray, tau: np.ndarray, C: np.ndarray):
@@ -567,6 +583,8 @@ class _Witnesses:
         nv = owner.model.nv if jacobians else 0
         self.Ja, self.Jb = np.zeros((m, 6, nv)), np.zeros((m, 6, nv))
         self.oa, self.ob = np.zeros((m, 3)), np.zeros((m, 3))
+        self.ja, self.jb = np.zeros(m, dtype=int), np.zeros(m, dtype=int)
+        self.ra, self.rb = np.zeros(m), np.zeros(m)
         self.jacobians = jacobians
 
     def record(self, i: int, prim: int, cache: dict):
@@ -577,6 +595,8 @@ class _Witnesses:
             self.pa[i], self.pb[i], self.normal[i] = r.getNearestPoint2(), r.getNearestPoint1(), -r.normal
         else:
             self.pa[i], self.pb[i], self.normal[i] = r.getNearestPoint1(), r.getNearestPoint2(), r.normal
+        self.ja[i], self.jb[i] = int(o._joint_a[prim]), int(o._joint_b[prim])
+        self.ra[i], self.rb[i] = o._radius_a[prim], o._radius_b[prim]
         if self.jacobians:
             for joint, J, org in ((o._joint_a[prim], self.Ja, self.oa), (o._joint_b[prim], self.Jb, self.ob)):
                 if joint == 0:  # the universe: environment bodies do not move

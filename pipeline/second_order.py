@@ -48,6 +48,52 @@ def _rot(axis: int, th):
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
 
 
+def _kinematics(model, q):
+    """World placements (oR, op) of every joint frame after its motion and the motion subspaces S (at the world
+    origin, [linear; angular]) of the ZYX-root model at the SX configuration q: lists indexed by joint."""
+    nj = model.njoints
+    oR, op, S = [None] * nj, [None] * nj, [None] * nj
+    oR[0], op[0] = ca.SX.eye(3), ca.SX.zeros(3)
+    for i in range(1, nj):
+        jm = model.joints[i]
+        kind = jm.shortname().removeprefix("JointModel")
+        if kind not in _AXES or jm.nv != 1:
+            raise ValueError(f"second-order terms need 1-DoF revolute/prismatic joints, got {kind} at joint {i}")
+        ax, revolute = _AXES[kind]
+        par, Mi, iv = model.parents[i], model.jointPlacements[i], jm.idx_v
+        R = oR[par] @ ca.DM(Mi.rotation)
+        p = op[par] + oR[par] @ ca.DM(Mi.translation)
+        zi = R[:, ax]
+        if revolute:
+            R = R @ _rot(ax, q[iv])
+            S[i] = ca.vertcat(ca.cross(p, zi), zi)
+        else:
+            p = p + zi * q[iv]
+            S[i] = ca.vertcat(zi, ca.SX.zeros(3))
+        oR[i], op[i] = R, p
+    return oR, op, S
+
+
+class PointHessian:
+    """Second derivatives of a point fixed in a joint's frame, projected on a direction: the Hessian in q of
+    ``n . p(q)`` with ``p = o_j(q) + R_j(q) r`` (r in joint j's frame). The collision rows' curvature at fixed
+    witness points (:meth:`pipeline.sip.SipProblem.exact_hessian_blocks`). One small CasADi function per joint."""
+
+    def __init__(self, model):
+        self.model = model
+        q, r, n = ca.SX.sym("q", model.nv), ca.SX.sym("r", 3), ca.SX.sym("n", 3)
+        oR, op, _ = _kinematics(model, q)
+        self._fns = [None] + [ca.Function(f"point_hessian_{j}", [q, r, n],
+                                          [ca.hessian(ca.dot(n, op[j] + oR[j] @ r), q)[0]])
+                              for j in range(1, model.njoints)]
+
+    def __call__(self, joint: int, q: np.ndarray, r: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """(nv, nv) Hessian of n . p at q for the point r of joint ``joint`` (0, the world: zero)."""
+        if joint == 0:
+            return np.zeros((self.model.nv, self.model.nv))
+        return np.asarray(self._fns[joint](q, r, n))
+
+
 def _spd_solve(A, b):
     """A^-1 b for a symmetric positive definite (k x k) SX matrix by an unrolled Cholesky factorization: far
     smaller expressions (and second derivatives) than CasADi's generic symbolic ``solve`` (a QR)."""
@@ -88,28 +134,12 @@ class SampleHessian:
         q, v, a, beta = z[:nv], z[nv:2 * nv], z[2 * nv:3 * nv], z[3 * nv:]
         # ---- kinematics and RNEA at the world origin
         nj = model.njoints
-        oR, op, V, A, S = [None] * nj, [None] * nj, [None] * nj, [None] * nj, [None] * nj
-        oR[0], op[0] = ca.SX.eye(3), ca.SX.zeros(3)
+        oR, op, S = _kinematics(model, q)
+        V, A, f = [None] * nj, [None] * nj, [None] * nj
         V[0] = ca.SX.zeros(6)
         A[0] = ca.vertcat(-ca.DM(model.gravity.linear), ca.DM.zeros(3))
-        f = [None] * nj
         for i in range(1, nj):
-            jm = model.joints[i]
-            kind = jm.shortname().removeprefix("JointModel")
-            if kind not in _AXES or jm.nv != 1:
-                raise ValueError(f"SampleHessian needs 1-DoF revolute/prismatic joints, got {kind} at joint {i}")
-            ax, revolute = _AXES[kind]
-            par, Mi, iv = model.parents[i], model.jointPlacements[i], jm.idx_v
-            R = oR[par] @ ca.DM(Mi.rotation)
-            p = op[par] + oR[par] @ ca.DM(Mi.translation)
-            zi = R[:, ax]
-            if revolute:
-                R = R @ _rot(ax, q[iv])
-                S[i] = ca.vertcat(ca.cross(p, zi), zi)
-            else:
-                p = p + zi * q[iv]
-                S[i] = ca.vertcat(zi, ca.SX.zeros(3))
-            oR[i], op[i] = R, p
+            par, iv, R, p = model.parents[i], model.joints[i].idx_v, oR[i], op[i]
             V[i] = V[par] + S[i] * v[iv]
             w_, u_ = V[i][3:], V[i][:3]
             VxS = ca.vertcat(ca.cross(w_, S[i][:3]) + ca.cross(u_, S[i][3:]), ca.cross(w_, S[i][3:]))
@@ -120,8 +150,7 @@ class SampleHessian:
             cx = ca.skew(c)
             I6 = ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -m * cx), ca.horzcat(m * cx, Ic - m * cx @ cx))
             h = I6 @ V[i]
-            fi = I6 @ A[i] + ca.vertcat(ca.cross(w_, h[:3]), ca.cross(u_, h[:3]) + ca.cross(w_, h[3:]))
-            f[i] = fi
+            f[i] = I6 @ A[i] + ca.vertcat(ca.cross(w_, h[:3]), ca.cross(u_, h[:3]) + ca.cross(w_, h[3:]))
         D = [None] * nv
         for i in range(nj - 1, 0, -1):
             D[model.joints[i].idx_v] = ca.dot(S[i], f[i])

@@ -481,7 +481,7 @@ class SipProblem:
             lam = np.asarray(lam_g, dtype=float)
             blocks = self.exact_hessian_blocks(x, obj_factor, lam)
             out = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
-            for r, c, v in (self._velocity_hessian(x, lam),):
+            for r, c, v in (self._velocity_hessian(x, lam), self._collision_hessian(x, lam)):
                 np.add.at(out, self._hess_index(r, c), v)
             return out
         blocks = self._evaluate(x)[4]
@@ -500,6 +500,112 @@ class SipProblem:
                                                          != key):
             raise RuntimeError("Hessian entry outside the declared pattern")
         return pos
+
+    def _collision_hessian(self, x, lam, *, rel_threshold: float = 1e-10):
+        """Curvature of the collision and collision_knot rows, row = sat(d(q(x))) at the argmin (the knot):
+
+            Hess row = sat'(d) Z^T (n . (Hess p_b - Hess p_a)) Z + sat''(d) grad d grad d^T
+
+        with the witnesses' core points (the witness moved back by the primitive's radius: the sphere's centre, the
+        point on the capsule's segment) fixed in their bodies (:class:`pipeline.second_order.PointHessian`; exact
+        for a sphere against a face, such as a foot's end sphere over the floor; for a capsule against a face or two
+        curved bodies the sliding of the core point and the normal's turning are left out) and Z = dq/dx (the control points of the supporting DoFs and the
+        local durations). The argmin's own motion (a curvature reduction for interior minima) is left out.
+        Entries with a negligible multiplier are skipped. (rows, cols, values), upper triangle."""
+        import pinocchio as pin
+
+        from pipeline.second_order import PointHessian
+
+        self._evaluate(x)
+        empty = (np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0))
+        if self.options.discretization != "sip":
+            return empty
+        if getattr(self, "_point_hessian", None) is None:
+            self._point_hessian = PointHessian(self.robot.model)
+        V, free, model, data = self.vars, self.vars.free_dofs, self.robot.model, self._pin_data
+        plan = self.unpack(x)
+        layout = SplineLayout(plan.durations, self.intervals_per_phase)
+        mins = self._col_mins
+        items = []                # (lambda row, interval, tau, pa, pb, n, ja, jb, d, grad_ctrl, grad_T, mask)
+        lam_c = lam[self.col_first: self.col_first + mins.value.size] * COLLISION_SCALE
+        for e in np.flatnonzero(mins.active & (lam_c != 0.0)):
+            nrm = mins.normal[e]
+            items.append((lam_c[e], int(mins.interval[e]), float(mins.tau[e]), mins.witness_a[e] - mins.radius_a[e] * nrm,
+                          mins.witness_b[e] + mins.radius_b[e] * nrm, nrm, int(mins.joint_a[e]), int(mins.joint_b[e]),
+                          float(mins.value[e]),
+                          mins.grad_ctrl[e], mins.grad_durations[e], self._col_mask[e]))
+        if self.knot_interval.size:
+            wit, (kgc, kgT, kval) = self._knot_witness, self._knot_grad
+            lam_k = lam[self.knot_first: self.knot_first + self.knot_interval.size] * COLLISION_SCALE
+            for i in np.flatnonzero(lam_k != 0.0):
+                nrm = wit["n"][i]
+                items.append((lam_k[i], int(self.knot_interval[i]), float(self.knot_tau[i]),
+                              wit["pa"][i] - wit["ra"][i] * nrm, wit["pb"][i] + wit["rb"][i] * nrm, nrm,
+                              int(wit["ja"][i]), int(wit["jb"][i]), float(kval[i]),
+                              kgc[i], kgT[i], self._knot_mask[i]))
+        if not items:
+            return empty
+        d = np.array([it[8] for it in items])
+        _, d1, d2 = self._saturate(d)
+        lam_all = np.array([it[0] for it in items])
+        w1, w2 = lam_all * d1, lam_all * d2
+        big = (np.abs(w1) + np.abs(w2)) > rel_threshold * max(1e-30, float(np.max(np.abs(w1) + np.abs(w2))))
+        rows, cols, vals = [], [], []
+        eps = 1e-6
+        shifted = {}
+
+        def d2N(j, tau, tl):                                              # (4, nt, nt) d2 N / dT_a dT_b at (j, tau)
+            out = np.zeros((4, len(tl), len(tl)))
+            for b_i, kb in enumerate(tl):
+                if kb not in shifted:
+                    step = eps * max(1.0, plan.durations[kb])
+                    lo, hi = plan.durations.copy(), plan.durations.copy()
+                    lo[kb] -= step
+                    hi[kb] += step
+                    shifted[kb] = (SplineLayout(lo, self.intervals_per_phase),
+                                   SplineLayout(hi, self.intervals_per_phase), step)
+                lo_l, hi_l, step = shifted[kb]
+                t = np.array([tau])
+                out[:, :, b_i] = ((hi_l.basis(j, t, 0).dN_dT - lo_l.basis(j, t, 0).dN_dT)[0, 0][:, tl]
+                                  / (2.0 * step))
+            return 0.5 * (out + np.swapaxes(out, 1, 2))
+
+        for i in np.flatnonzero(big):
+            _, j, tau, pa, pb, nrm, ja, jb, _, g_ctrl, g_T, mask = items[i]
+            k = j // self.intervals_per_phase
+            tl = [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
+            sup = mask[:free.size]
+            dofs = free[sup]
+            b = layout.basis(j, np.array([tau]), 0)
+            Pc = plan.ctrl[b.ctrl]
+            q = b.N[0, 0] @ Pc
+            pin.forwardKinematics(model, data, q)
+            Hq = np.zeros((model.nv, model.nv))
+            for jt, p, sgn in ((jb, pb, 1.0), (ja, pa, -1.0)):
+                if jt > 0:
+                    r = data.oMi[jt].actInv(np.asarray(p, dtype=float))
+                    Hq += sgn * self._point_hessian(jt, q, r, nrm)
+            L = 4 * dofs.size + len(tl)
+            Z = np.zeros((model.nv, L))
+            for c in range(4):
+                Z[dofs, c * dofs.size + np.arange(dofs.size)] = b.N[0, 0][c]
+            Z[:, 4 * dofs.size:] = Pc.T @ b.dN_dT[0, 0][:, tl]
+            g = np.concatenate([g_ctrl[:, dofs].ravel(), g_T[tl]])
+            H = w1[i] * (Z.T @ Hq @ Z) + w2[i] * np.outer(g, g)
+            # q = N(T) P: grad_q d . d2q/dP dT (mixed) and . d2q/dT2 (the basis' curvature in the durations)
+            gq = g_ctrl.sum(axis=0)                                       # the basis sums to one
+            M = w1[i] * (b.dN_dT[0, 0][:, tl][:, None, :] * gq[dofs][None, :, None]).reshape(4 * dofs.size, -1)
+            H[:4 * dofs.size, 4 * dofs.size:] += M
+            H[4 * dofs.size:, :4 * dofs.size] += M.T
+            H[4 * dofs.size:, 4 * dofs.size:] += w1[i] * np.einsum("cKL,cv,v->KL", d2N(j, tau, tl), Pc, gq)
+            idx = np.concatenate([V.ctrl[j:j + 4][:, sup].ravel(), V.durations[tl]])
+            a_, b_ = np.triu_indices(L)
+            rows.append(idx[a_])
+            cols.append(idx[b_])
+            vals.append(H[a_, b_])
+        if not rows:
+            return empty
+        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
     def _velocity_hessian(self, x, lam):
         """Curvature of the velocity rows R = w(T) (P[r+1] - P[r]) / limit, w = 3 / (u[r+4] - u[r+1]), knots u
@@ -800,6 +906,7 @@ class SipProblem:
             # minimum (see the module docstring): saturated to a constant beyond the activation distance
             # (_saturate; an unrefined entry's coarse minimum moves with x but has no gradient: reporting it made
             # IPOPT's line search see changes its Jacobian does not, shift_weight stalled)
+            self._col_mins = mins
             sat, dsat, _ = self._saturate(mins.value)
             gv = np.where(mins.active, sat, self.col_constant)
             dsat = np.where(mins.active, dsat, 0.0)
@@ -838,17 +945,25 @@ class SipProblem:
         val = np.empty(nk)
         gc = np.zeros((nk, 4, nv))
         gT = np.zeros((nk, K))
+        wit = {"q": np.zeros((nk, nv)), "pa": np.zeros((nk, 3)), "pb": np.zeros((nk, 3)), "n": np.zeros((nk, 3)),
+               "ja": np.zeros(nk, dtype=int), "jb": np.zeros(nk, dtype=int), "ra": np.zeros(nk), "rb": np.zeros(nk)}
         key = self.knot_interval * 2 + self.knot_tau.astype(int)
         for kk in np.unique(key):
             sel = np.flatnonzero(key == kk)
             j, tau = int(kk // 2), float(kk % 2)
             b = layout.basis(j, np.array([tau]), 0)
-            pd = self.collision.pair_distances(b.N[0, 0] @ P[b.ctrl], gradients=True)
+            q = b.N[0, 0] @ P[b.ctrl]
+            pd = self.collision.pair_distances(q, gradients=True)
             pairs = self.knot_pair[sel]
             G = pd.gradient[pairs]                                         # (s, nv)
+            wit["q"][sel] = q
+            for name, arr in (("pa", pd.witness_a), ("pb", pd.witness_b), ("n", pd.normal), ("ja", pd.joint_a),
+                              ("jb", pd.joint_b), ("ra", pd.radius_a), ("rb", pd.radius_b)):
+                wit[name][sel] = arr[pairs]
             val[sel] = pd.value[pairs]
             gc[sel] = b.N[0, 0][None, :, None] * G[:, None, :]
             gT[sel] = G @ (P[b.ctrl].T @ b.dN_dT[0, 0])
+        self._knot_witness, self._knot_grad = wit, (gc, gT, val)
         sat, dsat, _ = self._saturate(val)
         return sat, gc * dsat[:, None, None], gT * dsat[:, None]
 

@@ -161,3 +161,46 @@ def test_saturation_is_smooth_and_conservative():
     assert np.abs(np.diff(val)).max() <= 1.0001 * (d[1] - d[0])            # no jump
     assert np.abs(np.diff(d1)).max() <= 1.0001 * (d[1] - d[0]) / 0.01     # slope Lipschitz: 1 / e
     np.testing.assert_allclose(np.gradient(val, d)[1:-1], d1[1:-1], atol=2e-3)
+
+
+def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor():
+    """A sphere against the floor is the exact case of the collision rows' curvature model (fixed witness points,
+    constant normal): the Hessian of lam . g over the floor knot rows of shift_weight's swing foot equals central
+    differences of the exact Lagrangian gradient."""
+    from pipeline.guess import initial_plan
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+    from pipeline.sip import SipOptions, SipProblem
+
+    sc = load_scenario("shift_weight")
+    robot = load_robot(sc.robot)
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    prob = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
+    rng = np.random.default_rng(1)
+    x = prob.pack(plan) + 1e-3 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub)
+    prob.constraints(x)
+    d = prob._knot_grad[2]                                  # the knot distances [m]
+    floor = np.array(["floor" in prob.collision.names[p] for p in prob.knot_pair]) & (d < 0.03)
+    assert floor.sum() >= 2, d
+    lam = np.zeros(prob.m)
+    lam[prob.knot_first + np.flatnonzero(floor)] = rng.uniform(-2.0, -0.5, floor.sum())
+    hr, hc = prob.hessian_structure()
+    H = sp.coo_matrix((prob.hessian_values(x, 0.0, lam), (hr, hc)), shape=(prob.n, prob.n)).toarray()
+    H = H + np.triu(H, 1).T
+    r, c = prob.jacobian_structure()
+
+    def grad(y):
+        J = sp.csr_matrix((prob.jacobian_values(y), (r, c)), shape=(prob.m, prob.n))
+        return J.T @ lam
+
+    free = np.flatnonzero(prob.x_lb < prob.x_ub)
+    touched = np.flatnonzero(np.abs(H).sum(axis=0) > 0)
+    assert touched.size > 0
+    cols = np.unique(np.concatenate([rng.choice(touched, min(40, touched.size), replace=False),
+                                     prob.vars.durations]))
+    for i in cols[np.isin(cols, free)]:
+        e = np.zeros(prob.n)
+        e[i] = 1e-6
+        col = (grad(x + e) - grad(x - e)) / 2e-6
+        np.testing.assert_allclose(H[free, i], col[free], rtol=0, atol=1e-6 * max(1.0, np.abs(col).max()),
+                                   err_msg=f"Hessian column {i}")
