@@ -67,6 +67,14 @@ Jacobian: exact, from the kernel's analytic derivatives chained through the spli
 the columns of the DoFs that support its surface frame (and the durations; not beta), the ``collision`` rows those
 of the DoFs supporting either body of the pair: the dropped entries are structurally zero, so the NLP is unchanged
 (sit_on_chair: 4.22 M -> 3.38 M nonzeros; contact 0.85 M -> 0.35 M, collision 0.67 M -> 0.32 M).
+
+Hessian (``SipOptions(hessian="exact")``, :meth:`SipProblem.hessian_values`): the Hessian of the Lagrangian over the
+same per-interval blocks, exact for the cost and the torque, friction, contact and velocity rows (second derivatives
+of the kernel from its CasADi mirror, :mod:`pipeline.second_order`, chained exactly through the spline basis and
+the durations) and for a sphere against a face in the collision rows (witness core points fixed in their bodies;
+an approximation for curved pairs). Tested against finite differences of the exact Lagrangian gradient
+(``tests/test_second_order.py``). With it IPOPT converges to its tolerance (shift_weight: Solve_Succeeded after 36
+iterations, 21 s) where L-BFGS creeps (400 iterations, unconverged).
 """
 
 from __future__ import annotations

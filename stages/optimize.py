@@ -129,7 +129,7 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
 
     def prog(rec):
         if progress is not None:
-            progress(dict(rec, iter=rec["iter"] + offset["iter"]))
+            progress(dict(rec, iter=rec["iter"] + offset["iter"], elapsed_s=time.perf_counter() - t0))
 
     def opts(h, n):
         o = ipopt_options(max_iter=n, tol=tol, constr_viol_tol=constr_viol_tol, hessian=h)
