@@ -64,7 +64,8 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
 
     Exact Hessian: ``Solve_Succeeded`` at ``tol`` (shift_weight: 36 iterations). Acceptable level: 10 consecutive
     iterates with IPOPT's overall scaled NLP error <= 1 (the dual infeasibility included: the L-BFGS runs' stays
-    ~6e1), complementarity <= 1e-3, violation <= 1e-2 and a relative objective change <= 1e-4; :func:`solve_sip`
+    ~6e1), complementarity <= 1e-3, violation <= 10 ``constr_viol_tol`` and a relative objective change <= 1e-4;
+    :func:`solve_sip`
     then returns the best *feasible* iterate of the run (violation <= ``constr_viol_tol``). Why: on sit_on_chair
     the exact-Hessian iterates approach the optimum linearly, not quadratically (IPOPT adds a Hessian
     regularization of 0.03-0.3 at every iteration: flat or negatively curved directions of the reduced Hessian;
@@ -105,7 +106,7 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     common = {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol, "mu_strategy": "adaptive",
               "mumps_pivot_order": 0}
     if hessian == "exact":
-        return common | {"acceptable_tol": 1.0, "acceptable_iter": 10, "acceptable_constr_viol_tol": 1e-2,
+        return common | {"acceptable_tol": 1.0, "acceptable_iter": 10, "acceptable_constr_viol_tol": 10 * constr_viol_tol,
                          "acceptable_compl_inf_tol": 1e-3, "acceptable_obj_change_tol": 1e-4}
     return common | {"limited_memory_max_history": 6,
                      "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10,
