@@ -119,6 +119,12 @@ class SipOptions:
     contact_form: str = "tolerance"      # "equality": monomial coefficients 0..Ne = 0 (§5.2.3); "tolerance":
                                          # Bernstein coefficients within ±contact_tol (see the module docstring)
     contact_tol: float = 5e-4            # [m, rad] drift bound of the "tolerance" form (half the audit's 1 mm)
+    contact_rate_tol: float = 1.25e-4    # [m/s, rad/s] the same for the constant components (velocity rows): their
+                                         # position drifts by the integral, <= 0.5 mm over 4 s of contact (with
+                                         # 5e-4 m/s an exact-Hessian plan drifted a wrist 1.04 mm: audit FAIL)
+    cone_margin: float = 4.0             # [N^2] friction cone rows |Ft|^2 - mu^2 Fn^2 <= -cone_margin: a margin
+                                         # ~cone_margin / (2 mu Fn) [N] for the remainder between the nodes (at 0 an
+                                         # exact-Hessian plan's seat cone was 0.006 N outside for 1 ms: audit FAIL)
 
 
 class VariableLayout(NamedTuple):
@@ -245,11 +251,13 @@ class SipProblem:
             fric_ub = np.zeros(len(kern.friction_rows))
             if kern.contacts.friction_form == "cone":                      # rows (-Fn, cone) per point
                 fric_ub[0::2] = -options.min_normal_force / (robot.total_mass * GRAVITY)
+                fric_ub[1::2] = -options.cone_margin / (robot.total_mass * GRAVITY) ** 2
+            rate = np.array([lbl.rsplit(".", 1)[1].startswith("d") for lbl in kern.contact_rows], dtype=bool)
+            ctol_rows = np.where(rate, ctol * options.contact_rate_tol / options.contact_tol, ctol)
             for fam, labels, lo_, hi_, ncoef in (
                 ("torque", kern.torque_rows, -np.ones(30), np.ones(30), self.map_ineq.shape[0]),
                 ("friction", kern.friction_rows, None, fric_ub, self.map_ineq.shape[0]),
-                ("contact", kern.contact_rows, np.full(len(kern.contact_rows), -ctol),
-                 np.full(len(kern.contact_rows), ctol), self.map_contact.shape[0]),
+                ("contact", kern.contact_rows, -ctol_rows, ctol_rows, self.map_contact.shape[0]),
             ):
                 R = len(labels) * ncoef
                 if R == 0:
