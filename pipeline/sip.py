@@ -567,25 +567,6 @@ class SipProblem:
         w1, w2 = lam_all * d1, lam_all * d2
         big = (np.abs(w1) + np.abs(w2)) > rel_threshold * max(1e-30, float(np.max(np.abs(w1) + np.abs(w2))))
         rows, cols, vals = [], [], []
-        eps = 1e-6
-        shifted = {}
-
-        def d2N(j, tau, tl):                                              # (4, nt, nt) d2 N / dT_a dT_b at (j, tau)
-            out = np.zeros((4, len(tl), len(tl)))
-            for b_i, kb in enumerate(tl):
-                if kb not in shifted:
-                    step = eps * max(1.0, plan.durations[kb])
-                    lo, hi = plan.durations.copy(), plan.durations.copy()
-                    lo[kb] -= step
-                    hi[kb] += step
-                    shifted[kb] = (SplineLayout(lo, self.intervals_per_phase),
-                                   SplineLayout(hi, self.intervals_per_phase), step)
-                lo_l, hi_l, step = shifted[kb]
-                t = np.array([tau])
-                out[:, :, b_i] = ((hi_l.basis(j, t, 0).dN_dT - lo_l.basis(j, t, 0).dN_dT)[0, 0][:, tl]
-                                  / (2.0 * step))
-            return 0.5 * (out + np.swapaxes(out, 1, 2))
-
         for i in np.flatnonzero(big):
             _, j, tau, pa, pb, nrm, ja, jb, _, g_ctrl, g_T, mask = items[i]
             k = j // self.intervals_per_phase
@@ -613,7 +594,8 @@ class SipProblem:
             M = w1[i] * (b.dN_dT[0, 0][:, tl][:, None, :] * gq[dofs][None, :, None]).reshape(4 * dofs.size, -1)
             H[:4 * dofs.size, 4 * dofs.size:] += M
             H[4 * dofs.size:, :4 * dofs.size] += M.T
-            H[4 * dofs.size:, 4 * dofs.size:] += w1[i] * np.einsum("cKL,cv,v->KL", d2N(j, tau, tl), Pc, gq)
+            d2N = self._basis_duration_hessian(plan.durations, [j], tl, np.array([tau]), 0)[0, 0, 0]
+            H[4 * dofs.size:, 4 * dofs.size:] += w1[i] * np.einsum("cKL,cv,v->KL", d2N, Pc, gq)
             idx = np.concatenate([V.ctrl[j:j + 4][:, sup].ravel(), V.durations[tl]])
             a_, b_ = np.triu_indices(L)
             rows.append(idx[a_])
@@ -709,7 +691,7 @@ class SipProblem:
             kf = dg_dF.shape[2]
             mu_f = mus["friction"].reshape(n, npt, kf)
             nu = np.einsum("npk,npkj->npj", mu_f, dg_dF).reshape(n, 3 * npt)
-            z = np.concatenate([se_q for se_q in self._node_z(ev, layout, plan, k)], axis=1)
+            z = np.concatenate(self._node_z(ev, layout, plan, k), axis=1)
             Hz = sh.hessian(z, mu_tau, nu, mus["contact"])                       # (n, nz, nz)
             Hz += 2.0 * wcost[:, None, None] * (np.swapaxes(Jt, 1, 2) @ Jt)
             if kern.contacts.friction_form == "cone":
@@ -736,21 +718,26 @@ class SipProblem:
         X = np.einsum("rsc,sci->rsi", N, Pa)
         return X[0], X[1], X[2], ev.beta
 
-    def _basis_duration_hessian(self, layout, T, js, tl, eps: float = 1e-6) -> np.ndarray:
-        """d2 N / dT_a dT_b of the intervals ``js`` for a, b in ``tl``, orders 0..3, at tau = 0.5 (index 0, for the
-        constant jerk) and at the Lobatto nodes (1..nq): (m, 4, 1 + nq, 4, nt, nt), by central differences of the
-        exact dN_dT."""
-        taus = np.concatenate([[0.5], self.tau])
+    def _basis_duration_hessian(self, T, js, tl, taus, order: int, eps: float = 1e-6) -> np.ndarray:
+        """d2 N / dT_a dT_b for a, b in ``tl`` of the intervals ``js`` at normalized times ``taus``, orders 0..order:
+        (len(js), order + 1, len(taus), 4, nt, nt), by central differences of the exact dN_dT. The shifted layouts
+        are built once per duration vector T (the Hessian of one x asks for them from every phase and collision
+        entry)."""
+        key = T.tobytes()
+        if getattr(self, "_shifted_key", None) != key:
+            self._shifted_key, self._shifted = key, {}
         m = self.intervals_per_phase
-        out = np.zeros((len(js), 4, taus.size, 4, len(tl), len(tl)))
+        out = np.zeros((len(js), order + 1, len(taus), 4, len(tl), len(tl)))
         for b_i, kb in enumerate(tl):
-            step = eps * max(1.0, T[kb])
-            lo_T, hi_T = T.copy(), T.copy()
-            lo_T[kb] -= step
-            hi_T[kb] += step
-            lo, hi = SplineLayout(lo_T, m), SplineLayout(hi_T, m)
+            if kb not in self._shifted:
+                step = eps * max(1.0, T[kb])
+                lo_T, hi_T = T.copy(), T.copy()
+                lo_T[kb] -= step
+                hi_T[kb] += step
+                self._shifted[kb] = (SplineLayout(lo_T, m), SplineLayout(hi_T, m), step)
+            lo, hi, step = self._shifted[kb]
             for jj, j in enumerate(js):
-                d = (hi.basis(int(j), taus, 3).dN_dT - lo.basis(int(j), taus, 3).dN_dT) / (2.0 * step)
+                d = (hi.basis(int(j), taus, order).dN_dT - lo.basis(int(j), taus, order).dN_dT) / (2.0 * step)
                 out[jj, :, :, :, :, b_i] = d[..., tl]
         return 0.5 * (out + np.swapaxes(out, -1, -2))
 
@@ -771,7 +758,8 @@ class SipProblem:
         a_w, b_w = self.scenario.cost.torque, self.scenario.cost.jerk
         res = []
         iu = np.triu_indices(C)
-        d2N = self._basis_duration_hessian(layout, plan.durations, js, tl)   # (m, 4, nq, 4, nt, nt)
+        # (m, 4, 1 + nq, 4, nt, nt): at tau = 0.5 (index 0, for the constant jerk) and at the Lobatto nodes
+        d2N = self._basis_duration_hessian(plan.durations, js, tl, np.concatenate([[0.5], self.tau]), 3)
         for jj, j in enumerate(js):
             b = layout.basis(int(j), self.tau, 2)                             # N (3, nq, 4), dN_dT (3, nq, 4, K)
             b3 = layout.basis(int(j), np.array([0.5]), 3)

@@ -120,7 +120,8 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
 
     Why two: from the import plan (infeasible, far from the optimum) the Lagrangian's Hessian is strongly
     indefinite and IPOPT's inertia correction adds up to 1e3 I, so Newton's steps are tiny and the barrier parameter
-    climbs (sit_on_chair from the import plan, exact Hessian throughout: objective 451 after 50 iterations); L-BFGS
+    climbs (sit_on_chair from the import plan, exact Hessian throughout: mu 10^2.8 and objective 533 after 20
+    iterations; with mu capped at 0.1, 451 after 50); L-BFGS
     is positive definite by construction and brings the iterate near the feasible set cheaply (sit_on_chair: 60
     iterations, objective 283, 5e-2 infeasible). The exact-Hessian run then starts warm from that iterate and its
     multipliers (``warm_start_init_point``, mu_init 1e-3) and converges to IPOPT's tolerance.

@@ -204,3 +204,20 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
         col = (grad(x + e) - grad(x - e)) / 2e-6
         np.testing.assert_allclose(H[free, i], col[free], rtol=0, atol=1e-6 * max(1.0, np.abs(col).max()),
                                    err_msg=f"Hessian column {i}")
+
+
+def test_unknown_hessian_option_is_a_clear_error():
+    """An unknown ``SipOptions.hessian`` is refused with a one-line McsipError naming the valid ones."""
+    from pipeline.errors import McsipError
+    from pipeline.guess import initial_plan
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+    from pipeline.sip import HESSIANS, SipOptions, SipProblem
+
+    sc = load_scenario("shift_weight")
+    robot = load_robot(sc.robot)
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    with pytest.raises(McsipError) as err:
+        SipProblem(sc, robot, plan, SipOptions(hessian="newton"))
+    msg = str(err.value)
+    assert "newton" in msg and all(h in msg for h in HESSIANS) and "\n" not in msg
