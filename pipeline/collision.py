@@ -77,6 +77,7 @@ class PairDistances(NamedTuple):
     joint_b: np.ndarray | None = None
     radius_a: np.ndarray | None = None  # (n_pairs,) radius of the witness primitive (capsule, sphere; box: 0) [m]
     radius_b: np.ndarray | None = None
+    prim: np.ndarray | None = None      # primitive pair of the minimum (CollisionModel.core_hessian); -1 if none
 
 
 class IntervalMinima(NamedTuple):
@@ -124,6 +125,7 @@ class IntervalMinima(NamedTuple):
     joint_b: np.ndarray | None = None
     radius_a: np.ndarray | None = None  # (n,) radius of the witness primitive [m]
     radius_b: np.ndarray | None = None
+    prim: np.ndarray | None = None      # primitive pair of the minimum (CollisionModel.core_hessian); -1 if none
 
     def entry_name(self, e: int) -> str:
         """Name of entry ``e`` with its interval, e.g. "collision/r_thigh-chair_seat[j=12]"."""
@@ -345,6 +347,7 @@ class CollisionModel:
         self._prims = [list(range(starts[p], starts[p + 1])) for p in range(self.n_pairs)]
         # coal's results are from the pair's first to its second geometry: note pairs stored as (b, a)
         self._swapped = np.array([cp.first != ga for cp, ga in zip(gm.collisionPairs, geom_a)])
+        self._geom_a, self._geom_b = np.array(geom_a, dtype=int), np.array(geom_b, dtype=int)
         self._joint_a = np.array([gm.geometryObjects[g].parentJoint for g in geom_a])  # joint of body a's primitive
         self._joint_b = np.array([gm.geometryObjects[g].parentJoint for g in geom_b])
         # radius of each primitive (capsules, spheres; 0 for boxes): witness point = core point + radius * normal
@@ -378,7 +381,94 @@ class CollisionModel:
         for i, k in enumerate(best):
             w.record(i, int(k), cache)
         return PairDistances(dp[best], w.pa, w.pb, w.normal, w.gradient() if gradients else None, w.ja, w.jb,
-                             w.ra, w.rb)
+                             w.ra, w.rb, w.prim)
+
+    def distance_gradients(self, qs, pairs):
+        """Distance of pair ``pairs[i]`` at configuration ``qs[i]`` and its gradient in q (Danskin), for m items:
+        ``qs`` (m, nq), ``pairs`` (m,) indices into :attr:`names`. Returns ``(value (m,), gradient (m, nv))``.
+        The pair's primitives only (not every pair, as :meth:`pair_distances` does)."""
+        model, gm, gd = self.model, self.geometry_model, self.geometry_data
+        qs = np.atleast_2d(np.asarray(qs, dtype=float))
+        pairs = np.asarray(pairs, dtype=int)
+        value = np.empty(pairs.size)
+        w = _Witnesses(self, pairs.size, True)
+        for i, (q, p) in enumerate(zip(qs, pairs.tolist())):
+            pin.computeJointJacobians(model, self.data, q)   # also the joint placements
+            pin.updateGeometryPlacements(model, self.data, gm, gd)
+            dk = [pin.computeDistance(gm, gd, k).min_distance for k in self._prims[p]]
+            best = int(np.argmin(dk))
+            value[i] = dk[best]
+            w.record(i, self._prims[p][best], {})
+        return value, w.gradient()
+
+    def core_hessian(self, q, prim: int, witness_a, witness_b, normal, point_hessian,
+                     *, feature_tol: float = 1e-7) -> np.ndarray:
+        """Hessian in q (nv, nv) of the distance of primitive pair ``prim`` at ``q``, given its witnesses and
+        normal there (from :meth:`pair_distances` or :meth:`interval_minima`).
+
+        Every primitive is a core (a point, a segment, a box, a cylinder) inflated by its radius, so d = D - r_a -
+        r_b with D = min over the core points y of |c_b(q, y) - c_a(q, y)|. With the core points fixed in their
+        bodies, D's curvature is n . (Hess c_b - Hess c_a) (``point_hessian``:
+        :class:`pipeline.second_order.PointHessian`) plus the normal's turning G^T (I - n n^T) G / D, G = J_b - J_a
+        the core points' Jacobians. The core points then slide on their features (a segment's interior, a box's
+        face or edge, a cylinder's cap or side, found from the witness within ``feature_tol`` [m] of the feature
+        bounds): the envelope theorem subtracts F_xy F_yy^+ F_yx, with y the features' free coordinates,
+        F_yy = T^T (I - n n^T) T / D and F_yx = T^T (I - n n^T) G / D + (t x n)^T J_w (a feature direction t turns with
+        its body), T the free directions (signed: a's minus). Exact where the witness features do not change (a
+        cylinder's side: its circumferential curvature is left out)."""
+        model, data, gm = self.model, self.data, self.geometry_model
+        q = np.asarray(q, dtype=float)
+        n = np.asarray(normal, dtype=float)
+        ca = np.asarray(witness_a, dtype=float) - self._radius_a[prim] * n
+        cb = np.asarray(witness_b, dtype=float) + self._radius_b[prim] * n
+        D = float(np.linalg.norm(cb - ca))
+        nv = model.nv
+        pin.computeJointJacobians(model, data, q)        # also the joint placements
+        H = np.zeros((nv, nv))
+        G = np.zeros((3, nv))
+        T, F_rot = [], []
+        for geom, joint, c, sgn in ((self._geom_a[prim], self._joint_a[prim], ca, -1.0),
+                                    (self._geom_b[prim], self._joint_b[prim], cb, 1.0)):
+            joint = int(joint)
+            go = gm.geometryObjects[int(geom)]
+            Jw = np.zeros((3, nv))
+            if joint > 0:
+                Mj = data.oMi[joint]
+                J = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)
+                Jw = J[3:]
+                G += sgn * (J[:3] + np.cross(J[3:].T, c - Mj.translation).T)   # v_c = v_o + w x (c - o)
+                H += sgn * point_hessian(joint, q, Mj.actInv(c), n)
+                M = Mj * go.placement
+            else:
+                M = go.placement
+            loc = M.actInv(c)
+            shape = go.geometry
+            free: list[int] = []
+            if isinstance(shape, coal.Capsule):
+                if abs(loc[2]) < shape.halfLength - feature_tol:
+                    free = [2]
+            elif isinstance(shape, coal.Box):
+                free = [i for i in range(3) if abs(loc[i]) < shape.halfSide[i] - feature_tol]
+            elif isinstance(shape, coal.Cylinder):
+                radial = float(np.hypot(loc[0], loc[1]))
+                if abs(loc[2]) >= shape.halfLength - feature_tol and radial < shape.radius - feature_tol:
+                    free = [0, 1]
+                elif radial >= shape.radius - feature_tol and abs(loc[2]) < shape.halfLength - feature_tol:
+                    free = [2]
+            for i in free:
+                t = M.rotation[:, i]
+                T.append(sgn * t)
+                F_rot.append(sgn * (np.cross(t, n) @ Jw))
+        if D <= 1e-9:
+            return 0.5 * (H + H.T)
+        Pn = np.eye(3) - np.outer(n, n)
+        H += G.T @ Pn @ G / D
+        if T:
+            Tm = np.array(T).T                                           # (3, ny)
+            Fyy = Tm.T @ Pn @ Tm / D
+            Fyx = Tm.T @ Pn @ G / D + np.array(F_rot)
+            H -= Fyx.T @ np.linalg.pinv(Fyy, rcond=1e-9, hermitian=True) @ Fyx
+        return 0.5 * (H + H.T)
 
     def _set_active(self, mask: np.ndarray):
         """Activate exactly the primitive pairs of ``mask`` for ``computeDistances``."""
@@ -525,7 +615,7 @@ class CollisionModel:
         grad_ctrl = np.zeros((n, 4, nv))
         grad_T = np.zeros((n, K))
         wa, wb, nrm = (np.full((n, 3), np.nan) for _ in range(3))
-        ja, jb = np.full(n, -1), np.full(n, -1)
+        ja, jb, prim = np.full(n, -1), np.full(n, -1), np.full(n, -1)
         ra, rb = np.zeros(n), np.zeros(n)
         if gradients and act.size:
             ta = tau[act]
@@ -551,13 +641,14 @@ class CollisionModel:
             wa[act], wb[act], nrm[act] = w.pa, w.pb, w.normal
             ja[act], jb[act] = w.ja, w.jb
             ra[act], rb[act] = w.ra, w.rb
+            prim[act] = w.prim
 
         t = layout.interval_start[ej] + tau * layout.interval_length[ej]
         stats = CollisionStats(n_entries=n, n_refined=int(act.size), n_fallback=int(fallback.sum()),
                                n_configurations=int(n_conf), n_distance_calls=int(n_calls),
                                n_golden_iterations=int(n_it))
         return IntervalMinima(self.names, ej, ep, value, tau, t, active, fallback, transition, ctrl_all[ej],
-                              grad_ctrl, grad_T, wa, wb, nrm, stats, ja, jb, ra, rb)
+                              grad_ctrl, grad_T, wa, wb, nrm, stats, ja, jb, ra, rb, prim)
 
 
 def _group_configurations(j: np.ndarray, tau: np.ndarray, C: np.ndarray):
@@ -585,6 +676,7 @@ class _Witnesses:
         self.oa, self.ob = np.zeros((m, 3)), np.zeros((m, 3))
         self.ja, self.jb = np.zeros(m, dtype=int), np.zeros(m, dtype=int)
         self.ra, self.rb = np.zeros(m), np.zeros(m)
+        self.prim = np.full(m, -1)
         self.jacobians = jacobians
 
     def record(self, i: int, prim: int, cache: dict):
@@ -597,6 +689,7 @@ class _Witnesses:
             self.pa[i], self.pb[i], self.normal[i] = r.getNearestPoint1(), r.getNearestPoint2(), r.normal
         self.ja[i], self.jb[i] = int(o._joint_a[prim]), int(o._joint_b[prim])
         self.ra[i], self.rb[i] = o._radius_a[prim], o._radius_b[prim]
+        self.prim[i] = prim
         if self.jacobians:
             for joint, J, org in ((o._joint_a[prim], self.Ja, self.oa), (o._joint_b[prim], self.Jb, self.ob)):
                 if joint == 0:  # the universe: environment bodies do not move

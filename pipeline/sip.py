@@ -98,6 +98,9 @@ CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
 COLLISION_SCALE = 10.0     # distance rows in dm
 KNOT_CLEARANCE = 1e-3      # [m] the collision_knot rows ask this much beyond the margin (see the module docstring)
 SATURATION_BLEND = 0.01    # [m] collision rows saturate smoothly over this width below the activation distance
+ARGMIN_STEP = 2e-3         # normalized-time step of the argmin curvature's central differences
+ARGMIN_MIN_CURVATURE = 1e-6  # [m] floor of d2 d/dtau2 in the argmin term (a flat minimum: an ill-posed argmin)
+ARGMIN_SMOOTHNESS = 0.2    # relative gap of d2 d/dtau2 at steps h and 2h above which a minimum is a kink in tau
 ACTIVATION_BAND = 0.005    # [m] entries are refined up to this far beyond the activation distance (see _saturate)
 TRANSITION_BOUND = -0.002  # [m] swing foot vs floor in its lift-off and touch-down intervals: at the boundary d = 0 is
                            # already imposed by the contact equality; a bound of 0 duplicates it (parallel active
@@ -517,19 +520,23 @@ class SipProblem:
             raise RuntimeError("Hessian entry outside the declared pattern")
         return pos
 
-    def _collision_hessian(self, x, lam, *, rel_threshold: float = 1e-10):
-        """Curvature of the collision and collision_knot rows, row = sat(d(q(x))) at the argmin (the knot):
+    def _collision_hessian(self, x, lam, *, rel_threshold: float = 1e-7):
+        """Curvature of the collision, collision_knot and region rows; (rows, cols, values), upper triangle.
 
-            Hess row = sat'(d) Z^T (n . (Hess p_b - Hess p_a)) Z + sat''(d) grad d grad d^T
+        Collision rows, row = sat(d(q(x))) at the argmin tau* (the knot's tau for collision_knot):
+
+            Hess row = sat'(d) [Z^T (n . (Hess p_b - Hess p_a)) Z - g_tau g_tau^T / d_tautau] + sat''(d) g g^T
 
         with the witnesses' core points (the witness moved back by the primitive's radius: the sphere's centre, the
         point on the capsule's segment) fixed in their bodies (:class:`pipeline.second_order.PointHessian`; exact
         for a sphere against a face, such as a foot's end sphere over the floor; for a capsule against a face or two
-        curved bodies the sliding of the core point and the normal's turning are left out) and Z = dq/dx (the control points of the supporting DoFs and the
-        local durations). The argmin's own motion (a curvature reduction for interior minima) is left out.
-        Entries with a negligible multiplier are skipped. (rows, cols, values), upper triangle."""
-        import pinocchio as pin
-
+        curved bodies the sliding of the core point and the normal's turning are left out), Z = dq/dx (the
+        control points of the supporting DoFs and the local durations) and g = d d / dx. The middle term is the
+        motion of an interior argmin (implicit function theorem on d d/dtau = 0: the minimum of a family is less
+        curved than its members): g_tau = d g / dtau and d_tautau by central differences in tau of the distance
+        and its Danskin gradient (:data:`ARGMIN_STEP`), d_tautau floored at :data:`ARGMIN_MIN_CURVATURE`; an argmin at
+        an interval end does not move (no term). Region rows: the in-plane coordinates of a frame point, exact.
+        Entries with a negligible multiplier are skipped."""
         from pipeline.second_order import PointHessian
 
         self._evaluate(x)
@@ -538,72 +545,161 @@ class SipProblem:
             return empty
         if getattr(self, "_point_hessian", None) is None:
             self._point_hessian = PointHessian(self.robot.model)
-        V, free, model, data = self.vars, self.vars.free_dofs, self.robot.model, self._pin_data
         plan = self.unpack(x)
         layout = SplineLayout(plan.durations, self.intervals_per_phase)
         mins = self._col_mins
-        items = []                # (lambda row, interval, tau, pa, pb, n, ja, jb, d, grad_ctrl, grad_T, mask)
+        # items: (lambda, interval, tau, (prim, witness a, witness b, normal), d, grad_ctrl, grad_T, mask,
+        #         pair of an interval minimum or -1 for a knot)
+        items = []
         lam_c = lam[self.col_first: self.col_first + mins.value.size] * COLLISION_SCALE
         for e in np.flatnonzero(mins.active & (lam_c != 0.0)):
-            nrm = mins.normal[e]
-            items.append((lam_c[e], int(mins.interval[e]), float(mins.tau[e]), mins.witness_a[e] - mins.radius_a[e] * nrm,
-                          mins.witness_b[e] + mins.radius_b[e] * nrm, nrm, int(mins.joint_a[e]), int(mins.joint_b[e]),
-                          float(mins.value[e]),
-                          mins.grad_ctrl[e], mins.grad_durations[e], self._col_mask[e]))
+            wit = (int(mins.prim[e]), mins.witness_a[e], mins.witness_b[e], mins.normal[e])
+            items.append((lam_c[e], int(mins.interval[e]), float(mins.tau[e]), wit, float(mins.value[e]),
+                          mins.grad_ctrl[e], mins.grad_durations[e], self._col_mask[e], int(mins.pair[e])))
         if self.knot_interval.size:
-            wit, (kgc, kgT, kval) = self._knot_witness, self._knot_grad
+            kw, (kgc, kgT, kval) = self._knot_witness, self._knot_grad
             lam_k = lam[self.knot_first: self.knot_first + self.knot_interval.size] * COLLISION_SCALE
             for i in np.flatnonzero(lam_k != 0.0):
-                nrm = wit["n"][i]
-                items.append((lam_k[i], int(self.knot_interval[i]), float(self.knot_tau[i]),
-                              wit["pa"][i] - wit["ra"][i] * nrm, wit["pb"][i] + wit["rb"][i] * nrm, nrm,
-                              int(wit["ja"][i]), int(wit["jb"][i]), float(kval[i]),
-                              kgc[i], kgT[i], self._knot_mask[i]))
-        if not items:
-            return empty
-        d = np.array([it[8] for it in items])
-        _, d1, d2 = self._saturate(d)
-        lam_all = np.array([it[0] for it in items])
-        w1, w2 = lam_all * d1, lam_all * d2
-        big = (np.abs(w1) + np.abs(w2)) > rel_threshold * max(1e-30, float(np.max(np.abs(w1) + np.abs(w2))))
+                wit = (int(kw["prim"][i]), kw["pa"][i], kw["pb"][i], kw["n"][i])
+                items.append((lam_k[i], int(self.knot_interval[i]), float(self.knot_tau[i]), wit, float(kval[i]),
+                              kgc[i], kgT[i], self._knot_mask[i], -1))
         rows, cols, vals = [], [], []
-        for i in np.flatnonzero(big):
-            _, j, tau, pa, pb, nrm, ja, jb, _, g_ctrl, g_T, mask = items[i]
-            k = j // self.intervals_per_phase
-            tl = [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
-            sup = mask[:free.size]
-            dofs = free[sup]
-            b = layout.basis(j, np.array([tau]), 0)
-            Pc = plan.ctrl[b.ctrl]
-            q = b.N[0, 0] @ Pc
-            pin.forwardKinematics(model, data, q)
-            Hq = np.zeros((model.nv, model.nv))
-            for jt, p, sgn in ((jb, pb, 1.0), (ja, pa, -1.0)):
-                if jt > 0:
-                    r = data.oMi[jt].actInv(np.asarray(p, dtype=float))
-                    Hq += sgn * self._point_hessian(jt, q, r, nrm)
-            L = 4 * dofs.size + len(tl)
-            Z = np.zeros((model.nv, L))
-            for c in range(4):
-                Z[dofs, c * dofs.size + np.arange(dofs.size)] = b.N[0, 0][c]
-            Z[:, 4 * dofs.size:] = Pc.T @ b.dN_dT[0, 0][:, tl]
-            g = np.concatenate([g_ctrl[:, dofs].ravel(), g_T[tl]])
-            H = w1[i] * (Z.T @ Hq @ Z) + w2[i] * np.outer(g, g)
-            # q = N(T) P: grad_q d . d2q/dP dT (mixed) and . d2q/dT2 (the basis' curvature in the durations)
-            gq = g_ctrl.sum(axis=0)                                       # the basis sums to one
-            M = w1[i] * (b.dN_dT[0, 0][:, tl][:, None, :] * gq[dofs][None, :, None]).reshape(4 * dofs.size, -1)
-            H[:4 * dofs.size, 4 * dofs.size:] += M
-            H[4 * dofs.size:, :4 * dofs.size] += M.T
-            d2N = self._basis_duration_hessian(plan.durations, [j], tl, np.array([tau]), 0)[0, 0, 0]
-            H[4 * dofs.size:, 4 * dofs.size:] += w1[i] * np.einsum("cKL,cv,v->KL", d2N, Pc, gq)
-            idx = np.concatenate([V.ctrl[j:j + 4][:, sup].ravel(), V.durations[tl]])
-            a_, b_ = np.triu_indices(L)
-            rows.append(idx[a_])
-            cols.append(idx[b_])
-            vals.append(H[a_, b_])
+        if items:
+            d = np.array([it[4] for it in items])
+            _, d1, d2 = self._saturate(d)
+            lam_all = np.array([it[0] for it in items])
+            w1, w2 = lam_all * d1, lam_all * d2
+            big = (np.abs(w1) + np.abs(w2)) > rel_threshold * max(1e-30, float(np.max(np.abs(w1) + np.abs(w2))))
+            sel = np.flatnonzero(big)
+            h = ARGMIN_STEP
+            moving = [i for i in sel if items[i][8] >= 0 and 2 * h <= items[i][2] <= 1.0 - 2 * h and w1[i] != 0.0]
+            g_tau, d_tt = self._argmin_derivatives(plan, layout, [items[i] for i in moving], h)
+            argmin = dict(zip(moving, zip(g_tau, d_tt)))
+            core = self.collision.core_hessian
+            for i in sel:
+                lam_i, j, tau, (prim, pa, pb, nrm), _, g_ctrl, g_T, mask, _ = items[i]
+                idx, H, g = self._spline_point_hessian(
+                    plan, layout, j, tau, lambda q: core(q, prim, pa, pb, nrm, self._point_hessian), w1[i], g_ctrl,
+                    g_T, mask)
+                H += w2[i] * np.outer(g, g)
+                if i in argmin and argmin[i][0] is not None:
+                    gt, dtt = argmin[i]
+                    H -= w1[i] * np.outer(gt, gt) / max(dtt, ARGMIN_MIN_CURVATURE)
+                a_, b_ = np.triu_indices(idx.size)
+                rows.append(idx[a_])
+                cols.append(idx[b_])
+                vals.append(H[a_, b_])
+        if self.regions:
+            lam_r = lam[self.region_first: self.region_first + 2 * len(self.regions)] * COLLISION_SCALE
+            n_free = self.vars.free_dofs.size
+            for i, (reg, j0, fid) in enumerate(self.regions):
+                lr = lam_r[2 * i: 2 * i + 2]
+                if not np.any(lr):
+                    continue
+                direction = lr @ reg.axes                              # the rows' weighted in-plane axes
+                mask = np.ones(4 * n_free + self.K, dtype=bool)
+                g_ctrl, g_T = self._frame_point_gradient(plan, layout, j0, fid, direction)
+                idx, H, _ = self._spline_point_hessian(plan, layout, j0, 0.0,
+                                                       lambda q: self._frame_point_hessian(q, fid, direction), 1.0,
+                                                       g_ctrl, g_T, mask)
+                a_, b_ = np.triu_indices(idx.size)
+                rows.append(idx[a_])
+                cols.append(idx[b_])
+                vals.append(H[a_, b_])
         if not rows:
             return empty
         return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+
+    def _frame_point_hessian(self, q, fid, direction):
+        """Hessian in q of ``direction . p`` for the origin p of frame ``fid``."""
+        import pinocchio as pin
+
+        model, data = self.robot.model, self._pin_data
+        pin.framesForwardKinematics(model, data, q)
+        joint = int(model.frames[fid].parentJoint)
+        return self._point_hessian(joint, q, data.oMi[joint].actInv(data.oMf[fid].translation), direction)
+
+    def _frame_point_gradient(self, plan, layout, j, fid, direction):
+        """Gradient of ``direction . p_frame(q(j, 0))`` in the control points (4, nv) and durations (K,)."""
+        import pinocchio as pin
+
+        model, data = self.robot.model, self._pin_data
+        b = layout.basis(j, np.array([0.0]), 0)
+        Pc = plan.ctrl[b.ctrl]
+        pin.computeJointJacobians(model, data, b.N[0, 0] @ Pc)
+        pin.updateFramePlacements(model, data)
+        gq = direction @ pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+        return b.N[0, 0][:, None] * gq[None, :], gq @ (Pc.T @ b.dN_dT[0, 0])
+
+    def _spline_point_hessian(self, plan, layout, j, tau, hessian_q, weight, g_ctrl, g_T, mask):
+        """Hessian in x of ``weight * s(q(x))`` for a function s of the posture q = q(interval j, tau) = N(T) P:
+        its curvature in q (``hessian_q(q)``, (nv, nv)) through dq/dx, the mixed control point / duration terms
+        (dN/dT) and the basis' curvature in the durations, both through ds/dq. ``g_ctrl`` (4, nv), ``g_T`` (K,):
+        ds/dx (before ``weight``); ``mask``: the supporting DoFs (first 4 n_free entries, control-point major). Returns
+        ``(idx, H, g)``: the x indices (supporting control points, then the neighbouring phases' durations), the
+        dense block and the gradient in that order."""
+        V, free, model = self.vars, self.vars.free_dofs, self.robot.model
+        k = j // self.intervals_per_phase
+        tl = [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
+        sup = mask[:free.size]
+        dofs = free[sup]
+        b = layout.basis(j, np.array([tau]), 0)
+        Pc = plan.ctrl[b.ctrl]
+        Hq = hessian_q(b.N[0, 0] @ Pc)
+        L = 4 * dofs.size + len(tl)
+        Z = np.zeros((model.nv, L))
+        for c in range(4):
+            Z[dofs, c * dofs.size + np.arange(dofs.size)] = b.N[0, 0][c]
+        Z[:, 4 * dofs.size:] = Pc.T @ b.dN_dT[0, 0][:, tl]
+        g = np.concatenate([g_ctrl[:, dofs].ravel(), g_T[tl]])
+        H = weight * (Z.T @ Hq @ Z)
+        # q = N(T) P: grad_q s . d2q/dP dT (mixed) and . d2q/dT2 (the basis' curvature in the durations)
+        gq = g_ctrl.sum(axis=0)                                       # the basis sums to one
+        M = weight * (b.dN_dT[0, 0][:, tl][:, None, :] * gq[dofs][None, :, None]).reshape(4 * dofs.size, -1)
+        H[:4 * dofs.size, 4 * dofs.size:] += M
+        H[4 * dofs.size:, :4 * dofs.size] += M.T
+        d2N = self._basis_duration_hessian(plan.durations, [j], tl, np.array([tau]), 0)[0, 0, 0]
+        H[4 * dofs.size:, 4 * dofs.size:] += weight * np.einsum("cKL,cv,v->KL", d2N, Pc, gq)
+        idx = np.concatenate([V.ctrl[j:j + 4][:, sup].ravel(), V.durations[tl]])
+        return idx, H, g
+
+    def _argmin_derivatives(self, plan, layout, items, h):
+        """For interval-minimum items (see :meth:`_collision_hessian`): d g/dtau in the items' x order and
+        d2 d/dtau2 at tau*, by central differences of width ``h`` (normalized time) of the distance and its
+        Danskin gradient. A minimum at a kink in tau (a witness changing features there: the distance's second
+        differences at h and 2 h differ, twice as large at h for a V) gets ``None``: its argmin stays at the kink
+        (no term). Returns (list of (L,) arrays or None, (m,) array)."""
+        if not items:
+            return [], np.zeros(0)
+        free = self.vars.free_dofs
+        qs, pairs, bases = [], [], []
+        for it in items:
+            j, tau, pair = it[1], it[2], it[8]
+            for t in (tau - h, tau + h, tau - 2 * h, tau + 2 * h):
+                b = layout.basis(j, np.array([t]), 0)
+                qs.append(b.N[0, 0] @ plan.ctrl[b.ctrl])
+                pairs.append(pair)
+                bases.append(b)
+        val, gq = self.collision.distance_gradients(np.array(qs), np.array(pairs))
+        g_tau, d_tt = [], np.empty(len(items))
+        for m, it in enumerate(items):
+            j, dmin, mask = it[1], it[4], it[7]
+            v = val[4 * m: 4 * m + 4]
+            d_tt[m] = (v[0] - 2.0 * dmin + v[1]) / (h * h)
+            d_tt2 = (v[2] - 2.0 * dmin + v[3]) / (4.0 * h * h)
+            if not abs(d_tt[m] - d_tt2) <= ARGMIN_SMOOTHNESS * max(abs(d_tt2), ARGMIN_MIN_CURVATURE):
+                g_tau.append(None)
+                continue
+            k = j // self.intervals_per_phase
+            tl = [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
+            dofs = free[mask[:free.size]]
+            gs = []
+            for s in (4 * m, 4 * m + 1):
+                b = bases[s]
+                gT = gq[s] @ (plan.ctrl[b.ctrl].T @ b.dN_dT[0, 0])
+                gs.append(np.concatenate([np.outer(b.N[0, 0], gq[s][dofs]).ravel(), gT[tl]]))
+            g_tau.append((gs[1] - gs[0]) / (2.0 * h))
+        return g_tau, d_tt
 
     def _velocity_hessian(self, x, lam):
         """Curvature of the velocity rows R = w(T) (P[r+1] - P[r]) / limit, w = 3 / (u[r+4] - u[r+1]), knots u
@@ -950,7 +1046,8 @@ class SipProblem:
         gc = np.zeros((nk, 4, nv))
         gT = np.zeros((nk, K))
         wit = {"q": np.zeros((nk, nv)), "pa": np.zeros((nk, 3)), "pb": np.zeros((nk, 3)), "n": np.zeros((nk, 3)),
-               "ja": np.zeros(nk, dtype=int), "jb": np.zeros(nk, dtype=int), "ra": np.zeros(nk), "rb": np.zeros(nk)}
+               "ja": np.zeros(nk, dtype=int), "jb": np.zeros(nk, dtype=int), "ra": np.zeros(nk), "rb": np.zeros(nk),
+               "prim": np.zeros(nk, dtype=int)}
         key = self.knot_interval * 2 + self.knot_tau.astype(int)
         for kk in np.unique(key):
             sel = np.flatnonzero(key == kk)
@@ -962,7 +1059,7 @@ class SipProblem:
             G = pd.gradient[pairs]                                         # (s, nv)
             wit["q"][sel] = q
             for name, arr in (("pa", pd.witness_a), ("pb", pd.witness_b), ("n", pd.normal), ("ja", pd.joint_a),
-                              ("jb", pd.joint_b), ("ra", pd.radius_a), ("rb", pd.radius_b)):
+                              ("jb", pd.joint_b), ("ra", pd.radius_a), ("rb", pd.radius_b), ("prim", pd.prim)):
                 wit[name][sel] = arr[pairs]
             val[sel] = pd.value[pairs]
             gc[sel] = b.N[0, 0][None, :, None] * G[:, None, :]

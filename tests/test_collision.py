@@ -320,3 +320,42 @@ def test_split_ground_rows_are_the_capsule_distance_and_smooth(robot, scenario):
     jump_capsule = abs(slope(plain, [p], q[4] + 1e-4) - slope(plain, [p], q[4] - 1e-4))[0]
     jump_spheres = np.abs(slope(split, kids, q[4] + 1e-4) - slope(split, kids, q[4] - 1e-4)).max()
     assert jump_capsule > 0.05 and jump_spheres < 1e-3, (jump_capsule, jump_spheres)
+
+
+def test_core_distance_hessian_matches_finite_differences_of_the_danskin_gradient(robot, scenario, layout, motion):
+    """``CollisionModel.core_hessian``: the Hessian in q of every pair's distance closer than 10 cm, at 12
+    configurations of a smooth sit_on_chair motion, against central differences of the Danskin gradient
+    (capsule-capsule, capsule-box faces and edges, sphere-floor). The fixed-core-point model alone (no normal
+    turning, no sliding of the witnesses on their segments, faces and edges) is far off on the same samples."""
+    from pipeline.second_order import PointHessian
+
+    cm = CollisionModel(robot, scenario)
+    ph = PointHessian(robot.model)
+    rng = np.random.default_rng(4)
+    errs, fixed_errs = [], []
+    for j in np.linspace(0, layout.n_intervals - 1, 12).astype(int):
+        q = layout.evaluate(motion, (int(j), np.array([0.37])), 0)[0][0]
+        pd = cm.pair_distances(q, gradients=True)
+        dq = rng.normal(size=robot.nv)
+        dq /= np.linalg.norm(dq)
+        h = 1e-6
+        fd = (cm.pair_distances(q + h * dq, gradients=True).gradient
+              - cm.pair_distances(q - h * dq, gradients=True).gradient) / (2 * h)
+        for p in np.flatnonzero((pd.value < 0.1) & (pd.value > 1e-3)):
+            prim, n = int(pd.prim[p]), pd.normal[p]
+            H = cm.core_hessian(q, prim, pd.witness_a[p], pd.witness_b[p], n, ph)
+            scale = max(np.linalg.norm(fd[p]), 1e-3)
+            errs.append(np.linalg.norm(H @ dq - fd[p]) / scale)
+            cm.pair_distances(q, gradients=True)                 # the joint placements of q
+            Hf = np.zeros_like(H)
+            for jt, c, sgn in ((pd.joint_a[p], pd.witness_a[p] - pd.radius_a[p] * n, -1.0),
+                               (pd.joint_b[p], pd.witness_b[p] + pd.radius_b[p] * n, 1.0)):
+                if jt > 0:
+                    Hf += sgn * ph(int(jt), q, cm.data.oMi[int(jt)].actInv(c), n)
+            fixed_errs.append(np.linalg.norm(Hf @ dq - fd[p]) / scale)
+    errs, fixed_errs = np.array(errs), np.array(fixed_errs)
+    assert errs.size >= 40, errs.size
+    # a witness switching features within +-h (parallel segments, an edge) makes the distance only piecewise C2
+    assert np.mean(errs < 1e-5) >= 0.95, np.sort(errs)[-10:]
+    assert np.median(errs) < 1e-7
+    assert np.mean(fixed_errs > 1e-2) >= 0.3, np.sort(fixed_errs)

@@ -206,6 +206,80 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
                                    err_msg=f"Hessian column {i}")
 
 
+def test_interval_minimum_curvature_includes_the_argmin_motion():
+    """The collision rows of interior interval minima (sit_on_chair's import plan: hands and forearms over the
+    table, a thigh over the seat): d' H d of lam . g equals the second differences of the refined minima
+    themselves (golden section to 1e-10), the argmin's motion included, where the minimum is smooth: those
+    differences converged (the same at two steps) and no kink in tau at tau* (a witness changing features there,
+    where the model leaves the argmin at the kink). Fixed at tau* (no argmin term), the curvature is far off."""
+    from pipeline.bspline import SplineLayout
+    from pipeline.guess import initial_plan
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+    from pipeline.sip import COLLISION_SCALE, SATURATION_BLEND, SipOptions, SipProblem
+
+    sc = load_scenario("sit_on_chair")
+    robot = load_robot(sc.robot)
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    prob = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
+    cm = prob.collision
+    cm.tau_tolerance = 1e-10
+    x = prob.pack(plan)
+    prob.constraints(x)
+    m = prob._col_mins
+    A = sc.sip.activation_distance
+    entries = np.flatnonzero(m.active & (m.tau > 0.05) & (m.tau < 0.95) & (m.value < A - SATURATION_BLEND))
+    assert entries.size >= 5, entries.size
+    rng = np.random.default_rng(5)
+    free = np.flatnonzero(prob.x_lb < prob.x_ub)
+    d = np.zeros(prob.n)
+    d[free] = rng.normal(size=free.size)
+    d /= np.linalg.norm(d)
+
+    def minimum(y, e):
+        pl = prob.unpack(y)
+        r = cm.interval_minima(pl.ctrl, SplineLayout(pl.durations, prob.intervals_per_phase),
+                               intervals=[m.interval[e]], pairs=[m.pair[e]], gradients=False)
+        return r.value[0]
+
+    def at_tau(y, e):
+        pl = prob.unpack(y)
+        lay = SplineLayout(pl.durations, prob.intervals_per_phase)
+        q = lay.evaluate(pl.ctrl, (int(m.interval[e]), np.array([m.tau[e]])), 0)[0][0]
+        return cm.pair_distances(q).value[m.pair[e]]
+
+    def kink_in_tau(e):
+        # a witness changing features at tau*: the second differences in tau at h and 2 h differ (x2 for a V)
+        lay = SplineLayout(plan.durations, prob.intervals_per_phase)
+        taus = m.tau[e] + np.array([-2e-3, -1e-3, 1e-3, 2e-3])
+        qs = lay.evaluate(plan.ctrl, (int(m.interval[e]), taus), 0)[0]
+        v = [cm.pair_distances(q).value[m.pair[e]] for q in qs]
+        c1, c2 = (v[1] - 2 * m.value[e] + v[2]) / 1e-6, (v[0] - 2 * m.value[e] + v[3]) / 4e-6
+        return abs(c1 - c2) > 0.2 * max(abs(c2), 1e-6)
+
+    smooth, fd_min, fd_fixed = [], [], []
+    for e in entries:
+        v0 = m.value[e]
+        if kink_in_tau(e):
+            continue
+        s1, s2 = ((minimum(x + h * d, e) - 2 * v0 + minimum(x - h * d, e)) / h**2 for h in (1e-3, 5e-4))
+        if abs(s1 - s2) <= 1e-3 * max(abs(s2), 1e-3):
+            smooth.append(e)
+            fd_min.append(s2)
+            fd_fixed.append((at_tau(x + 5e-4 * d, e) - 2 * v0 + at_tau(x - 5e-4 * d, e)) / 2.5e-7)
+    assert len(smooth) >= 3, len(smooth)
+    w = rng.uniform(-2.0, -0.5, len(smooth))
+    lam = np.zeros(prob.m)
+    lam[prob.col_first + np.array(smooth)] = w
+    hr, hc = prob.hessian_values(x, 0.0, lam), prob.hessian_structure()
+    H = sp.coo_matrix((hr, hc), shape=(prob.n, prob.n)).tocsr()
+    dHd = d @ (H @ d + H.T @ d - H.diagonal() * d)
+    expected = COLLISION_SCALE * float(w @ np.array(fd_min))
+    fixed = COLLISION_SCALE * float(w @ np.array(fd_fixed))
+    assert abs(dHd - expected) <= 2e-3 * abs(expected), (dHd, expected, fixed)
+    assert abs(fixed - expected) >= 0.1 * abs(expected), (fixed, expected)
+
+
 def test_unknown_hessian_option_is_a_clear_error():
     """An unknown ``SipOptions.hessian`` is refused with a one-line McsipError naming the valid ones."""
     from pipeline.errors import McsipError
