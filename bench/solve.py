@@ -15,7 +15,9 @@ import numpy as np
 
 
 def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1800.0, max_iter: int = 1000,
-                hessian: str = "exact") -> dict:
+                hessian: str = "exact", log_file=None) -> dict:
+    """``log_file``: IPOPT's log (default ``runs/bench/solve_<scenario>.ipopt.log``)."""
+    from pipeline import REPO_ROOT
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario
@@ -35,7 +37,12 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
     problem._key = None
     problem.constraints(x0)
     t_eval = time.perf_counter() - t0                   # one kernel pass: f, grad f, g and jac g together
-    res = solve_sip(problem, x0, hessian=hessian, max_iter=max_iter, time_budget=time_budget, constr_viol_tol=1e-5)
+    if log_file is None:
+        log_file = REPO_ROOT / "runs" / "bench" / f"solve_{sc.name}.ipopt.log"
+        log_file.parent.mkdir(parents=True, exist_ok=True)
+        log_file.unlink(missing_ok=True)                 # solve_sip appends
+    res = solve_sip(problem, x0, hessian=hessian, max_iter=max_iter, time_budget=time_budget, constr_viol_tol=1e-5,
+                    log_file=log_file)
     rows, _ = problem.jacobian_structure()
     return {
         "scenario": sc.name, "hessian": hessian, "n_variables": problem.n,
@@ -47,5 +54,5 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
         "iterations": res.iterations, "wall_time_s": round(res.wall_time_s, 2),
         "time_per_iteration_s": round(res.wall_time_s / max(res.iterations, 1), 4),
         "objective": round(float(res.f), 6), "max_violation": float(res.max_violation),
-        "best_violation": float(res.best_violation),
+        "best_violation": float(res.best_violation), "ipopt_log": str(log_file),
     }

@@ -110,8 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``mcsip`` console script; returns the exit code."""
-    from pipeline.perf import tune_allocator
+    from pipeline.perf import single_threaded_blas, tune_allocator
 
+    single_threaded_blas()                     # before build_parser imports the stages (and numpy)
     parser = build_parser()
     args = parser.parse_args(argv)
     tune_allocator()

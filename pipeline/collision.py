@@ -38,6 +38,12 @@ d P[j + c, i] = N_c(tau*) (dd/dq)_i for the 4 active control points, and d value
 interior minimum dd/dtau = 0, at an interval end tau* stays put (Danskin holds on the compact [0, 1]).
 Capsules and boxes are not strictly convex, so d is only piecewise C1 (a witness point jumps between
 parallel features); the paper used STP-BV volumes for that reason.
+
+Curvature (for the optimizer's exact Hessian). :meth:`CollisionModel.core_hessian`: the Hessian in q of a pair's
+distance, exact where its witnesses stay on their features: the core points fixed in their bodies, the normal's
+turning, and the witnesses' sliding on a segment's interior or a box's face or edge (envelope theorem). The
+argmin's own motion with the parameters (an interior interval minimum) is added by
+:meth:`pipeline.sip.SipProblem._collision_hessian` from :meth:`CollisionModel.distance_gradients` at tau* +- h.
 """
 
 from __future__ import annotations

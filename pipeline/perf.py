@@ -1,5 +1,10 @@
 """Process-level performance settings, applied once by the CLI entry point (never on import).
 
+BLAS threads (:func:`single_threaded_blas`): OpenBLAS's worker threads busy-wait after each call, so with the
+exact Hessian's two CasADi threads (:mod:`pipeline.second_order`) the small numpy products in between leave two
+spinning OpenBLAS threads on a 2-core machine: sit_on_chair's kernel Hessian took 2.03 s instead of 1.11 s
+(13 phases, 36 samples each). Every matrix this code hands to BLAS is small; one thread loses nothing.
+
 glibc returns large freed blocks to the OS (mmap threshold 128 kB, trimming), so each kernel call that
 allocates a few MB of fresh output arrays pays ~1000 page faults (~3 us each on this VM): a third of the
 per-sample cost. Keeping such blocks in the heap removes it (bench kernel: 161 -> ~115 us per sample).
@@ -26,3 +31,11 @@ def tune_allocator(mmap_threshold: int = 32 * 1024 * 1024, trim_threshold: int =
         return bool(ok)
     except (OSError, AttributeError):
         return False
+
+
+def single_threaded_blas() -> None:
+    """One OpenBLAS thread (numpy's, and CasADi's for MUMPS), unless the user set ``OPENBLAS_NUM_THREADS``. Must
+    run before numpy is imported (OpenBLAS reads it when it loads)."""
+    import os
+
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")

@@ -520,7 +520,7 @@ class SipProblem:
             raise RuntimeError("Hessian entry outside the declared pattern")
         return pos
 
-    def _collision_hessian(self, x, lam, *, rel_threshold: float = 1e-7):
+    def _collision_hessian(self, x, lam, *, rel_threshold: float = 1e-6):
         """Curvature of the collision, collision_knot and region rows; (rows, cols, values), upper triangle.
 
         Collision rows, row = sat(d(q(x))) at the argmin tau* (the knot's tau for collision_knot):
@@ -749,8 +749,8 @@ class SipProblem:
         - chained to x exactly in the control points and beta (z is linear in them), with the mixed
           control-point/duration terms of the basis (grad_z l . d2z/dP dT) and the cost's h = T/m factor;
         - approximated: d2z/dT2 by the interior-interval scaling (v ~ 1/T, a ~ 1/T^2: 2 v/T^2, 6 a/T^2, own phase);
-        - left out: the jerk cost's curvature beyond Gauss-Newton, and the collision, region and velocity rows'
-          curvature (no second derivatives of the FCL distances; the velocity rows' is in the durations only).
+        - left out: the jerk cost's curvature beyond Gauss-Newton. The velocity, collision and region rows'
+          curvature is added by :meth:`hessian_values` (:meth:`_velocity_hessian`, :meth:`_collision_hessian`).
         """
         from pipeline.contact import friction_values
 
@@ -939,19 +939,21 @@ class SipProblem:
                                                    "jerk"))
             evs.append(ev)
             tlocal = [p for p in (k - 1, k, k + 1) if 0 <= p < K]
-            # Gauss-Newton blocks over the torque-block columns (ctrl j..j+3 x free, beta_k, local durations)
-            tq = ev.torque
-            r30 = tq.value.shape[1]
-            Jt = np.concatenate([tq.d_ctrl[..., free].reshape(m, nq, r30, -1), tq.d_beta.reshape(m, nq, r30, -1),
-                                 tq.d_T[..., tlocal].reshape(m, nq, r30, -1)], axis=3)       # (m, nq, 30, C)
-            G = (2.0 * a_w * h[k]) * np.einsum("q,mqrc,mqrd->mcd", self.w_quad, Jt, Jt)
-            jk = ev.jerk
-            Jj = np.concatenate([jk.d_ctrl[..., free].reshape(m, nq, r30, -1)[:, 0],
-                                 np.zeros((m, r30, Jt.shape[3] - 4 * free.size - len(tlocal))),
-                                 jk.d_T[..., tlocal].reshape(m, nq, r30, -1)[:, 0]], axis=2)   # (m, 30, C)
-            G += (2.0 * b_w * h[k]) * np.einsum("mrc,mrd->mcd", Jj, Jj)
-            iu = np.triu_indices(G.shape[1])
-            hess_parts.append(G[:, iu[0], iu[1]].ravel())
+            if self.options.hessian == "gauss-newton":
+                # Gauss-Newton blocks over the torque-block columns (ctrl j..j+3 x free, beta_k, local durations);
+                # the exact Hessian has its own (exact_hessian_blocks), L-BFGS none
+                tq = ev.torque
+                r30 = tq.value.shape[1]
+                Jt = np.concatenate([tq.d_ctrl[..., free].reshape(m, nq, r30, -1), tq.d_beta.reshape(m, nq, r30, -1),
+                                     tq.d_T[..., tlocal].reshape(m, nq, r30, -1)], axis=3)       # (m, nq, 30, C)
+                G = (2.0 * a_w * h[k]) * np.einsum("q,mqrc,mqrd->mcd", self.w_quad, Jt, Jt)
+                jk = ev.jerk
+                Jj = np.concatenate([jk.d_ctrl[..., free].reshape(m, nq, r30, -1)[:, 0],
+                                     np.zeros((m, r30, Jt.shape[3] - 4 * free.size - len(tlocal))),
+                                     jk.d_T[..., tlocal].reshape(m, nq, r30, -1)[:, 0]], axis=2)   # (m, 30, C)
+                G += (2.0 * b_w * h[k]) * np.einsum("mrc,mrd->mcd", Jj, Jj)
+                iu = np.triu_indices(G.shape[1])
+                hess_parts.append(G[:, iu[0], iu[1]].ravel())
             for fam in ("torque", "friction", "contact"):
                 if (fam, k) not in self.blocks:
                     continue
@@ -1032,7 +1034,7 @@ class SipProblem:
         jac_parts.append(np.tile([1.0, -1.0], 2 * nf))
         terms["duration"] = c_w * float(np.sum(plan.durations))
         self._terms = terms
-        self._cache = (f, grad, g, np.concatenate(jac_parts), np.concatenate(hess_parts))
+        self._cache = (f, grad, g, np.concatenate(jac_parts), np.concatenate(hess_parts) if hess_parts else None)
         self._cache_ev = evs
         self._key = key
         return self._cache

@@ -62,15 +62,14 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     """IPOPT settings of the SIP (also used by ``bench/solve.py`` and the tests), for an L-BFGS solve or, with
     ``hessian="exact"``, the exact-Hessian stage of :func:`solve_sip`.
 
-    Exact Hessian: ``Solve_Succeeded`` at ``tol`` (shift_weight: 36 iterations). Acceptable level: 10 consecutive
-    iterates with IPOPT's overall scaled NLP error <= 1 (the dual infeasibility included: the L-BFGS runs' stays
-    ~6e1), complementarity <= 1e-3, violation <= 10 ``constr_viol_tol`` and a relative objective change <= 1e-4;
-    :func:`solve_sip`
-    then returns the best *feasible* iterate of the run (violation <= ``constr_viol_tol``). Why: on sit_on_chair
-    the exact-Hessian iterates approach the optimum linearly, not quadratically (IPOPT adds a Hessian
-    regularization of 0.03-0.3 at every iteration: flat or negatively curved directions of the reduced Hessian;
-    the objective changes by ~1e-4 relative per iteration after ~150 iterations, the violation alternates
-    between 5e-5 and 2e-3 scaled); tolerance 1e-4 is not reached within the time budget.
+    Exact Hessian: ``Solve_Succeeded`` at ``tol`` (shift_weight: 36 iterations; sit_on_chair: see :func:`solve_sip`).
+    Acceptable level, a safety net: 10 consecutive iterates with IPOPT's overall scaled NLP error <= 1,
+    complementarity <= 1e-3, violation <= 10 ``constr_viol_tol`` and a relative objective change <= 1e-4;
+    :func:`solve_sip` then returns the best *feasible* iterate of the run (violation <= ``constr_viol_tol``). Before
+    the collision rows had their exact curvature (the witnesses' sliding and the normal's turning, the interval
+    minimum's argmin motion), sit_on_chair approached the optimum only linearly (a Hessian regularization of
+    0.03-0.3 at every iteration, the violation alternating between 5e-5 and 2e-3) and stopped on this level or on
+    the time budget; with it, IPOPT's regularization vanishes near the optimum and the solve ends at ``tol``.
 
     L-BFGS history 6: each iteration's low-rank update costs backsolves, and on ``shift_weight`` 6 is both cheaper
     (0.34 vs 0.52 s per iteration) and no worse than 30.

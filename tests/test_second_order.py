@@ -103,10 +103,10 @@ def test_orientation_series_matches_log3_near_the_identity(sitting):
 
 
 def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient():
-    """SipProblem's "exact" Hessian of sigma f + lam . g (torque, friction, contact and velocity rows; the collision
-    and region rows carry no curvature in the model, so their multipliers are zero here) equals central
-    differences of the exact Lagrangian gradient, durations included, on shift_weight; nothing lies outside the
-    declared pattern."""
+    """SipProblem's "exact" Hessian of sigma f + lam . g (torque, friction, contact, velocity, collision_knot and
+    region rows; the interval minima, whose argmin term comes from differences in tau, have their own test below)
+    equals central differences of the exact Lagrangian gradient, durations included, on shift_weight; nothing lies
+    outside the declared pattern."""
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario
@@ -120,7 +120,7 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
     free = np.flatnonzero(prob.x_lb < prob.x_ub)
     x = prob.pack(plan) + 1e-3 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub)
     lam = rng.normal(size=prob.m)
-    lam[prob.col_first:prob.rest_first] = 0.0       # collision, collision_knot, region: no curvature in the model
+    lam[prob.col_first:prob.knot_first] = 0.0       # interval minima: see test_interval_minimum_curvature_...
     sigma = 0.7
     hr, hc = prob.hessian_structure()
     H = sp.coo_matrix((prob.hessian_values(x, sigma, lam), (hr, hc)), shape=(prob.n, prob.n)).toarray()
