@@ -123,7 +123,12 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     iterations; with mu capped at 0.1, 451 after 50); L-BFGS
     is positive definite by construction and brings the iterate near the feasible set cheaply (sit_on_chair: 60
     iterations, objective 283, 5e-2 infeasible). The exact-Hessian run then starts warm from that iterate and its
-    multipliers (``warm_start_init_point``, mu_init 1e-3) and converges to IPOPT's tolerance.
+    multipliers (``warm_start_init_point``, mu_init 1e-3) and converges to IPOPT's tolerance (sit_on_chair from
+    the import plan: ``Solve_Succeeded`` after 230 iterations, 654 s, objective 61.70). The iteration count is
+    deterministic but moves by tens of percent with small changes of the arithmetic (177 to 230 iterations over this
+    session's speed-ups). Tried and not kept: 30 warm-up iterations (acceptable level after 182, 782 s); capping
+    the barrier parameter at the warm start's (``mu_max`` 1e-3; the adaptive update had climbed back to 4e-3):
+    251 iterations, 778 s.
 
     ``progress(record)`` sees one iteration numbering over both runs; ``time_budget`` [s] covers both; ``log_file``:
     IPOPT's log (both runs, appended). Returns the last :class:`pipeline.ipopt.IpoptResult` with ``iterations``
