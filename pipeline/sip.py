@@ -525,18 +525,18 @@ class SipProblem:
 
         Collision rows, row = sat(d(q(x))) at the argmin tau* (the knot's tau for collision_knot):
 
-            Hess row = sat'(d) [Z^T (n . (Hess p_b - Hess p_a)) Z - g_tau g_tau^T / d_tautau] + sat''(d) g g^T
+            Hess row = sat'(d) [Z^T H_q Z + (dN/dT terms) - g_tau g_tau^T / d_tautau] + sat''(d) g g^T
 
-        with the witnesses' core points (the witness moved back by the primitive's radius: the sphere's centre, the
-        point on the capsule's segment) fixed in their bodies (:class:`pipeline.second_order.PointHessian`; exact
-        for a sphere against a face, such as a foot's end sphere over the floor; for a capsule against a face or two
-        curved bodies the sliding of the core point and the normal's turning are left out), Z = dq/dx (the
-        control points of the supporting DoFs and the local durations) and g = d d / dx. The middle term is the
-        motion of an interior argmin (implicit function theorem on d d/dtau = 0: the minimum of a family is less
-        curved than its members): g_tau = d g / dtau and d_tautau by central differences in tau of the distance
-        and its Danskin gradient (:data:`ARGMIN_STEP`), d_tautau floored at :data:`ARGMIN_MIN_CURVATURE`; an argmin at
-        an interval end does not move (no term). Region rows: the in-plane coordinates of a frame point, exact.
-        Entries with a negligible multiplier are skipped."""
+        with H_q the distance's Hessian in q at fixed tau (:meth:`pipeline.collision.CollisionModel.core_hessian`:
+        the core points fixed in their bodies, the normal's turning, the witnesses sliding on their segments, faces
+        and edges; exact wherever the witness features do not change), Z = dq/dx (the control points of the
+        supporting DoFs and the local durations), the mixed and second duration terms of the basis through
+        dd/dq, and g = dd/dx. The middle term is the motion of an interior argmin (implicit function theorem on
+        dd/dtau = 0: the minimum of a family is less curved than its members): g_tau = dg/dtau and d_tautau by
+        central differences in tau of the distance and its Danskin gradient (:data:`ARGMIN_STEP`), d_tautau floored
+        at :data:`ARGMIN_MIN_CURVATURE`; no term for an argmin at an interval end (it does not move) nor at a kink
+        in tau (:data:`ARGMIN_SMOOTHNESS`). Region rows: the in-plane coordinates of a frame point, exact.
+        Entries whose weight is below ``rel_threshold`` times the largest are skipped."""
         from pipeline.second_order import PointHessian
 
         self._evaluate(x)
