@@ -389,23 +389,27 @@ class CollisionModel:
         return PairDistances(dp[best], w.pa, w.pb, w.normal, w.gradient() if gradients else None, w.ja, w.jb,
                              w.ra, w.rb, w.prim)
 
-    def distance_gradients(self, qs, pairs):
+    def distance_gradients(self, qs, pairs, *, gradients: bool = True):
         """Distance of pair ``pairs[i]`` at configuration ``qs[i]`` and its gradient in q (Danskin), for m items:
-        ``qs`` (m, nq), ``pairs`` (m,) indices into :attr:`names`. Returns ``(value (m,), gradient (m, nv))``.
-        The pair's primitives only (not every pair, as :meth:`pair_distances` does)."""
+        ``qs`` (m, nq), ``pairs`` (m,) indices into :attr:`names`. Returns ``(value (m,), gradient (m, nv) or
+        None)``. The pair's primitives only (not every pair, as :meth:`pair_distances` does)."""
         model, gm, gd = self.model, self.geometry_model, self.geometry_data
         qs = np.atleast_2d(np.asarray(qs, dtype=float))
         pairs = np.asarray(pairs, dtype=int)
         value = np.empty(pairs.size)
-        w = _Witnesses(self, pairs.size, True)
+        w = _Witnesses(self, pairs.size, gradients)
         for i, (q, p) in enumerate(zip(qs, pairs.tolist())):
-            pin.computeJointJacobians(model, self.data, q)   # also the joint placements
-            pin.updateGeometryPlacements(model, self.data, gm, gd)
+            if gradients:
+                pin.computeJointJacobians(model, self.data, q)   # also the joint placements
+                pin.updateGeometryPlacements(model, self.data, gm, gd)
+            else:
+                pin.updateGeometryPlacements(model, self.data, gm, gd, q)
             dk = [pin.computeDistance(gm, gd, k).min_distance for k in self._prims[p]]
             best = int(np.argmin(dk))
             value[i] = dk[best]
-            w.record(i, self._prims[p][best], {})
-        return value, w.gradient()
+            if gradients:
+                w.record(i, self._prims[p][best], {})
+        return value, w.gradient() if gradients else None
 
     def core_hessian(self, q, prim: int, witness_a, witness_b, normal, point_hessian,
                      *, feature_tol: float = 1e-7) -> np.ndarray:

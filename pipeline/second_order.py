@@ -76,8 +76,9 @@ def _kinematics(model, q):
 
 class PointHessian:
     """Second derivatives of a point fixed in a joint's frame, projected on a direction: the Hessian in q of
-    ``n . p(q)`` with ``p = o_j(q) + R_j(q) r`` (r in joint j's frame). The collision rows' curvature at fixed
-    witness points (:meth:`pipeline.sip.SipProblem.exact_hessian_blocks`). One small CasADi function per joint."""
+    ``n . p(q)`` with ``p = o_j(q) + R_j(q) r`` (r in joint j's frame): the fixed-point part of a distance's curvature
+    (:meth:`pipeline.collision.CollisionModel.core_hessian`) and the region rows'. One small CasADi function per
+    joint."""
 
     def __init__(self, model):
         self.model = model

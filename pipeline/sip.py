@@ -71,10 +71,11 @@ of the DoFs supporting either body of the pair: the dropped entries are structur
 Hessian (``SipOptions(hessian="exact")``, :meth:`SipProblem.hessian_values`): the Hessian of the Lagrangian over the
 same per-interval blocks, exact for the cost and the torque, friction, contact and velocity rows (second derivatives
 of the kernel from its CasADi mirror, :mod:`pipeline.second_order`, chained exactly through the spline basis and
-the durations) and for a sphere against a face in the collision rows (witness core points fixed in their bodies;
-an approximation for curved pairs). Tested against finite differences of the exact Lagrangian gradient
-(``tests/test_second_order.py``). With it IPOPT converges to its tolerance (shift_weight: Solve_Succeeded after 36
-iterations, 21 s) where L-BFGS creeps (400 iterations, unconverged).
+the durations), the region rows, and the collision rows wherever the witnesses stay on their features
+(:meth:`pipeline.collision.CollisionModel.core_hessian`, plus an interior interval minimum's argmin motion:
+:meth:`SipProblem._collision_hessian`). Tested against finite differences (``tests/test_second_order.py``,
+``tests/test_collision.py``). With it IPOPT converges to its tolerance (shift_weight: Solve_Succeeded after 36
+iterations, 21 s; sit_on_chair: after 230 iterations, 654 s) where L-BFGS creeps (unconverged).
 """
 
 from __future__ import annotations
@@ -128,6 +129,25 @@ class SipOptions:
     cone_margin: float = 4.0             # [N^2] friction cone rows |Ft|^2 - mu^2 Fn^2 <= -cone_margin: a margin
                                          # ~cone_margin / (2 mu Fn) [N] for the remainder between the nodes (at 0 an
                                          # exact-Hessian plan's seat cone was 0.006 N outside for 1 ms: audit FAIL)
+
+
+class _CurvatureItem(NamedTuple):
+    """One collision or collision_knot row in :meth:`SipProblem._collision_hessian`: its multiplier (scaled to
+    metres), interval and tau (the argmin, or the knot's end), primitive pair, witnesses and normal (world), distance
+    d [m], dd/dq (nv,), supporting-DoF mask over the row's Jacobian columns, and the pair of an interval minimum (-1
+    for a knot: its tau does not move)."""
+
+    lam: float
+    interval: int
+    tau: float
+    prim: int
+    witness_a: np.ndarray
+    witness_b: np.ndarray
+    normal: np.ndarray
+    d: float
+    gq: np.ndarray
+    mask: np.ndarray
+    pair: int
 
 
 class VariableLayout(NamedTuple):
@@ -548,39 +568,37 @@ class SipProblem:
         plan = self.unpack(x)
         layout = SplineLayout(plan.durations, self.intervals_per_phase)
         mins = self._col_mins
-        # items: (lambda, interval, tau, (prim, witness a, witness b, normal), d, grad_ctrl, grad_T, mask,
-        #         pair of an interval minimum or -1 for a knot)
-        items = []
+        items: list[_CurvatureItem] = []
         lam_c = lam[self.col_first: self.col_first + mins.value.size] * COLLISION_SCALE
         for e in np.flatnonzero(mins.active & (lam_c != 0.0)):
-            wit = (int(mins.prim[e]), mins.witness_a[e], mins.witness_b[e], mins.normal[e])
-            items.append((lam_c[e], int(mins.interval[e]), float(mins.tau[e]), wit, float(mins.value[e]),
-                          mins.grad_ctrl[e], mins.grad_durations[e], self._col_mask[e], int(mins.pair[e])))
+            items.append(_CurvatureItem(lam_c[e], int(mins.interval[e]), float(mins.tau[e]), int(mins.prim[e]),
+                                        mins.witness_a[e], mins.witness_b[e], mins.normal[e], float(mins.value[e]),
+                                        mins.grad_ctrl[e].sum(axis=0), self._col_mask[e], int(mins.pair[e])))
         if self.knot_interval.size:
-            kw, (kgc, kgT, kval) = self._knot_witness, self._knot_grad
+            kw, kgq, kval = self._knot_witness, self._knot_gq, self._knot_value
             lam_k = lam[self.knot_first: self.knot_first + self.knot_interval.size] * COLLISION_SCALE
             for i in np.flatnonzero(lam_k != 0.0):
-                wit = (int(kw["prim"][i]), kw["pa"][i], kw["pb"][i], kw["n"][i])
-                items.append((lam_k[i], int(self.knot_interval[i]), float(self.knot_tau[i]), wit, float(kval[i]),
-                              kgc[i], kgT[i], self._knot_mask[i], -1))
+                items.append(_CurvatureItem(lam_k[i], int(self.knot_interval[i]), float(self.knot_tau[i]),
+                                            int(kw["prim"][i]), kw["pa"][i], kw["pb"][i], kw["n"][i], float(kval[i]),
+                                            kgq[i], self._knot_mask[i], -1))
         rows, cols, vals = [], [], []
         if items:
-            d = np.array([it[4] for it in items])
-            _, d1, d2 = self._saturate(d)
-            lam_all = np.array([it[0] for it in items])
+            _, d1, d2 = self._saturate(np.array([it.d for it in items]))
+            lam_all = np.array([it.lam for it in items])
             w1, w2 = lam_all * d1, lam_all * d2
             big = (np.abs(w1) + np.abs(w2)) > rel_threshold * max(1e-30, float(np.max(np.abs(w1) + np.abs(w2))))
             sel = np.flatnonzero(big)
             h = ARGMIN_STEP
-            moving = [i for i in sel if items[i][8] >= 0 and 2 * h <= items[i][2] <= 1.0 - 2 * h and w1[i] != 0.0]
+            moving = [i for i in sel if items[i].pair >= 0 and 2 * h <= items[i].tau <= 1.0 - 2 * h and w1[i] != 0.0]
             g_tau, d_tt = self._argmin_derivatives(plan, layout, [items[i] for i in moving], h)
             argmin = dict(zip(moving, zip(g_tau, d_tt)))
             core = self.collision.core_hessian
             for i in sel:
-                lam_i, j, tau, (prim, pa, pb, nrm), _, g_ctrl, g_T, mask, _ = items[i]
+                it = items[i]
                 idx, H, g = self._spline_point_hessian(
-                    plan, layout, j, tau, lambda q: core(q, prim, pa, pb, nrm, self._point_hessian), w1[i], g_ctrl,
-                    g_T, mask)
+                    plan, layout, it.interval, it.tau,
+                    lambda q: core(q, it.prim, it.witness_a, it.witness_b, it.normal, self._point_hessian), w1[i],
+                    it.gq, it.mask)
                 H += w2[i] * np.outer(g, g)
                 if i in argmin and argmin[i][0] is not None:
                     gt, dtt = argmin[i]
@@ -591,17 +609,15 @@ class SipProblem:
                 vals.append(H[a_, b_])
         if self.regions:
             lam_r = lam[self.region_first: self.region_first + 2 * len(self.regions)] * COLLISION_SCALE
-            n_free = self.vars.free_dofs.size
+            mask = np.ones(self.vars.free_dofs.size, dtype=bool)
             for i, (reg, j0, fid) in enumerate(self.regions):
                 lr = lam_r[2 * i: 2 * i + 2]
                 if not np.any(lr):
                     continue
                 direction = lr @ reg.axes                              # the rows' weighted in-plane axes
-                mask = np.ones(4 * n_free + self.K, dtype=bool)
-                g_ctrl, g_T = self._frame_point_gradient(plan, layout, j0, fid, direction)
                 idx, H, _ = self._spline_point_hessian(plan, layout, j0, 0.0,
                                                        lambda q: self._frame_point_hessian(q, fid, direction), 1.0,
-                                                       g_ctrl, g_T, mask)
+                                                       lr @ self._region_jac_q[i], mask)
                 a_, b_ = np.triu_indices(idx.size)
                 rows.append(idx[a_])
                 cols.append(idx[b_])
@@ -619,30 +635,27 @@ class SipProblem:
         joint = int(model.frames[fid].parentJoint)
         return self._point_hessian(joint, q, data.oMi[joint].actInv(data.oMf[fid].translation), direction)
 
-    def _frame_point_gradient(self, plan, layout, j, fid, direction):
-        """Gradient of ``direction . p_frame(q(j, 0))`` in the control points (4, nv) and durations (K,)."""
-        import pinocchio as pin
+    def _local_durations(self, j):
+        """The phases whose durations move the basis of interval j: its own and its neighbours."""
+        k = j // self.intervals_per_phase
+        return [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
 
-        model, data = self.robot.model, self._pin_data
-        b = layout.basis(j, np.array([0.0]), 0)
-        Pc = plan.ctrl[b.ctrl]
-        pin.computeJointJacobians(model, data, b.N[0, 0] @ Pc)
-        pin.updateFramePlacements(model, data)
-        gq = direction @ pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
-        return b.N[0, 0][:, None] * gq[None, :], gq @ (Pc.T @ b.dN_dT[0, 0])
+    @staticmethod
+    def _x_gradient(b, Pc, gq, dofs, tl):
+        """ds/dx of s(q(interval, tau)) from ds/dq ``gq`` (nv,): the 4 control points of ``dofs`` (control-point
+        major), then the durations ``tl``; ``b`` the basis at (interval, tau), ``Pc`` its 4 control points."""
+        return np.concatenate([np.outer(b.N[0, 0], gq[dofs]).ravel(), (gq @ (Pc.T @ b.dN_dT[0, 0]))[tl]])
 
-    def _spline_point_hessian(self, plan, layout, j, tau, hessian_q, weight, g_ctrl, g_T, mask):
+    def _spline_point_hessian(self, plan, layout, j, tau, hessian_q, weight, gq, sup):
         """Hessian in x of ``weight * s(q(x))`` for a function s of the posture q = q(interval j, tau) = N(T) P:
         its curvature in q (``hessian_q(q)``, (nv, nv)) through dq/dx, the mixed control point / duration terms
-        (dN/dT) and the basis' curvature in the durations, both through ds/dq. ``g_ctrl`` (4, nv), ``g_T`` (K,):
-        ds/dx (before ``weight``); ``mask``: the supporting DoFs (first 4 n_free entries, control-point major). Returns
-        ``(idx, H, g)``: the x indices (supporting control points, then the neighbouring phases' durations), the
-        dense block and the gradient in that order."""
+        (dN/dT) and the basis' curvature in the durations, both through ``gq`` = ds/dq (nv,) (before ``weight``);
+        ``sup``: the supporting DoFs (a mask over the free DoFs). Returns ``(idx, H, g)``: the x indices
+        (supporting control points, then the neighbouring phases' durations), the dense block and ds/dx in that
+        order."""
         V, free, model = self.vars, self.vars.free_dofs, self.robot.model
-        k = j // self.intervals_per_phase
-        tl = [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
-        sup = mask[:free.size]
-        dofs = free[sup]
+        tl = self._local_durations(j)
+        dofs = free[sup[:free.size]]
         b = layout.basis(j, np.array([tau]), 0)
         Pc = plan.ctrl[b.ctrl]
         Hq = hessian_q(b.N[0, 0] @ Pc)
@@ -651,16 +664,15 @@ class SipProblem:
         for c in range(4):
             Z[dofs, c * dofs.size + np.arange(dofs.size)] = b.N[0, 0][c]
         Z[:, 4 * dofs.size:] = Pc.T @ b.dN_dT[0, 0][:, tl]
-        g = np.concatenate([g_ctrl[:, dofs].ravel(), g_T[tl]])
+        g = self._x_gradient(b, Pc, gq, dofs, tl)
         H = weight * (Z.T @ Hq @ Z)
         # q = N(T) P: grad_q s . d2q/dP dT (mixed) and . d2q/dT2 (the basis' curvature in the durations)
-        gq = g_ctrl.sum(axis=0)                                       # the basis sums to one
         M = weight * (b.dN_dT[0, 0][:, tl][:, None, :] * gq[dofs][None, :, None]).reshape(4 * dofs.size, -1)
         H[:4 * dofs.size, 4 * dofs.size:] += M
         H[4 * dofs.size:, :4 * dofs.size] += M.T
         d2N = self._basis_duration_hessian(plan.durations, [j], tl, np.array([tau]), 0)[0, 0, 0]
         H[4 * dofs.size:, 4 * dofs.size:] += weight * np.einsum("cKL,cv,v->KL", d2N, Pc, gq)
-        idx = np.concatenate([V.ctrl[j:j + 4][:, sup].ravel(), V.durations[tl]])
+        idx = np.concatenate([V.ctrl[j:j + 4][:, sup[:free.size]].ravel(), V.durations[tl]])
         return idx, H, g
 
     def _argmin_derivatives(self, plan, layout, items, h):
@@ -672,32 +684,26 @@ class SipProblem:
         if not items:
             return [], np.zeros(0)
         free = self.vars.free_dofs
-        qs, pairs, bases = [], [], []
-        for it in items:
-            j, tau, pair = it[1], it[2], it[8]
-            for t in (tau - h, tau + h, tau - 2 * h, tau + 2 * h):
-                b = layout.basis(j, np.array([t]), 0)
-                qs.append(b.N[0, 0] @ plan.ctrl[b.ctrl])
-                pairs.append(pair)
-                bases.append(b)
-        val, gq = self.collision.distance_gradients(np.array(qs), np.array(pairs))
+        pairs = np.repeat([it.pair for it in items], 2)
+
+        def at(offset):                                   # bases and postures at tau* - offset, tau* + offset
+            bases = [layout.basis(it.interval, np.array([it.tau + sgn * offset]), 0) for it in items for sgn in (-1, 1)]
+            return bases, np.array([b.N[0, 0] @ plan.ctrl[b.ctrl] for b in bases])
+
+        _, q2 = at(2 * h)
+        v2, _ = self.collision.distance_gradients(q2, pairs, gradients=False)   # only for the kink test
+        bases, q1 = at(h)
+        v1, gq = self.collision.distance_gradients(q1, pairs)
         g_tau, d_tt = [], np.empty(len(items))
         for m, it in enumerate(items):
-            j, dmin, mask = it[1], it[4], it[7]
-            v = val[4 * m: 4 * m + 4]
-            d_tt[m] = (v[0] - 2.0 * dmin + v[1]) / (h * h)
-            d_tt2 = (v[2] - 2.0 * dmin + v[3]) / (4.0 * h * h)
+            d_tt[m] = (v1[2 * m] - 2.0 * it.d + v1[2 * m + 1]) / (h * h)
+            d_tt2 = (v2[2 * m] - 2.0 * it.d + v2[2 * m + 1]) / (4.0 * h * h)
             if not abs(d_tt[m] - d_tt2) <= ARGMIN_SMOOTHNESS * max(abs(d_tt2), ARGMIN_MIN_CURVATURE):
                 g_tau.append(None)
                 continue
-            k = j // self.intervals_per_phase
-            tl = [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
-            dofs = free[mask[:free.size]]
-            gs = []
-            for s in (4 * m, 4 * m + 1):
-                b = bases[s]
-                gT = gq[s] @ (plan.ctrl[b.ctrl].T @ b.dN_dT[0, 0])
-                gs.append(np.concatenate([np.outer(b.N[0, 0], gq[s][dofs]).ravel(), gT[tl]]))
+            tl = self._local_durations(it.interval)
+            dofs = free[it.mask[:free.size]]
+            gs = [self._x_gradient(bases[s], plan.ctrl[bases[s].ctrl], gq[s], dofs, tl) for s in (2 * m, 2 * m + 1)]
             g_tau.append((gs[1] - gs[0]) / (2.0 * h))
         return g_tau, d_tt
 
@@ -1047,9 +1053,8 @@ class SipProblem:
         val = np.empty(nk)
         gc = np.zeros((nk, 4, nv))
         gT = np.zeros((nk, K))
-        wit = {"q": np.zeros((nk, nv)), "pa": np.zeros((nk, 3)), "pb": np.zeros((nk, 3)), "n": np.zeros((nk, 3)),
-               "ja": np.zeros(nk, dtype=int), "jb": np.zeros(nk, dtype=int), "ra": np.zeros(nk), "rb": np.zeros(nk),
-               "prim": np.zeros(nk, dtype=int)}
+        wit = {"pa": np.zeros((nk, 3)), "pb": np.zeros((nk, 3)), "n": np.zeros((nk, 3)), "prim": np.zeros(nk, dtype=int)}
+        gq = np.zeros((nk, nv))
         key = self.knot_interval * 2 + self.knot_tau.astype(int)
         for kk in np.unique(key):
             sel = np.flatnonzero(key == kk)
@@ -1059,14 +1064,13 @@ class SipProblem:
             pd = self.collision.pair_distances(q, gradients=True)
             pairs = self.knot_pair[sel]
             G = pd.gradient[pairs]                                         # (s, nv)
-            wit["q"][sel] = q
-            for name, arr in (("pa", pd.witness_a), ("pb", pd.witness_b), ("n", pd.normal), ("ja", pd.joint_a),
-                              ("jb", pd.joint_b), ("ra", pd.radius_a), ("rb", pd.radius_b), ("prim", pd.prim)):
+            for name, arr in (("pa", pd.witness_a), ("pb", pd.witness_b), ("n", pd.normal), ("prim", pd.prim)):
                 wit[name][sel] = arr[pairs]
+            gq[sel] = G
             val[sel] = pd.value[pairs]
             gc[sel] = b.N[0, 0][None, :, None] * G[:, None, :]
             gT[sel] = G @ (P[b.ctrl].T @ b.dN_dT[0, 0])
-        self._knot_witness, self._knot_grad = wit, (gc, gT, val)
+        self._knot_witness, self._knot_gq, self._knot_value = wit, gq, val    # for _collision_hessian
         sat, dsat, _ = self._saturate(val)
         return sat, gc * dsat[:, None, None], gT * dsat[:, None]
 
@@ -1104,6 +1108,7 @@ class SipProblem:
         model, data, free = self.robot.model, self._pin_data, self.vars.free_dofs
         val = np.empty(2 * len(self.regions))
         jac = np.empty((val.size, 4 * free.size + self.K))
+        self._region_jac_q = []                         # (2, nv) per region, for _collision_hessian
         for i, (reg, j0, fid) in enumerate(self.regions):
             b = layout.basis(j0, np.array([0.0]), 0)
             Pc = P[b.ctrl]                                                 # (4, nv)
@@ -1111,6 +1116,7 @@ class SipProblem:
             pin.computeJointJacobians(model, data, q)                      # 1-DoF root joints: v = dq/dt
             pin.updateFramePlacements(model, data)
             A = reg.axes @ pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]   # (2, nv)
+            self._region_jac_q.append(A)
             val[2 * i: 2 * i + 2] = reg.coordinates(data.oMf[fid].translation)
             jac[2 * i: 2 * i + 2, : 4 * free.size] = (b.N[0, 0][None, :, None] * A[:, None, free]).reshape(2, -1)
             jac[2 * i: 2 * i + 2, 4 * free.size:] = A @ (Pc.T @ b.dN_dT[0, 0])       # (2, K)

@@ -5,5 +5,8 @@ import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the CLI (pipeline.perf.single_threaded_blas)
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from pipeline.perf import single_threaded_blas  # noqa: E402  (imports no numpy)
+
+single_threaded_blas()                          # as the CLI does, before numpy loads OpenBLAS

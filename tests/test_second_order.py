@@ -179,7 +179,7 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
     rng = np.random.default_rng(1)
     x = prob.pack(plan) + 1e-3 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub)
     prob.constraints(x)
-    d = prob._knot_grad[2]                                  # the knot distances [m]
+    d = prob._knot_value                                    # the knot distances [m]
     floor = np.array(["floor" in prob.collision.names[p] for p in prob.knot_pair]) & (d < 0.03)
     assert floor.sum() >= 2, d
     lam = np.zeros(prob.m)
