@@ -103,8 +103,9 @@ def test_orientation_series_matches_log3_near_the_identity(sitting):
 
 
 def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient():
-    """SipProblem's "exact" Hessian of sigma f + lam . g (torque, friction, contact, velocity, collision_knot and
-    region rows; the interval minima, whose argmin term comes from differences in tau, have their own test below)
+    """SipProblem's "exact" Hessian of sigma f + lam . g (torque, friction, contact, velocity and collision_knot rows;
+    shift_weight has no region rows, and the interval minima, whose argmin term comes from differences in tau, have
+    their own tests below)
     equals central differences of the exact Lagrangian gradient, durations included, on shift_weight; nothing lies
     outside the declared pattern."""
     from pipeline.guess import initial_plan
@@ -206,24 +207,60 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
                                    err_msg=f"Hessian column {i}")
 
 
-def test_interval_minimum_curvature_includes_the_argmin_motion():
+@pytest.fixture(scope="module")
+def sitting_problem():
+    """sit_on_chair's SIP at its import plan, exact Hessian, golden section to 1e-10 (smooth refined minima)."""
+    from pipeline.guess import initial_plan
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+    from pipeline.sip import SipOptions, SipProblem
+
+    sc = load_scenario("sit_on_chair")
+    robot = load_robot(sc.robot)
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    prob = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
+    prob.collision.tau_tolerance = 1e-10
+    return sc, plan, prob
+
+
+def test_region_row_curvature_matches_finite_differences(sitting_problem):
+    """The region rows (sit_on_chair's wrists: in-plane coordinates of the pads where they land on the table): the
+    Hessian of lam . g along random directions equals central differences of the exact Jacobian's J^T lam."""
+    _, plan, prob = sitting_problem
+    assert len(prob.regions) >= 1
+    rng = np.random.default_rng(6)
+    x = prob.pack(plan)
+    lam = np.zeros(prob.m)
+    lam[prob.region_first: prob.region_first + 2 * len(prob.regions)] = rng.uniform(-2.0, 2.0, 2 * len(prob.regions))
+    hr, hc = prob.hessian_structure()
+    H = sp.coo_matrix((prob.hessian_values(x, 0.0, lam), (hr, hc)), shape=(prob.n, prob.n)).tocsr()
+    r, c = prob.jacobian_structure()
+
+    def grad(y):
+        J = sp.csr_matrix((prob.jacobian_values(y), (r, c)), shape=(prob.m, prob.n))
+        return J.T @ lam
+
+    free = np.flatnonzero(prob.x_lb < prob.x_ub)
+    for _ in range(2):
+        d = np.zeros(prob.n)
+        d[free] = rng.normal(size=free.size)
+        Hd = H @ d + H.T @ d - H.diagonal() * d
+        fd = (grad(x + 1e-5 * d) - grad(x - 1e-5 * d)) / 2e-5
+        assert np.linalg.norm(fd[free]) > 1.0
+        np.testing.assert_allclose(Hd[free], fd[free], rtol=0, atol=1e-6 * np.abs(fd[free]).max())
+
+
+def test_interval_minimum_curvature_includes_the_argmin_motion(sitting_problem):
     """The collision rows of interior interval minima (sit_on_chair's import plan: hands and forearms over the
     table, a thigh over the seat): d' H d of lam . g equals the second differences of the refined minima
     themselves (golden section to 1e-10), the argmin's motion included, where the minimum is smooth: those
     differences converged (the same at two steps) and no kink in tau at tau* (a witness changing features there,
     where the model leaves the argmin at the kink). Fixed at tau* (no argmin term), the curvature is far off."""
     from pipeline.bspline import SplineLayout
-    from pipeline.guess import initial_plan
-    from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
-    from pipeline.sip import COLLISION_SCALE, SATURATION_BLEND, SipOptions, SipProblem
+    from pipeline.sip import COLLISION_SCALE, SATURATION_BLEND
 
-    sc = load_scenario("sit_on_chair")
-    robot = load_robot(sc.robot)
-    plan = initial_plan(robot, sc, progress=lambda s: None).plan
-    prob = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
+    sc, plan, prob = sitting_problem
     cm = prob.collision
-    cm.tau_tolerance = 1e-10
     x = prob.pack(plan)
     prob.constraints(x)
     m = prob._col_mins
