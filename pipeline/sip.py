@@ -794,7 +794,14 @@ class SipProblem:
             mu_f = mus["friction"].reshape(n, npt, kf)
             nu = np.einsum("npk,npkj->npj", mu_f, dg_dF).reshape(n, 3 * npt)
             z = np.concatenate(self._node_z(ev, layout, plan, k), axis=1)
-            Hz = sh.hessian(z, mu_tau, nu, mus["contact"])                       # (n, nz, nz)
+            # an interval's last node is the next one's first (the spline is C2 inside the phase: same z), and the
+            # functional is linear in its weights: one evaluation there with the two nodes' weights summed, its
+            # Hessian chained through the left interval (the right one's extra control point has a zero basis,
+            # first and second derivative at the knot); 1 / nq of the samples saved
+            keep, into = self._shared_nodes(m, nq)
+            Hz = np.zeros((n, sh.nz, sh.nz))
+            Hz[keep] = sh.hessian(z[keep], *(self._merge_weights(w, into, keep.size)
+                                             for w in (mu_tau, nu, mus["contact"])))  # (n, nz, nz)
             Hz += 2.0 * wcost[:, None, None] * (np.swapaxes(Jt, 1, 2) @ Jt)
             if kern.contacts.friction_form == "cone":
                 pc = kern.contacts.point_contact
@@ -810,6 +817,25 @@ class SipProblem:
                   + np.einsum("nr,nrc->nc", mus["contact"], se.contact.jac))      # (n, nz) grad of the node l
             out.append(self._chain_hessian(k, ev, layout, plan, Hz, gz, sigma))
         return np.concatenate(out)
+
+    @staticmethod
+    def _shared_nodes(m: int, nq: int):
+        """The distinct Lobatto nodes of a phase's m intervals (node i of interval j at j * nq + i; interval j's last
+        node is interval j + 1's first): ``keep`` (m (nq - 1) + 1,) node indices, ``into`` (m nq,) each node's
+        position in ``keep``."""
+        node = np.arange(m * nq)
+        first = (node % nq == 0) & (node > 0)
+        keep = node[~first]
+        pos = np.cumsum(~first) - 1
+        into = np.where(first, pos[np.maximum(node - 1, 0)], pos)
+        return keep, into
+
+    @staticmethod
+    def _merge_weights(w: np.ndarray, into: np.ndarray, n_keep: int) -> np.ndarray:
+        """Per-node weights (n, k) summed onto the distinct nodes, (n_keep, k)."""
+        out = np.zeros((n_keep, w.shape[1]))
+        np.add.at(out, into, w)
+        return out
 
     def _node_z(self, ev, layout, plan, k):
         """(q, v, a, beta) at the Lobatto nodes of phase k's intervals, (n, nv) x 3 and (n, nc)."""
