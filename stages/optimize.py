@@ -62,9 +62,18 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     """IPOPT settings of the SIP (also used by ``bench/solve.py`` and the tests), for an L-BFGS solve or, with
     ``hessian="exact"``, the exact-Hessian stage of :func:`solve_sip`.
 
-    Exact Hessian: ``Solve_Succeeded`` at ``tol`` (shift_weight: 36 iterations; sit_on_chair: see :func:`solve_sip`).
-    Acceptable level, a safety net: 10 consecutive iterates with IPOPT's overall scaled NLP error <= 1,
-    complementarity <= 1e-3, violation <= 10 ``constr_viol_tol`` and a relative objective change <= 1e-4;
+    Exact Hessian: ``Solve_Succeeded`` at ``tol`` (sit_on_chair: see :func:`solve_sip`). The barrier parameter
+    decreases monotonically (Fiacco-McCormick, from the warm start's ``mu_init``), each barrier problem solved to
+    ``barrier_tol_factor`` 100 times mu (IPOPT's default 10). Why, measured on sit_on_chair from two L-BFGS end
+    points (scripted, exact stage only): IPOPT's adaptive update (quality function) took 116 and more than 225
+    iterations (the second still wandering at objective 60.7 with violations of 0.1-0.9 after steps cut by the
+    fraction-to-the-boundary rule, mu swinging between 1e-11 and 1e-5); monotone with the default factor 10: 115
+    iterations (Solve_Succeeded) from the first, and from the second a stall in the barrier problem at mu = 3.2e-5
+    (its scaled dual infeasibility flat at 6e-4, above the factor-10 tolerance 3.2e-4, for 130 iterations:
+    objective 62.44); monotone with factor 100: Solve_Succeeded after 135 iterations, objective 61.75, from the
+    second. Acceptable level, a safety net: 10 consecutive iterates with IPOPT's overall scaled NLP error <= 1,
+    complementarity <= 1e-6 (a converged barrier problem at a larger mu is not a solution), violation <= 10
+    ``constr_viol_tol`` and a relative objective change <= 1e-4;
     :func:`solve_sip` then returns the best *feasible* iterate of the run (violation <= ``constr_viol_tol``). Before
     the collision rows had their exact curvature (the witnesses' sliding and the normal's turning, the interval
     minimum's argmin motion), sit_on_chair approached the optimum only linearly (a Hessian regularization of
@@ -102,19 +111,27 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     ``mumps_mem_percent`` 100, ``linear_system_scaling`` slack-based, ``nlp_scaling_method`` none: 4.1-5.0 s with
     the automatic ordering, no clear gain (run-to-run noise ~15 %); with AMD, ``mumps_scaling`` 0: 1.9 s (kept off).
     """
-    common = {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol, "mu_strategy": "adaptive",
-              "mumps_pivot_order": 0}
+    common = {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol, "mumps_pivot_order": 0}
     if hessian == "exact":
-        return common | {"acceptable_tol": 1.0, "acceptable_iter": 10, "acceptable_constr_viol_tol": 10 * constr_viol_tol,
-                         "acceptable_compl_inf_tol": 1e-3, "acceptable_obj_change_tol": 1e-4}
-    return common | {"limited_memory_max_history": 6,
+        return common | {"mu_strategy": "monotone", "barrier_tol_factor": 100.0,
+                         "acceptable_tol": 1.0, "acceptable_iter": 10, "acceptable_constr_viol_tol": 10 * constr_viol_tol,
+                         "acceptable_compl_inf_tol": 1e-6, "acceptable_obj_change_tol": 1e-4}
+    return common | {"mu_strategy": "adaptive", "limited_memory_max_history": 6,
                      "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10,
                      "acceptable_constr_viol_tol": constr_viol_tol, "acceptable_compl_inf_tol": 1e-3,
                      "acceptable_obj_change_tol": 1e-3, "acceptable_iter": 5}
 
 
+#: IPOPT statuses of the exact-Hessian run after which :func:`solve_sip` does not retry with the adaptive barrier
+#: update: success, the caller's limits, and a failed evaluation (which the retry would meet again).
+NO_RETRY_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded",
+                     "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded", "User_Requested_Stop",
+                     "Invalid_Number_Detected", "Interrupted")
+
+
 def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max_iter: int = 1000, tol: float = 1e-4,
-              constr_viol_tol: float = 1e-5, time_budget: float | None = None, progress=None, log_file=None):
+              constr_viol_tol: float = 1e-5, time_budget: float | None = None, progress=None, log_file=None,
+              notice=None):
     """Solve the SIP with IPOPT: an L-BFGS solve, or (``hessian="exact"``) two IPOPT runs.
 
     Why two: from the import plan (infeasible, far from the optimum) the Lagrangian's Hessian is strongly
@@ -123,16 +140,19 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     iterations; with mu capped at 0.1, 451 after 50); L-BFGS
     is positive definite by construction and brings the iterate near the feasible set cheaply (sit_on_chair: 60
     iterations, objective 283, 5e-2 infeasible). The exact-Hessian run then starts warm from that iterate and its
-    multipliers (``warm_start_init_point``, mu_init 1e-3) and converges to IPOPT's tolerance (sit_on_chair from
-    the import plan: ``Solve_Succeeded`` after 230 iterations, 654 s, objective 61.70). The iteration count is
-    deterministic but moves by tens of percent with small changes of the arithmetic (177 to 230 iterations over this
-    session's speed-ups). Tried and not kept: 30 warm-up iterations (acceptable level after 182, 782 s); capping
+    multipliers (``warm_start_init_point``, mu_init 1e-3, the monotone barrier update: see :func:`ipopt_options`)
+    and converges to IPOPT's tolerance. Should that run fail otherwise than on a limit (:data:`NO_RETRY_STATUSES`),
+    it is run once more from the L-BFGS iterate with IPOPT's adaptive barrier update (``notice(message)`` says
+    so): shift_weight (2 intervals per phase) ends in local infeasibility after a long step at mu = 1e-3 in
+    monotone mode, then solves adaptively (163 iterations in all). The iteration count moves by tens of percent
+    with small changes of the arithmetic, even with the in-process history (the adaptive update: 159 to 288
+    iterations on sit_on_chair over sessions 4 and 5). Tried and not kept (adaptive update): 30 warm-up iterations (acceptable level after 182, 782 s); capping
     the barrier parameter at the warm start's (``mu_max`` 1e-3; the adaptive update had climbed back to 4e-3):
     251 iterations, 778 s.
 
-    ``progress(record)`` sees one iteration numbering over both runs; ``time_budget`` [s] covers both; ``log_file``:
-    IPOPT's log (both runs, appended). Returns the last :class:`pipeline.ipopt.IpoptResult` with ``iterations``
-    and ``wall_time_s`` summed over both runs.
+    ``progress(record)`` sees one iteration numbering over all runs; ``time_budget`` [s] covers them all;
+    ``log_file``: IPOPT's log (every run, appended). Returns the last :class:`pipeline.ipopt.IpoptResult` with
+    ``iterations`` and ``wall_time_s`` summed over the runs.
     """
     from pipeline.ipopt import solve
 
@@ -165,6 +185,21 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
               "warm_start_mult_bound_push": 1e-6})
     second = solve(problem, first.x, options=o, time_budget=remaining(), progress=prog,
                    feasibility_tol=constr_viol_tol, lam_g0=first.lam_g, lam_x0=first.lam_x)
+    if not second.success and second.stopped_by is None and second.status not in NO_RETRY_STATUSES:
+        # the monotone barrier update failed (shift_weight: local infeasibility after a long step at mu = 1e-3):
+        # once more from the warm-up's end point, with IPOPT's adaptive update
+        if notice is not None:
+            notice(f"exact-Hessian run ended with {second.status} after {second.iterations} iterations; "
+                   "again from the L-BFGS iterate with the adaptive barrier update")
+        done = first.iterations + second.iterations
+        offset["iter"] = done + 1
+        o.update({"mu_strategy": "adaptive", "barrier_tol_factor": 10.0, "acceptable_compl_inf_tol": 1e-3,
+                  "max_iter": max(max_iter - done, 1)})
+        retry = solve(problem, first.x, options=o, time_budget=remaining(), progress=prog,
+                      feasibility_tol=constr_viol_tol, lam_g0=first.lam_g, lam_x0=first.lam_x)
+        retry.iterations += second.iterations
+        retry.history = second.history + retry.history
+        second = retry
     if second.status == "Solved_To_Acceptable_Level" and not second.success and second.best_violation <= constr_viol_tol:
         xb = second.best_x                                   # the best feasible iterate (see ipopt_options)
         gb = problem.constraints(xb)
@@ -236,7 +271,7 @@ def run(ctx) -> dict:
     try:
         result = solve_sip(problem, x0, hessian=opts.hessian, warmup_iter=opts.warmup_iter, max_iter=opts.max_iter,
                            tol=opts.tol, constr_viol_tol=opts.constr_viol_tol, time_budget=opts.time_budget,
-                           progress=progress, log_file=log_file)
+                           progress=progress, log_file=log_file, notice=lambda m: print(f"[optimize] {m}", flush=True))
     finally:
         signal.signal(signal.SIGINT, previous)
     wall = time.perf_counter() - t0
