@@ -70,8 +70,10 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     fraction-to-the-boundary rule, mu swinging between 1e-11 and 1e-5); monotone with the default factor 10: 115
     iterations (Solve_Succeeded) from the first, and from the second a stall in the barrier problem at mu = 3.2e-5
     (its scaled dual infeasibility flat at 6e-4, above the factor-10 tolerance 3.2e-4, for 130 iterations:
-    objective 62.44); monotone with factor 100: Solve_Succeeded after 135 iterations, objective 61.75, from the
-    second. Acceptable level, a safety net: 10 consecutive iterates with IPOPT's overall scaled NLP error <= 1,
+    objective 62.44); monotone with factor 100: Solve_Succeeded after 135 iterations (objective 61.75) from the
+    second, 158 (61.33) from the first. The second is the stage's own start: ``make run`` from a fresh clone and
+    ``mcsip bench solve`` ended at the script's point (objective 61.7457) after 60 + 132 iterations, 491 and 501
+    s. Acceptable level, a safety net: 10 consecutive iterates with IPOPT's overall scaled NLP error <= 1,
     complementarity <= 1e-6 (a converged barrier problem at a larger mu is not a solution), violation <= 10
     ``constr_viol_tol`` and a relative objective change <= 1e-4;
     :func:`solve_sip` then returns the best *feasible* iterate of the run (violation <= ``constr_viol_tol``). Before
