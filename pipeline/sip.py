@@ -75,7 +75,7 @@ the durations), the region rows, and the collision rows wherever the witnesses s
 (:meth:`pipeline.collision.CollisionModel.core_hessian`, plus an interior interval minimum's argmin motion:
 :meth:`SipProblem._collision_hessian`). Tested against finite differences (``tests/test_second_order.py``,
 ``tests/test_collision.py``). With it IPOPT converges to its tolerance (shift_weight: Solve_Succeeded after 36
-iterations, 21 s; sit_on_chair: after 230 iterations, 654 s) where L-BFGS creeps (unconverged).
+iterations, 21 s; sit_on_chair: after 60 L-BFGS + 132 exact iterations, 491 s) where L-BFGS creeps (unconverged).
 """
 
 from __future__ import annotations
@@ -269,7 +269,7 @@ class SipProblem:
         for k in range(K):
             kern = self.kernels[k]
             js = np.arange(k * m, (k + 1) * m)
-            tcols = dur_idx[[p for p in (k - 1, k, k + 1) if 0 <= p < K]]
+            tcols = dur_idx[self._local_durations(k)]
             bcols = beta_idx[k].ravel()
             fric_ub = np.zeros(len(kern.friction_rows))
             if kern.contacts.friction_form == "cone":                      # rows (-Fn, cone) per point
@@ -635,9 +635,8 @@ class SipProblem:
         joint = int(model.frames[fid].parentJoint)
         return self._point_hessian(joint, q, data.oMi[joint].actInv(data.oMf[fid].translation), direction)
 
-    def _local_durations(self, j):
-        """The phases whose durations move the basis of interval j: its own and its neighbours."""
-        k = j // self.intervals_per_phase
+    def _local_durations(self, k: int) -> list[int]:
+        """The phases whose durations move the basis in phase k's intervals: its own and its neighbours."""
         return [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
 
     @staticmethod
@@ -654,7 +653,7 @@ class SipProblem:
         (supporting control points, then the neighbouring phases' durations), the dense block and ds/dx in that
         order."""
         V, free, model = self.vars, self.vars.free_dofs, self.robot.model
-        tl = self._local_durations(j)
+        tl = self._local_durations(j // self.intervals_per_phase)
         dofs = free[sup[:free.size]]
         b = layout.basis(j, np.array([tau]), 0)
         Pc = plan.ctrl[b.ctrl]
@@ -701,7 +700,7 @@ class SipProblem:
             if not abs(d_tt[m] - d_tt2) <= ARGMIN_SMOOTHNESS * max(abs(d_tt2), ARGMIN_MIN_CURVATURE):
                 g_tau.append(None)
                 continue
-            tl = self._local_durations(it.interval)
+            tl = self._local_durations(it.interval // self.intervals_per_phase)
             dofs = free[it.mask[:free.size]]
             gs = [self._x_gradient(bases[s], plan.ctrl[bases[s].ctrl], gq[s], dofs, tl) for s in (2 * m, 2 * m + 1)]
             g_tau.append((gs[1] - gs[0]) / (2.0 * h))
@@ -873,9 +872,9 @@ class SipProblem:
         """Node Hessians Hz (n, nz, nz) and gradients gz (n, nz) of phase k chained to each interval's columns,
         plus the duration terms (see :meth:`exact_hessian_blocks`); returns the upper triangles, (m * C(C+1)/2,)."""
         m, free = self.intervals_per_phase, self.vars.free_dofs
-        nv, nf, nq, K = self.robot.nv, free.size, self.poly.order + 1, self.K
+        nv, nf, nq = self.robot.nv, free.size, self.poly.order + 1
         nc = self.kernels[k].nc
-        tl = [p for p in (k - 1, k, k + 1) if 0 <= p < K]
+        tl = self._local_durations(k)
         C = 4 * nf + 2 * nc + len(tl)
         nz = 3 * nv + nc
         js = np.arange(k * m, (k + 1) * m)
@@ -970,7 +969,7 @@ class SipProblem:
                                          families=("torque", "friction", "contact", "cost_torque", "cost_jerk",
                                                    "jerk"))
             evs.append(ev)
-            tlocal = [p for p in (k - 1, k, k + 1) if 0 <= p < K]
+            tlocal = self._local_durations(k)
             if self.options.hessian == "gauss-newton":
                 # Gauss-Newton blocks over the torque-block columns (ctrl j..j+3 x free, beta_k, local durations);
                 # the exact Hessian has its own (exact_hessian_blocks), L-BFGS none

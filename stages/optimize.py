@@ -58,9 +58,10 @@ def add_arguments(parser) -> None:
 
 
 def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: float = 1e-5,
-                  hessian: str = "lbfgs") -> dict:
+                  hessian: str = "lbfgs", barrier: str = "monotone") -> dict:
     """IPOPT settings of the SIP (also used by ``bench/solve.py`` and the tests), for an L-BFGS solve or, with
-    ``hessian="exact"``, the exact-Hessian stage of :func:`solve_sip`.
+    ``hessian="exact"``, the exact-Hessian stage of :func:`solve_sip`; ``barrier`` (exact only): "monotone", or
+    "adaptive" (IPOPT's quality-function update and acceptable complementarity 1e-3, :func:`solve_sip`'s retry).
 
     Exact Hessian: ``Solve_Succeeded`` at ``tol`` (sit_on_chair: see :func:`solve_sip`). The barrier parameter
     decreases monotonically (Fiacco-McCormick, from the warm start's ``mu_init``), each barrier problem solved to
@@ -115,9 +116,10 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
     """
     common = {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol, "mumps_pivot_order": 0}
     if hessian == "exact":
-        return common | {"mu_strategy": "monotone", "barrier_tol_factor": 100.0,
-                         "acceptable_tol": 1.0, "acceptable_iter": 10, "acceptable_constr_viol_tol": 10 * constr_viol_tol,
-                         "acceptable_compl_inf_tol": 1e-6, "acceptable_obj_change_tol": 1e-4}
+        mu = ({"mu_strategy": "monotone", "barrier_tol_factor": 100.0, "acceptable_compl_inf_tol": 1e-6}
+              if barrier == "monotone" else {"mu_strategy": "adaptive", "acceptable_compl_inf_tol": 1e-3})
+        return common | mu | {"acceptable_tol": 1.0, "acceptable_iter": 10,
+                              "acceptable_constr_viol_tol": 10 * constr_viol_tol, "acceptable_obj_change_tol": 1e-4}
     return common | {"mu_strategy": "adaptive", "limited_memory_max_history": 6,
                      "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10,
                      "acceptable_constr_viol_tol": constr_viol_tol, "acceptable_compl_inf_tol": 1e-3,
@@ -125,10 +127,10 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
 
 
 #: IPOPT statuses of the exact-Hessian run after which :func:`solve_sip` does not retry with the adaptive barrier
-#: update: success, the caller's limits, and a failed evaluation (which the retry would meet again).
+#: update: success, the caller's limits, and a failed evaluation (which the retry would meet again). The time
+#: budget and Ctrl-C are the result's ``stopped_by``.
 NO_RETRY_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded",
-                     "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded", "User_Requested_Stop",
-                     "Invalid_Number_Detected", "Interrupted")
+                     "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded", "Invalid_Number_Detected")
 
 
 def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max_iter: int = 1000, tol: float = 1e-4,
@@ -148,9 +150,9 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     so): shift_weight (2 intervals per phase) ends in local infeasibility after a long step at mu = 1e-3 in
     monotone mode, then solves adaptively (163 iterations in all). The iteration count moves by tens of percent
     with small changes of the arithmetic, even with the in-process history (the adaptive update: 159 to 288
-    iterations on sit_on_chair over sessions 4 and 5). Tried and not kept (adaptive update): 30 warm-up iterations (acceptable level after 182, 782 s); capping
-    the barrier parameter at the warm start's (``mu_max`` 1e-3; the adaptive update had climbed back to 4e-3):
-    251 iterations, 778 s.
+    iterations on sit_on_chair over sessions 4 and 5). Tried and not kept (adaptive update): 30 warm-up
+    iterations (acceptable level after 182, 782 s); capping the barrier parameter at the warm start's (``mu_max``
+    1e-3; the adaptive update had climbed back to 4e-3): 251 iterations, 778 s.
 
     ``progress(record)`` sees one iteration numbering over all runs; ``time_budget`` [s] covers them all;
     ``log_file``: IPOPT's log (every run, appended). Returns the last :class:`pipeline.ipopt.IpoptResult` with
@@ -165,11 +167,20 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
         if progress is not None:
             progress(dict(rec, iter=rec["iter"] + offset["iter"], elapsed_s=time.perf_counter() - t0))
 
-    def opts(h, n):
-        o = ipopt_options(max_iter=n, tol=tol, constr_viol_tol=constr_viol_tol, hessian=h)
+    def opts(h, n, barrier="monotone"):
+        o = ipopt_options(max_iter=n, tol=tol, constr_viol_tol=constr_viol_tol, hessian=h, barrier=barrier)
         if log_file is not None:
             o.update({"output_file": str(log_file), "file_print_level": 5, "file_append": "yes"})
         return o
+
+    def exact_from_warmup(done, barrier):
+        # the exact-Hessian run, warm from the L-BFGS iterate and its multipliers, after ``done`` iterations
+        offset["iter"] = done + 1
+        o = opts("exact", max(max_iter - done, 1), barrier)
+        o.update({"warm_start_init_point": "yes", "mu_init": 1e-3, "warm_start_bound_push": 1e-6,
+                  "warm_start_mult_bound_push": 1e-6})
+        return solve(problem, first.x, options=o, time_budget=remaining(), progress=prog,
+                     feasibility_tol=constr_viol_tol, lam_g0=first.lam_g, lam_x0=first.lam_x)
 
     def remaining():
         return None if time_budget is None else max(time_budget - (time.perf_counter() - t0), 1.0)
@@ -181,24 +192,14 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
                   feasibility_tol=constr_viol_tol, use_problem_hessian=False)
     if first.stopped_by is not None:
         return first
-    offset["iter"] = first.iterations + 1
-    o = opts("exact", max(max_iter - first.iterations, 1))
-    o.update({"warm_start_init_point": "yes", "mu_init": 1e-3, "warm_start_bound_push": 1e-6,
-              "warm_start_mult_bound_push": 1e-6})
-    second = solve(problem, first.x, options=o, time_budget=remaining(), progress=prog,
-                   feasibility_tol=constr_viol_tol, lam_g0=first.lam_g, lam_x0=first.lam_x)
+    second = exact_from_warmup(first.iterations, "monotone")
     if not second.success and second.stopped_by is None and second.status not in NO_RETRY_STATUSES:
         # the monotone barrier update failed (shift_weight: local infeasibility after a long step at mu = 1e-3):
         # once more from the warm-up's end point, with IPOPT's adaptive update
         if notice is not None:
             notice(f"exact-Hessian run ended with {second.status} after {second.iterations} iterations; "
                    "again from the L-BFGS iterate with the adaptive barrier update")
-        done = first.iterations + second.iterations
-        offset["iter"] = done + 1
-        o.update({"mu_strategy": "adaptive", "barrier_tol_factor": 10.0, "acceptable_compl_inf_tol": 1e-3,
-                  "max_iter": max(max_iter - done, 1)})
-        retry = solve(problem, first.x, options=o, time_budget=remaining(), progress=prog,
-                      feasibility_tol=constr_viol_tol, lam_g0=first.lam_g, lam_x0=first.lam_x)
+        retry = exact_from_warmup(first.iterations + second.iterations, "adaptive")
         retry.iterations += second.iterations
         retry.history = second.history + retry.history
         second = retry
