@@ -12,7 +12,7 @@ import platform
 import time
 from pathlib import Path
 
-from pipeline.artifacts import atomic_write_json
+from pipeline.artifacts import atomic_write_json, check_output_file, read_json
 from pipeline.errors import McsipError, unknown_name_message
 
 #: name -> "module:function"; the function returns a dict of figures.
@@ -32,6 +32,12 @@ def run_benchmarks(names: list[str], *, out: Path | None = None) -> int:
     for n in names:
         if n not in BENCHMARKS:
             raise McsipError(unknown_name_message("benchmark", n, BENCHMARKS))
+    previous: dict = {}
+    if out is not None:                        # checked before the benchmarks run: they take minutes
+        check_output_file(out, option="--out")
+        if out.exists():
+            previous = read_json(out, what="benchmark results file (--out)",
+                                 hint="mcsip bench adds its results to this file: give another --out or remove it")
     results: dict[str, dict] = {}
     for n in names:
         module, func = BENCHMARKS[n].split(":")
@@ -41,7 +47,6 @@ def run_benchmarks(names: list[str], *, out: Path | None = None) -> int:
         results[n] = res
         print(json.dumps({n: res}), flush=True)
     if out is not None:
-        previous = json.loads(out.read_text()) if out.exists() else {}
         previous.update(results)
         previous["_machine"] = {"python": platform.python_version(), "processor": platform.processor(),
                                 "date": time.strftime("%Y-%m-%d %H:%M:%S")}

@@ -7,6 +7,7 @@ are printed on one line and give a non-zero exit, never a traceback.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from pathlib import Path
@@ -15,16 +16,35 @@ from pipeline.errors import McsipError
 
 DEFAULT_SCENARIO = "sit_on_chair"
 DEFAULT_RUNS_DIR = Path("runs")
+#: A negative number as a command-line value: -1, -.5, -1e-4, -2.5E3, -inf, -nan.
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors ("mcsip optimize: error: argument --max-iter: expected ..."): the
+    multi-line usage block argparse prints first is replaced by a pointer to ``--help``. Subparsers inherit it.
+
+    Negative numbers in exponent form and -inf / -nan are values, not options (``--contact-tol -1e-4`` gets the
+    range check's message, not argparse's "expected one argument"); argparse itself knows only -1 and -.5."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
+    from pipeline.artifacts import check_output_dir
     from robots import build_robot_files, robot_names
 
     if args.robot not in robot_names():
         from pipeline.errors import ModelError, unknown_name_message
 
         raise ModelError(unknown_name_message("robot", args.robot, robot_names()))
-    paths = build_robot_files(args.robot, Path(args.out), rigid_ankles=args.rigid_ankles)
+    paths = build_robot_files(args.robot, check_output_dir(Path(args.out), option="--out"),
+                              rigid_ankles=args.rigid_ankles)
     for p in paths:
         print(f"wrote {p}")
     return 0
@@ -39,15 +59,18 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from pipeline.artifacts import check_output_dir
     from pipeline.runner import run_pipeline
 
-    return run_pipeline(args.scenario, runs_dir=Path(args.runs_dir), force=args.force)
+    return run_pipeline(args.scenario, runs_dir=check_output_dir(Path(args.runs_dir)), force=args.force)
 
 
 def _stage_command(name: str):
     def run(args: argparse.Namespace) -> int:
+        from pipeline.artifacts import check_output_dir
         from pipeline.runner import run_single_stage
 
+        check_output_dir(Path(args.runs_dir))
         return run_single_stage(name, args)
 
     return run
@@ -64,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     from pipeline.bench import BENCHMARKS
 
     fmt = argparse.ArgumentDefaultsHelpFormatter
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="mcsip",
         description="Plan and check whole-body multi-contact motions (semi-infinite programming).",
         formatter_class=fmt,

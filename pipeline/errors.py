@@ -26,6 +26,10 @@ class ArtifactError(McsipError):
     """A stage's input artifact is missing or stale: run the stage that writes it."""
 
 
+class OutputError(McsipError):
+    """An output path cannot be written: a file where a directory should be, no permission, read-only."""
+
+
 class InfeasibleError(McsipError):
     """A stance, a contact or a problem has no feasible solution."""
 

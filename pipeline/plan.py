@@ -21,9 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.artifacts import atomic_write_npz
+from pipeline.artifacts import atomic_write_npz, broken_artifact, read_npz
 from pipeline.bspline import SplineLayout
 from pipeline.errors import ArtifactError
+
+
+#: The arrays of a plan file (:meth:`Plan.save`).
+PLAN_KEYS = ("durations", "ctrl", "beta", "beta_counts", "meta")
 
 
 @dataclass
@@ -72,21 +76,57 @@ class Plan:
                                 meta=np.array(json.dumps(meta)))
 
     @classmethod
-    def load(cls, path: Path) -> "Plan":
-        """Read a plan written by :meth:`save`; :class:`ArtifactError` if missing or unreadable."""
+    def load(cls, path: Path, *, producer: str | None = None) -> "Plan":
+        """Read a plan written by :meth:`save` (:func:`pipeline.artifacts.read_npz`).
+
+        :class:`ArtifactError` naming the file, what is wrong and ``producer`` (the command that writes it;
+        default: from the path's stage directory) if it is missing, damaged or inconsistent (shapes).
+        """
         path = Path(path)
-        if not path.exists():
-            raise ArtifactError(f"no plan at {path}: run the stage that writes it first")
+        z = read_npz(path, PLAN_KEYS, what="plan", producer=producer)
         try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                counts = z["beta_counts"]
-                beta = np.split(z["beta"], np.cumsum(counts)[:-1]) if len(counts) else []
-                return cls(scenario=meta.pop("scenario"), robot=meta.pop("robot"), durations=z["durations"].copy(),
-                           intervals_per_phase=int(meta.pop("intervals_per_phase")), ctrl=z["ctrl"].copy(),
-                           dof_names=tuple(meta.pop("dof_names")), beta=[b.copy() for b in beta], meta=meta)
-        except (OSError, ValueError, KeyError) as exc:
-            raise ArtifactError(f"cannot read plan {path}: {exc}") from None
+            meta = json.loads(str(z["meta"]))
+            scenario, robot = str(meta.pop("scenario")), str(meta.pop("robot"))
+            m, dof_names = int(meta.pop("intervals_per_phase")), tuple(str(n) for n in meta.pop("dof_names"))
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            raise broken_artifact("plan", path, f"has unreadable metadata ({type(exc).__name__}: {exc})",
+                                  producer=producer) from None
+        durations, ctrl, counts = z["durations"], z["ctrl"], z["beta_counts"]
+        K = durations.size
+        problem = None
+        if not all(np.issubdtype(z[k].dtype, np.number) for k in ("durations", "ctrl", "beta", "beta_counts")):
+            problem = "non-numeric arrays"
+        elif durations.ndim != 1 or K < 1 or m < 1:
+            problem = f"{K} phases and {m} intervals per phase"
+        elif not np.all(np.isfinite(durations) & (durations > 0)):
+            problem = "durations that are not all finite and > 0"
+        elif ctrl.shape != (K * m + 3, len(dof_names)):
+            problem = f"control points of shape {ctrl.shape}, not ({K * m + 3}, {len(dof_names)})"
+        elif counts.shape != (K,) or np.any(counts < 0) or z["beta"].shape != (int(counts.sum()), 2):
+            problem = f"beta of shape {z['beta'].shape} for the per-phase counts {counts.tolist()}"
+        if problem is not None:
+            raise broken_artifact("plan", path, f"is inconsistent ({problem})", producer=producer)
+        beta = np.split(z["beta"], np.cumsum(counts)[:-1])
+        return cls(scenario=scenario, robot=robot, durations=durations.astype(float), intervals_per_phase=m,
+                   ctrl=ctrl.astype(float), dof_names=dof_names, beta=[b.astype(float) for b in beta], meta=meta)
+
+    def check_fits(self, scenario, *, path: Path, producer: str) -> None:
+        """:class:`ArtifactError` unless this plan (read from ``path``) has the phases, contacts and SIP intervals
+        of ``scenario`` (:class:`pipeline.scenario.Scenario`): a plan made before the scenario's ``sip`` or
+        ``phases`` changed cannot start the optimizer; ``producer`` re-creates it."""
+        counts = [len(b) for b in self.beta]
+        expected = [len(scenario.phase_contacts(k)) for k in range(scenario.num_phases)]
+        if self.num_phases != scenario.num_phases:
+            problem = f"{self.num_phases} phases, the scenario has {scenario.num_phases}"
+        elif self.intervals_per_phase != scenario.sip.intervals_per_phase:
+            problem = (f"sip.intervals_per_phase {self.intervals_per_phase}, the scenario has "
+                       f"{scenario.sip.intervals_per_phase}")
+        elif counts != expected:
+            problem = f"contacts per phase {counts}, the scenario has {expected}"
+        else:
+            return
+        raise ArtifactError(f"plan {path} was made with other settings than scenario {scenario.name!r} ({problem}): "
+                            f"rerun `{producer}`")
 
 
 def phase_kernels(scenario, robot, *, friction_form: str = "cone"):

@@ -152,10 +152,11 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
     """
     from pipeline.robot import freeflyer_model
 
-    from pipeline.artifacts import read_npz
+    from pipeline.artifacts import producer_command, read_npz
 
     scen = scenario.name if scenario is not None else "SCENARIO"
-    raw = read_npz(Path(path), TRAJECTORY_KEYS, what="trajectory", producer=f"mcsip optimize {scen}")
+    producer = producer_command(path, default=f"mcsip optimize {scen}")
+    raw = read_npz(Path(path), TRAJECTORY_KEYS, what="trajectory", producer=producer)
 
     names = tuple(str(n) for n in raw["joint_names"])
     expected = spec.joint_names
@@ -165,7 +166,7 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
         raise ArtifactError(
             f"trajectory {path} does not match robot {spec.name!r}: joints missing: {', '.join(lacking) or '-'}; "
             f"unknown: {', '.join(unknown) or '-'} (the trajectory has {len(names)} joints, the robot "
-            f"{len(expected)}); rerun `mcsip optimize {scen}`")
+            f"{len(expected)}); rerun `{producer}`")
     nj = len(expected)
     t, q, v, tau = (np.asarray(raw[k], dtype=float) for k in ("t", "q", "v", "tau"))
     N = t.size
@@ -193,7 +194,7 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
         if scenario is not None and contact not in scenario.contacts:
             raise ArtifactError(f"trajectory {path} has contact {contact!r}, which scenario {scenario.name!r} "
                                 f"does not define (contacts: {', '.join(scenario.contacts)}): rerun "
-                                f"`mcsip optimize {scenario.name}`")
+                                f"`{producer}`")
         cols.append(surfaces.index(of_frame[frame]))
     forces = np.asarray(raw["contact_forces"], dtype=float)          # (N, P, 3)
     active = np.asarray(raw["contact_active"], dtype=bool)           # (N, P)
@@ -220,7 +221,10 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
     x, y, zq, w = q[0, 3:7]
     R0 = _quat_to_matrix(np.array([w, x, y, zq]))
     base_v0 = np.concatenate([R0 @ v[0, :3], v[0, 3:6]])
-    phase_contacts = json.loads(str(raw["phase_contacts"])) if "phase_contacts" in raw else []
+    try:
+        phase_contacts = json.loads(str(raw["phase_contacts"])) if "phase_contacts" in raw else []
+    except ValueError:
+        raise ArtifactError(f"trajectory {path}: phase_contacts is not JSON: rerun `{producer}`") from None
     return Reference(
         source=path, dt=dt, duration=T, t=tg, base_xyz=_interp(tg, t, q[:, :3]), base_quat=base_quat,
         base_velocity=base_v0, q=_interp(tg, t, q[:, ff.q_index]), v=vj, tau=_interp(tg, t, tau[:, order]),

@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import argparse
 import io
-import json
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.artifacts import atomic_write_json, atomic_write_text, content_hash, stage_dir
+from pipeline.artifacts import (atomic_write_json, atomic_write_text, content_hash, producer_command, read_json,
+                                stage_dir)
 from pipeline.errors import ArtifactError
-from stages.common import positive_rate
+from stages.common import rate_type, stage_command
 
 HELP = "check a plan's constraints on a dense time grid; exits 4 if it fails"
 DEPENDS = ("optimize",)
@@ -33,6 +33,9 @@ PLAN_SOURCES = {
     "import": ("import", "audit-import", "run `mcsip import {scenario}` first"),
 }
 
+#: Highest --rate [Hz]: the audit evaluates every constraint at every sample (10 kHz: 0.1 ms apart).
+MAX_RATE = 10_000.0
+
 #: Knee joints of the robots (Fig. 6), left then right.
 KNEES = {"hrp2": ("LLEG_JOINT3", "RLEG_JOINT3")}
 
@@ -42,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="which plan: the SIP optimum, the grid baseline or the imported initial plan")
     parser.add_argument("--plan-file", default=None, metavar="PATH",
                         help="audit this plan.npz instead (reports still go to the --plan kind's directory)")
-    parser.add_argument("--rate", type=positive_rate, default=1000.0, metavar="HZ", help="dense grid rate [Hz]")
+    parser.add_argument("--rate", type=rate_type(MAX_RATE), default=1000.0, metavar="HZ", help="dense grid rate [Hz]")
     parser.add_argument("--exact-distances", action="store_true",
                         help="python-fcl on every pair at every sample (no conservative prefilter)")
     parser.add_argument("--no-compare", action="store_true",
@@ -74,7 +77,7 @@ def _audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
     if not path.exists():
         hint = PLAN_SOURCES[kind][2].format(scenario=ctx.scenario.name)
         raise ArtifactError(f"no {kind} plan at {path}: {hint}")
-    plan = Plan.load(path)
+    plan = Plan.load(path, producer=producer_command(path, default=stage_command(ctx, PLAN_SOURCES[kind][0])))
     result = audit_plan(plan, ctx.scenario, robot, rate=opts.rate, exact_distances=opts.exact_distances)
     report = audit_report(result, plan_kind=kind, plan_path=str(path), plan_hash=content_hash(path),
                           plan_meta=plan.meta)
@@ -113,7 +116,7 @@ def run(ctx) -> dict:
         atomic_write_text(sip_dir / "comparison.md", comparison_markdown(report, grid))
         compared = "grid"
     elif kind == "grid" and (sip_dir / "audit.json").exists():
-        sip = json.loads((sip_dir / "audit.json").read_text())
+        sip = read_json(sip_dir / "audit.json", what="audit report", producer=stage_command(ctx, "audit"))
         if sip.get("plan", {}).get("kind") == "sip":
             atomic_write_text(sip_dir / "comparison.md", comparison_markdown(sip, report))
             compared = "sip"

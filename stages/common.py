@@ -7,15 +7,52 @@ import math
 from pathlib import Path
 
 
-def positive_rate(text: str) -> float:
-    """argparse type: a finite rate > 0 [Hz]."""
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a rate in Hz, got {text!r}") from None
-    if not math.isfinite(x) or x <= 0:
-        raise argparse.ArgumentTypeError(f"the rate must be a finite number > 0 [Hz], got {text!r}")
-    return x
+def bounded(kind: type = float, *, minimum: float | None = None, maximum: float | None = None,
+            exclusive_minimum: bool = False, unit: str = ""):
+    """An argparse ``type=``: a finite ``kind`` (float or int) in the range, else a one-line error stating it.
+
+    The range is ``minimum`` (excluded if ``exclusive_minimum``) to ``maximum`` (included), either end open
+    when None; ``unit`` (e.g. "Hz") is shown in brackets. argparse prefixes the option's name, so a bad value
+    reads "argument --rate: expected a finite number > 0 and <= 10000 [Hz], got '-1'".
+    """
+    noun = "an integer" if kind is int else "a finite number"
+    parts = []
+    if minimum is not None:
+        parts.append(f"{'>' if exclusive_minimum else '>='} {minimum:g}")
+    if maximum is not None:
+        parts.append(f"<= {maximum:g}")
+    valid = " ".join([noun, " and ".join(parts)] if parts else [noun]) + (f" [{unit}]" if unit else "")
+
+    def parse(text: str):
+        try:
+            x = kind(text)
+        except ValueError:
+            x = None
+        ok = x is not None and math.isfinite(x)
+        ok = ok and (minimum is None or (x > minimum if exclusive_minimum else x >= minimum))
+        ok = ok and (maximum is None or x <= maximum)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"expected {valid}, got {text!r}")
+        return x
+
+    parse.__name__ = f"{kind.__name__} ({valid})"
+    return parse
+
+
+def positive_float(unit: str = ""):
+    """argparse type: a finite float > 0 [``unit``]."""
+    return bounded(float, minimum=0, exclusive_minimum=True, unit=unit)
+
+
+#: An integer >= 1.
+positive_int = bounded(int, minimum=1)
+#: An integer >= 0.
+nonnegative_int = bounded(int, minimum=0)
+
+
+def rate_type(maximum: float):
+    """argparse type: a rate > 0 and <= ``maximum`` [Hz] (a bound keeps a typo from allocating terabytes)."""
+    return bounded(float, minimum=0, exclusive_minimum=True, maximum=maximum, unit="Hz")
 
 
 def option(ctx, name: str, default):
@@ -28,3 +65,15 @@ def trajectory_path(ctx) -> Path:
     plan_dir = option(ctx, "plan_dir", None)
     base = Path(plan_dir) if plan_dir else ctx.input_dir("optimize")
     return base if base.suffix == ".npz" else base / "trajectory.npz"
+
+
+def stage_command(ctx, stage: str) -> str:
+    """The command that (re)writes ``stage``'s artifacts for this run (the scenario as a name if it is the shipped
+    one, else its path; ``--runs-dir`` unless the default): the advice of an ArtifactError."""
+    from pipeline.artifacts import STAGE_COMMANDS
+    from pipeline.scenario import SCENARIOS_DIR
+
+    source, name = Path(ctx.scenario.source), ctx.scenario.name
+    ref = name if source.resolve() == (SCENARIOS_DIR / f"{name}.yaml").resolve() else str(source)
+    command = STAGE_COMMANDS.get(stage, f"mcsip {stage} {{scenario}}").format(scenario=ref)
+    return command if Path(ctx.runs_dir) == Path("runs") else f"{command} --runs-dir {ctx.runs_dir}"

@@ -15,14 +15,14 @@ simulate stage's ``flexible.npz`` / ``rigid.npz`` (and ``simulate.json``), and w
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.errors import ArtifactError
-from pipeline.artifacts import read_npz
-from stages.common import option, positive_rate, trajectory_path
+from pipeline.artifacts import read_json, read_npz
+from pipeline.report import ARTIFACTS
+from stages.common import option, rate_type, stage_command, trajectory_path
 
 HELP = "compare the plan with its simulations: Rerun recording, plot and the run's report.md"
 DEPENDS = ("optimize", "audit", "simulate")   # the audit for report.md
@@ -35,8 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plan-dir", default=None,
                         help="directory holding the trajectory.npz to compare, or the file itself "
                              "(None: the optimize stage's output)")
-    parser.add_argument("--rate", type=positive_rate, default=50.0, metavar="HZ",
-                        help="rate of the recording's 3-D part [Hz] (the time series keep every sample)")
+    parser.add_argument("--rate", type=rate_type(1000.0), default=50.0, metavar="HZ",
+                        help="rate of the recording's 3-D part [Hz], at most the trajectory's 1 kHz (the time series "
+                             "keep every sample)")
     parser.add_argument("--no-recording", action="store_true", help="only the plot and report.md, no .rrd")
 
 
@@ -59,10 +60,10 @@ def plan_motion(path: Path, ref, ff, *, rate: float):
     from pipeline.recording import Motion, point_positions, sample_indices
     from pipeline.simulation import KNEES
 
-    with np.load(path, allow_pickle=False) as z:
-        t, q = z["t"], z["q"]                                          # (N,), (N, nq)
-        forces, active = z["contact_forces"], z["contact_active"]      # (N, P, 3), (N, P)
-        points = [str(p).partition(".")[2] for p in z["contact_points"]]
+    z = read_npz(path, ("t", "q", "contact_forces", "contact_active", "contact_points"), what="trajectory")
+    t, q = z["t"], z["q"]                                              # (N,), (N, nq)
+    forces, active = z["contact_forces"], z["contact_active"]          # (N, P, 3), (N, P)
+    points = [str(p).partition(".")[2] for p in z["contact_points"]]
     idx = sample_indices(t, rate)
     pos = point_positions(ff, q[idx], points)                          # (m, P, 3)
     origins = [pos[i][active[k]] for i, k in enumerate(idx)]
@@ -72,14 +73,14 @@ def plan_motion(path: Path, ref, ff, *, rate: float):
                   t3=t[idx], q3=q[idx], bush3=None, arrow_origins=origins, arrow_forces=arrows)
 
 
-def sim_motion(name: str, path: Path, ff, spec, *, rate: float, contact_force: float):
-    """A simulated run (``flexible.npz`` / ``rigid.npz``) as a :class:`pipeline.recording.Motion`; an arrow per
-    surface whose normal force exceeds ``contact_force`` [N]."""
+def sim_motion(name: str, path: Path, ff, spec, *, rate: float, contact_force: float, producer: str | None = None):
+    """A simulated run (``flexible.npz`` / ``rigid.npz``, written by the command ``producer``) as a
+    :class:`pipeline.recording.Motion`; an arrow per surface whose normal force exceeds ``contact_force`` [N]."""
     from pipeline.recording import Motion, sample_indices
     from pipeline.simulation import KNEES
 
     keys = ("t", "base_xyz", "base_quat", "joint_q", "tau", "wrench", "normal_force", "surface_xyz", "surfaces")
-    d = read_npz(path, keys, what="simulation recording", producer="mcsip simulate")
+    d = read_npz(path, keys, what="simulation recording", producer=producer)
     surfaces = [str(s) for s in d["surfaces"]]
     t = d["t"]
     idx = sample_indices(t, rate)
@@ -117,13 +118,14 @@ def run(ctx) -> dict:
         _write_report(ctx)
         raise ArtifactError(f"no simulation in {sim_dir} (flexible.npz or rigid.npz): run "
                             f"`mcsip simulate {scenario.name}` first")
+    base = Path(ctx.runs_dir) / scenario.name
+    for rel in (a for a in ARTIFACTS if a.endswith(".json")):      # the report's inputs, checked before any work
+        if (base / rel).exists():
+            read_json(base / rel, what="stage summary", producer=stage_command(ctx, Path(rel).parts[0]))
+    sim_json = sim_dir / "simulate.json"
     sim_doc = {}
-    if (sim_dir / "simulate.json").exists():
-        try:
-            sim_doc = json.loads((sim_dir / "simulate.json").read_text())
-        except ValueError as exc:
-            raise ArtifactError(f"cannot read {sim_dir / 'simulate.json'}: {exc}; rerun "
-                                f"`mcsip simulate {scenario.name}`") from None
+    if sim_json.exists():
+        sim_doc = read_json(sim_json, what="simulation summary", producer=stage_command(ctx, "simulate"))
     contact_force = float(sim_doc.get("bounds", {}).get("contact_force", Bounds().contact_force))
     rate = float(option(ctx, "rate", 50.0))
     spec = robot_spec(scenario.robot)
@@ -132,7 +134,8 @@ def run(ctx) -> dict:
     ref = load_reference(source, spec, dt=float(sim_doc.get("timestep_s", TIMESTEP)),
                          hold=float(sim_doc.get("hold_s", 0.0)), scenario=scenario)
     motions = [plan_motion(source, ref, ff, rate=rate)]
-    motions += [sim_motion(a, sim_dir / f"{a}.npz", ff, spec, rate=rate, contact_force=contact_force) for a in runs]
+    motions += [sim_motion(a, sim_dir / f"{a}.npz", ff, spec, rate=rate, contact_force=contact_force,
+                           producer=stage_command(ctx, "simulate")) for a in runs]
 
     out.mkdir(parents=True, exist_ok=True)
     artifacts = {}

@@ -21,18 +21,21 @@ import time
 import numpy as np
 
 from pipeline.artifacts import atomic_write_json, atomic_write_npz
+from stages.common import bounded, positive_float
 
 HELP = "contact sequence -> stance postures, phase durations, initial trajectory"
 DEPENDS: tuple[str, ...] = ()
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--safety-factor", type=float, default=2.0,
-                        help="initial durations = TOPP-RA minimum time x this factor")
-    parser.add_argument("--acceleration-limit", type=float, default=4.0,
+    parser.add_argument("--safety-factor", type=bounded(float, minimum=1.0), default=2.0,
+                        help="initial durations = TOPP-RA minimum time x this factor (>= 1: below it the timing "
+                             "breaks the limits it was computed for)")
+    parser.add_argument("--acceleration-limit", type=positive_float("rad/s^2"), default=4.0,
                         help="joint acceleration limit for the initial timing [rad/s^2]")
-    parser.add_argument("--base-speed", type=float, default=0.4, help="base translation speed limit [m/s]")
-    parser.add_argument("--min-duration", type=float, default=0.5,
+    parser.add_argument("--base-speed", type=positive_float("m/s"), default=0.4,
+                        help="base translation speed limit [m/s]")
+    parser.add_argument("--min-duration", type=positive_float("s"), default=0.5,
                         help="floor of the initial durations [s] (within the scenario's duration_bounds)")
     parser.add_argument("--no-plot", action="store_true", help="skip stances.png")
 

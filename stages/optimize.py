@@ -24,6 +24,7 @@ import numpy as np
 
 from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text, stage_dir
 from pipeline.errors import ArtifactError, NotConverged, SolverError
+from stages.common import nonnegative_int, positive_float, positive_int, stage_command
 
 HELP = "plan the motion: semi-infinite program with interval polynomial bounds, IPOPT"
 DEPENDS = ("import",)
@@ -33,15 +34,15 @@ def add_arguments(parser) -> None:
     parser.add_argument("--discretization", choices=("sip", "grid"), default="sip",
                         help="sip: constraints over every interval (Bernstein bounds); grid: only at grid points "
                              "(baseline, written to optimize-grid/)")
-    parser.add_argument("--time-budget", type=float, default=1800.0,
+    parser.add_argument("--time-budget", type=positive_float("s"), default=1800.0,
                         help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues)")
     parser.add_argument("--resume", action="store_true", help="start from the saved best iterate (checkpoint.npz)")
-    parser.add_argument("--max-iter", type=int, default=1000, help="IPOPT iteration limit")
+    parser.add_argument("--max-iter", type=positive_int, default=1000, help="IPOPT iteration limit")
     parser.add_argument("--hessian", choices=("exact", "lbfgs", "gauss-newton"), default="exact",
                         help="exact: the Lagrangian's Hessian (after --warmup-iter L-BFGS iterations); lbfgs: IPOPT's "
                              "L-BFGS only; gauss-newton: a Gauss-Newton model of the cost (constraint curvature "
                              "ignored)")
-    parser.add_argument("--warmup-iter", type=int, default=60,
+    parser.add_argument("--warmup-iter", type=nonnegative_int, default=60,
                         help="with --hessian exact: L-BFGS iterations first, from the import plan (see solve_sip)")
     parser.add_argument("--friction", choices=("pyramid", "cone"), default="cone",
                         help="friction rows: linear 4-face pyramid inscribed in the cone, or the smooth quadratic "
@@ -50,10 +51,11 @@ def add_arguments(parser) -> None:
                         help="contact rows: Bernstein coefficients of the residual within ±--contact-tol (a drift "
                              "bound over each interval), or the paper's monomial coefficients 0..Ne = 0 "
                              "(over-determined for Ne > 0, see pipeline/sip.py)")
-    parser.add_argument("--contact-tol", type=float, default=5e-4,
+    parser.add_argument("--contact-tol", type=positive_float("m, rad"), default=5e-4,
                         help="drift bound of the tolerance form [m, rad]")
-    parser.add_argument("--tol", type=float, default=1e-4, help="IPOPT optimality tolerance (scaled problem)")
-    parser.add_argument("--constr-viol-tol", type=float, default=1e-5,
+    parser.add_argument("--tol", type=positive_float(), default=1e-4,
+                        help="IPOPT optimality tolerance (scaled problem)")
+    parser.add_argument("--constr-viol-tol", type=positive_float(), default=1e-5,
                         help="IPOPT constraint violation tolerance (scaled rows, see summary.json)")
 
 
@@ -232,18 +234,24 @@ def run(ctx) -> dict:
     init_path = ctx.input_dir("import") / "plan.npz"
     if not init_path.exists():
         raise ArtifactError(f"no initial plan at {init_path}: run `mcsip import {sc.name}` first")
-    initial = Plan.load(init_path)
+    initial = Plan.load(init_path, producer=stage_command(ctx, "import"))
+    initial.check_fits(sc, path=init_path, producer=stage_command(ctx, "import"))
+    ckpt = out / "checkpoint.npz"
+    resumed = None
+    if opts.resume:                                  # read before the problem is built: a bad file costs nothing
+        if not ckpt.exists():
+            raise ArtifactError(f"--resume: no checkpoint at {ckpt}; run without --resume first")
+        made_by = stage_command(ctx, "optimize-grid" if opts.discretization == "grid" else "optimize")
+        resumed = Plan.load(ckpt, producer=made_by)
+        resumed.check_fits(sc, path=ckpt, producer=made_by)
     robot = load_robot(sc.robot)
     t_build = time.perf_counter()
     problem = SipProblem(sc, robot, initial, SipOptions(discretization=opts.discretization, friction_form=opts.friction,
                                                     hessian=opts.hessian, contact_form=opts.contact,
                                                     contact_tol=opts.contact_tol))
     x0 = problem.pack(initial)
-    ckpt = out / "checkpoint.npz"
-    if opts.resume:
-        if not ckpt.exists():
-            raise ArtifactError(f"--resume: no checkpoint at {ckpt}; run without --resume first")
-        x0 = problem.pack(Plan.load(ckpt))
+    if resumed is not None:
+        x0 = problem.pack(resumed)
         print(f"[optimize] resuming from {ckpt}")
     rows, _ = problem.jacobian_structure()
     n_free = int(np.sum(problem.x_lb < problem.x_ub))

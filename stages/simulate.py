@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import McsipError, SimulationError
-from stages.common import option, trajectory_path
+from stages.common import bounded, option, trajectory_path
 
 HELP = "simulate the optimized plan in MuJoCo (joint PD tracking, flexible and rigid ankles)"
 DEPENDS = ("optimize",)
@@ -43,6 +43,9 @@ DEPENDS = ("optimize",)
 VIDEO_SIZE = (480, 360)
 VIDEO_FPS = 25.0
 MAX_FRAMES = 300
+
+#: Longest --hold [s] (the recording holds every 1 ms step in memory).
+MAX_HOLD = 60.0
 
 #: Runs, in the order they are simulated.
 ANKLES = ("flexible", "rigid")
@@ -57,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plan-dir", default=None,
                         help="directory holding the trajectory.npz to simulate, or the file itself "
                              "(None: the optimize stage's output)")
-    parser.add_argument("--hold", type=float, default=1.0,
+    parser.add_argument("--hold", type=bounded(float, minimum=0.0, maximum=MAX_HOLD, unit="s"), default=1.0,
                         help="seconds simulated after the plan's end, tracking its final state [s]")
     parser.add_argument("--no-video", action="store_true", help="do not render the videos")
 
@@ -75,8 +78,8 @@ def run(ctx) -> dict:
     from robots.mjcf import TIMESTEP
 
     hold = float(option(ctx, "hold", 1.0))
-    if not np.isfinite(hold) or hold < 0:
-        raise McsipError(f"--hold must be a duration >= 0 s, got {hold!r}")
+    if not 0.0 <= hold <= MAX_HOLD:               # the option's parser checks it too; this is for direct callers
+        raise McsipError(f"--hold must be a duration in [0, {MAX_HOLD:g}] s, got {hold!r}")
     runs = (("rigid",) if option(ctx, "rigid_ankles", False) else
             ("flexible",) if option(ctx, "flexible_ankles", False) else ANKLES)
     feedforward = bool(option(ctx, "feedforward", False))
