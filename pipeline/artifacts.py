@@ -1,7 +1,14 @@
-"""Artifacts: where stages write, written atomically so an interrupted run never leaves a half file.
+"""Artifacts: where stages write, written atomically so an interrupted run never leaves a half file, and read
+back through one checked reader.
 
 Layout: ``<runs_dir>/<scenario>/<stage>/`` holds a stage's outputs and its ``manifest.json`` (the content
 hash of its inputs and settings, its status and wall time), which the runner uses to skip up-to-date stages.
+
+Every stage reads its .npz and JSON inputs with :func:`read_npz` and :func:`read_json`: a missing, truncated,
+foreign or damaged file is an :class:`~pipeline.errors.ArtifactError` naming the file, what is wrong with it
+and the command that re-creates it (:func:`producer_command`), never a numpy or zipfile traceback. Output
+paths given on the command line are checked before any work by :func:`check_output_dir` and
+:func:`check_output_file` (:class:`~pipeline.errors.OutputError`).
 """
 
 from __future__ import annotations
@@ -185,8 +192,9 @@ def read_json(path: Path, required: tuple[str, ...] = (), *, what: str, producer
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise broken("is truncated (the JSON ends in the middle of a value)" if exc.pos >= len(text.rstrip()) else
-                     f"is not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from None
+        cut = exc.pos >= len(text.rstrip()) or exc.msg.startswith("Unterminated string")   # the text ends inside
+        raise broken(f"is {'truncated' if cut else 'not valid JSON'} ({exc.msg}: line {exc.lineno}, column "
+                     f"{exc.colno})") from None
     if not isinstance(doc, dict):
         raise broken(f"is not a JSON object (a {type(doc).__name__})")
     missing = [k for k in required if k not in doc]
@@ -218,7 +226,7 @@ def content_hash(*parts) -> str:
 
 def stage_dir(runs_dir: Path, scenario: str, stage: str) -> Path:
     """``<runs_dir>/<scenario>/<stage>/`` (created; :class:`~pipeline.errors.OutputError` if it cannot be)."""
-    return _make_dir(Path(runs_dir) / scenario / stage, "--runs-dir")
+    return _make_dir(Path(runs_dir) / scenario / stage, "--runs-dir", Path(runs_dir))
 
 
 def _make_dir(path: Path, option: str, given: Path | None = None) -> Path:

@@ -4,8 +4,7 @@ be written.
 Every row is one ``mcsip`` command line and the strings its error must name (the option and its valid range, or
 the path and why); :func:`cli_harness.assert_clean_error` checks the rest of the contract (non-zero exit, at
 most 3 lines, no traceback, fast). The commands run in this process (:func:`cli_harness.run_cli`): each error
-comes before any work. ``{file}`` is an existing regular file, ``{dir}`` an empty directory, ``{json}`` a
-file of benchmark results.
+comes before any work. The placeholders of the path rows are described in :func:`places`.
 """
 
 from __future__ import annotations
@@ -105,6 +104,7 @@ PATHS = [
     (["import", S, "--runs-dir", "{file}"], ["--runs-dir", "{file}", "is a file"]),
     (["import", S, "--runs-dir", "{file}/sub"], ["--runs-dir", "{file} is a file"]),
     (["optimize", S, "--runs-dir", "{file}/a/b"], ["--runs-dir", "{file} is a file"]),
+    (["import", S, "--runs-dir", "{blocked}"], ["--runs-dir", "{blocked}/shift_weight is a file"]),
     (["audit", S, "--runs-dir", "{file}"], ["--runs-dir", "is a file"]),
     (["simulate", S, "--runs-dir", "{file}"], ["--runs-dir", "is a file"]),
     (["compare", S, "--runs-dir", "{file}"], ["--runs-dir", "is a file"]),
@@ -120,12 +120,15 @@ PATHS = [
 
 @pytest.fixture
 def places(tmp_path):
-    """{file}: a text file that is no JSON; {dir}: an empty directory; {json}: a JSON list."""
+    """{file}: a text file that is no JSON; {dir}: an empty directory; {json}: a JSON list; {blocked}: a runs
+    directory with a file where the scenario's directory goes."""
     (tmp_path / "a_file.txt").write_text("not JSON\n")
+    (tmp_path / "blocked").mkdir()
+    (tmp_path / "blocked" / S).write_text("")
     (tmp_path / "a_dir").mkdir()
     (tmp_path / "list.json").write_text("[1, 2]\n")
     return {"{file}": str(tmp_path / "a_file.txt"), "{dir}": str(tmp_path / "a_dir"),
-            "{json}": str(tmp_path / "list.json")}
+            "{json}": str(tmp_path / "list.json"), "{blocked}": str(tmp_path / "blocked")}
 
 
 def _fill(text: str, places: dict) -> str:
@@ -158,3 +161,20 @@ def test_output_path_in_a_read_only_directory_is_named(argv, tmp_path):
     finally:
         ro.chmod(stat.S_IRWXU)
     assert_clean_error(result, argv[-2], str(ro), "permission denied")
+
+
+def test_unwritable_output_directory_is_named_even_as_root(tmp_path, monkeypatch):
+    """The write probe's failure (what a read-only directory or file system gives, faked here because root may
+    write anywhere) is an error naming the option, the path and the reason."""
+    import errno
+
+    import pipeline.artifacts as artifacts
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+
+    monkeypatch.setattr(artifacts.tempfile, "mkstemp", refuse)
+    for argv, option in ((["import", S, "--runs-dir", tmp_path / "runs"], "--runs-dir"),
+                         (["model", "hrp2", "--out", tmp_path / "hrp2"], "--out"),
+                         (["bench", "model", "--out", tmp_path / "bench.json"], "--out")):
+        assert_clean_error(run_cli(argv), option, str(tmp_path), "cannot write", "permission denied")

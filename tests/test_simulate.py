@@ -429,7 +429,7 @@ def test_missing_trajectory_names_what_to_run(shift, tmp_path):
     import stages.simulate as stage
 
     with pytest.raises(McsipError, match=r"no trajectory at .*optimize/trajectory\.npz: run `mcsip optimize "
-                                         r"shift_weight` first") as info:
+                                         r"shift_weight --runs-dir \S+` first") as info:
         stage.run(_ctx(shift, tmp_path))
     assert "\n" not in str(info.value)
 
