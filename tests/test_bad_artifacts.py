@@ -187,7 +187,7 @@ def test_pristine_artifacts_are_valid_inputs(pristine):
     for rel in ("import/plan.npz", "optimize/plan.npz", "optimize/checkpoint.npz"):
         Plan.load(base / rel).check_fits(sc, path=base / rel, producer="-")
     for rel in ("import/trajectory.npz", "optimize/trajectory.npz"):
-        load_reference(base / rel, load_robot(S and sc.robot).spec, dt=1e-3, scenario=sc)
+        load_reference(base / rel, load_robot(sc.robot).spec, dt=1e-3, scenario=sc)
     read_npz(base / "simulate" / "flexible.npz", RECORDING_KEYS, what="simulation recording")
     for rel in ("optimize/summary.json", "simulate/simulate.json", "audit/audit.json"):
         read_json(base / rel, what="summary")
