@@ -9,16 +9,29 @@ minutes (``time_budget``, default 1800 s, the optimize stage's, stops IPOPT clea
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+
+
+def _initial_plan(scenario: str):
+    """The import stage's initial plan of ``scenario`` (run in a child process by :func:`bench_solve`)."""
+    from pipeline.guess import initial_plan
+    from pipeline.perf import single_threaded_blas
+    from pipeline.robot import load_robot
+    from pipeline.scenario import load_scenario
+
+    single_threaded_blas()
+    sc = load_scenario(scenario)
+    return initial_plan(load_robot(sc.robot), sc, progress=lambda s: None).plan
 
 
 def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1800.0, max_iter: int = 1000,
                 hessian: str = "exact", log_file=None) -> dict:
     """``log_file``: IPOPT's log (default ``runs/bench/solve_<scenario>.ipopt.log``)."""
     from pipeline import REPO_ROOT
-    from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario
     from pipeline.sip import SipOptions, SipProblem
@@ -27,7 +40,10 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
     sc = load_scenario(scenario)
     robot = load_robot(sc.robot)
     t0 = time.perf_counter()
-    plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    # the import in a fresh process, as `mcsip run` runs it: in this one, its distance queries would change the
+    # last bits of the solve's (coal's process-wide state, see pipeline.runner), and so its path
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        plan = pool.submit(_initial_plan, scenario).result()
     t_import = time.perf_counter() - t0
     t0 = time.perf_counter()
     problem = SipProblem(sc, robot, plan, SipOptions(hessian=hessian))

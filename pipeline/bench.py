@@ -1,15 +1,19 @@
 """Benchmark registry behind ``mcsip bench`` and ``make bench``.
 
 Speed targets are measured here, never asserted in tests. Each benchmark prints one JSON object; ``--out``
-also writes all results to one file (``make bench`` writes ``runs/bench.json``, one key per benchmark).
+also writes all results to one file (``make bench`` writes ``runs/bench.json``, one key per benchmark). Each
+benchmark runs in a fresh process, so that neither its time nor its numbers depend on the benchmarks before it
+(coal's process-wide state, see :mod:`pipeline.runner`; the allocator's and the caches' state).
 """
 
 from __future__ import annotations
 
 import importlib
 import json
+import multiprocessing
 import platform
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from pipeline.artifacts import atomic_write_json, check_output_file, read_json
@@ -26,6 +30,16 @@ BENCHMARKS: dict[str, str] = {
 }
 
 
+def _run_one(target: str) -> dict:
+    """Run the benchmark ``"module:function"`` (in a child process, with the CLI's process settings)."""
+    from pipeline.perf import single_threaded_blas, tune_allocator
+
+    single_threaded_blas()
+    tune_allocator()
+    module, func = target.split(":")
+    return getattr(importlib.import_module(module), func)()
+
+
 def run_benchmarks(names: list[str], *, out: Path | None = None) -> int:
     """Run the named benchmarks (all if empty), print one JSON line each, optionally save them all."""
     names = list(names) or list(BENCHMARKS)
@@ -40,9 +54,9 @@ def run_benchmarks(names: list[str], *, out: Path | None = None) -> int:
                                  hint="mcsip bench adds its results to this file: give another --out or remove it")
     results: dict[str, dict] = {}
     for n in names:
-        module, func = BENCHMARKS[n].split(":")
         t0 = time.perf_counter()
-        res = getattr(importlib.import_module(module), func)()
+        with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+            res = pool.submit(_run_one, BENCHMARKS[n]).result()
         res["bench_wall_s"] = round(time.perf_counter() - t0, 3)
         results[n] = res
         print(json.dumps({n: res}), flush=True)

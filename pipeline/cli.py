@@ -62,7 +62,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from pipeline.artifacts import check_output_dir
     from pipeline.runner import run_pipeline
 
-    return run_pipeline(args.scenario, runs_dir=check_output_dir(Path(args.runs_dir)), force=args.force)
+    return run_pipeline(args.scenario, runs_dir=check_output_dir(Path(args.runs_dir)), force=args.force,
+                        until=args.until)
 
 
 def _stage_command(name: str):
@@ -108,9 +109,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="scenario name or path")
     p.add_argument("--runs-dir", default=str(DEFAULT_RUNS_DIR), help="where run artifacts go")
     p.add_argument("--force", action="store_true", help="rerun stages even if up to date")
-    p.set_defaults(func=_cmd_run)
-
     import stages
+
+    p.add_argument("--until", choices=stages.ORDER, default=None, metavar="STAGE",
+                   help=f"stop after this stage, among {', '.join(stages.ORDER)} (default: run them all)")
+    p.set_defaults(func=_cmd_run)
 
     for name in stages.ORDER:
         module = stages.stage_module(name)

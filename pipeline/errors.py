@@ -48,6 +48,15 @@ class NotConverged(SolverError):
     """
 
 
+class Interrupted(McsipError):
+    """The user stopped a stage (Ctrl-C, SIGINT); the message says what was kept and how to continue.
+
+    Exit code 130, the shell's for a process ended by SIGINT (128 + 2).
+    """
+
+    exit_code = 130
+
+
 class SimulationError(McsipError):
     """A simulation diverged or produced non-finite values."""
 

@@ -14,7 +14,10 @@ calls: problems should cache their kernel evaluations per x (see :class:`Evaluat
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
@@ -216,6 +219,33 @@ def violation(problem: NlpProblem, x: np.ndarray, g: np.ndarray) -> float:
     return v
 
 
+class _StopRequest:
+    """Ctrl-C during a solve: the first SIGINT only sets ``requested``, and IPOPT stops at its next iteration
+    (through the iteration callback, ``User_Requested_Stop``), so the caller gets the best iterate back; a second
+    SIGINT raises KeyboardInterrupt at once. Why not let KeyboardInterrupt fly: raised inside a CasADi callback it
+    becomes a failed evaluation, which IPOPT answers with a shorter step, not a stop."""
+
+    def __init__(self):
+        self.requested = False
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    @contextlib.contextmanager
+    def installed(self):
+        """Install the handler for the duration of the block (main thread only; elsewhere a no-op)."""
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = signal.signal(signal.SIGINT, self._handler)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+
 def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, time_budget: float | None = None,
           progress: Callable[[dict], None] | None = None, feasibility_tol: float = 1e-6,
           lam_g0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
@@ -224,7 +254,8 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
 
     options: IPOPT options (without the ``ipopt.`` prefix), on top of sensible defaults; time_budget [s]
     stops cleanly after that wall time; progress(record) is called once per iteration with ``iter``, ``f``,
-    ``violation``, ``elapsed_s`` and ``best_x`` (the best iterate so far). Ctrl-C also stops cleanly: the result then has ``stopped_by="interrupt"``.
+    ``violation``, ``elapsed_s`` and ``best_x`` (the best iterate so far). Ctrl-C also stops cleanly, at the next
+    iteration (a second Ctrl-C at once): the result then has ``stopped_by="interrupt"``.
     """
     n, m = problem.n, problem.m
     rows, cols = problem.jacobian_structure()
@@ -245,6 +276,7 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     best = {"x": np.array(x0, dtype=float), "violation": math.inf, "f": math.inf}
     history: list[dict] = []
     stop_reason = {"why": None}
+    stop = _StopRequest()
 
     def on_iterate(x, f, g):
         viol = violation(problem, x, g)
@@ -255,6 +287,9 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
             best.update(x=x.copy(), violation=viol, f=f)
         if progress is not None:
             progress(dict(rec, best_x=best["x"]))      # best_x: for checkpoints (not kept in the history)
+        if stop.requested:
+            stop_reason["why"] = "interrupt"
+            return True
         if time_budget is not None and rec["elapsed_s"] > time_budget:
             stop_reason["why"] = "time budget"
             return True
@@ -284,8 +319,9 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
         warm = {} if lam_g0 is None else {"lam_g0": np.asarray(lam_g0, dtype=float)}
         if lam_x0 is not None:
             warm["lam_x0"] = np.asarray(lam_x0, dtype=float)
-        sol = solver(x0=np.asarray(x0, dtype=float), lbx=problem.x_lb, ubx=problem.x_ub, lbg=problem.g_lb,
-                     ubg=problem.g_ub, **warm)
+        with stop.installed():
+            sol = solver(x0=np.asarray(x0, dtype=float), lbx=problem.x_lb, ubx=problem.x_ub, lbg=problem.g_lb,
+                         ubg=problem.g_ub, **warm)
     except KeyboardInterrupt:
         stop_reason["why"] = "interrupt"
         sol = None
@@ -305,6 +341,8 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     g = np.array(sol["g"]).ravel()
     viol = violation(problem, xs, g)
     status = str(stats.get("return_status", "unknown"))
+    if stop.requested and status not in SUCCESS_STATUSES:   # Ctrl-C after the last iteration callback
+        stop_reason["why"] = "interrupt"
     if status == "User_Requested_Stop" and stop_reason["why"] is None:
         stop_reason["why"] = "interrupt"
     return IpoptResult(x=xs, f=float(sol["f"]), g=g, lam_g=np.array(sol["lam_g"]).ravel(),

@@ -1,23 +1,37 @@
 """The stage runner behind ``mcsip run``: scenario check, model files, then every implemented stage.
 
-A stage is skipped when its manifest records a successful run with the same input hash (scenario file,
-robot parameter file, the manifests of the stages it depends on); ``force`` reruns it. A failing stage stops
-the run with its name; what earlier stages wrote stays. One exception: an optimizer that stops on a feasible
-plan it has not proven optimal (:class:`~pipeline.errors.NotConverged`) records ``status: "not_converged"``;
-the run goes on with that plan, skips the stage next time like a successful one (the solve is deterministic:
-same inputs, same plan), and ends with the NotConverged exit code (3) after naming it.
-"""
+A stage is skipped when its manifest records a successful run with the same input hash (scenario file, robot
+parameter file, the manifests of the stages it depends on, the stage's options and the code: every source file
+of the ``pipeline``, ``stages`` and ``robots`` packages and ``pyproject.toml``, :func:`code_digest`); ``force``
+reruns it. A failing stage stops the run with its name; what earlier stages wrote stays. One exception: an
+optimizer that stops on a feasible plan it has not proven optimal (:class:`~pipeline.errors.NotConverged`)
+records ``status: "not_converged"``; the run goes on with that plan, skips the stage next time like a successful
+one (the solve is deterministic: same inputs, same plan), and ends with the NotConverged exit code (3) after
+naming it. A baseline stage (``GATING = False`` in its module) never stops the run nor changes its exit code: its
+failure is recorded in its manifest, warned about when it happens and again at the end, and, its inputs
+unchanged, skipped next time like a success. Ctrl-C stops the stage and the run (exit code 130).
 
+Each stage runs in a fresh Python process (``python -m pipeline.cli <stage>``), as ``mcsip <stage>`` does, so
+that its result does not depend on what ran before it in the same process: coal's distance queries keep
+process-wide state that changes their last bits (docs/decisions.md, "Determinism"), and a solve amplifies a
+last-bit change into other iterates. ``isolate=False`` runs the stages in this process (tests that patch them).
+"""
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
 import json
+import os
+import signal
+import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.artifacts import atomic_write_json, content_hash, stage_dir
-from pipeline.errors import McsipError, NotConverged
+from pipeline.errors import Interrupted, McsipError, NotConverged
 
 
 @dataclass
@@ -57,33 +71,70 @@ def _manifest_dir(module, ctx: StageContext) -> Path:
 
 
 def _run_stage(name: str, module, ctx: StageContext, digest: str) -> dict:
-    """Run one stage and write its manifest (status ok or failed); re-raise its McsipError."""
+    """Run one stage and write its manifest (status ok, not_converged, interrupted or failed); re-raise its
+    McsipError."""
     t0 = time.perf_counter()
     where = _manifest_dir(module, ctx)
+
+    def record(status: str, **extra):
+        atomic_write_json(where / "manifest.json", {"stage": name, "status": status, "input_hash": digest,
+                                                    "wall_time_s": round(time.perf_counter() - t0, 3), **extra})
+
     try:
         summary = module.run(ctx)
     except NotConverged as exc:
-        atomic_write_json(where / "manifest.json", {"stage": name, "status": "not_converged", "input_hash": digest,
-                                                    "wall_time_s": round(time.perf_counter() - t0, 3),
-                                                    "error": str(exc)})
+        record("not_converged", error=str(exc))
         raise
+    except Interrupted as exc:
+        record("interrupted", error=str(exc))
+        raise
+    except KeyboardInterrupt:
+        record("interrupted", error="interrupted (Ctrl-C)")
+        raise Interrupted(f"stage {name!r} interrupted after {time.perf_counter() - t0:.1f} s; nothing of it "
+                          "was kept (its artifacts are written when it ends)") from None
     except McsipError as exc:
-        atomic_write_json(where / "manifest.json", {"stage": name, "status": "failed", "input_hash": digest,
-                                                    "error": str(exc)})
+        record("failed", error=str(exc))
         raise
-    atomic_write_json(where / "manifest.json", {"stage": name, "status": "ok", "input_hash": digest,
-                                                "wall_time_s": round(time.perf_counter() - t0, 3),
-                                                "summary": summary})
+    record("ok", summary=summary)
     print(f"[{name}] done in {time.perf_counter() - t0:.1f} s")
     return summary
+
+
+def tree_digest(roots: list[tuple[str, Path]], extra: tuple[Path, ...] = ()) -> str:
+    """SHA-256 (hex, 16 chars) of every ``*.py`` file under each ``(name, root)`` (its path relative to the root,
+    prefixed by ``name``, and its bytes, in sorted order), then of each file in ``extra`` (its bytes, or a marker if
+    it does not exist)."""
+    h = hashlib.sha256()
+    for name, root in roots:
+        root = Path(root)
+        for path in sorted(root.rglob("*.py")):
+            h.update(f"{name}/{path.relative_to(root).as_posix()}\0".encode())
+            h.update(path.read_bytes())
+    for path in extra:
+        h.update(Path(path).read_bytes() if Path(path).is_file() else b"<missing>")
+    return h.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=None)
+def code_digest() -> str:
+    """:func:`tree_digest` of the code a stage runs: the ``pipeline``, ``stages`` and ``robots`` packages and the
+    project's ``pyproject.toml`` (its pinned dependencies), so that a changed planner reruns the stages it feeds."""
+    import pipeline
+    import robots
+    import stages
+
+    roots = [(p.__name__, Path(p.__file__).resolve().parent) for p in (pipeline, robots, stages)]
+    return tree_digest(roots, (Path(pipeline.__file__).resolve().parent.parent / "pyproject.toml",))
 
 
 def _input_hash(module, name: str, scenario, scenario_path: Path, runs_dir: Path, options=None) -> str:
     from robots import robot_spec
 
     deps = [json.dumps(_manifest(stage_dir(runs_dir, scenario.name, d)), sort_keys=True) for d in module.DEPENDS]
-    opts = sorted(vars(options).items()) if options is not None else []
-    return content_hash(scenario_path, robot_spec(scenario.robot).source, deps, name, [str(o) for o in opts])
+    unhashed = getattr(module, "UNHASHED_OPTIONS", ())          # how to compute, not what (e.g. --resume)
+    opts = sorted((k, v) for k, v in vars(options).items() if k not in unhashed) if options is not None else []
+    return content_hash(scenario_path, robot_spec(scenario.robot).source, deps, name, [str(o) for o in opts],
+                        code_digest())
 
 
 def run_single_stage(name: str, args: argparse.Namespace) -> int:
@@ -103,22 +154,73 @@ def run_single_stage(name: str, args: argparse.Namespace) -> int:
     return 0
 
 
-def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> int:
-    """Run the pipeline on a scenario; return the exit code."""
+def _run_stage_in_child(name: str, scenario_path: Path, runs_dir: Path) -> tuple[int, str]:
+    """Run ``mcsip <name> SCENARIO --runs-dir RUNS`` in a fresh interpreter (its stdout streams through); return
+    its exit code and the message of its one-line error (empty if none). The other lines it writes on stderr
+    (warnings, a traceback) are passed on. Ctrl-C reaches the child with the terminal's process group; this
+    process waits for the child to stop on its own (it keeps its best iterate) instead of dying first."""
+    cmd = [sys.executable, "-m", "pipeline.cli", name, str(scenario_path), "--runs-dir", str(runs_dir)]
+    prefix = f"mcsip {name}: error: "
+    interrupted = {"count": 0}
+
+    def on_sigint(signum, frame):                      # the child got the same SIGINT and is stopping
+        interrupted["count"] += 1
+        if interrupted["count"] > 1:                    # a second Ctrl-C: pass it on and stop waiting
+            proc.send_signal(signal.SIGINT)
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+        error = ""
+        for line in proc.stderr:
+            if line.startswith(prefix):
+                error = line[len(prefix):].strip()
+            else:
+                sys.stderr.write(line)
+        code = proc.wait()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if interrupted["count"] and code == 0:
+        code = Interrupted.exit_code
+    return code, error
+
+
+def _child_outcome(name: str, module, ctx: StageContext, code: int, error: str) -> None:
+    """Turn a child stage's exit code and manifest into the exception :func:`_run_stage` would have raised."""
+    if code == 0:
+        return
+    status = (_manifest(_manifest_dir(module, ctx)) or {}).get("status")
+    if status == "not_converged":
+        raise NotConverged(error or f"stage {name!r} did not converge")
+    if status == "interrupted" or code in (Interrupted.exit_code, -signal.SIGINT):
+        raise Interrupted(error or f"stage {name!r} interrupted")
+    exc = McsipError(error or f"exited with code {code} (see its output above)")
+    exc.exit_code = code if code > 0 else 1
+    raise exc
+
+
+def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False, until: str | None = None,
+                 isolate: bool = True) -> int:
+    """Run the pipeline on a scenario, through stage ``until`` if given; return the exit code.
+
+    ``isolate``: each stage in a fresh process (see the module docstring); False runs them in this one."""
     from pipeline.scenario import load_scenario
     from robots import build_robot_files
     import stages
 
+    if until is not None and until not in stages.ORDER:
+        raise McsipError(f"unknown stage {until!r} for --until; valid: {', '.join(stages.ORDER)}")
     t_start = time.perf_counter()
     scenario = load_scenario(scenario_ref)
-    scenario_path = Path(scenario.source)
+    scenario_path = Path(scenario.source).resolve()
     print(scenario.summary(), flush=True)
     model_dir = stage_dir(runs_dir, scenario.name, "model")
     for p in build_robot_files(scenario.robot, model_dir):
         print(f"[model] wrote {p}")
 
-    missing, warnings = [], []
-    for name in stages.ORDER:
+    order = stages.ORDER if until is None else stages.ORDER[: stages.ORDER.index(until) + 1]
+    missing, warnings, baseline = [], [], []
+    for name in order:
         module = stages.stage_module(name)
         if module is None:
             missing.append(name)
@@ -128,20 +230,35 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
         out = stage_dir(runs_dir, scenario.name, name)
         digest = _input_hash(module, name, scenario, scenario_path, Path(runs_dir), default_options(module))
         old = _manifest(out)
-        if not force and old and old.get("status") in ("ok", "not_converged") and old.get("input_hash") == digest:
+        gating = getattr(module, "GATING", True)
+        done = ("ok", "not_converged") if gating else ("ok", "not_converged", "failed")
+        if not force and old and old.get("status") in done and old.get("input_hash") == digest:
             print(f"[{name}] up to date (input hash {digest}), skipped")
-            if old.get("status") == "not_converged":
+            if old.get("status") != "ok" and not gating:
+                baseline.append(f"stage {name!r} (baseline, {old['status']}): {old.get('error', '')}")
+            elif old.get("status") == "not_converged":
                 warnings.append(NotConverged(f"stage {name!r}: {old.get('error', 'not converged')}"))
             continue
         print(f"[{name}] running ...", flush=True)
         ctx = StageContext(scenario=scenario, scenario_path=scenario_path, runs_dir=Path(runs_dir), out_dir=out,
                            options=default_options(module))
         try:
-            _run_stage(name, module, ctx, digest)
-        except NotConverged as exc:
-            print(f"[{name}] WARNING: {exc}; going on with that plan", flush=True)
-            warnings.append(NotConverged(f"stage {name!r}: {exc}"))
+            if isolate:
+                _child_outcome(name, module, ctx, *_run_stage_in_child(name, scenario_path, Path(runs_dir)))
+            else:
+                _run_stage(name, module, ctx, digest)
+        except Interrupted as exc:
+            raise Interrupted(f"stage {name!r}: {exc}; `mcsip run` then goes on with the later stages") from None
         except McsipError as exc:
+            if not gating:                                 # a baseline: recorded in its manifest, warned about
+                status = "not_converged" if isinstance(exc, NotConverged) else "failed"
+                print(f"[{name}] WARNING: baseline stage {status}: {exc}; the run goes on", flush=True)
+                baseline.append(f"stage {name!r} (baseline, {status}): {exc}")
+                continue
+            if isinstance(exc, NotConverged):
+                print(f"[{name}] WARNING: {exc}; going on with that plan", flush=True)
+                warnings.append(NotConverged(f"stage {name!r}: {exc}"))
+                continue
             wrapped = McsipError(f"stage {name!r} failed: {exc}")
             wrapped.exit_code = exc.exit_code          # keep the stage's exit code (e.g. 4: audit failed)
             raise wrapped from None
@@ -152,6 +269,8 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
     report = Path(runs_dir) / scenario.name / "report.md"
     if report.exists():
         print(f"report: {report}")
+    for line in baseline:
+        print(f"WARNING: {line} (does not change the exit code)")
     if warnings:
         raise warnings[0]
     return 0

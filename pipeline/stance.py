@@ -31,7 +31,7 @@ import pinocchio as pin
 from pipeline import GRAVITY
 from pipeline.contact import ContactModel, PhaseContacts
 from pipeline.dynamics import DynamicsKernel
-from pipeline.errors import InfeasibleError
+from pipeline.errors import InfeasibleError, Interrupted
 from pipeline.ipopt import solve
 from pipeline.region import REGION_MARGIN, contact_regions
 
@@ -224,6 +224,9 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
         problem = StanceProblem(robot, kin, bal, collision, mask, scenario.collision.margin, q_prev, q_initial, free,
                                 settings, regions=[regions[c] for c in kin_names if c in regions])
         res = solve(problem, q_prev[free], options={"max_iter": 500, "tol": 1e-9})
+        if res.stopped_by == "interrupt":
+            raise Interrupted(f"interrupted while solving the stance posture at boundary {b} of {K}; nothing "
+                              "written (the import stage writes its artifacts at the end)")
         q = problem.full(res.x)
         g, _, F = problem._evaluate(res.x)
         residual = float(np.max(np.abs(g[: problem.n_res]), initial=0.0))

@@ -13,21 +13,34 @@ Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/
   solver saw it (scaled rows: torque / limit, force / (m g), residuals in cm, distances in dm), and, on failure,
   the worst constraints by name, phase and time, and ``approximation_remainder``: per family, the max of
   |g - p| between the interpolation nodes on 41 samples per interval (the remainder of §5.2, scaled units).
-"""
 
+Nothing computed is lost. An attempt writes these files in ``optimize/attempt/`` while it runs (the checkpoint
+every 10 iterations) and moves them to ``optimize/`` when it ends, with one exception: an attempt that does not
+reach IPOPT success never replaces a plan that did (``plan.npz`` with ``success`` in its metadata). It stays in
+``attempt/`` (its ``summary.json`` says ``not_kept``), the later stages keep reading the converged plan, and the
+error message says which is where; ``--force`` replaces the converged plan anyway. Ctrl-C stops the solve at the
+next iteration (:func:`pipeline.ipopt.solve`), keeps the best iterate in ``attempt/checkpoint.npz`` and raises
+:class:`~pipeline.errors.Interrupted` (exit code 130); ``--resume`` continues from that checkpoint, else from
+``optimize/checkpoint.npz``.
+"""
 from __future__ import annotations
 
-import signal
+import os
+import shutil
 import time
+from pathlib import Path
 
 import numpy as np
 
 from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text, stage_dir
-from pipeline.errors import ArtifactError, NotConverged, SolverError
+from pipeline.errors import ArtifactError, Interrupted, NotConverged, SolverError
 from stages.common import nonnegative_int, positive_float, positive_int, stage_command
 
 HELP = "plan the motion: semi-infinite program with interval polynomial bounds, IPOPT"
 DEPENDS = ("import",)
+#: Options that say how to reach the plan, not which plan: left out of the stage's input hash, so that a plan
+#: finished with ``--resume`` counts as up to date for ``mcsip run``.
+UNHASHED_OPTIONS = ("resume", "force")
 
 
 def add_arguments(parser) -> None:
@@ -36,7 +49,11 @@ def add_arguments(parser) -> None:
                              "(baseline, written to optimize-grid/)")
     parser.add_argument("--time-budget", type=positive_float("s"), default=1800.0,
                         help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues)")
-    parser.add_argument("--resume", action="store_true", help="start from the saved best iterate (checkpoint.npz)")
+    parser.add_argument("--resume", action="store_true",
+                        help="start from the saved best iterate (attempt/checkpoint.npz of an interrupted or unkept "
+                             "attempt, else checkpoint.npz)")
+    parser.add_argument("--force", action="store_true",
+                        help="let this attempt replace a converged plan even if it does not converge itself")
     parser.add_argument("--max-iter", type=positive_int, default=1000, help="IPOPT iteration limit")
     parser.add_argument("--hessian", choices=("exact", "lbfgs", "gauss-newton"), default="exact",
                         help="exact: the Lagrangian's Hessian (after --warmup-iter L-BFGS iterations); lbfgs: IPOPT's "
@@ -217,6 +234,12 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     return second
 
 
+#: The files of a plan, written together: ``out/`` holds the kept plan's, ``out/attempt/`` the running attempt's.
+PLAN_FILES = ("plan.npz", "trajectory.npz", "summary.json", "progress.log", "ipopt.log", "checkpoint.npz")
+#: Subdirectory of the running (or an unpromoted) attempt.
+ATTEMPT_DIR = "attempt"
+
+
 def output_dir(ctx):
     """optimize/ for the SIP, optimize-grid/ for the baseline."""
     if getattr(ctx.options, "discretization", "sip") == "grid":
@@ -224,42 +247,82 @@ def output_dir(ctx):
     return ctx.out_dir
 
 
+def converged_plan(out) -> dict | None:
+    """The status of the plan kept in ``out`` if it reached IPOPT success (``plan.npz``'s metadata), else None
+    (no plan, an unreadable one, or a best iterate of a failed solve)."""
+    from pipeline.errors import McsipError
+    from pipeline.plan import Plan
+
+    path = Path(out) / "plan.npz"
+    if not path.is_file():
+        return None
+    try:
+        meta = Plan.load(path).meta
+    except McsipError:
+        return None
+    return {"status": meta.get("status"), "path": str(path)} if meta.get("success") else None
+
+
+def _promote(attempt: Path, out: Path) -> None:
+    """Move the attempt's files over the kept plan's (each file atomically), then remove the attempt directory."""
+    for name in PLAN_FILES:
+        src = attempt / name
+        if src.exists():
+            os.replace(src, out / name)
+        else:
+            (out / name).unlink(missing_ok=True)        # no stale file of an older plan next to the new one
+    shutil.rmtree(attempt, ignore_errors=True)
+
+
 def run(ctx) -> dict:
+    """Solve the scenario's SIP (see the module docstring)."""
+    return optimize(ctx, "sip", output_dir(ctx))
+
+
+def optimize(ctx, discretization: str, out: Path) -> dict:
+    """Build the NLP of ``discretization`` ("sip" or "grid", :class:`pipeline.sip.SipOptions`) from the import
+    plan, solve it (:func:`solve_sip`) and write the artifacts: in ``out/attempt/`` while solving, then moved to
+    ``out/`` unless that would replace a converged plan by a worse attempt (see the module docstring)."""
     from pipeline.plan import Plan, export_trajectory
     from pipeline.robot import load_robot
     from pipeline.sip import SipOptions, SipProblem
 
     sc, opts = ctx.scenario, ctx.options
-    out = output_dir(ctx)
+    out = Path(out)
+    attempt = out / ATTEMPT_DIR
+    made_by = stage_command(ctx, "optimize-grid" if discretization == "grid" else "optimize")
     init_path = ctx.input_dir("import") / "plan.npz"
     if not init_path.exists():
-        raise ArtifactError(f"no initial plan at {init_path}: run `mcsip import {sc.name}` first")
+        raise ArtifactError(f"no initial plan at {init_path}: run `{stage_command(ctx, 'import')}` first")
     initial = Plan.load(init_path, producer=stage_command(ctx, "import"))
     initial.check_fits(sc, path=init_path, producer=stage_command(ctx, "import"))
-    ckpt = out / "checkpoint.npz"
     resumed = None
     if opts.resume:                                  # read before the problem is built: a bad file costs nothing
-        if not ckpt.exists():
-            raise ArtifactError(f"--resume: no checkpoint at {ckpt}; run without --resume first")
-        made_by = stage_command(ctx, "optimize-grid" if opts.discretization == "grid" else "optimize")
-        resumed = Plan.load(ckpt, producer=made_by)
-        resumed.check_fits(sc, path=ckpt, producer=made_by)
+        ckpt_in = next((p for p in (attempt / "checkpoint.npz", out / "checkpoint.npz") if p.exists()), None)
+        if ckpt_in is None:
+            raise ArtifactError(f"--resume: no checkpoint in {attempt} or {out}; run without --resume first")
+        resumed = Plan.load(ckpt_in, producer=made_by)
+        resumed.check_fits(sc, path=ckpt_in, producer=made_by)
+    kept = None if getattr(opts, "force", False) else converged_plan(out)
     robot = load_robot(sc.robot)
     t_build = time.perf_counter()
-    problem = SipProblem(sc, robot, initial, SipOptions(discretization=opts.discretization, friction_form=opts.friction,
+    problem = SipProblem(sc, robot, initial, SipOptions(discretization=discretization, friction_form=opts.friction,
                                                     hessian=opts.hessian, contact_form=opts.contact,
                                                     contact_tol=opts.contact_tol))
     x0 = problem.pack(initial)
     if resumed is not None:
         x0 = problem.pack(resumed)
-        print(f"[optimize] resuming from {ckpt}")
+        print(f"[optimize] resuming from {ckpt_in}")
     rows, _ = problem.jacobian_structure()
     n_free = int(np.sum(problem.x_lb < problem.x_ub))
     sizes = problem.family_sizes()
-    print(f"[optimize] {opts.discretization}: {problem.n} variables ({n_free} free), {problem.m} constraints "
+    print(f"[optimize] {discretization}: {problem.n} variables ({n_free} free), {problem.m} constraints "
           f"({', '.join(f'{k} {v}' for k, v in sizes.items())}), {rows.size} Jacobian nonzeros; built in "
           f"{time.perf_counter() - t_build:.1f} s", flush=True)
 
+    shutil.rmtree(attempt, ignore_errors=True)      # an older unpromoted attempt (its checkpoint is read above)
+    attempt.mkdir(parents=True)
+    ckpt = attempt / "checkpoint.npz"
     log_lines: list[str] = []
     state = {"last_print": 0.0, "best_saved": -1}
 
@@ -276,31 +339,33 @@ def run(ctx) -> dict:
             problem.unpack(rec["best_x"]).save(ckpt)
 
     t0 = time.perf_counter()
-    log_file = out / "ipopt.log"
-    log_file.unlink(missing_ok=True)                 # the runs append to it
-    previous = signal.getsignal(signal.SIGINT)
-    try:
-        result = solve_sip(problem, x0, hessian=opts.hessian, warmup_iter=opts.warmup_iter, max_iter=opts.max_iter,
-                           tol=opts.tol, constr_viol_tol=opts.constr_viol_tol, time_budget=opts.time_budget,
-                           progress=progress, log_file=log_file, notice=lambda m: print(f"[optimize] {m}", flush=True))
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    result = solve_sip(problem, x0, hessian=opts.hessian, warmup_iter=opts.warmup_iter, max_iter=opts.max_iter,
+                       tol=opts.tol, constr_viol_tol=opts.constr_viol_tol, time_budget=opts.time_budget,
+                       progress=progress, log_file=attempt / "ipopt.log",
+                       notice=lambda m: print(f"[optimize] {m}", flush=True))
     wall = time.perf_counter() - t0
     x = result.x if result.success else result.best_x
     plan = problem.unpack(x)
-    plan.meta.update(stage="optimize", discretization=opts.discretization, status=result.status,
+    plan.meta.update(stage="optimize", discretization=discretization, status=result.status,
                      success=bool(result.success))
-    plan.save(out / "plan.npz")
     plan.save(ckpt)
-    atomic_write_text(out / "progress.log", "\n".join(log_lines) + "\n")
+    atomic_write_text(attempt / "progress.log", "\n".join(log_lines) + "\n")
+    if result.stopped_by == "interrupt":
+        viol = problem.family_violations(x)
+        raise Interrupted(f"interrupted after {result.iterations} iterations; best iterate (max violation "
+                          f"{max(viol.values(), default=0.0):.1e}) kept in {ckpt}"
+                          + (f", the converged plan in {out / 'plan.npz'} untouched" if kept else "")
+                          + f"; continue with `{made_by} --resume`")
+    plan.save(attempt / "plan.npz")
     traj = export_trajectory(plan, sc, robot, rate=1000.0)
-    atomic_write_npz(out / "trajectory.npz", **traj)
+    atomic_write_npz(attempt / "trajectory.npz", **traj)
     viol = problem.family_violations(x)
     rem = problem.approximation_remainder(x)
-    print("[optimize] approximation remainder |g - p| between the nodes (scaled rows): " + ", ".join(
-        f"{fam} {r['max']:.1e} ({r['row']}, interval {r['interval']})" for fam, r in rem.items()), flush=True)
+    if rem:
+        print("[optimize] approximation remainder |g - p| between the nodes (scaled rows): " + ", ".join(
+            f"{fam} {r['max']:.1e} ({r['row']}, interval {r['interval']})" for fam, r in rem.items()), flush=True)
     summary = {
-        "scenario": sc.name, "discretization": opts.discretization, "status": result.status,
+        "scenario": sc.name, "discretization": discretization, "status": result.status,
         "success": bool(result.success), "stopped_by": result.stopped_by, "iterations": result.iterations,
         "wall_time_s": round(wall, 2), "n_variables": problem.n, "n_free_variables": n_free,
         "n_constraints": problem.m, "constraints_by_family": sizes, "jacobian_nonzeros": int(rows.size),
@@ -309,20 +374,29 @@ def run(ctx) -> dict:
         "durations_s": plan.durations.tolist(),
         "worst_constraints": problem.violations(x, top=8),
     }
-    atomic_write_json(out / "summary.json", summary)
+    keep_old = kept is not None and not result.success
+    if keep_old:
+        summary["not_kept"] = (f"this attempt did not replace the converged plan {out / 'plan.npz'} "
+                               f"({kept['status']}); rerun with --force to replace it")
+    atomic_write_json(attempt / "summary.json", summary)
+    where = attempt if keep_old else out
+    if not keep_old:
+        _promote(attempt, out)
     print(f"[optimize] {result.status} after {result.iterations} iterations in {wall:.1f} s; objective "
           f"{summary['objective']['total']:.4g}, max violation {summary['max_violation']:.2e}, total duration "
-          f"{plan.durations.sum():.2f} s -> {out}")
+          f"{plan.durations.sum():.2f} s -> {where}")
     if not result.success:
         worst = "; ".join(f"{w['name']} (phase {w.get('phase', '-')}, t {w.get('t_start', 0):.2f}-"
                           f"{w.get('t_end', 0):.2f} s) by {w['violation_scaled']:.2e}"
                           for w in summary["worst_constraints"][:3]) or "none"
         why = f"stopped by {result.stopped_by}" if result.stopped_by else f"IPOPT {result.status}"
+        kept_note = (f"; the converged plan {out / 'plan.npz'} ({kept['status']}) is kept, this attempt is in "
+                     f"{attempt} (--force replaces the plan)" if keep_old else "")
         if summary["max_violation"] <= opts.constr_viol_tol:
             raise NotConverged(f"{why} after {result.iterations} iterations; best iterate feasible (max violation "
-                               f"{summary['max_violation']:.1e}), not proven optimal, kept in {out / 'plan.npz'} "
-                               f"(resume with --resume)")
+                               f"{summary['max_violation']:.1e}), not proven optimal, in {where / 'plan.npz'} "
+                               f"(resume with --resume){kept_note}")
         raise SolverError(f"{why} after {result.iterations} iterations; worst constraints: {worst}; best iterate "
-                          f"kept in {out / 'plan.npz'} (resume with --resume)")
+                          f"in {where / 'plan.npz'} (resume with --resume){kept_note}")
     return {k: summary[k] for k in ("status", "success", "iterations", "wall_time_s", "n_variables",
                                     "n_constraints", "max_violation")}

@@ -18,14 +18,14 @@ def import_only(monkeypatch):
 
 def test_second_run_with_nothing_changed_skips_the_stage(tmp_path, capsys, import_only):
     """Run twice: the second run reports the import stage up to date; --force reruns it."""
-    run_pipeline("shift_weight", runs_dir=tmp_path)
+    run_pipeline("shift_weight", runs_dir=tmp_path, isolate=False)
     first = capsys.readouterr().out
     assert "[import] running" in first
     manifest = json.loads((tmp_path / "shift_weight" / "import" / "manifest.json").read_text())
     assert manifest["status"] == "ok" and manifest["input_hash"]
-    run_pipeline("shift_weight", runs_dir=tmp_path)
+    run_pipeline("shift_weight", runs_dir=tmp_path, isolate=False)
     assert "[import] up to date" in capsys.readouterr().out
-    run_pipeline("shift_weight", runs_dir=tmp_path, force=True)
+    run_pipeline("shift_weight", runs_dir=tmp_path, force=True, isolate=False)
     assert "[import] running" in capsys.readouterr().out
 
 
@@ -35,10 +35,10 @@ def test_changed_scenario_reruns_the_stage(tmp_path, capsys, import_only):
 
     path = tmp_path / "sw.yaml"
     path.write_text((REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text())
-    run_pipeline(str(path), runs_dir=tmp_path)
+    run_pipeline(str(path), runs_dir=tmp_path, isolate=False)
     capsys.readouterr()
     path.write_text(path.read_text().replace("margin: 0.01", "margin: 0.012"))
-    run_pipeline(str(path), runs_dir=tmp_path)
+    run_pipeline(str(path), runs_dir=tmp_path, isolate=False)
     assert "[import] running" in capsys.readouterr().out
 
 
@@ -52,7 +52,7 @@ def test_failing_stage_is_named_and_recorded(tmp_path, monkeypatch):
     monkeypatch.setattr(stages, "ORDER", ("import",))
     monkeypatch.setattr(imp, "run", boom)
     with pytest.raises(McsipError, match="stage 'import' failed: planted failure"):
-        run_pipeline("shift_weight", runs_dir=tmp_path)
+        run_pipeline("shift_weight", runs_dir=tmp_path, isolate=False)
     manifest = json.loads((tmp_path / "shift_weight" / "import" / "manifest.json").read_text())
     assert manifest["status"] == "failed" and "planted" in manifest["error"]
 
@@ -77,13 +77,13 @@ def test_not_converged_stage_lets_the_run_go_on_and_exits_non_zero(tmp_path, mon
     import stages.audit as aud
     monkeypatch.setattr(aud, "run", later)
     with pytest.raises(NotConverged, match="planted") as err:
-        run_pipeline("shift_weight", runs_dir=tmp_path)
+        run_pipeline("shift_weight", runs_dir=tmp_path, isolate=False)
     assert err.value.exit_code == 3 and calls == ["later"]
     assert "WARNING" in capsys.readouterr().out
     manifest = json.loads((tmp_path / "shift_weight" / "import" / "manifest.json").read_text())
     assert manifest["status"] == "not_converged"
     with pytest.raises(NotConverged):
-        run_pipeline("shift_weight", runs_dir=tmp_path)
+        run_pipeline("shift_weight", runs_dir=tmp_path, isolate=False)
     out = capsys.readouterr().out
     assert "[import] up to date" in out and "[audit] up to date" in out
 
