@@ -24,9 +24,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from pipeline.errors import ScenarioError
+from pipeline.yaml_io import display_path, read_yaml, short_repr
 
 KEYS = ("file", "format", "effectors", "env", "friction")
 FORMATS = ("momentumopt",)
@@ -44,30 +44,35 @@ def _rpy_from_quaternion(w: float, x: float, y: float, z: float) -> list[float]:
 
 
 def read_contact_plan(path: Path) -> dict[str, list[list[float]]]:
-    """The ``contact_plan`` rows of a momentumopt file: effector -> rows (11 numbers each)."""
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read the momentumopt contact plan: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: YAML syntax error in the momentumopt contact plan: {exc}".replace("\n", " "))
+    """The ``contact_plan`` rows of a momentumopt file: effector -> rows (11 numbers each).
+
+    The file is read by :func:`pipeline.yaml_io.read_yaml`, with the limits of a scenario file.
+    """
+    where = display_path(path)
+    data = read_yaml(path, what="momentumopt contact plan", where=where)
     plan = data.get("contact_plan") if isinstance(data, dict) else None
     if not isinstance(plan, dict):
-        raise ScenarioError(f"{path}: no 'contact_plan' mapping (momentumopt format: contact_plan: effcnt_<name>: "
+        raise ScenarioError(f"{where}: no 'contact_plan' mapping (momentumopt format: contact_plan: effcnt_<name>: "
                             f"[[t_ini, t_end, px, py, pz, qw, qx, qy, qz, type, terrain_id], ...])")
+    lines = getattr(plan, "key_lines", {})
     out = {}
     for eff, rows in plan.items():
-        if not str(eff).startswith("effcnt_"):
+        if not isinstance(eff, str) or not eff.startswith("effcnt_"):
             continue                      # effvia_* (via points) and others are not contacts
+        at = f"{where}:{lines[eff]}" if eff in lines else where
         if not isinstance(rows, list) or not all(isinstance(r, list) for r in rows):
-            raise ScenarioError(f"{path}: contact_plan.{eff}: expected a list of rows, got {rows!r}")
+            raise ScenarioError(f"{at}: contact_plan.{short_repr(eff, 40)[1:-1]}: expected a list of rows "
+                                f"[t_ini, t_end, px, py, pz, qw, qx, qy, qz, type, terrain_id], got {short_repr(rows)}")
+        row_lines = getattr(rows, "item_lines", [])
         for i, r in enumerate(rows):
             if len(r) != 11 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in r):
-                raise ScenarioError(f"{path}: contact_plan.{eff}[{i}]: expected 11 numbers [t_ini, t_end, px, py, pz, "
-                                    f"qw, qx, qy, qz, type, terrain_id], got {r!r}")
-        out[str(eff)] = [[float(v) for v in r] for r in rows]
+                at_row = f"{where}:{row_lines[i]}" if i < len(row_lines) else at
+                raise ScenarioError(f"{at_row}: contact_plan.{short_repr(eff, 40)[1:-1]}[{i}]: expected 11 numbers "
+                                    f"[t_ini, t_end, px, py, pz, qw, qx, qy, qz, type, terrain_id], "
+                                    f"got {short_repr(r)}")
+        out[eff] = [[float(v) for v in r] for r in rows]
     if not out:
-        raise ScenarioError(f"{path}: contact_plan has no effcnt_<name> entry")
+        raise ScenarioError(f"{where}: contact_plan has no effcnt_<name> entry")
     return out
 
 
@@ -76,7 +81,7 @@ def phases_from_contact_plan(rows: dict[str, list[list[float]]], effectors: dict
     """Native ``contacts`` (name -> definition) and ``phases`` (list) of a momentumopt contact plan."""
     for eff in rows:
         if eff not in effectors:
-            raise ScenarioError(f"{where}: effector {eff!r} of the contact plan has no robot surface in "
+            raise ScenarioError(f"{where}: effector {short_repr(eff, 40)} of the contact plan has no robot surface in "
                                 f"contact_plan.effectors; mapped: {', '.join(sorted(effectors)) or 'none'}")
     contacts: dict[str, dict] = {}
     spans: dict[str, tuple[float, float]] = {}
@@ -128,22 +133,39 @@ def expand_contact_plan(data: dict, scenario_path: Path, where: str) -> dict:
         if key in data:
             raise ScenarioError(f"{where}: '{key}' and 'contact_plan' are exclusive: the contact plan defines the "
                                 f"contacts and phases")
+    lines = getattr(spec, "key_lines", {})
+
+    def fail(key: str, message: str):
+        at = f"{where}:{lines[key]}" if key in lines else where
+        raise ScenarioError(f"{at}: contact_plan.{key}: {message}")
+
     unknown = [k for k in spec if k not in KEYS]
     if unknown:
-        raise ScenarioError(f"{where}: contact_plan.{unknown[0]}: unknown key; valid: {', '.join(KEYS)}")
+        fail(short_repr(unknown[0], 40).strip("'"), f"unknown key; valid: {', '.join(KEYS)}")
     for k in ("file", "effectors", "env"):
         if k not in spec:
             raise ScenarioError(f"{where}: contact_plan.{k}: missing; contact_plan needs file, effectors and env")
     fmt = spec.get("format", "momentumopt")
     if fmt not in FORMATS:
-        raise ScenarioError(f"{where}: contact_plan.format: unknown format {fmt!r}; valid: {', '.join(FORMATS)}")
+        fail("format", f"unknown format {short_repr(fmt, 40)}; valid: {', '.join(FORMATS)}")
+    file = spec["file"]
+    if not isinstance(file, str) or not file.strip() or "\0" in file:
+        fail("file", f"expected the path of the momentumopt file (relative to the scenario file); "
+                     f"got {short_repr(file, 40)}")
     effectors = spec["effectors"]
     if not isinstance(effectors, dict) or not effectors:
-        raise ScenarioError(f"{where}: contact_plan.effectors: expected a mapping effcnt_<name> -> robot surface")
-    plan_path = (Path(scenario_path).parent / str(spec["file"])).resolve()
+        fail("effectors", f"expected a mapping effcnt_<name> -> robot surface; got {short_repr(effectors, 40)}")
+    for eff, surface in effectors.items():
+        if not isinstance(eff, str) or not isinstance(surface, str):
+            fail("effectors", f"expected names effcnt_<name> -> robot surface; got {short_repr(eff, 30)}: "
+                              f"{short_repr(surface, 30)}")
+    env = spec["env"]
+    if not isinstance(env, str):
+        fail("env", f"expected the name of an environment body; got {short_repr(env, 40)}")
+    plan_path = (Path(scenario_path).parent / file).resolve()
     rows = read_contact_plan(plan_path)
-    contacts, phases = phases_from_contact_plan(rows, {str(k): str(v) for k, v in effectors.items()}, str(spec["env"]),
-                                                spec.get("friction"), f"{where} (plan {plan_path.name})")
+    contacts, phases = phases_from_contact_plan(rows, dict(effectors), env, spec.get("friction"),
+                                                f"{where} (plan {plan_path.name})")
     out = {k: v for k, v in data.items() if k != "contact_plan"}
     out["contacts"] = contacts
     out["phases"] = phases

@@ -28,10 +28,10 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
-import yaml
 
 from pipeline import REPO_ROOT
 from pipeline.errors import ScenarioError, unknown_name_message
+from pipeline.yaml_io import display_path, read_yaml, short_repr
 
 #: Directory of the shipped scenarios; a bare name ``foo`` means ``SCENARIOS_DIR / "foo.yaml"``.
 SCENARIOS_DIR = REPO_ROOT / "scenarios"
@@ -50,7 +50,11 @@ CONTACT_TYPES = ("planar", "edge", "point")
 #: Accepted values of ``initial_posture`` when it is a string.
 NAMED_POSTURES = ("half_sitting",)
 
+#: User-chosen names (scenario, environment bodies, contacts): a letter, then letters, digits, '_' or '-'.
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")
+
+#: Longest scenario name [characters]; the name is a directory name under ``--runs-dir``.
+MAX_NAME_LENGTH = 64
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -384,65 +388,14 @@ class Scenario:
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# YAML reading with line numbers and strict keys
+# Typed access to the YAML document, with line numbers and strict keys
 # ----------------------------------------------------------------------------------------------------------------
-
-
-class _YMap(dict):
-    """A YAML mapping that remembers the line of each key (1-based)."""
-
-    line: int | None = None
-    key_lines: dict
-
-
-class _YList(list):
-    """A YAML sequence that remembers the line of each item (1-based)."""
-
-    line: int | None = None
-    item_lines: list
-
-
-class _DuplicateKey(Exception):
-    def __init__(self, key, line, *, unhashable: bool = False):
-        super().__init__(key, line)
-        self.key, self.line, self.unhashable = key, line, unhashable
-
-
-class _Loader(yaml.SafeLoader):
-    """Safe YAML loader whose mappings and sequences carry line numbers; duplicate keys are errors."""
-
-
-def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> _YMap:
-    loader.flatten_mapping(node)
-    out = _YMap()
-    out.line = node.start_mark.line + 1
-    out.key_lines = {}
-    for key_node, value_node in node.value:
-        key = loader.construct_object(key_node, deep=True)
-        try:
-            hash(key)
-        except TypeError:
-            raise _DuplicateKey(key, key_node.start_mark.line + 1, unhashable=True) from None
-        if key in out:
-            raise _DuplicateKey(key, key_node.start_mark.line + 1)
-        out[key] = loader.construct_object(value_node, deep=True)
-        out.key_lines[key] = key_node.start_mark.line + 1
-    return out
-
-
-def _construct_sequence(loader: _Loader, node: yaml.SequenceNode) -> _YList:
-    out = _YList(loader.construct_object(child, deep=True) for child in node.value)
-    out.line = node.start_mark.line + 1
-    out.item_lines = [child.start_mark.line + 1 for child in node.value]
-    return out
-
-
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_sequence)
 
 
 def _unknown(kind: str, name: Any, valid, *, of: str = "") -> str:
     """unknown_name_message, with the valid set's owner (``of``) and the closest valid name if there is one."""
+    if isinstance(name, str) and len(name) > 48:
+        name = name[:45] + "..."                      # the message shows an excerpt of a long name
     msg = unknown_name_message(kind, name, valid)
     if of:
         msg = msg.replace("; valid: ", f"; valid ({of}): ", 1)
@@ -467,12 +420,8 @@ def _type_name(value: Any) -> str:
 
 
 def _show(value: Any) -> str:
-    if isinstance(value, _YMap):
-        value = dict(value)
-    elif isinstance(value, _YList):
-        value = list(value)
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+    """The bad value as a message shows it: its repr, cut to 60 characters without building the whole repr."""
+    return short_repr(value, 60)
 
 
 @dataclass(frozen=True)
@@ -493,7 +442,8 @@ class _Node:
 
     def _child(self, key: str) -> _Node:
         lines = getattr(self.value, "key_lines", {})
-        path = f"{self.path}.{key}" if self.path else str(key)
+        shown = key if isinstance(key, str) and len(key) <= 48 else _show(key)  # a path shows a long key cut
+        path = f"{self.path}.{shown}" if self.path else str(shown)
         return _Node(self.value[key], path, lines.get(key, self.line), self.where)
 
     def mapping(self, *, required: tuple[str, ...] = (), optional: tuple[str, ...] = ()) -> dict[str, _Node]:
@@ -506,7 +456,7 @@ class _Node:
                 kid = self._child(key)
                 close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
                 hint = f" (did you mean {close[0]!r}?)" if close else ""
-                kid.fail(f"unknown key {key!r}; allowed keys here: {', '.join(allowed)}{hint}")
+                kid.fail(f"unknown key {_show(key)}; allowed keys here: {', '.join(allowed)}{hint}")
         for key in required:
             if key not in self.value:
                 self.fail(f"missing required key {key!r} (required: {', '.join(required)})")
@@ -519,8 +469,8 @@ class _Node:
         out = {}
         for key in self.value:
             kid = self._child(key)
-            if not isinstance(key, str) or not _NAME_RE.match(key):
-                kid.fail(f"invalid {kind} name {key!r}: expected letters, digits, '_' or '-', starting with a letter")
+            if not isinstance(key, str) or not _NAME_RE.fullmatch(key):
+                kid.fail(f"invalid {kind} name {_show(key)}: expected letters, digits, '_' or '-', starting with a letter")
             out[key] = kid
         return out
 
@@ -613,38 +563,15 @@ def resolve_scenario_path(name_or_path: str | os.PathLike) -> Path:
     return path
 
 
-def _display(path: Path) -> str:
-    try:
-        return str(path.resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
-
-
 def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     """Load and validate a scenario: a bare name of ``scenarios/<name>.yaml`` or a path to a YAML file.
 
+    The file is read by :func:`pipeline.yaml_io.read_yaml`, within its limits (size, nesting, no aliases).
     Raises ScenarioError (one message, with file, line, field path, bad value and valid options) on any problem.
     """
     path = resolve_scenario_path(name_or_path)
-    where = _display(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{where}: cannot read the scenario file: {exc}") from None
-    try:
-        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader derives from SafeLoader
-    except _DuplicateKey as exc:
-        what = "invalid mapping key (a list or mapping)" if exc.unhashable else "duplicate mapping key"
-        raise ScenarioError(
-            f"{where}:{exc.line}: {what} {_show(exc.key)}; each key may appear once per mapping"
-        ) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        loc = f"{where}:{mark.line + 1}:{mark.column + 1}" if mark is not None else where
-        problem = getattr(exc, "problem", None) or str(exc)
-        context = getattr(exc, "context", None)
-        detail = f"{problem} ({context})" if context else problem
-        raise ScenarioError(f"{loc}: YAML syntax error: {detail}") from None
+    where = display_path(path)
+    data = read_yaml(path, what="scenario file", where=where)
     if data is None:
         raise ScenarioError(f"{where}: the scenario file is empty")
     if isinstance(data, dict) and "contact_plan" in data:
@@ -672,6 +599,11 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         ),
     )
     name = top["name"].string()
+    if not _NAME_RE.fullmatch(name) or len(name) > MAX_NAME_LENGTH:
+        top["name"].fail(
+            f"invalid scenario name {_show(name)}: the name is the scenario's directory under --runs-dir; "
+            f"expected 1 to {MAX_NAME_LENGTH} letters, digits, '_' or '-', starting with a letter"
+        )
     description = top["description"].string() if "description" in top else ""
     robot_node = top["robot"]
     robot = robot_node.string()
