@@ -6,7 +6,7 @@ t_end [s] at position p [m] and orientation q (unit quaternion, w first), ``type
 (full contact), ``terrain_id`` ignored. A scenario uses it with
 
     contact_plan:
-      file: contact_plans/hrp2_walk_four_steps.yaml   # relative to the scenario file
+      file: contact_plans/hrp2_walk_four_steps.yaml   # relative to the scenario file (a non-empty path)
       format: momentumopt
       effectors: {effcnt_rf: r_sole, effcnt_lf: l_sole}   # momentumopt effector -> robot contact surface
       env: floor                                          # environment body the contacts touch
@@ -33,6 +33,11 @@ FORMATS = ("momentumopt",)
 CONTACT_TYPES = {1: "flat", 2: "full"}
 QUAT_TOL = 1e-6
 TIME_TOL = 1e-9
+
+
+def _got(value) -> str:
+    """A bad value as a message shows it: ``null`` for None (YAML's word), else its repr cut to 40 characters."""
+    return "null" if value is None else short_repr(value, 40)
 
 
 def _rpy_from_quaternion(w: float, x: float, y: float, z: float) -> list[float]:
@@ -151,18 +156,22 @@ def expand_contact_plan(data: dict, scenario_path: Path, where: str) -> dict:
     file = spec["file"]
     if not isinstance(file, str) or not file.strip() or "\0" in file:
         fail("file", f"expected the path of the momentumopt file (relative to the scenario file); "
-                     f"got {short_repr(file, 40)}")
+                     f"got {_got(file)}")
     effectors = spec["effectors"]
     if not isinstance(effectors, dict) or not effectors:
-        fail("effectors", f"expected a mapping effcnt_<name> -> robot surface; got {short_repr(effectors, 40)}")
+        fail("effectors", f"expected a mapping effcnt_<name> -> robot surface; got {_got(effectors)}")
     for eff, surface in effectors.items():
         if not isinstance(eff, str) or not isinstance(surface, str):
             fail("effectors", f"expected names effcnt_<name> -> robot surface; got {short_repr(eff, 30)}: "
-                              f"{short_repr(surface, 30)}")
+                              f"{_got(surface)}")
     env = spec["env"]
     if not isinstance(env, str):
-        fail("env", f"expected the name of an environment body; got {short_repr(env, 40)}")
+        fail("env", f"expected the name of an environment body; got {_got(env)}")
     plan_path = (Path(scenario_path).parent / file).resolve()
+    if not plan_path.is_file():
+        problem = "is a directory" if plan_path.is_dir() else "not found"
+        fail("file", f"cannot read the momentumopt contact plan {display_path(plan_path)}: {problem} "
+                     f"(the path is relative to the scenario file)")
     rows = read_contact_plan(plan_path)
     contacts, phases = phases_from_contact_plan(rows, dict(effectors), env, spec.get("friction"),
                                                 f"{where} (plan {plan_path.name})")

@@ -4,7 +4,14 @@ A scenario is a YAML file in ``scenarios/`` (see ``scenarios/sit_on_chair.yaml``
 :func:`load_scenario` turns it into a frozen, validated :class:`Scenario`; every mistake in the file (unknown key,
 wrong type, unknown robot surface or environment body, inconsistent phase sequence) is ONE
 :class:`~pipeline.errors.ScenarioError` whose message names the file, the line, the field path
-(``phases[3].contacts[1]``), the bad value and what would be valid.
+(``phases[3].contacts[1]``), the bad value (an excerpt of at most 60 characters) and what would be valid.
+
+The file is read by :func:`pipeline.yaml_io.read_yaml`, as is a momentumopt contact plan it refers to
+(``contact_plan: {file: ...}``, see :mod:`pipeline.momentumopt`): UTF-8 text of at most 1 MiB, no aliases
+(``*name``), lists and mappings nested at most 20 deep, at most 50,000 values, integers within +-2**63; a
+file outside these limits gets one error naming it. The scenario ``name`` is its directory under
+``--runs-dir``: a letter, then letters, digits, ``_`` or ``-`` (:data:`_NAME_RE`, the rule of every
+user-chosen name), at most :data:`MAX_NAME_LENGTH` characters.
 
 Conventions (Lengagne et al. 2013, Section 3):
 
@@ -438,6 +445,8 @@ class _Node:
         raise ScenarioError(f"{loc}: {self.path}: {message}" if self.path else f"{loc}: {message}")
 
     def _got(self) -> str:
+        if self.value is None:
+            return "got null"
         return f"got {_type_name(self.value)} {_show(self.value)}"
 
     def _child(self, key: str) -> _Node:

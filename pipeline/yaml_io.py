@@ -103,7 +103,7 @@ class _Loader(Composer, _Parser, SafeConstructor, Resolver):
     def compose_node(self, parent, index):
         event = self.peek_event()
         if isinstance(event, yaml.AliasEvent):
-            raise _Refused(f"alias *{short_repr(event.anchor, 30)[1:-1]} refused: aliases are not supported "
+            raise _Refused(f"alias *{_cut(event.anchor, 40)} refused: aliases are not supported "
                            f"(write the value out)", event.start_mark)
         self.nodes += 1
         if self.nodes > MAX_NODES:
@@ -148,7 +148,7 @@ def _construct_sequence(loader: _Loader, node: yaml.SequenceNode) -> YList:
 def _construct_int(loader: _Loader, node: yaml.ScalarNode) -> int:
     text = node.value
     if len(text) > MAX_INT_CHARS:
-        raise _Refused(f"integer {short_repr(text, 30)[1:-1]} ({len(text)} characters) is too long: at most "
+        raise _Refused(f"integer {_cut(text, 24)} ({len(text)} characters) is too long: at most "
                        f"{MAX_INT_CHARS} characters", node.start_mark)
     value = SafeConstructor.construct_yaml_int(loader, node)
     if abs(value) >= _MAX_INT:
@@ -248,7 +248,9 @@ def read_yaml(path: str | os.PathLike, *, what: str, where: str | None = None) -
         problem = getattr(exc, "problem", None) or str(exc)
         context = getattr(exc, "context", None)
         detail = f"{problem} ({context})" if context else problem
-        raise ScenarioError(f"{loc}: YAML syntax error: {_cut(detail, 200)}") from None
+        kind = "YAML syntax error" if isinstance(exc, (yaml.scanner.ScannerError, yaml.parser.ParserError)) \
+            else "YAML error"                          # composer (two documents), constructor (unknown tag)
+        raise ScenarioError(f"{loc}: {kind}: {_cut(detail, 200)}") from None
     finally:
         loader.dispose()
 

@@ -1,0 +1,2 @@
+# expect: plan_empty.yaml | no 'contact_plan' mapping
+# Nothing but comments.

@@ -1,0 +1,10 @@
+# expect: scenario_merge_key_alias.yaml:6:13: | alias *box refused
+name: merge_key
+robot: hrp2
+environment:
+  floor: &box {shape: box, size: [4.0, 4.0, 0.1], pose: {xyz: [0.0, 0.0, -0.05]}}
+  mat: {<<: *box, pose: {xyz: [1.0, 0.0, -0.05]}}
+contacts:
+  LF0: {surface: l_sole, env: floor, target: {xyz: [0.0245, 0.105, 0.0]}}
+phases:
+  - {contacts: [LF0], duration: 1.0}
