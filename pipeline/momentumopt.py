@@ -119,13 +119,19 @@ def phases_from_contact_plan(rows: dict[str, list[list[float]]], effectors: dict
                 c["friction"] = friction
             contacts[name] = c
             spans[name] = (t0, t1)
-    times = np.unique(np.round([t for s in spans.values() for t in s], 9))
+    times = np.unique(np.round([t for s in spans.values() for t in s], 9))   # the phase boundaries [s]
+    # Contact n holds over phases first..last-1, the boundaries of its rounded t_ini and t_end (linear in the
+    # number of rows, where testing every contact against every phase was quadratic).
+    active: list[list[str]] = [[] for _ in range(len(times) - 1)]
+    for n, (t0, t1) in spans.items():
+        first, last = np.searchsorted(times, np.round([t0, t1], 9))
+        for k in range(first, last):
+            active[k].append(n)
     phases = []
-    for a, b in zip(times[:-1], times[1:]):
-        active = [n for n, (t0, t1) in spans.items() if t0 <= a + TIME_TOL and t1 >= b - TIME_TOL]
-        if not active:
+    for k, (a, b) in enumerate(zip(times[:-1], times[1:])):
+        if not active[k]:
             raise ScenarioError(f"{where}: no contact between {a:g} s and {b:g} s: flight phases are not supported")
-        phases.append({"contacts": active, "duration": float(b - a)})
+        phases.append({"contacts": active[k], "duration": float(np.round(b - a, 9))})
     return contacts, phases
 
 
@@ -169,7 +175,8 @@ def expand_contact_plan(data: dict, scenario_path: Path, where: str) -> dict:
         fail("env", f"expected the name of an environment body; got {_got(env)}")
     plan_path = (Path(scenario_path).parent / file).resolve()
     if not plan_path.is_file():
-        problem = "is a directory" if plan_path.is_dir() else "not found"
+        problem = ("is a directory" if plan_path.is_dir() else
+                   "not a regular file" if plan_path.exists() else "not found")
         fail("file", f"cannot read the momentumopt contact plan {display_path(plan_path)}: {problem} "
                      f"(the path is relative to the scenario file)")
     rows = read_contact_plan(plan_path)

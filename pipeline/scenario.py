@@ -479,7 +479,8 @@ class _Node:
         for key in self.value:
             kid = self._child(key)
             if not isinstance(key, str) or not _NAME_RE.fullmatch(key):
-                kid.fail(f"invalid {kind} name {_show(key)}: expected letters, digits, '_' or '-', starting with a letter")
+                kid.fail(f"invalid {kind} name {_show(key)}: expected letters, digits, '_' or '-', starting with a "
+                         f"letter")
             out[key] = kid
         return out
 
@@ -567,7 +568,8 @@ def resolve_scenario_path(name_or_path: str | os.PathLike) -> Path:
         return path
     path = Path(text)
     if not path.is_file():
-        what = "is a directory, not a file" if path.is_dir() else "not found"
+        what = ("is a directory, not a file" if path.is_dir() else
+                "is not a regular file" if path.exists() else "not found")
         raise ScenarioError(f"scenario file {text!r} {what}; shipped scenarios: {', '.join(available_scenarios())}")
     return path
 

@@ -15,6 +15,8 @@ lines, no traceback, < 10 s, < 1 GB) whose message contains the case's strings, 
 from __future__ import annotations
 
 import random
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -49,8 +51,9 @@ def _walk_with_plan(tmp_path: Path, plan: Path) -> Path:
     return path
 
 
-def _check(path: Path, needles: list[str], *, subprocess: bool) -> None:
-    result = run_cli_subprocess(["check", path], timeout=TIMEOUT) if subprocess else run_cli(["check", path])
+def _check(path: Path, needles: list[str], *, isolated: bool) -> None:
+    """``mcsip check path`` (in a capped child process if ``isolated``) ends in a clean, short error."""
+    result = run_cli_subprocess(["check", path], timeout=TIMEOUT) if isolated else run_cli(["check", path])
     assert_clean_error(result, *needles)
     assert len(result.stderr.strip()) <= MAX_MESSAGE_CHARS, f"message of {len(result.stderr)} characters"
 
@@ -74,15 +77,15 @@ def test_case_files_are_small_and_all_used():
 @pytest.mark.parametrize("path", SCENARIO_FILES, ids=[p.stem for p in SCENARIO_FILES])
 def test_bad_scenario_file_gives_a_clean_error(path):
     """``mcsip check tests/bad_inputs/yaml/scenario_*.yaml``: one line naming the file and the problem."""
-    needles, subprocess = _expectations(path)
-    _check(path, [path.name, *needles], subprocess=subprocess)
+    needles, isolated = _expectations(path)
+    _check(path, [path.name, *needles], isolated=isolated)
 
 
 @pytest.mark.parametrize("path", PLAN_FILES, ids=[p.stem for p in PLAN_FILES])
 def test_bad_plan_file_gives_a_clean_error(tmp_path, path):
     """A scenario whose ``contact_plan.file`` is ``tests/bad_inputs/yaml/plan_*.yaml``: the plan file is named."""
-    needles, subprocess = _expectations(path)
-    _check(_walk_with_plan(tmp_path, path), [path.name, *needles], subprocess=subprocess)
+    needles, isolated = _expectations(path)
+    _check(_walk_with_plan(tmp_path, path), [path.name, *needles], isolated=isolated)
 
 
 def test_traversal_name_writes_nothing_outside_the_runs_dir(tmp_path):
@@ -216,7 +219,7 @@ def test_generated_hostile_file_gives_a_clean_error(tmp_path, target, case, make
     path.write_bytes(make(target))
     needles = scenario_needles if target == "scenario" else plan_needles
     checked = path if target == "scenario" else _walk_with_plan(tmp_path, path)
-    _check(checked, [path.name, *needles], subprocess=True)
+    _check(checked, [path.name, *needles], isolated=True)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -234,3 +237,36 @@ def test_short_repr_of_a_huge_value_is_short_and_quick():
         text = short_repr(value)
         assert len(text) <= 60, text
     assert short_repr(YList([1, 2])) == "[1, 2]" and short_repr({"a": None}) == "{'a': None}"
+
+
+FALLBACK_SCRIPT = """
+import sys
+sys.modules["yaml._yaml"] = None                       # PyYAML without libyaml
+from pathlib import Path
+from pipeline import REPO_ROOT, yaml_io
+from pipeline.errors import ScenarioError
+assert yaml_io._Parser.__module__ == "pipeline.yaml_io", yaml_io._Parser
+for path in [*REPO_ROOT.glob("scenarios/*.yaml"), *REPO_ROOT.glob("scenarios/contact_plans/*.yaml")]:
+    assert isinstance(yaml_io.read_yaml(path, what="file"), dict), path
+tmp = Path(sys.argv[1])
+for name, text in [("alias", "a: &x 1\\nb: *x\\n"), ("deep", "a: " + "[" * 100000 + "]" * 100000 + "\\n"),
+                   ("values", "a: [" + "0," * 60000 + "0]\\n"), ("syntax", "a: [1\\nb: 2\\n")]:
+    (tmp / f"{name}.yaml").write_text(text)
+    try:
+        yaml_io.read_yaml(tmp / f"{name}.yaml", what="file", where=name)
+    except ScenarioError as exc:
+        print(exc)
+"""
+
+
+def test_pure_python_parser_keeps_the_limits(tmp_path):
+    """Without libyaml (pure-Python parser) the shipped files load and the limits give the same errors."""
+    res = subprocess.run([sys.executable, "-c", FALLBACK_SCRIPT, str(tmp_path)], cwd=REPO_ROOT, capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert len(lines) == 4, res.stdout
+    assert lines[0].startswith("alias:2:4: alias *x refused")
+    assert lines[1].startswith(f"deep:1:{MAX_DEPTH + 3}: lists and mappings nested more than {MAX_DEPTH} deep")
+    assert lines[2].startswith("values:1:") and f"more than {MAX_NODES} values" in lines[2]
+    assert lines[3].startswith("syntax:2:") and "YAML syntax error" in lines[3]
