@@ -16,7 +16,8 @@ instead of ``contacts`` and ``phases``. Each row becomes one contact named after
 (``rf0``, ``rf1``, ...; fully defined: the row's pose is the target of the surface frame); every time at which
 some contact starts or ends is a phase boundary, and each phase holds the rows covering it, with the
 plan's timing as given durations. Momentumopt's other sections (``eef_pose``, ``effvia_*``, planner
-settings) are not used.
+settings) are not used. The plan file is read by :func:`pipeline.yaml_io.read_yaml`, within the limits of a
+scenario file (1 MiB, UTF-8 text, no aliases, bounded nesting); its errors name it, with line and column.
 """
 
 from __future__ import annotations

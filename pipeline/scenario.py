@@ -7,9 +7,10 @@ wrong type, unknown robot surface or environment body, inconsistent phase sequen
 (``phases[3].contacts[1]``), the bad value (an excerpt of at most 60 characters) and what would be valid.
 
 The file is read by :func:`pipeline.yaml_io.read_yaml`, as is a momentumopt contact plan it refers to
-(``contact_plan: {file: ...}``, see :mod:`pipeline.momentumopt`): UTF-8 text of at most 1 MiB, no aliases
-(``*name``), lists and mappings nested at most 20 deep, at most 50,000 values, integers within +-2**63; a
-file outside these limits gets one error naming it. The scenario ``name`` is its directory under
+(``contact_plan: {file: ...}``, see :mod:`pipeline.momentumopt`): UTF-8 text of at most 1 MiB
+(``MAX_FILE_BYTES``), no aliases (``*name``), lists and mappings nested at most 20 deep (``MAX_DEPTH``), at most
+50,000 values (``MAX_NODES``), integers within +-2**63; a file outside these limits gets one error naming it
+(and the line and column). The scenario ``name`` is its directory under
 ``--runs-dir``: a letter, then letters, digits, ``_`` or ``-`` (:data:`_NAME_RE`, the rule of every
 user-chosen name), at most :data:`MAX_NAME_LENGTH` characters.
 

@@ -11,13 +11,14 @@
   from another ("billion laughs") and every value has a line of its own in the file;
 - nests lists and mappings deeper than :data:`MAX_DEPTH`, or has more than :data:`MAX_NODES` values:
   both are checked while the document is composed, before any value is built, so a hostile file stops at the
-  limit (no recursion error, no time spent on the rest of it);
+  limit (no recursion error, no time spent on the rest of it); libyaml's scanner, which reads ahead, may stop
+  a deep flow collection (``[[[...``) at its own nesting limit first, a syntax error at the same place;
 - holds an integer longer than :data:`MAX_INT_CHARS` characters or beyond +-2**63 (it could not be a float);
 - repeats a key in a mapping, or uses a list or a mapping as a key.
 
 The values come back as plain dicts, lists and scalars; mappings and sequences are :class:`YMap` and
 :class:`YList`, which remember the line of each key and item. The parser is libyaml's when PyYAML has it
-(tens of times faster than the pure-Python one, which is the fallback) under PyYAML's own composer and safe
+(much faster than the pure-Python one, which is the fallback) under PyYAML's own composer and safe
 constructor. :func:`short_repr` is the bounded repr of a value that error messages show.
 """
 
@@ -36,11 +37,11 @@ from yaml.resolver import Resolver
 
 from pipeline.errors import ScenarioError
 
-#: Largest YAML input file [bytes]: 1 MiB (the shipped scenarios are 1-13 kB, the shipped plan 1 kB).
+#: Largest YAML input file [bytes]: 1 MiB, hundreds of times a scenario or a contact plan (a few kB).
 MAX_FILE_BYTES = 1 << 20
 #: Deepest nesting of lists and mappings (the top-level mapping is depth 1; a scenario nests 5 deep).
 MAX_DEPTH = 20
-#: Most values (scalars, lists and mappings, keys included) in one file (sit_on_chair has about 800).
+#: Most values (scalars, lists and mappings, keys included) in one file; a scenario has hundreds.
 MAX_NODES = 50_000
 #: Longest integer literal [characters]; with the +-2**63 bound, every integer converts to a float.
 MAX_INT_CHARS = 32

@@ -222,6 +222,28 @@ def test_generated_hostile_file_gives_a_clean_error(tmp_path, target, case, make
     _check(checked, [path.name, *needles], isolated=True)
 
 
+def _long_walk(rows_per_foot: int) -> str:
+    """A valid momentumopt plan: the feet alternate 1 s contacts, 0.5 s apart (2 * rows_per_foot phases)."""
+    rf = [f"[{1.2 * i:.1f}, {1.2 * i + 1.0:.1f}, 0.0245, -0.105, 0.0, 1.0, 0.0, 0.0, 0.0, 1, -1]"
+          for i in range(rows_per_foot)]
+    lf = [f"[{1.2 * i + 0.5:.1f}, {1.2 * i + 1.5:.1f}, 0.0245, 0.105, 0.0, 1.0, 0.0, 0.0, 0.0, 1, -1]"
+          for i in range(rows_per_foot)]
+    return "contact_plan:\n  effcnt_rf:\n" + "".join(f"    - {r}\n" for r in rf) + \
+        "  effcnt_lf:\n" + "".join(f"    - {r}\n" for r in lf)
+
+
+def test_plan_within_the_loader_limits_is_checked_in_time(tmp_path):
+    """A plan of 3,800 rows (45,000 values, under MAX_NODES) is expanded in linear time: done within the
+    contract's limits, accepted or refused by the schema with a clean error."""
+    plan = tmp_path / "long_walk.yaml"
+    plan.write_text(_long_walk(1900), encoding="utf-8")
+    result = run_cli_subprocess(["check", _walk_with_plan(tmp_path, plan)], timeout=TIMEOUT)
+    if result.code != 0:
+        assert_clean_error(result)
+    assert "Traceback" not in result.stderr and result.seconds < 10.0, (result.seconds, result.stderr[-2000:])
+    assert result.max_rss_bytes < 1 << 30
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # The bounded repr of messages
 # ---------------------------------------------------------------------------------------------------------------
