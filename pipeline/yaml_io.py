@@ -14,6 +14,7 @@
   limit (no recursion error, no time spent on the rest of it); libyaml's scanner, which reads ahead, may stop
   a deep flow collection (``[[[...``) at its own nesting limit first, a syntax error at the same place;
 - holds an integer longer than :data:`MAX_INT_CHARS` characters or beyond +-2**63 (it could not be a float);
+- holds a value that does not fit its tag (the date ``2001-13-45``, ``!!int abc``, ``!!map [1]``);
 - repeats a key in a mapping, or uses a list or a mapping as a key.
 
 The values come back as plain dicts, lists and scalars; mappings and sequences are :class:`YMap` and
@@ -118,6 +119,28 @@ class _Loader(Composer, _Parser, SafeConstructor, Resolver):
             return super().compose_node(parent, index)
         finally:
             self.depth -= 1
+
+    def construct_object(self, node, deep=False):
+        """SafeConstructor's, with the plain exceptions of its constructors (``2001-13-45`` as a date,
+        ``!!int abc``, ``!!map [1]``) turned into an error at the node."""
+        try:
+            return super().construct_object(node, deep)
+        except _CONSTRUCTOR_BUGS as exc:
+            if not isinstance(node, yaml.Node):       # a malformed child: the caller's node has the mark
+                raise
+            raise _Refused(_cannot_construct(node, exc), node.start_mark) from None
+
+
+#: What PyYAML's safe constructors raise, besides YAMLError, on a value that does not fit its tag.
+_CONSTRUCTOR_BUGS = (ValueError, TypeError, AttributeError, KeyError, IndexError, OverflowError)
+
+
+def _cannot_construct(node: yaml.Node, exc: Exception) -> str:
+    """Message for a value PyYAML could not build: the value's excerpt, its tag and, for a ValueError, why."""
+    tag = str(node.tag).removeprefix("tag:yaml.org,2002:")
+    what = short_repr(node.value, 40) if isinstance(node, yaml.ScalarNode) else f"this {node.id}"
+    why = f" ({_cut(exc, 80)})" if isinstance(exc, ValueError) else ""
+    return f"cannot read {what} as a YAML {_cut(tag, 40)}{why}"
 
 
 def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> YMap:
@@ -243,6 +266,8 @@ def read_yaml(path: str | os.PathLike, *, what: str, where: str | None = None) -
         return loader.get_single_data()
     except _Refused as exc:
         raise ScenarioError(f"{where}:{exc.mark.line + 1}:{exc.mark.column + 1}: {exc.message}") from None
+    except _CONSTRUCTOR_BUGS as exc:                  # raised outside construct_object (!!set, !!omap: deferred)
+        raise ScenarioError(f"{where}: YAML error: a value does not fit its tag ({_cut(exc, 80)})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
         loc = f"{where}:{mark.line + 1}:{mark.column + 1}" if mark is not None else where
