@@ -93,7 +93,7 @@ def test_traversal_name_writes_nothing_outside_the_runs_dir(tmp_path):
     runs = tmp_path / "a" / "b" / "runs"
     result = run_cli(["import", CASES_DIR / "scenario_name_traversal.yaml", "--runs-dir", runs, "--no-plot"])
     assert_clean_error(result, "invalid scenario name '../../x'")
-    assert [p for p in tmp_path.rglob("*")] == [], sorted(map(str, tmp_path.rglob("*")))
+    assert list(tmp_path.rglob("*")) == [], sorted(map(str, tmp_path.rglob("*")))
 
 
 # ---------------------------------------------------------------------------------------------------------------
