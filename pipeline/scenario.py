@@ -4,7 +4,15 @@ A scenario is a YAML file in ``scenarios/`` (see ``scenarios/sit_on_chair.yaml``
 :func:`load_scenario` turns it into a frozen, validated :class:`Scenario`; every mistake in the file (unknown key,
 wrong type, unknown robot surface or environment body, inconsistent phase sequence) is ONE
 :class:`~pipeline.errors.ScenarioError` whose message names the file, the line, the field path
-(``phases[3].contacts[1]``), the bad value and what would be valid.
+(``phases[3].contacts[1]``), the bad value (an excerpt of at most 60 characters) and what would be valid.
+
+The file is read by :func:`pipeline.yaml_io.read_yaml`, as is a momentumopt contact plan it refers to
+(``contact_plan: {file: ...}``, see :mod:`pipeline.momentumopt`): UTF-8 text of at most 1 MiB
+(``MAX_FILE_BYTES``), no aliases (``*name``), lists and mappings nested at most 20 deep (``MAX_DEPTH``), at most
+50,000 values (``MAX_NODES``), integers within +-2**63; a file outside these limits gets one error naming it
+(and the line and column). The scenario ``name`` is its directory under
+``--runs-dir``: a letter, then letters, digits, ``_`` or ``-`` (:data:`_NAME_RE`, the rule of every
+user-chosen name), at most :data:`MAX_NAME_LENGTH` characters.
 
 Conventions (Lengagne et al. 2013, Section 3):
 
@@ -28,10 +36,10 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
-import yaml
 
 from pipeline import REPO_ROOT
 from pipeline.errors import ScenarioError, unknown_name_message
+from pipeline.yaml_io import display_path, read_yaml, short_repr
 
 #: Directory of the shipped scenarios; a bare name ``foo`` means ``SCENARIOS_DIR / "foo.yaml"``.
 SCENARIOS_DIR = REPO_ROOT / "scenarios"
@@ -50,7 +58,11 @@ CONTACT_TYPES = ("planar", "edge", "point")
 #: Accepted values of ``initial_posture`` when it is a string.
 NAMED_POSTURES = ("half_sitting",)
 
+#: User-chosen names (scenario, environment bodies, contacts): a letter, then letters, digits, '_' or '-'.
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")
+
+#: Longest scenario name [characters]; the name is a directory name under ``--runs-dir``.
+MAX_NAME_LENGTH = 64
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -384,65 +396,14 @@ class Scenario:
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# YAML reading with line numbers and strict keys
+# Typed access to the YAML document, with line numbers and strict keys
 # ----------------------------------------------------------------------------------------------------------------
-
-
-class _YMap(dict):
-    """A YAML mapping that remembers the line of each key (1-based)."""
-
-    line: int | None = None
-    key_lines: dict
-
-
-class _YList(list):
-    """A YAML sequence that remembers the line of each item (1-based)."""
-
-    line: int | None = None
-    item_lines: list
-
-
-class _DuplicateKey(Exception):
-    def __init__(self, key, line, *, unhashable: bool = False):
-        super().__init__(key, line)
-        self.key, self.line, self.unhashable = key, line, unhashable
-
-
-class _Loader(yaml.SafeLoader):
-    """Safe YAML loader whose mappings and sequences carry line numbers; duplicate keys are errors."""
-
-
-def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> _YMap:
-    loader.flatten_mapping(node)
-    out = _YMap()
-    out.line = node.start_mark.line + 1
-    out.key_lines = {}
-    for key_node, value_node in node.value:
-        key = loader.construct_object(key_node, deep=True)
-        try:
-            hash(key)
-        except TypeError:
-            raise _DuplicateKey(key, key_node.start_mark.line + 1, unhashable=True) from None
-        if key in out:
-            raise _DuplicateKey(key, key_node.start_mark.line + 1)
-        out[key] = loader.construct_object(value_node, deep=True)
-        out.key_lines[key] = key_node.start_mark.line + 1
-    return out
-
-
-def _construct_sequence(loader: _Loader, node: yaml.SequenceNode) -> _YList:
-    out = _YList(loader.construct_object(child, deep=True) for child in node.value)
-    out.line = node.start_mark.line + 1
-    out.item_lines = [child.start_mark.line + 1 for child in node.value]
-    return out
-
-
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _construct_sequence)
 
 
 def _unknown(kind: str, name: Any, valid, *, of: str = "") -> str:
     """unknown_name_message, with the valid set's owner (``of``) and the closest valid name if there is one."""
+    if isinstance(name, str) and len(name) > 48:
+        name = name[:45] + "..."                      # the message shows an excerpt of a long name
     msg = unknown_name_message(kind, name, valid)
     if of:
         msg = msg.replace("; valid: ", f"; valid ({of}): ", 1)
@@ -467,12 +428,8 @@ def _type_name(value: Any) -> str:
 
 
 def _show(value: Any) -> str:
-    if isinstance(value, _YMap):
-        value = dict(value)
-    elif isinstance(value, _YList):
-        value = list(value)
-    text = repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."
+    """The bad value as a message shows it: its repr, cut to 60 characters without building the whole repr."""
+    return short_repr(value, 60)
 
 
 @dataclass(frozen=True)
@@ -489,11 +446,14 @@ class _Node:
         raise ScenarioError(f"{loc}: {self.path}: {message}" if self.path else f"{loc}: {message}")
 
     def _got(self) -> str:
+        if self.value is None:
+            return "got null"
         return f"got {_type_name(self.value)} {_show(self.value)}"
 
     def _child(self, key: str) -> _Node:
         lines = getattr(self.value, "key_lines", {})
-        path = f"{self.path}.{key}" if self.path else str(key)
+        shown = key if isinstance(key, str) and len(key) <= 48 else _show(key)  # a path shows a long key cut
+        path = f"{self.path}.{shown}" if self.path else str(shown)
         return _Node(self.value[key], path, lines.get(key, self.line), self.where)
 
     def mapping(self, *, required: tuple[str, ...] = (), optional: tuple[str, ...] = ()) -> dict[str, _Node]:
@@ -506,7 +466,7 @@ class _Node:
                 kid = self._child(key)
                 close = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
                 hint = f" (did you mean {close[0]!r}?)" if close else ""
-                kid.fail(f"unknown key {key!r}; allowed keys here: {', '.join(allowed)}{hint}")
+                kid.fail(f"unknown key {_show(key)}; allowed keys here: {', '.join(allowed)}{hint}")
         for key in required:
             if key not in self.value:
                 self.fail(f"missing required key {key!r} (required: {', '.join(required)})")
@@ -519,8 +479,9 @@ class _Node:
         out = {}
         for key in self.value:
             kid = self._child(key)
-            if not isinstance(key, str) or not _NAME_RE.match(key):
-                kid.fail(f"invalid {kind} name {key!r}: expected letters, digits, '_' or '-', starting with a letter")
+            if not isinstance(key, str) or not _NAME_RE.fullmatch(key):
+                kid.fail(f"invalid {kind} name {_show(key)}: expected letters, digits, '_' or '-', starting with a "
+                         f"letter")
             out[key] = kid
         return out
 
@@ -608,43 +569,21 @@ def resolve_scenario_path(name_or_path: str | os.PathLike) -> Path:
         return path
     path = Path(text)
     if not path.is_file():
-        what = "is a directory, not a file" if path.is_dir() else "not found"
+        what = ("is a directory, not a file" if path.is_dir() else
+                "is not a regular file" if path.exists() else "not found")
         raise ScenarioError(f"scenario file {text!r} {what}; shipped scenarios: {', '.join(available_scenarios())}")
     return path
-
-
-def _display(path: Path) -> str:
-    try:
-        return str(path.resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
 
 
 def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     """Load and validate a scenario: a bare name of ``scenarios/<name>.yaml`` or a path to a YAML file.
 
+    The file is read by :func:`pipeline.yaml_io.read_yaml`, within its limits (size, nesting, no aliases).
     Raises ScenarioError (one message, with file, line, field path, bad value and valid options) on any problem.
     """
     path = resolve_scenario_path(name_or_path)
-    where = _display(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{where}: cannot read the scenario file: {exc}") from None
-    try:
-        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader derives from SafeLoader
-    except _DuplicateKey as exc:
-        what = "invalid mapping key (a list or mapping)" if exc.unhashable else "duplicate mapping key"
-        raise ScenarioError(
-            f"{where}:{exc.line}: {what} {_show(exc.key)}; each key may appear once per mapping"
-        ) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        loc = f"{where}:{mark.line + 1}:{mark.column + 1}" if mark is not None else where
-        problem = getattr(exc, "problem", None) or str(exc)
-        context = getattr(exc, "context", None)
-        detail = f"{problem} ({context})" if context else problem
-        raise ScenarioError(f"{loc}: YAML syntax error: {detail}") from None
+    where = display_path(path)
+    data = read_yaml(path, what="scenario file", where=where)
     if data is None:
         raise ScenarioError(f"{where}: the scenario file is empty")
     if isinstance(data, dict) and "contact_plan" in data:
@@ -672,6 +611,11 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         ),
     )
     name = top["name"].string()
+    if not _NAME_RE.fullmatch(name) or len(name) > MAX_NAME_LENGTH:
+        top["name"].fail(
+            f"invalid scenario name {_show(name)}: the name is the scenario's directory under --runs-dir; "
+            f"expected 1 to {MAX_NAME_LENGTH} letters, digits, '_' or '-', starting with a letter"
+        )
     description = top["description"].string() if "description" in top else ""
     robot_node = top["robot"]
     robot = robot_node.string()
