@@ -59,19 +59,15 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from pipeline.artifacts import check_output_dir
     from pipeline.runner import run_pipeline
 
-    return run_pipeline(args.scenario, runs_dir=check_output_dir(Path(args.runs_dir)), force=args.force,
-                        until=args.until)
+    return run_pipeline(args.scenario, runs_dir=Path(args.runs_dir), force=args.force, until=args.until)
 
 
 def _stage_command(name: str):
     def run(args: argparse.Namespace) -> int:
-        from pipeline.artifacts import check_output_dir
         from pipeline.runner import run_single_stage
 
-        check_output_dir(Path(args.runs_dir))
         return run_single_stage(name, args)
 
     return run

@@ -30,7 +30,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pipeline.artifacts import atomic_write_json, content_hash, stage_dir
+from pipeline.artifacts import atomic_write_json, check_output_dir, content_hash, stage_dir
 from pipeline.errors import Interrupted, McsipError, NotConverged
 
 
@@ -144,7 +144,7 @@ def run_single_stage(name: str, args: argparse.Namespace) -> int:
 
     module = stages.stage_module(name)
     scenario = load_scenario(args.scenario)
-    runs_dir = Path(args.runs_dir)
+    runs_dir = check_output_dir(Path(args.runs_dir))          # after the scenario: a bad one creates nothing
     out = stage_dir(runs_dir, scenario.name, name)
     ctx = StageContext(scenario=scenario, scenario_path=Path(scenario.source), runs_dir=runs_dir, out_dir=out,
                        options=args)
@@ -212,6 +212,7 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False, unti
         raise McsipError(f"unknown stage {until!r} for --until; valid: {', '.join(stages.ORDER)}")
     t_start = time.perf_counter()
     scenario = load_scenario(scenario_ref)
+    runs_dir = check_output_dir(Path(runs_dir))               # after the scenario: a bad one creates nothing
     scenario_path = Path(scenario.source).resolve()
     print(scenario.summary(), flush=True)
     model_dir = stage_dir(runs_dir, scenario.name, "model")
