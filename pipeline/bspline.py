@@ -315,8 +315,9 @@ class SplineLayout:
         ctrl = np.arange(J)[:, None] + np.arange(_NB)[None, :]
         return IntervalBasis(ctrl, N, dN)
 
-    def _sample_basis(self, at, order: int):
-        """(ctrl (ns, 4), N (R, ns, 4), dN_dT (R, ns, 4, K)) at times t (ns,) or at (j, tau)."""
+    def _sample_basis(self, at, order: int, *, durations: bool = True):
+        """(ctrl (ns, 4), N (R, ns, 4), dN_dT (R, ns, 4, K)) at times t (ns,) or at (j, tau); dN_dT is None unless
+        ``durations`` (it is K times the size of N)."""
         order = _check_order(order)
         if isinstance(at, tuple):
             j, tau = at
@@ -329,7 +330,7 @@ class SplineLayout:
         R = order + 1
         V = self._vander(tau, order)
         N = np.einsum("rsp,srpc->rsc", V, self._M[j, :R])
-        dN = np.einsum("rsp,srpck->rsck", V, self._dM[j, :R])
+        dN = np.einsum("rsp,srpck->rsck", V, self._dM[j, :R]) if durations else None
         return j[:, None] + np.arange(_NB)[None, :], N, dN
 
     def _check_P(self, P) -> np.ndarray:
@@ -344,7 +345,11 @@ class SplineLayout:
         ``P``: control points (n_ctrl, ndof) (or (n_ctrl,): the ndof axis is dropped). ``at``: times t
         (ns,) [s], or a tuple ``(j, tau)`` with tau (ns,) normalized times on interval j.
         """
-        return self.evaluate_jacobians(P, at, order).q
+        P = self._check_P(P)
+        ctrl, N, _ = self._sample_basis(at, order, durations=False)   # no Jacobians: (R, ns, ndof, K) at 1 kHz
+        P2 = P[:, None] if P.ndim == 1 else P
+        q = np.einsum("rsc,sci->rsi", N, P2[ctrl])
+        return q[..., 0] if P.ndim == 1 else q
 
     def evaluate_jacobians(self, P, at, order: int = 3) -> SplineEval:
         """Trajectory with its Jacobians w.r.t. control points and durations, see :class:`SplineEval`.
@@ -489,7 +494,7 @@ def interpolate_waypoints(layout: SplineLayout, Q, *, rest_ends: bool = True, re
     c = np.zeros((n, ndof))
     if data is not None:
         td, yd = np.asarray(data[0], dtype=float), np.asarray(data[1], dtype=float).reshape(len(data[0]), ndof)
-        ctrl_d, Nd, _ = layout._sample_basis(td, 0)
+        ctrl_d, Nd, _ = layout._sample_basis(td, 0, durations=False)
         Bd = np.zeros((td.size, n))
         np.add.at(Bd, (np.arange(td.size)[:, None], ctrl_d), Nd[0])
         H = smoothing * H + Bd.T @ Bd

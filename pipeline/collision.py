@@ -211,15 +211,10 @@ def a_posteriori(x_refined, f_refined, x_sample, f_sample, interior, atol: float
     return x, f, keep_sample & interior & (f_refined - f_sample > atol)
 
 
-#: Minimum width [m] of a level box treated as a ground plane by ``split_ground`` (HRP-2 is 1.54 m tall: on a slab
-#: this wide, its capsules are always above the top face's interior, where the face is a plane for them).
-GROUND_EXTENT = 2.0
-
-
 def is_ground(env) -> bool:
-    """True for a level box (no rotation) at least :data:`GROUND_EXTENT` wide in x and y: a floor."""
-    return (env.shape == "box" and min(env.size[0], env.size[1]) >= GROUND_EXTENT
-            and np.allclose(env.pose.rotation(), np.eye(3), atol=1e-9))
+    """True for a ground plane treated by ``split_ground``: :meth:`pipeline.scenario.EnvironmentBody.is_ground` (a
+    level box at least :data:`pipeline.scenario.GROUND_EXTENT` wide in x and y, a floor)."""
+    return env.is_ground()
 
 
 def _segment_frame(p_from, p_to) -> pin.SE3:
@@ -248,7 +243,7 @@ class CollisionModel:
     ``gjk_tolerance``, ``epa_tolerance``: coal's convergence thresholds; tighter than coal's 1e-6 default
     because capsule-cylinder distances converge linearly and the value error is of that order.
     ``split_ground``: a robot body against a *ground* (:func:`is_ground`: a level box at least
-    :data:`GROUND_EXTENT` wide, the floor) becomes one pair per end sphere of its capsules, named
+    :data:`pipeline.scenario.GROUND_EXTENT` wide, the floor) becomes one pair per end sphere of its capsules, named
     ``collision/<body>-<env>#<i>``. A capsule's distance to a plane is the smaller of its end spheres'
     distances, so these rows say exactly what the capsule row says; but a level foot (pitch 0, where a planned
     swing foot sits) is at the kink of that minimum, where IPOPT's iterates zigzag, while each sphere's distance

@@ -140,6 +140,10 @@ def zyx_to_freeflyer(robot, ff_robot, q, v, a):
     return q_ff, v_ff, a_ff
 
 
+#: Samples per kernel evaluation in :func:`export_trajectory`: its memory does not grow with a phase's duration.
+EXPORT_CHUNK = 1000
+
+
 def export_trajectory(plan: Plan, scenario, robot, *, rate: float = 1000.0) -> dict[str, np.ndarray]:
     """Sample a plan at ``rate`` [Hz] with torques and contact forces (the ``trajectory.npz`` contents).
 
@@ -167,15 +171,15 @@ def export_trajectory(plan: Plan, scenario, robot, *, rate: float = 1000.0) -> d
     starts = plan.phase_start
     phase = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, plan.num_phases - 1)
     for k, kernel in enumerate(kernels):
-        sel = np.flatnonzero(phase == k)
-        if sel.size == 0:
-            continue
-        tau_k = (t[sel] - starts[k]) / plan.durations[k]
-        ev = kernel.evaluate(q[sel], v[sel], a[sel], plan.beta_at(k, tau_k))
-        tau[sel] = ev.torque.value
         cols = [col[n] for n in kernel.contacts.point_names()]
-        forces[np.ix_(sel, cols)] = ev.forces
-        active[np.ix_(sel, cols)] = True
+        in_phase = np.flatnonzero(phase == k)
+        for start in range(0, in_phase.size, EXPORT_CHUNK):     # the kernel's Jacobians: ~0.1 MB per sample
+            sel = in_phase[start:start + EXPORT_CHUNK]
+            tau_k = (t[sel] - starts[k]) / plan.durations[k]
+            ev = kernel.evaluate(q[sel], v[sel], a[sel], plan.beta_at(k, tau_k))
+            tau[sel] = ev.torque.value
+            forces[np.ix_(sel, cols)] = ev.forces
+            active[np.ix_(sel, cols)] = True
     ff = freeflyer_model(robot.spec.name)
     q_ff, v_ff, a_ff = zyx_to_freeflyer(robot, ff, q, v, a)
     return {

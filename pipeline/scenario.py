@@ -47,6 +47,23 @@ SHAPES = ("box", "cylinder")
 #: Contact types: planar (all surface points), edge (two surface points), point (one point, a sphere pad).
 CONTACT_TYPES = ("planar", "edge", "point")
 
+#: Minimum width [m] of a level box that is a *ground* (:meth:`EnvironmentBody.is_ground`; HRP-2 is 1.54 m tall: on a
+#: slab this wide, its capsules are always above the top face's interior, where the face is a plane for them).
+GROUND_EXTENT = 2.0
+
+#: Upper bounds of the counts that multiply the size of the problem, generous for real motions (the paper's sitting
+#: motion: 13 phases of 6 intervals, order 5, 70 collision pairs, phases of about 1 s); the memory estimate of
+#: their product (:mod:`pipeline.problem_size`) is checked on top of them. Polynomial orders above 12 lose
+#: digits in the Bernstein map (the Vandermonde matrix of the Lobatto nodes has condition ~ 10^(0.7 n)).
+MAX_PHASES = 100
+MAX_INTERVALS_PER_PHASE = 50
+MAX_POLY_ORDER = 12
+MAX_COLLISION_SAMPLES = 50
+MAX_ENVIRONMENT_BODIES = 100
+MAX_COLLISION_PAIRS = 500
+#: Upper bound of ``duration_bounds`` [s] (every phase of a motion may last that long: the 1 kHz exports grow with it).
+MAX_PHASE_DURATION = 60.0
+
 #: Accepted values of ``initial_posture`` when it is a string.
 NAMED_POSTURES = ("half_sitting",)
 
@@ -130,6 +147,11 @@ class EnvironmentBody:
         h = self.half_extents()
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h  # (8, 3)
         return float(np.max(corners @ self.pose.rotation().T[:, 2] + self.pose.xyz[2]))
+
+    def is_ground(self) -> bool:
+        """True for a level box (no rotation) at least :data:`GROUND_EXTENT` wide in x and y: a floor."""
+        return (self.shape == "box" and min(self.size[0], self.size[1]) >= GROUND_EXTENT
+                and bool(np.allclose(self.pose.rotation(), np.eye(3), atol=1e-9)))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -375,6 +397,11 @@ class Scenario:
         )
         lines.append(f"cost: a = {self.cost.torque:g}, b = {self.cost.jerk:g}, c = {self.cost.duration:g}")
         lines.append(f"constant joints: {', '.join(self.constant_joints) if self.constant_joints else 'none'}")
+        from pipeline.problem_size import estimate_problem_size, memory_limit
+
+        limit, how = memory_limit()
+        lines.append(f"problem (mcsip optimize defaults): {estimate_problem_size(self).describe()} (limit "
+                     f"{limit / 2**30:.1f} GiB, {how})")
         return "\n".join(lines)
 
     def _phase(self, k: int) -> Phase:
@@ -689,8 +716,8 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
     if "duration_bounds" in top:
         node = top["duration_bounds"]
         lo, hi = node.vector(2, unit="s")
-        if not 0 < lo < hi:
-            node.fail(f"expected [min, max] with 0 < min < max [s]; got {_show(node.value)}")
+        if not 0 < lo < hi <= MAX_PHASE_DURATION:
+            node.fail(f"expected [min, max] with 0 < min < max <= {MAX_PHASE_DURATION:g} [s]; got {_show(node.value)}")
         duration_bounds = (lo, hi)
     phases = _parse_phases(top["phases"], contacts, duration_bounds)
     used = {c for p in phases for c in p.contacts}
@@ -811,6 +838,8 @@ def _parse_environment(node: _Node) -> dict[str, EnvironmentBody]:
         )
     if not bodies:
         node.fail("expected at least one environment body (e.g. the floor)")
+    if len(bodies) > MAX_ENVIRONMENT_BODIES:
+        node.fail(f"{len(bodies)} environment bodies; at most {MAX_ENVIRONMENT_BODIES} (sit_on_chair has 12)")
     return bodies
 
 
@@ -889,6 +918,8 @@ def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float
     nodes = node.items(what="phases")
     if not nodes:
         node.fail("expected at least one phase")
+    if len(nodes) > MAX_PHASES:
+        node.fail(f"{len(nodes)} phases; at most {MAX_PHASES} (the paper's sitting motion has 13)")
     phases: list[Phase] = []
     last_seen: dict[str, int] = {}
     for k, pn in enumerate(nodes):
@@ -973,7 +1004,20 @@ def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings
                         f"(they overlap by construction); adjacent pairs: "
                         + ", ".join(sorted("-".join(sorted(x)) for x in adjacent))
                     )
+    if len(robot_env) + len(self_pairs) > MAX_COLLISION_PAIRS:
+        f["pairs"].fail(f"{len(robot_env)} robot-environment + {len(self_pairs)} self pairs; at most "
+                        f"{MAX_COLLISION_PAIRS} in all (sit_on_chair has 70)")
     return CollisionSettings(margin=margin, robot_environment=robot_env, self_pairs=self_pairs)
+
+
+def _bounded(f: dict[str, _Node], key: str, default: int, lo: int, hi: int, typical: str) -> int:
+    """The integer field ``key`` of the mapping ``f`` (``default`` if absent), within [lo, hi]."""
+    if key not in f:
+        return default
+    value = f[key].integer(minimum=lo)
+    if value > hi:
+        f[key].fail(f"expected an integer in {lo}..{hi} ({typical}); got {value}")
+    return value
 
 
 def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings:
@@ -986,8 +1030,8 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
         optional=("intervals_per_phase", "poly_order", "equality_order", "collision_samples", "activation_distance")
     )
     d = SipSettings()
-    poly_order = f["poly_order"].integer(minimum=1) if "poly_order" in f else d.poly_order
-    equality_order = f["equality_order"].integer(minimum=0) if "equality_order" in f else d.equality_order
+    poly_order = _bounded(f, "poly_order", d.poly_order, 1, MAX_POLY_ORDER, "the paper: 5")
+    equality_order = _bounded(f, "equality_order", d.equality_order, 0, MAX_POLY_ORDER, "the paper: 2")
     if equality_order > poly_order:
         f["equality_order"].fail(f"equality_order ({equality_order}) must not exceed poly_order ({poly_order})")
     activation = d.activation_distance
@@ -997,8 +1041,9 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
         (f.get("activation_distance") or node).fail(
             f"activation_distance {activation:g} m must exceed collision.margin {margin:g} m"
         )
-    intervals = f["intervals_per_phase"].integer(minimum=1) if "intervals_per_phase" in f else d.intervals_per_phase
-    samples = f["collision_samples"].integer(minimum=2) if "collision_samples" in f else d.collision_samples
+    intervals = _bounded(f, "intervals_per_phase", d.intervals_per_phase, 1, MAX_INTERVALS_PER_PHASE,
+                         "the paper: 6")
+    samples = _bounded(f, "collision_samples", d.collision_samples, 2, MAX_COLLISION_SAMPLES, "default 5")
     return SipSettings(
         intervals_per_phase=intervals,
         poly_order=poly_order,

@@ -442,13 +442,13 @@ class SipProblem:
                 cols.append(cs)
         # collision entry e: ctrl j..j+3 of every free DoF and every duration
         j = self.col_interval
-        ce = np.concatenate([V.ctrl[j[:, None] + np.arange(4)].reshape(j.size, -1),
+        ce = np.concatenate([V.ctrl[j[:, None] + np.arange(4)].reshape(j.size, 4 * V.free_dofs.size),
                              np.broadcast_to(V.durations, (j.size, self.K))], axis=1)
         self._col_mask = self._collision_mask()
         rows.append(np.broadcast_to((self.col_first + np.arange(j.size))[:, None], ce.shape)[self._col_mask])
         cols.append(ce[self._col_mask])
         jk = self.knot_interval
-        ck = np.concatenate([V.ctrl[jk[:, None] + np.arange(4)].reshape(jk.size, -1),
+        ck = np.concatenate([V.ctrl[jk[:, None] + np.arange(4)].reshape(jk.size, 4 * V.free_dofs.size),
                              np.broadcast_to(V.durations, (jk.size, self.K))], axis=1)
         self._knot_mask = self._collision_mask(self.knot_pair)
         rows.append(np.broadcast_to((self.knot_first + np.arange(jk.size))[:, None], ck.shape)[self._knot_mask])

@@ -40,10 +40,12 @@ def add_arguments(parser) -> None:
 def run(ctx) -> dict:
     from pipeline.collision import CollisionModel
     from pipeline.guess import GuessSettings, initial_plan
+    from pipeline.problem_size import check_problem_size
     from pipeline.robot import load_robot
 
     t0 = time.perf_counter()
     sc, opts = ctx.scenario, ctx.options
+    check_problem_size(sc)                      # before any allocation: the plan, then the optimizer, must fit
     robot = load_robot(sc.robot)
     print(f"[import] {sc.num_phases} phases, {sc.num_phases + 1} stances, "
           f"{len(CollisionModel(robot, sc).names)} collision pairs")

@@ -224,10 +224,13 @@ def output_dir(ctx):
 
 def run(ctx) -> dict:
     from pipeline.plan import Plan, export_trajectory
+    from pipeline.problem_size import check_problem_size
     from pipeline.robot import load_robot
     from pipeline.sip import SipOptions, SipProblem
 
     sc, opts = ctx.scenario, ctx.options
+    check_problem_size(sc, discretization=opts.discretization, contact_form=opts.contact,
+                       friction_form=opts.friction, hessian=opts.hessian)   # before anything of its size
     out = output_dir(ctx)
     init_path = ctx.input_dir("import") / "plan.npz"
     if not init_path.exists():
