@@ -11,6 +11,13 @@ every sample of the contact's span with margin 0 (:mod:`pipeline.audit`).
 Only box bodies have regions; contacts with x and y both fixed (their target is the region) have none. The
 frame origin stands for the contact (for a point contact it is the point; a planar contact with a free in-plane
 position would need its corners, none exists yet).
+
+The faces (:func:`find_face`) also check a scenario's *fixed* targets when it is loaded
+(:func:`target_off_surface`, run by :func:`pipeline.scenario.load_scenario`): a contact must touch its body's
+surface, within :data:`SURFACE_TOLERANCE`, so a sole target 5 cm inside the floor slab or a wrist pad 3 cm above
+the table is refused by ``mcsip check`` instead of being planned. Only the fixed components are checked (a
+constant one is found by the optimizer, inside its region); :func:`separation_bound` bounds how far apart two
+surfaces of the robot can be, for targets held together that are farther apart than any posture reaches.
 """
 
 from __future__ import annotations
@@ -26,6 +33,179 @@ REGION_MARGIN = 0.03
 
 #: Minimum cosine between a target's z axis and the face normal for the face to be the contact's.
 _FACE_ALIGNMENT = 0.99
+
+#: Distance [m] within which a contact's fixed target must lie on its environment body's surface
+#: (:func:`target_off_surface`), and by which two held targets may exceed :func:`separation_bound`.
+SURFACE_TOLERANCE = 1e-3
+
+
+class Face(NamedTuple):
+    """A face of an environment primitive: a box face (``kind`` "rectangle"), a cylinder cap ("disc") or a
+    cylinder's side ("side").
+
+    Rectangle and disc: the plane through ``center`` (3,) [m] with outward unit ``normal`` (3,), in-plane unit
+    ``axes`` (2, 3) and ``half`` extents (2,) [m] (a disc: its radius twice). Side: ``center`` is the cylinder's
+    centre, ``axes[0]`` its axis, ``half`` = (radius, half length); ``normal`` is the outward normal at the point
+    the face was found for."""
+
+    env: str
+    name: str                  # "top face", "-x face", "top cap", "side", ... (the body frame's axes)
+    kind: str
+    center: np.ndarray
+    normal: np.ndarray
+    axes: np.ndarray
+    half: np.ndarray
+
+    def offset(self, p: np.ndarray) -> np.ndarray:
+        """Signed distance (...,) [m] of world points p (..., 3) from the face's surface along its normal
+        (> 0 outside the body)."""
+        d = np.asarray(p, dtype=float) - self.center
+        if self.kind == "side":
+            radial = d - (d @ self.axes[0])[..., None] * self.axes[0]
+            return np.linalg.norm(radial, axis=-1) - self.half[0]
+        return d @ self.normal
+
+    def beyond_edge(self, p: np.ndarray) -> np.ndarray:
+        """How far (...,) [m] world points p (..., 3), projected on the face, are outside its boundary (<= 0
+        inside)."""
+        d = np.asarray(p, dtype=float) - self.center
+        if self.kind == "side":
+            return np.abs(d @ self.axes[0]) - self.half[1]
+        uv = d @ self.axes.T                                            # (..., 2)
+        if self.kind == "disc":
+            return np.linalg.norm(uv, axis=-1) - self.half[0]
+        return np.max(np.abs(uv) - self.half, axis=-1)
+
+    def describe(self) -> str:
+        """Where the face is, for messages: "its top face at z = 0.720 m"."""
+        if self.kind != "side":
+            world = np.flatnonzero(np.abs(np.abs(self.normal) - 1.0) < 1e-9)
+            if world.size:
+                axis = int(world[0])
+                return f"its {self.name} at {'xyz'[axis]} = {self.center[axis]:.3f} m"
+            return f"its {self.name} through ({', '.join(f'{v:.3f}' for v in self.center)}) m"
+        return f"its side, radius {self.half[0]:.3f} m about the axis through ({', '.join(f'{v:.3f}' for v in self.center)}) m"
+
+
+def find_face(body, normal: np.ndarray, point: np.ndarray | None = None) -> tuple[Face | None, float]:
+    """The face of ``body`` (a :class:`~pipeline.scenario.EnvironmentBody`) whose outward normal is closest to the
+    world direction ``normal`` (3,), and that cosine; ``None`` (and the best cosine) if it is below
+    :data:`_FACE_ALIGNMENT`. A cylinder's side needs ``point`` (3,) [m], where its normal is radial."""
+    n = np.asarray(normal, dtype=float)
+    R, c, h = body.pose.rotation(), body.pose.translation(), body.half_extents()
+    cos = R.T @ n                                                       # (3,) alignment with each body axis
+    if body.shape == "box":
+        i = int(np.argmax(np.abs(cos)))
+        if abs(cos[i]) < _FACE_ALIGNMENT:
+            return None, float(abs(cos[i]))
+        sign = 1.0 if cos[i] > 0 else -1.0
+        others = [a for a in range(3) if a != i]
+        name = ("top face" if sign > 0 else "bottom face") if i == 2 else f"{'+' if sign > 0 else '-'}{'xyz'[i]} face"
+        return Face(body.name, name, "rectangle", c + sign * h[i] * R[:, i], sign * R[:, i], R[:, others].T.copy(),
+                    h[others].copy()), float(abs(cos[i]))
+    axis = R[:, 2]
+    if abs(cos[2]) >= _FACE_ALIGNMENT:
+        sign = 1.0 if cos[2] > 0 else -1.0
+        return Face(body.name, "top cap" if sign > 0 else "bottom cap", "disc", c + sign * h[2] * axis, sign * axis,
+                    R[:, :2].T.copy(), np.array([body.radius, body.radius])), float(abs(cos[2]))
+    best = float(abs(cos[2]))
+    if point is not None:
+        d = np.asarray(point, dtype=float) - c
+        radial = d - (d @ axis) * axis
+        if np.linalg.norm(radial) > 1e-9:
+            radial = radial / np.linalg.norm(radial)
+            side = float(radial @ n)
+            if side >= _FACE_ALIGNMENT:
+                return Face(body.name, "side", "side", c, radial, np.array([axis, np.cross(axis, radial)]),
+                            np.array([body.radius, h[2]])), side
+            best = max(best, side)
+    return None, best
+
+
+def target_off_surface(contact, body, surface) -> str | None:
+    """Why the fixed components of ``contact``'s target put it off ``body``'s surface (None if they do not, or
+    cannot tell), for a :class:`~pipeline.scenario.Contact` on that :class:`~pipeline.scenario.EnvironmentBody`
+    with the robot's ``surface`` (:class:`robots.params.SurfaceSpec`: contact points, pad radius).
+
+    The face is the one whose outward normal is the target's z axis (:func:`find_face`). Checked points: a point
+    contact's pad bottom (frame origin - radius * normal); a planar or edge contact's contact points if roll and
+    pitch are fixed (the surface's plane is then the target's), else a planar contact's frame origin. Their
+    distance to the face's plane (if z is fixed) and beyond its edges (if x and y are fixed; the contact points
+    only if every rotation is fixed) must be at most :data:`SURFACE_TOLERANCE`. A planar or edge contact with
+    roll and pitch fixed needs a face: its surface must lie flat on one."""
+    fixed = set(contact.fixed)
+    R, p = contact.target.rotation(), contact.target.translation()
+    face, cos = find_face(body, R[:, 2], p)
+    tilt_fixed = {"roll", "pitch"} <= fixed
+    if face is None:
+        if contact.type != "point" and tilt_fixed:
+            return (f"the target's z axis ({', '.join(f'{v:.3f}' for v in R[:, 2])}) is normal to no face of "
+                    f"{body.name} (best cosine {cos:.3f} < {_FACE_ALIGNMENT}): a {contact.type} contact lies flat on a "
+                    f"face, its target's z axis along the face's outward normal")
+        return None
+    origin = surface.xyz
+    if contact.type == "point":
+        points = {f"the pad of {contact.surface} (radius {surface.radius:.3f} m)": p - surface.radius * face.normal}
+        corners = points
+    else:
+        local = {pt.name: np.subtract(pt.xyz, origin) for pt in surface.points if pt.name in contact.points}
+        corners = {f"point {k} of {contact.surface}": p + R @ v for k, v in local.items()}
+        if tilt_fixed:
+            points = corners
+        elif contact.type == "planar":
+            points = {contact.surface: p}
+        else:
+            points = {}
+        if not {"roll", "pitch", "yaw"} <= fixed:
+            corners = {contact.surface: p} if contact.type == "planar" else {}
+    if "z" in fixed and points:
+        names = list(points)
+        d = face.offset(np.array([points[k] for k in names]))
+        i = int(np.argmax(np.abs(d)))
+        if abs(d[i]) > SURFACE_TOLERANCE:
+            flat = np.ptp(d) <= 0.1 * SURFACE_TOLERANCE
+            what = contact.surface if flat and contact.type != "point" else names[i]
+            where = ("inside" if d[i] < 0 else "above" if face.normal[2] > _FACE_ALIGNMENT
+                     else "below" if face.normal[2] < -_FACE_ALIGNMENT else "off")
+            tilt = ("" if flat else f"; the target plane is tilted {np.degrees(np.arccos(min(cos, 1.0))):.1f} deg "
+                    f"from the face")
+            return f"{what} is {abs(d[i]) * 1e3:.1f} mm {where} {body.name} ({face.describe()}){tilt}"
+    if {"x", "y"} <= fixed and corners:
+        names = list(corners)
+        e = face.beyond_edge(np.array([corners[k] for k in names]))
+        i = int(np.argmax(e))
+        if e[i] > SURFACE_TOLERANCE:
+            extent = (f"radius {face.half[0]:.3f} m" if face.kind == "disc" else
+                      f"half length {face.half[1]:.3f} m" if face.kind == "side" else
+                      f"{2 * face.half[0]:.3f} x {2 * face.half[1]:.3f} m")
+            return f"{names[i]} is {e[i] * 1e3:.1f} mm beyond the edge of {body.name}'s {face.name} ({extent})"
+    return None
+
+
+def separation_bound(robot: str, surface_a: str, surface_b: str) -> float:
+    """An upper bound [m] of the distance between the frames of two contact surfaces of ``robot`` over every
+    posture: the lengths of the link offsets on the kinematic path between them (through their common ancestor
+    link), by the triangle inequality; joint limits and collisions ignored, so no reachable placement exceeds
+    it."""
+    from robots import robot_spec
+
+    spec = robot_spec(robot)
+    parent = {j.child: (j.parent, j.xyz) for j in spec.joints}
+    parent.update({b.child: (b.parent, b.xyz) for b in spec.bushes})
+    surfaces = {s.name: s for s in spec.surfaces}
+
+    def chain(surface: str) -> dict[str, float]:
+        s = surfaces[surface]
+        length, link, out = float(np.linalg.norm(s.xyz)), s.link, {}
+        out[link] = length
+        while link in parent:
+            link, xyz = parent[link]
+            length += float(np.linalg.norm(xyz))
+            out[link] = length
+        return out
+
+    a, b = chain(surface_a), chain(surface_b)
+    return min(a[k] + b[k] for k in a if k in b)
 
 
 class ContactRegion(NamedTuple):
@@ -57,15 +237,9 @@ def contact_regions(scenario) -> dict[str, ContactRegion]:
         body = scenario.body(c.env)
         if body.shape != "box":
             continue
-        n = c.target.rotation()[:, 2]
-        Rb, pb, h = body.pose.rotation(), body.pose.translation(), body.half_extents()
-        cos = Rb.T @ n                                                     # (3,) alignment with each box axis
-        i = int(np.argmax(np.abs(cos)))
-        if abs(cos[i]) < _FACE_ALIGNMENT:
+        face, cos = find_face(body, c.target.rotation()[:, 2])
+        if face is None:
             raise ScenarioError(f"contact {name!r}: no face of {c.env!r} is normal to the target's z axis "
-                                f"(best alignment {abs(cos[i]):.3f}); rotate the target so z is a face normal")
-        sign = np.sign(cos[i])
-        others = [a for a in range(3) if a != i]
-        out[name] = ContactRegion(contact=name, env=c.env, center=pb + sign * h[i] * Rb[:, i],
-                                  axes=Rb[:, others].T.copy(), half=h[others].copy())
+                                f"(best alignment {cos:.3f}); rotate the target so z is a face normal")
+        out[name] = ContactRegion(contact=name, env=c.env, center=face.center, axes=face.axes, half=face.half)
     return out

@@ -15,6 +15,22 @@ Conventions (Lengagne et al. 2013, Section 3):
   the optimizer, but constant while the contact holds) or, only for the rotations of point contacts, *free*.
 - Phases are numbered from 0. Phase boundary ``k`` (0 <= k <= num_phases) is the instant between phase ``k - 1``
   and phase ``k``; boundary 0 is the start and boundary ``num_phases`` the end of the motion.
+
+Limits (the counts that multiply the problem's size; generous for real motions, the paper's sitting motion has 13
+phases of 6 intervals, order 5 and 70 collision pairs): at most 100 phases (:data:`MAX_PHASES`), 100 environment
+bodies, 500 collision pairs; ``sip.intervals_per_phase`` 1..50, ``sip.poly_order`` 1..12, ``sip.equality_order``
+0..poly_order, ``sip.collision_samples`` 2..50; ``duration_bounds`` within (0, 60] s. Within them, the size of the
+optimizer's problem (variables, rows, Jacobian nonzeros, memory: :mod:`pipeline.problem_size`) must fit in 75 % of
+the memory the process may use: ``mcsip check`` prints the estimate and refuses above it, as do the import and
+optimize stages before allocating anything.
+
+Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
+(:func:`pipeline.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
+outward normal of (roll and pitch fixed: the face's plane, every point), a point contact's pad (radius) touching
+it, the target inside the face's edges when x and y are fixed. Constant components are found by the optimizer and
+not checked. Contacts held together (one phase, or the stance between two) with fixed positions must be within the
+robot's reach of each other (:func:`pipeline.region.separation_bound`: the link lengths between the two surfaces,
+a bound no posture exceeds; a finer reach test would need the joint limits and is left to the import stage).
 """
 
 from __future__ import annotations
@@ -719,7 +735,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         if not 0 < lo < hi <= MAX_PHASE_DURATION:
             node.fail(f"expected [min, max] with 0 < min < max <= {MAX_PHASE_DURATION:g} [s]; got {_show(node.value)}")
         duration_bounds = (lo, hi)
-    phases = _parse_phases(top["phases"], contacts, duration_bounds)
+    phases = _parse_phases(top["phases"], contacts, duration_bounds, robot=robot)
     used = {c for p in phases for c in p.contacts}
     for cname, cnode in contact_nodes.items():
         if cname not in used:
@@ -908,13 +924,41 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
         )
     friction = f["friction"].number(positive=True) if "friction" in f else environment[env].friction
     alpha = f["alpha"].number(positive=True) if "alpha" in f else 1000.0
-    return Contact(
+    contact = Contact(
         name=name, surface=surface, link=s_info.link, env=env, target=target, fixed=fixed, constant=constant,
         friction=friction, type=ctype, points=points, alpha=alpha,
     )
+    from pipeline.region import SURFACE_TOLERANCE, target_off_surface
+    from robots import robot_spec
+
+    geometry = next(s for s in robot_spec(info.name).surfaces if s.name == surface)
+    problem = target_off_surface(contact, environment[env], geometry)
+    if problem:
+        f["target"].fail(f"{problem}; a target must lie on the body's surface within {SURFACE_TOLERANCE * 1e3:g} mm "
+                         f"(its fixed components: {' '.join(fixed)})")
+    return contact
 
 
-def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float, float]) -> tuple[Phase, ...]:
+def _check_reach(node: _Node, k: int, held: list[Contact], robot: str) -> None:
+    """The contacts held together at the start of phase k (those of phases k - 1 and k: the stance there holds
+    them all) whose positions are fixed must be within the robot's reach of each other
+    (:func:`pipeline.region.separation_bound`, a bound no posture exceeds)."""
+    from pipeline.region import SURFACE_TOLERANCE, separation_bound
+
+    placed = [c for c in held if {"x", "y", "z"} <= set(c.fixed)]
+    for i, a in enumerate(placed):
+        for b in placed[i + 1:]:
+            dist = float(np.linalg.norm(a.target.translation() - b.target.translation()))
+            bound = 0.0 if a.surface == b.surface else separation_bound(robot, a.surface, b.surface)
+            if dist > bound + SURFACE_TOLERANCE:
+                when = f"in phase {k}" if k == 0 else f"at the start of phase {k} (the stance after phase {k - 1})"
+                node.fail(f"contacts {a.name} and {b.name} are held together {when} but their targets are "
+                          f"{dist:.3f} m apart; {robot} cannot place {a.surface} and {b.surface} more than "
+                          f"{bound:.3f} m apart (the lengths of the links between them)")
+
+
+def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float, float], *,
+                  robot: str | None = None) -> tuple[Phase, ...]:
     nodes = node.items(what="phases")
     if not nodes:
         node.fail("expected at least one phase")
@@ -952,6 +996,9 @@ def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float
                 f"same contacts as phases[{k - 1}] ({', '.join(names)}): consecutive phases must differ by at "
                 f"least one created or released contact; merge them"
             )
+        if robot is not None:
+            held = dict.fromkeys((phases[-1].contacts if phases else ()) + names)
+            _check_reach(f["contacts"], k, [contacts[c] for c in held], robot)
         phases.append(Phase(index=k, contacts=names, duration=duration, fixed_duration=fixed_duration))
     return tuple(phases)
 
@@ -985,6 +1032,10 @@ def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings
     self_pairs: tuple = ()
     if "pairs" in f:
         p = f["pairs"].mapping(optional=("robot_environment", "self"))
+        given = {k: len(p[k].value) for k in ("robot_environment", "self") if k in p and isinstance(p[k].value, list)}
+        if sum(given.values()) > MAX_COLLISION_PAIRS:
+            f["pairs"].fail(f"{' + '.join(f'{n} {k}' for k, n in given.items())} pairs; at most "
+                            f"{MAX_COLLISION_PAIRS} in all (sit_on_chair has 70)")
         bodies = tuple(info.collision_bodies)
         if "robot_environment" in p:
             robot_env = _parse_pairs(
@@ -1004,9 +1055,6 @@ def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings
                         f"(they overlap by construction); adjacent pairs: "
                         + ", ".join(sorted("-".join(sorted(x)) for x in adjacent))
                     )
-    if len(robot_env) + len(self_pairs) > MAX_COLLISION_PAIRS:
-        f["pairs"].fail(f"{len(robot_env)} robot-environment + {len(self_pairs)} self pairs; at most "
-                        f"{MAX_COLLISION_PAIRS} in all (sit_on_chair has 70)")
     return CollisionSettings(margin=margin, robot_environment=robot_env, self_pairs=self_pairs)
 
 

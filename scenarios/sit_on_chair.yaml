@@ -19,7 +19,7 @@ description: >-                     # the first line is shown by `mcsip check`
   after Lengagne et al. 2013, Section 6.1).
 robot: hrp2                         # robots/hrp2/params.yaml
 
-environment:                        # rigid primitives; pose = the primitive's centre; friction = Coulomb mu [-]
+environment:                        # rigid primitives (at most 100); pose = the centre; friction = Coulomb mu [-]
   floor:
     shape: box                      # size = full extents [m]
     size: [6.0, 6.0, 0.1]
@@ -91,7 +91,9 @@ environment:                        # rigid primitives; pose = the primitive's c
 # Contacts: one name = one physical contact over consecutive phases. target = pose of the robot surface
 # frame in the world (its z axis along the environment's outward normal). Defaults: planar contacts have
 # all six components fixed; point contacts have x, y, z fixed and free rotations. alpha = tangential force
-# weight (App. A, 1000 in the paper); friction defaults to the environment body's.
+# weight (App. A, 1000 in the paper); friction defaults to the environment body's. `mcsip check` verifies the
+# fixed components: a planar surface on a face of its body (a point pad's sphere touching it) within 1 mm and
+# inside the face's edges; fixed targets held together within the robot's reach (the link lengths between them).
 contacts:
   LF0:                              # left foot at the start (half-sitting placement), fully defined
     surface: l_sole                 # robot contact surface (robots.robot_info(hrp2).surfaces)
@@ -137,7 +139,7 @@ contacts:
 
 # Phases in time order (paper numbering 1..13 in the comments, indices 0..12 in messages).
 # No durations: the import stage times each phase with TOPP-RA (a `duration: S` here would win).
-phases:
+phases:                             # at most 100
   - {contacts: [LF0, RF0]}                 # 1: half-sitting
   - {contacts: [LF0, RF0, LW]}             # 2: left wrist on the table
   - {contacts: [LF0, LW]}                  # 3: right foot swings back
@@ -160,7 +162,7 @@ initial_posture:                    # joint -> angle [rad] overriding half-sitti
 
 collision:
   margin: 0.01                      # epsilon [m]: every distance stays >= margin
-  pairs:
+  pairs:                            # at most 500 in all
     # 36 robot-environment pairs [robot body, environment body]. A pair is skipped in the phases where that
     # body's surface touches that body (foot-floor while standing on it, waist-chair_seat when sitting); the
     # wrist pads are on no collision body, so the hands and forearms are always kept out of the table.
@@ -238,11 +240,13 @@ collision:
       - [l_thigh, torso]
       - [r_upper_arm, r_thigh]
 
+# The problem's size grows with phases x intervals x (poly_order + 1) x pairs: `mcsip check` prints the estimate
+# (variables, rows, Jacobian nonzeros, memory) and refuses more than 75 % of the memory (pipeline/problem_size.py).
 sip:
-  intervals_per_phase: 6            # time intervals per phase (paper: 6)
-  poly_order: 5                     # n, polynomial approximation order of the constraints (paper: 5)
-  equality_order: 2                 # Ne, order for the equality (contact) constraints
-  collision_samples: 5              # coarse samples per interval before the golden-section search
+  intervals_per_phase: 6            # time intervals per phase (paper: 6; 1..50)
+  poly_order: 5                     # n, polynomial approximation order of the constraints (paper: 5; 1..12)
+  equality_order: 2                 # Ne, order for the equality (contact) constraints (0..poly_order)
+  collision_samples: 5              # coarse samples per interval before the golden-section search (2..50)
   activation_distance: 0.05         # [m] pairs farther than this are not constraints
 
 cost:                               # eq. 6.1: a int sum tau^2 dt + b int sum jerk^2 dt + c T (paper values)
@@ -254,4 +258,4 @@ cost:                               # eq. 6.1: a int sum tau^2 dt + b int sum je
 constant_joints: [HEAD_JOINT0, HEAD_JOINT1, RARM_JOINT4, RARM_JOINT5, RARM_JOINT6, LARM_JOINT4, LARM_JOINT5,
                   LARM_JOINT6]
 
-duration_bounds: [0.2, 5.0]         # [min, max] of every phase duration [s]
+duration_bounds: [0.2, 5.0]         # [min, max] of every phase duration [s], max <= 60
