@@ -48,7 +48,7 @@ c_k = 2 nj + f np_k + r_k + 2 chained rows of 4 nv + 2 nc_k + K columns:
   sample-level temporaries;
 - ``collision``: per entry and knot 8 (3 (4 nv + K) + nv + 16) (gradients, their masked copies, witnesses),
   41 per coarse sample and primitive pair (J (s - 1) + 1 samples, s = ``sip.collision_samples``: a Python float
-  per distance, its array and mask), and 16 J s P per pair;
+  per distance, its array and mask), and 16 J s per pair after the ground split (the samples' per-pair minima);
 - ``hessian``: 48 per block entry (sum_k m C_k (C_k + 1) / 2: the pattern's construction) and 24 per pattern
   nonzero; with the exact Hessian also 24 per block entry (values), 16 B_k (3 nv + nc_k)^2 per phase (node
   Hessians) and the collision curvature, 48 L (L + 1) / 2 per row (L = 4 s_p + 3) for

@@ -83,8 +83,10 @@ class Face(NamedTuple):
             if world.size:
                 axis = int(world[0])
                 return f"its {self.name} at {'xyz'[axis]} = {self.center[axis]:.3f} m"
-            return f"its {self.name} through ({', '.join(f'{v:.3f}' for v in self.center)}) m"
-        return f"its side, radius {self.half[0]:.3f} m about the axis through ({', '.join(f'{v:.3f}' for v in self.center)}) m"
+        at = ", ".join(f"{v:.3f}" for v in self.center)
+        if self.kind != "side":
+            return f"its {self.name} through ({at}) m"
+        return f"its side, radius {self.half[0]:.3f} m about the axis through ({at}) m"
 
 
 def find_face(body, normal: np.ndarray, point: np.ndarray | None = None) -> tuple[Face | None, float]:

@@ -2,7 +2,7 @@
 problem-size estimate (:mod:`pipeline.problem_size`) against the real :class:`pipeline.sip.SipProblem`.
 
 Each bad case is a table row: a shipped scenario with a one-field patch (``path`` -> new value; a dotted path,
-list items by index), the command, and the strings its one-line error must name (:func:`cli_harness.assert_clean_error`).
+list items by index) and the strings its one-line error must name (:func:`cli_harness.assert_clean_error`).
 """
 
 from __future__ import annotations
@@ -256,3 +256,40 @@ def test_export_chunk_is_the_one_the_estimate_assumes():
     from pipeline.problem_size import EXPORT_CHUNK as ASSUMED
 
     assert EXPORT_CHUNK == ASSUMED
+
+
+@pytest.mark.parametrize("shift, fixed, expected", [
+    (0.0, ("x", "y", "z"), None),
+    (-0.01, ("x", "y", "z"), "the pad of l_wrist (radius 0.040 m) is 10.0 mm inside leg (its side, radius 0.015 m"),
+    (0.02, ("x", "y", "z"), "is 20.0 mm off leg"),
+    (0.02, ("x", "y"), None),                                     # z (along the side's normal) not fixed
+], ids=["touching", "inside", "off", "z_constant"])
+def test_point_contact_on_a_cylinder_side(shift, fixed, expected):
+    """A wrist pad against a chair leg's side: the face is the side (radial normal), the pad's bottom must touch it."""
+    from pipeline.region import target_off_surface
+    from pipeline.scenario import Contact, EnvironmentBody, Pose
+    from robots import robot_spec
+
+    leg = EnvironmentBody(name="leg", shape="cylinder", radius=0.015, length=0.38, pose=Pose(xyz=(-0.37, 0.2, 0.19)))
+    target = Pose(xyz=(-0.37 + 0.015 + 0.04 + shift, 0.2, 0.19), rpy=(0.0, np.pi / 2, 0.0))   # z axis along +x
+    contact = Contact(name="LW", surface="l_wrist", link="LARM_LINK5", env="leg", target=target, fixed=fixed,
+                      constant=tuple(c for c in ("x", "y", "z") if c not in fixed), friction=0.6, type="point",
+                      points=("l_wrist",))
+    surface = next(s for s in robot_spec("hrp2").surfaces if s.name == "l_wrist")
+    problem = target_off_surface(contact, leg, surface)
+    assert problem is None if expected is None else expected in problem, problem
+
+
+def test_planar_contact_on_a_cylinder_cap_beyond_its_rim():
+    """A sole on a 10 cm radius cylinder's top cap: on the cap's plane, but its corners beyond the rim."""
+    from pipeline.region import target_off_surface
+    from pipeline.scenario import POSE_COMPONENTS, Contact, EnvironmentBody, Pose
+    from robots import robot_spec
+
+    drum = EnvironmentBody(name="drum", shape="cylinder", radius=0.1, length=0.4, pose=Pose(xyz=(1.0, 0.0, 0.2)))
+    surface = next(s for s in robot_spec("hrp2").surfaces if s.name == "l_sole")
+    contact = Contact(name="LF", surface="l_sole", link=surface.link, env="drum", target=Pose(xyz=(1.0, 0.0, 0.4)),
+                      fixed=POSE_COMPONENTS, constant=(), friction=0.7, type="planar",
+                      points=tuple(p.name for p in surface.points))
+    problem = target_off_surface(contact, drum, surface)
+    assert "beyond the edge of drum's top cap (radius 0.100 m)" in problem, problem
