@@ -346,7 +346,7 @@ class SplineLayout:
         (ns,) [s], or a tuple ``(j, tau)`` with tau (ns,) normalized times on interval j.
         """
         P = self._check_P(P)
-        ctrl, N, _ = self._sample_basis(at, order, durations=False)   # no Jacobians: (R, ns, ndof, K) at 1 kHz
+        ctrl, N, _ = self._sample_basis(at, order, durations=False)   # no duration Jacobians: K times q's size
         P2 = P[:, None] if P.ndim == 1 else P
         q = np.einsum("rsc,sci->rsi", N, P2[ctrl])
         return q[..., 0] if P.ndim == 1 else q

@@ -173,7 +173,7 @@ def export_trajectory(plan: Plan, scenario, robot, *, rate: float = 1000.0) -> d
     for k, kernel in enumerate(kernels):
         cols = [col[n] for n in kernel.contacts.point_names()]
         in_phase = np.flatnonzero(phase == k)
-        for start in range(0, in_phase.size, EXPORT_CHUNK):     # the kernel's Jacobians: ~0.1 MB per sample
+        for start in range(0, in_phase.size, EXPORT_CHUNK):     # Jacobians: rows x (3 nv + nc) per sample
             sel = in_phase[start:start + EXPORT_CHUNK]
             tau_k = (t[sel] - starts[k]) / plan.durations[k]
             ev = kernel.evaluate(q[sel], v[sel], a[sel], plan.beta_at(k, tau_k))
