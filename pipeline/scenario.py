@@ -18,7 +18,8 @@ Conventions (Lengagne et al. 2013, Section 3):
 
 Limits (the counts that multiply the problem's size; generous for real motions, the paper's sitting motion has 13
 phases of 6 intervals, order 5 and 70 collision pairs): at most 100 phases (:data:`MAX_PHASES`), 100 environment
-bodies, 500 collision pairs; ``sip.intervals_per_phase`` 1..50, ``sip.poly_order`` 1..12, ``sip.equality_order``
+bodies, 500 collision pairs (contacts need no bound of their own: each is used in a phase, a phase holds at most one
+per robot surface); ``sip.intervals_per_phase`` 1..50, ``sip.poly_order`` 1..12, ``sip.equality_order``
 0..poly_order, ``sip.collision_samples`` 2..50; ``duration_bounds`` within (0, 60] s. Within them, the size of the
 optimizer's problem (variables, rows, Jacobian nonzeros, memory: :mod:`pipeline.problem_size`) must fit in 75 % of
 the memory the process may use: ``mcsip check`` prints the estimate and refuses above it, as do the import and
