@@ -23,6 +23,23 @@ Conventions (Lengagne et al. 2013, Section 3):
   the optimizer, but constant while the contact holds) or, only for the rotations of point contacts, *free*.
 - Phases are numbered from 0. Phase boundary ``k`` (0 <= k <= num_phases) is the instant between phase ``k - 1``
   and phase ``k``; boundary 0 is the start and boundary ``num_phases`` the end of the motion.
+
+Limits (the counts that multiply the problem's size; generous for real motions, the paper's sitting motion has 13
+phases of 6 intervals, order 5 and 70 collision pairs): at most 100 phases (:data:`MAX_PHASES`), 100 environment
+bodies, 500 collision pairs (contacts need no bound of their own: each is used in a phase, a phase holds at most one
+per robot surface); ``sip.intervals_per_phase`` 1..50, ``sip.poly_order`` 1..12, ``sip.equality_order``
+0..poly_order, ``sip.collision_samples`` 2..50; ``duration_bounds`` within (0, 60] s. Within them, the size of the
+optimizer's problem (variables, rows, Jacobian nonzeros, memory: :mod:`pipeline.problem_size`) must fit in 75 % of
+the memory the process may use: ``mcsip check`` prints the estimate and refuses above it, as do the import and
+optimize stages before allocating anything.
+
+Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
+(:func:`pipeline.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
+outward normal of (roll and pitch fixed: the face's plane, every point), a point contact's pad (radius) touching
+it, the target inside the face's edges when x and y are fixed. Constant components are found by the optimizer and
+not checked. Contacts held together (one phase, or the stance between two) with fixed positions must be within the
+robot's reach of each other (:func:`pipeline.region.separation_bound`: the link lengths between the two surfaces,
+a bound no posture exceeds; a finer reach test would need the joint limits and is left to the import stage).
 """
 
 from __future__ import annotations
@@ -54,6 +71,23 @@ SHAPES = ("box", "cylinder")
 
 #: Contact types: planar (all surface points), edge (two surface points), point (one point, a sphere pad).
 CONTACT_TYPES = ("planar", "edge", "point")
+
+#: Minimum width [m] of a level box that is a *ground* (:meth:`EnvironmentBody.is_ground`; HRP-2 is 1.54 m tall: on a
+#: slab this wide, its capsules are always above the top face's interior, where the face is a plane for them).
+GROUND_EXTENT = 2.0
+
+#: Upper bounds of the counts that multiply the size of the problem, generous for real motions (the paper's sitting
+#: motion: 13 phases of 6 intervals, order 5, 70 collision pairs, phases of about 1 s); the memory estimate of
+#: their product (:mod:`pipeline.problem_size`) is checked on top of them. Polynomial orders above 12 lose
+#: digits in the Bernstein map (the Vandermonde matrix of the Lobatto nodes has condition ~ 10^(0.7 n)).
+MAX_PHASES = 100
+MAX_INTERVALS_PER_PHASE = 50
+MAX_POLY_ORDER = 12
+MAX_COLLISION_SAMPLES = 50
+MAX_ENVIRONMENT_BODIES = 100
+MAX_COLLISION_PAIRS = 500
+#: Upper bound of ``duration_bounds`` [s] (every phase of a motion may last that long: the 1 kHz exports grow with it).
+MAX_PHASE_DURATION = 60.0
 
 #: Accepted values of ``initial_posture`` when it is a string.
 NAMED_POSTURES = ("half_sitting",)
@@ -142,6 +176,11 @@ class EnvironmentBody:
         h = self.half_extents()
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h  # (8, 3)
         return float(np.max(corners @ self.pose.rotation().T[:, 2] + self.pose.xyz[2]))
+
+    def is_ground(self) -> bool:
+        """True for a level box (no rotation) at least :data:`GROUND_EXTENT` wide in x and y: a floor."""
+        return (self.shape == "box" and min(self.size[0], self.size[1]) >= GROUND_EXTENT
+                and bool(np.allclose(self.pose.rotation(), np.eye(3), atol=1e-9)))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -387,6 +426,11 @@ class Scenario:
         )
         lines.append(f"cost: a = {self.cost.torque:g}, b = {self.cost.jerk:g}, c = {self.cost.duration:g}")
         lines.append(f"constant joints: {', '.join(self.constant_joints) if self.constant_joints else 'none'}")
+        from pipeline.problem_size import estimate_problem_size, memory_limit
+
+        limit, how = memory_limit()
+        lines.append(f"problem (mcsip optimize defaults): {estimate_problem_size(self).describe()} (limit "
+                     f"{limit / 2**30:.1f} GiB, {how})")
         return "\n".join(lines)
 
     def _phase(self, k: int) -> Phase:
@@ -633,10 +677,10 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
     if "duration_bounds" in top:
         node = top["duration_bounds"]
         lo, hi = node.vector(2, unit="s")
-        if not 0 < lo < hi:
-            node.fail(f"expected [min, max] with 0 < min < max [s]; got {_show(node.value)}")
+        if not 0 < lo < hi <= MAX_PHASE_DURATION:
+            node.fail(f"expected [min, max] with 0 < min < max <= {MAX_PHASE_DURATION:g} [s]; got {_show(node.value)}")
         duration_bounds = (lo, hi)
-    phases = _parse_phases(top["phases"], contacts, duration_bounds)
+    phases = _parse_phases(top["phases"], contacts, duration_bounds, robot=robot)
     used = {c for p in phases for c in p.contacts}
     for cname, cnode in contact_nodes.items():
         if cname not in used:
@@ -755,6 +799,8 @@ def _parse_environment(node: _Node) -> dict[str, EnvironmentBody]:
         )
     if not bodies:
         node.fail("expected at least one environment body (e.g. the floor)")
+    if len(bodies) > MAX_ENVIRONMENT_BODIES:
+        node.fail(f"{len(bodies)} environment bodies; at most {MAX_ENVIRONMENT_BODIES} (sit_on_chair has 12)")
     return bodies
 
 
@@ -823,16 +869,46 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
         )
     friction = f["friction"].number(positive=True) if "friction" in f else environment[env].friction
     alpha = f["alpha"].number(positive=True) if "alpha" in f else 1000.0
-    return Contact(
+    contact = Contact(
         name=name, surface=surface, link=s_info.link, env=env, target=target, fixed=fixed, constant=constant,
         friction=friction, type=ctype, points=points, alpha=alpha,
     )
+    from pipeline.region import SURFACE_TOLERANCE, target_off_surface
+    from robots import robot_spec
+
+    geometry = next(s for s in robot_spec(info.name).surfaces if s.name == surface)
+    problem = target_off_surface(contact, environment[env], geometry)
+    if problem:
+        f["target"].fail(f"{problem}; a target must lie on the body's surface within {SURFACE_TOLERANCE * 1e3:g} mm "
+                         f"(its fixed components: {' '.join(fixed)})")
+    return contact
 
 
-def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float, float]) -> tuple[Phase, ...]:
+def _check_reach(node: _Node, k: int, held: list[Contact], robot: str) -> None:
+    """The contacts held together at the start of phase k (those of phases k - 1 and k: the stance there holds
+    them all) whose positions are fixed must be within the robot's reach of each other
+    (:func:`pipeline.region.separation_bound`, a bound no posture exceeds)."""
+    from pipeline.region import SURFACE_TOLERANCE, separation_bound
+
+    placed = [c for c in held if {"x", "y", "z"} <= set(c.fixed)]
+    for i, a in enumerate(placed):
+        for b in placed[i + 1:]:
+            dist = float(np.linalg.norm(a.target.translation() - b.target.translation()))
+            bound = 0.0 if a.surface == b.surface else separation_bound(robot, a.surface, b.surface)
+            if dist > bound + SURFACE_TOLERANCE:
+                when = f"in phase {k}" if k == 0 else f"at the start of phase {k} (the stance after phase {k - 1})"
+                node.fail(f"contacts {a.name} and {b.name} are held together {when} but their targets are "
+                          f"{dist:.3f} m apart; {robot} cannot place {a.surface} and {b.surface} more than "
+                          f"{bound:.3f} m apart (the lengths of the links between them)")
+
+
+def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float, float], *,
+                  robot: str | None = None) -> tuple[Phase, ...]:
     nodes = node.items(what="phases")
     if not nodes:
         node.fail("expected at least one phase")
+    if len(nodes) > MAX_PHASES:
+        node.fail(f"{len(nodes)} phases; at most {MAX_PHASES} (the paper's sitting motion has 13)")
     phases: list[Phase] = []
     last_seen: dict[str, int] = {}
     for k, pn in enumerate(nodes):
@@ -865,6 +941,9 @@ def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float
                 f"same contacts as phases[{k - 1}] ({', '.join(names)}): consecutive phases must differ by at "
                 f"least one created or released contact; merge them"
             )
+        if robot is not None:
+            held = dict.fromkeys((phases[-1].contacts if phases else ()) + names)
+            _check_reach(f["contacts"], k, [contacts[c] for c in held], robot)
         phases.append(Phase(index=k, contacts=names, duration=duration, fixed_duration=fixed_duration))
     return tuple(phases)
 
@@ -898,6 +977,10 @@ def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings
     self_pairs: tuple = ()
     if "pairs" in f:
         p = f["pairs"].mapping(optional=("robot_environment", "self"))
+        given = {k: len(p[k].value) for k in ("robot_environment", "self") if k in p and isinstance(p[k].value, list)}
+        if sum(given.values()) > MAX_COLLISION_PAIRS:
+            f["pairs"].fail(f"{' + '.join(f'{n} {k}' for k, n in given.items())} pairs; at most "
+                            f"{MAX_COLLISION_PAIRS} in all (sit_on_chair has 70)")
         bodies = tuple(info.collision_bodies)
         if "robot_environment" in p:
             robot_env = _parse_pairs(
@@ -920,6 +1003,16 @@ def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings
     return CollisionSettings(margin=margin, robot_environment=robot_env, self_pairs=self_pairs)
 
 
+def _bounded(f: dict[str, _Node], key: str, default: int, lo: int, hi: int, typical: str) -> int:
+    """The integer field ``key`` of the mapping ``f`` (``default`` if absent), within [lo, hi]."""
+    if key not in f:
+        return default
+    value = f[key].integer(minimum=lo)
+    if value > hi:
+        f[key].fail(f"expected an integer in {lo}..{hi} ({typical}); got {value}")
+    return value
+
+
 def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings:
     if node is None:
         if SipSettings().activation_distance <= margin:
@@ -930,8 +1023,8 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
         optional=("intervals_per_phase", "poly_order", "equality_order", "collision_samples", "activation_distance")
     )
     d = SipSettings()
-    poly_order = f["poly_order"].integer(minimum=1) if "poly_order" in f else d.poly_order
-    equality_order = f["equality_order"].integer(minimum=0) if "equality_order" in f else d.equality_order
+    poly_order = _bounded(f, "poly_order", d.poly_order, 1, MAX_POLY_ORDER, "the paper: 5")
+    equality_order = _bounded(f, "equality_order", d.equality_order, 0, MAX_POLY_ORDER, "the paper: 2")
     if equality_order > poly_order:
         f["equality_order"].fail(f"equality_order ({equality_order}) must not exceed poly_order ({poly_order})")
     activation = d.activation_distance
@@ -941,8 +1034,9 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
         (f.get("activation_distance") or node).fail(
             f"activation_distance {activation:g} m must exceed collision.margin {margin:g} m"
         )
-    intervals = f["intervals_per_phase"].integer(minimum=1) if "intervals_per_phase" in f else d.intervals_per_phase
-    samples = f["collision_samples"].integer(minimum=2) if "collision_samples" in f else d.collision_samples
+    intervals = _bounded(f, "intervals_per_phase", d.intervals_per_phase, 1, MAX_INTERVALS_PER_PHASE,
+                         "the paper: 6")
+    samples = _bounded(f, "collision_samples", d.collision_samples, 2, MAX_COLLISION_SAMPLES, "default 5")
     return SipSettings(
         intervals_per_phase=intervals,
         poly_order=poly_order,

@@ -284,10 +284,13 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
     plan, solve it (:func:`solve_sip`) and write the artifacts: in ``out/attempt/`` while solving, then moved to
     ``out/`` unless that would replace a converged plan by a worse attempt (see the module docstring)."""
     from pipeline.plan import Plan, export_trajectory
+    from pipeline.problem_size import check_problem_size
     from pipeline.robot import load_robot
     from pipeline.sip import SipOptions, SipProblem
 
     sc, opts = ctx.scenario, ctx.options
+    check_problem_size(sc, discretization=discretization, contact_form=opts.contact,
+                       friction_form=opts.friction, hessian=opts.hessian)   # before anything of its size
     out = Path(out)
     attempt = out / ATTEMPT_DIR
     made_by = stage_command(ctx, "optimize-grid" if discretization == "grid" else "optimize")
