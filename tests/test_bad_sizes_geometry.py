@@ -19,6 +19,13 @@ from pipeline import REPO_ROOT
 SCENARIOS = REPO_ROOT / "scenarios"
 
 
+class _NoAliases(yaml.SafeDumper):
+    """Writes repeated values out: the scenario loader refuses YAML aliases."""
+
+    def ignore_aliases(self, data):
+        return True
+
+
 def _patched(tmp_path, base: str, patch: dict) -> str:
     """Write ``scenarios/<base>.yaml`` with ``patch`` applied ({"a.b.0.c": value}) to tmp_path; return its path."""
     data = yaml.safe_load((SCENARIOS / f"{base}.yaml").read_text())
@@ -29,7 +36,7 @@ def _patched(tmp_path, base: str, patch: dict) -> str:
             node = node[k]
         node[last] = copy.deepcopy(value)
     out = tmp_path / f"{base}_patched.yaml"
-    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    out.write_text(yaml.dump(data, Dumper=_NoAliases, sort_keys=False))
     return str(out)
 
 
@@ -116,7 +123,7 @@ def _too_big(tmp_path) -> str:
     data["phases"] = [{"contacts": ["LF0", f"R{i}"] if j == 0 else ["LF0"]} for i in range(50) for j in (0, 1)]
     data["sip"].update(intervals_per_phase=50, poly_order=12)
     out = tmp_path / "too_big.yaml"
-    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    out.write_text(yaml.dump(data, Dumper=_NoAliases, sort_keys=False))
     return str(out)
 
 
