@@ -1,9 +1,11 @@
 """``runs/<scenario>/report.md``: what a reader wants first, built from the stages' artifacts.
 
-:func:`build_report` reads ``optimize/summary.json`` (problem size, solve time), ``audit/audit.json`` and
-``audit-grid/audit.json`` (verdicts; ``audit/comparison.md`` linked), ``simulate/simulate.json`` (fall, force
-and knee-torque errors, contact events, flexible vs rigid differences) and lists the plots, videos, the Rerun
-recording and the JSON artifacts that exist, as links relative to the report. Every number is printed as it
+:func:`build_report` reads ``optimize/summary.json`` (problem size, solve time), ``audit/audit.json`` (the SIP
+plan's verdict), ``optimize-grid/summary.json`` and ``audit-grid/audit.json`` (the grid baseline: the same problem
+with its constraints at the knots only; shown side by side with the SIP plan, :func:`_comparison_section`),
+``simulate/simulate.json`` (fall, force and knee-torque errors, contact events, flexible vs rigid differences)
+and lists the plots, videos, the Rerun recording and the JSON artifacts that exist, as links relative to the
+report. Every number is printed as it
 is in the JSON (its ``json.dumps`` text), never retyped or rounded again; a stage whose artifact is missing is
 reported as "not run", an unreadable one as "unreadable", and the report is still written.
 """
@@ -30,8 +32,8 @@ PLOTS = (
 
 #: Machine-readable artifacts linked at the end (those that exist).
 ARTIFACTS = ("optimize/summary.json", "optimize/plan.npz", "optimize/trajectory.npz", "audit/audit.json",
-             "audit/audit.md", "audit/junit.xml", "audit/comparison.md", "audit-grid/audit.json",
-             "simulate/simulate.json", "simulate/flexible.npz", "simulate/rigid.npz", "compare/plan_vs_sim.rrd")
+             "audit/audit.md", "audit/junit.xml", "optimize-grid/summary.json", "optimize-grid/plan.npz",
+             "audit-grid/audit.json", "audit-grid/audit.md", "simulate/simulate.json", "simulate/flexible.npz", "simulate/rigid.npz", "compare/plan_vs_sim.rrd")
 
 
 def v(x) -> str:
@@ -112,8 +114,72 @@ def _audit_section(base: Path) -> list[str]:
         links = [f"[{sub}/{f}]({sub}/{f})" for f in ("audit.md", "audit.json", "junit.xml")
                  if (base / sub / f).exists()]
         out += [f"Details: {', '.join(links)}.", ""]
-    if (base / "audit" / "comparison.md").exists():
-        out += ["SIP vs grid: [audit/comparison.md](audit/comparison.md).", ""]
+    return out
+
+
+#: The two plans of the comparison: (name, optimize directory, audit directory).
+PLANS = (("SIP", "optimize", "audit"), ("grid", "optimize-grid", "audit-grid"))
+
+
+def _worst_off_grid(doc: dict, family: str) -> dict | None:
+    """The family's worst violation stretch that contains no grid point (``on_grid`` false), from an audit.json's
+    ``violations`` (which always lists each family's worst stretch; further ones up to its cap), or None."""
+    off = [x for x in doc.get("violations") or [] if x.get("family") == family and not x.get("on_grid")
+           and x.get("worst_margin") is not None]
+    return min(off, key=lambda x: x["worst_margin"]) if off else None
+
+
+def _comparison_section(base: Path) -> list[str]:
+    """The SIP plan and the grid baseline side by side: their solves (optimize*/summary.json) and, per audit
+    family, each plan's worst margin, time in violation and worst stretch between grid points (audit*/audit.json;
+    margins in the family's unit, negative beyond the tolerance = violated)."""
+    out = ["## SIP plan vs grid baseline", "",
+           "The grid baseline is the same problem with every continuous constraint imposed only at the spline knots "
+           "(`mcsip optimize-grid`); the audit checks both plans on the same dense grid, between the knots too.", ""]
+    sums = [_read(base / opt / "summary.json") for _, opt, _ in PLANS]
+    audits = [_read(base / aud / "audit.json") for _, _, aud in PLANS]
+    if all(d is None for d, _ in sums + audits):
+        return out + ["not run (no `optimize-grid/summary.json` nor `audit-grid/audit.json`).", ""]
+
+    def solve(key):
+        return [v((d or {}).get(key)) if d is not None else why for d, why in sums]
+
+    obj = [v(((d or {}).get("objective") or {}).get("total")) if d is not None else why for d, why in sums]
+    dur = [v(((d or {}).get("objective") or {}).get("total_duration_s")) if d is not None else why for d, why in sums]
+    out += _table(["", *[f"{name} plan" for name, _, _ in PLANS]],
+                  [["solver status", *solve("status")], ["success", *solve("success")],
+                   ["iterations", *solve("iterations")], ["solve time [s]", *solve("wall_time_s")],
+                   ["objective", *obj], ["motion duration [s]", *dur], ["constraints", *solve("n_constraints")],
+                   ["max violation (scaled, as the solver saw it)", *solve("max_violation")]]) + [""]
+    docs = [d for d, _ in audits]
+    if any(d is None for d in docs):
+        return out + [f"Audit of the {name} plan: {why} (no `{aud}/audit.json`)."
+                      for (name, _, aud), (d, why) in zip(PLANS, audits) if d is None] + [""]
+    out += ["- verdicts: " + "; ".join(f"{name} plan **{'PASS' if d.get('pass') else 'FAIL'}** at "
+                                       f"{v(d.get('rate_hz'))} Hz" for (name, _, _), d in zip(PLANS, docs)), ""]
+    rows = []
+    fams = list(dict.fromkeys(list(docs[0].get("families") or {}) + list(docs[1].get("families") or {})))
+    for fam in fams:
+        row = [fam, v(((docs[0].get("families") or {}).get(fam) or (docs[1].get("families") or {}).get(fam)
+                       or {}).get("unit"))]
+        for d in docs:
+            f = (d.get("families") or {}).get(fam)
+            if f is None:
+                row += ["-", "-", "-", "-"]
+                continue
+            w = _worst_off_grid(d, fam)
+            row += ["pass" if f.get("pass") else "FAIL", v(f.get("worst_margin")), v(f.get("time_in_violation_s")),
+                    "-" if w is None else f"{v(w['worst_margin'])} at {v(w.get('t_worst'))} s "
+                                          f"({v(w.get('duration_s'))} s)"]
+        rows.append(row)
+    header = ["family", "unit"]
+    for name, _, _ in PLANS:
+        header += [f"{name}", f"{name} worst margin", f"{name} time in violation [s]",
+                   f"{name} worst between grid points (margin at t, stretch)"]
+    out += _table(header, rows) + [""]
+    out += ["Margins in the family's unit (negative: violated, beyond the family's tolerance it fails); time in "
+            "violation from the audit's dense grid; 'between grid points': a violation stretch containing no knot, "
+            "invisible to a check at the knots.", ""]
     return out
 
 
@@ -218,7 +284,12 @@ def _verdicts(base: Path) -> list[str]:
             status, "solver converged" if doc.get("success") else "solver did not converge")
         out.append(f"- plan: {state} ({v(status)}, {v(doc.get('iterations'))} iterations, "
                    f"{v(doc.get('wall_time_s'))} s)")
-    for sub, title in (("audit", "audit of the SIP plan"), ("audit-grid", "audit of the grid baseline")):
+    doc, why = _read(base / "optimize-grid" / "summary.json")
+    out.append(f"- grid baseline plan: {why}" if doc is None else
+               f"- grid baseline plan: {v(doc.get('status'))}, {v(doc.get('iterations'))} iterations, "
+               f"{v(doc.get('wall_time_s'))} s")
+    for sub, title in (("audit", "audit of the SIP plan"),
+                       ("audit-grid", "audit of the grid baseline (recorded, does not gate the run)")):
         doc, why = _read(base / sub / "audit.json")
         failing = ", ".join((doc or {}).get("failing_families") or [])
         out.append(f"- {title}: {why}" if doc is None else
@@ -241,7 +312,7 @@ def build_report(runs_dir, scenario_name: str) -> str:
     lines = [f"# {scenario_name}: run report", "",
              f"Built by `mcsip compare` from the artifacts in `{base}`; every number below is read from the "
              "linked JSON files.", ""]
-    for section in (_verdicts, _optimize_section, _audit_section, _simulate_section, _plots_section,
-                    _artifacts_section):
+    for section in (_verdicts, _optimize_section, _audit_section, _comparison_section, _simulate_section,
+                    _plots_section, _artifacts_section):
         lines += section(base)
     return "\n".join(lines).rstrip() + "\n"

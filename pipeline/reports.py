@@ -1,6 +1,7 @@
-"""The audit's reports: ``audit.json`` (the record), ``audit.md`` (for people), ``junit.xml`` (for CI) and the
-SIP-versus-grid ``comparison.md``. Pure functions of an :class:`pipeline.audit.AuditResult` or of the
-``audit.json`` dictionary; the stage writes them (:mod:`stages.audit`).
+"""The audit's reports: ``audit.json`` (the record), ``audit.md`` (for people) and ``junit.xml`` (for CI); the
+SIP plan versus the grid baseline is a section of ``report.md`` (:mod:`pipeline.report`). Pure functions of an
+:class:`pipeline.audit.AuditResult` or of the ``audit.json`` dictionary; the stages write them (:mod:`stages.audit`,
+:mod:`stages.audit_grid`).
 
 ``audit.json`` (schema :data:`SCHEMA`), every time in s and every margin in its family's unit:
 
@@ -233,62 +234,3 @@ def junit_xml(report: dict) -> str:
             out.text = f"worst margin {_fmt(f['worst_margin'], f['unit'])} at {_where(f)} [{f['worst_constraint']}]"
     ET.indent(suites)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
-
-
-def comparison_markdown(sip: dict, grid: dict) -> str:
-    """``comparison.md``: the audits of the SIP plan and of the grid-baseline plan side by side, and where and
-    by how much the baseline violates between its grid points."""
-    lines = [
-        f"# SIP plan versus grid baseline: `{sip['scenario']}`",
-        "",
-        f"- SIP plan `{sip['plan']['path']}` (hash {sip['plan']['hash']}): **{'PASS' if sip['pass'] else 'FAIL'}**, "
-        f"{sip['duration_s']:.3f} s, audited at {sip['rate_hz']:g} Hz.",
-        f"- Grid baseline `{grid['plan']['path']}` (hash {grid['plan']['hash']}): "
-        f"**{'PASS' if grid['pass'] else 'FAIL'}**, {grid['duration_s']:.3f} s, audited at {grid['rate_hz']:g} Hz.",
-        "",
-        "| family | unit | tolerance | SIP worst margin | SIP time in violation | grid worst margin | "
-        "grid time in violation |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name in sip["families"]:
-        a, b = sip["families"][name], grid["families"].get(name)
-        if b is None:
-            continue
-
-        def cell(f):
-            wm = _fmt(f["worst_margin"])
-            if f["worst_margin"] is not None and not f["worst_margin_exact"]:
-                wm = "≥ " + wm
-            return f"{wm}{'' if f['pass'] else ' **FAIL**'}"
-
-        lines.append(f"| {name} | {a['unit']} | {a['tolerance']:.3g} | {cell(a)} | {a['time_in_violation_s']:.3f} s "
-                     f"| {cell(b)} | {b['time_in_violation_s']:.3f} s |")
-    g_viol = grid["violations"]
-    src = "the spline knots (interval boundaries)" if grid["grid"]["source"] == "knots" else \
-        "the constraint grid recorded in the plan's metadata"
-    lines += ["", "## Where the grid baseline violates", "",
-              f"Grid points: {src}, {grid['grid']['n_points']} of them. 'Between grid points' = a violation "
-              "stretch that contains no grid point, i.e. invisible to a check at the grid points.", ""]
-    if not g_viol:
-        lines.append(f"The grid baseline has **no violations** at {grid['rate_hz']:g} Hz: on this scenario, "
-                     "constraining the grid points was enough; the dense audit finds nothing between them.")
-    else:
-        between = [v for v in g_viol if not v["on_grid"]]
-        lines.append(f"{grid['n_violations']} violation stretches, {len(between)} of the listed ones entirely "
-                     "between grid points. Worst per family:")
-        lines.append("")
-        lines += ["| family | constraint | worst margin | tolerance | at [s] | phase | interval (tau) | "
-                  "off grid by [s] | stretch [s] | between grid points |", "|---|---|---|---|---|---|---|---|---|---|"]
-        seen = set()
-        for v in g_viol:
-            if v["family"] in seen:
-                continue
-            seen.add(v["family"])
-            tol = grid["families"][v["family"]]["tolerance"]
-            lines.append(f"| {v['family']} | {v['constraint']} | {_fmt(v['worst_margin'])} "
-                         f"{grid['families'][v['family']]['unit']} | {tol:.3g} | {v['t_worst']:.3f} | "
-                         f"{v['phase_worst']} | {v['interval']} ({v['tau_interval']:.2f}) | {v['grid_gap_s']:.3f} | "
-                         f"{v['t_start']:.3f}-{v['t_end']:.3f} | {'yes' if not v['on_grid'] else 'no'} |")
-    if not sip["pass"]:
-        lines += ["", f"The SIP plan fails too: {failure_message(sip)}."]
-    return "\n".join(lines) + "\n"

@@ -5,7 +5,11 @@ robot parameter file, the manifests of the stages it depends on); ``force`` reru
 the run with its name; what earlier stages wrote stays. One exception: an optimizer that stops on a feasible
 plan it has not proven optimal (:class:`~pipeline.errors.NotConverged`) records ``status: "not_converged"``;
 the run goes on with that plan, skips the stage next time like a successful one (the solve is deterministic:
-same inputs, same plan), and ends with the NotConverged exit code (3) after naming it.
+same inputs, same plan), and ends with the NotConverged exit code (3) after naming it. A baseline stage
+(``GATING = False`` in its module: the grid baseline's ``optimize-grid`` and ``audit-grid``) never stops the run nor
+changes its exit code: its failure is recorded in its manifest (``status`` "failed" or "not_converged", the
+error), warned about when it happens and again at the end, and, its inputs unchanged, skipped next time like a
+success (the solve is deterministic; ``force`` reruns it); the stages after it read whatever it left.
 """
 
 from __future__ import annotations
@@ -117,7 +121,7 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
     for p in build_robot_files(scenario.robot, model_dir):
         print(f"[model] wrote {p}")
 
-    missing, warnings = [], []
+    missing, warnings, baseline = [], [], []
     for name in stages.ORDER:
         module = stages.stage_module(name)
         if module is None:
@@ -128,9 +132,13 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
         out = stage_dir(runs_dir, scenario.name, name)
         digest = _input_hash(module, name, scenario, scenario_path, Path(runs_dir), default_options(module))
         old = _manifest(out)
-        if not force and old and old.get("status") in ("ok", "not_converged") and old.get("input_hash") == digest:
+        gating = getattr(module, "GATING", True)
+        done = ("ok", "not_converged") if gating else ("ok", "not_converged", "failed")
+        if not force and old and old.get("status") in done and old.get("input_hash") == digest:
             print(f"[{name}] up to date (input hash {digest}), skipped")
-            if old.get("status") == "not_converged":
+            if old.get("status") != "ok" and not gating:
+                baseline.append(f"stage {name!r} (baseline, {old['status']}): {old.get('error', '')}")
+            elif old.get("status") == "not_converged":
                 warnings.append(NotConverged(f"stage {name!r}: {old.get('error', 'not converged')}"))
             continue
         print(f"[{name}] running ...", flush=True)
@@ -138,10 +146,16 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
                            options=default_options(module))
         try:
             _run_stage(name, module, ctx, digest)
-        except NotConverged as exc:
-            print(f"[{name}] WARNING: {exc}; going on with that plan", flush=True)
-            warnings.append(NotConverged(f"stage {name!r}: {exc}"))
         except McsipError as exc:
+            if not gating:                                 # a baseline: recorded in its manifest, warned about
+                status = "not_converged" if isinstance(exc, NotConverged) else "failed"
+                print(f"[{name}] WARNING: baseline stage {status}: {exc}; the run goes on", flush=True)
+                baseline.append(f"stage {name!r} (baseline, {status}): {exc}")
+                continue
+            if isinstance(exc, NotConverged):
+                print(f"[{name}] WARNING: {exc}; going on with that plan", flush=True)
+                warnings.append(NotConverged(f"stage {name!r}: {exc}"))
+                continue
             wrapped = McsipError(f"stage {name!r} failed: {exc}")
             wrapped.exit_code = exc.exit_code          # keep the stage's exit code (e.g. 4: audit failed)
             raise wrapped from None
@@ -152,6 +166,8 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
     report = Path(runs_dir) / scenario.name / "report.md"
     if report.exists():
         print(f"report: {report}")
+    for line in baseline:
+        print(f"WARNING: {line} (does not change the exit code)")
     if warnings:
         raise warnings[0]
     return 0

@@ -57,10 +57,16 @@ Joint position limits are bounds on the control points (convex hull, App. B.2).
 Cost (eq. 6.1): a ∫Σtau² + b ∫Σjerk² + c T, integrated per interval by the quadrature of the Lobatto nodes
 (exact for the interpolating polynomial; the jerk of a cubic spline is constant per interval, so exact).
 
-``discretization="grid"`` is the classical baseline the paper criticizes: the same problem with torque,
-friction and contact constraints only at the grid points (the interval starts) and collision distances only
-there; velocity limits stay as above. Rows are scaled to O(1): torques by their limits, forces by m g,
-residuals to cm, distances to dm.
+``discretization="grid"`` is the classical time-grid transcription the paper criticizes (the audit's baseline):
+the same variables, cost and bounds, with every continuous constraint imposed only at the grid points, the spline
+knots (both ends of every interval; a phase's points are its m + 1 knots, with that phase's contacts). Torque,
+friction and contact rows are the values there (the interpolation map selects the nodes tau = 0 and 1, the
+start dropped for all but a phase's first interval as for the Bernstein rows; ``contact_form`` "equality": the
+residual vanishes there, "tolerance": within ±``contact_tol``); ``collision``: the distance of every checked
+pair at every knot of its non-transition intervals (the ``collision_knot`` construction) >= margin, no interval
+minima and no extra clearance; velocity, region and rest rows as above (they are exact over time already).
+Nothing is bounded between the points: the audit measures what happens there. Rows are scaled to O(1): torques
+by their limits, forces by m g, residuals to cm, distances to dm.
 
 Jacobian: exact, from the kernel's analytic derivatives chained through the spline basis; its pattern is fixed
 (dense blocks per interval and family), so IPOPT sees the true sparsity. The ``contact`` rows of a contact keep only
@@ -208,10 +214,10 @@ class SipProblem:
         if options.discretization == "sip":
             self.map_ineq = self.poly.to_bernstein                         # (n+1, n+1)
             self.map_eq = self.poly.to_monomial[: Ne + 1]                  # (Ne+1, n+1)
-        else:
-            e0 = np.zeros((1, self.poly.order + 1))
-            e0[0, 0] = 1.0
-            self.map_ineq = self.map_eq = e0
+        else:                                      # the values at the interval ends (tau = 0, 1: Lobatto nodes)
+            ends = np.zeros((2, self.poly.order + 1))
+            ends[0, 0] = ends[1, -1] = 1.0
+            self.map_ineq = self.map_eq = ends
         self.map_contact = self.map_eq if options.contact_form == "equality" else self.map_ineq
         ctol = 0.0 if options.contact_form == "equality" else options.contact_tol * CONTACT_SCALE
         self.kernels = phase_kernels(sc, robot, friction_form=options.friction_form)
@@ -316,21 +322,22 @@ class SipProblem:
         # collision entries: fixed set (every checked (interval, pair)); transition entries bounded by 0
         layout0 = initial.layout()
         mins0 = self.collision.interval_minima(initial.ctrl, layout0, gradients=False)
-        self.col_interval = mins0.interval.copy()
-        self.col_pair = mins0.pair.copy()
-        self.col_transition = mins0.transition.copy()
+        sip = options.discretization == "sip"
+        have = {(int(j), int(p)) for j, p, t in zip(mins0.interval, mins0.pair, mins0.transition) if not t}
+        keep_col = slice(None) if sip else slice(0)            # the grid: no interval minima
+        self.col_interval = mins0.interval[keep_col].copy()
+        self.col_pair = mins0.pair[keep_col].copy()
+        self.col_transition = mins0.transition[keep_col].copy()
         ncol = self.col_interval.size
         self.col_first = self.m_rows
         margin = sc.collision.margin
-        self._rows_lb.append(np.where(self.col_transition, TRANSITION_BOUND, margin) * COLLISION_SCALE)
-        self._rows_ub.append(np.full(ncol, np.inf))
-        self._row_info.append(("collision", -1, tuple(self.collision.names), None, self.m_rows))
-        self.m_rows += ncol
-        # collision_knot: the distance at each end of the non-transition entries' intervals (one row per knot and
-        # pair), >= margin + KNOT_CLEARANCE
-        have = set()
-        if options.discretization == "sip":
-            have = {(int(j), int(p)) for j, p, t in zip(self.col_interval, self.col_pair, self.col_transition) if not t}
+        if ncol:
+            self._rows_lb.append(np.where(self.col_transition, TRANSITION_BOUND, margin) * COLLISION_SCALE)
+            self._rows_ub.append(np.full(ncol, np.inf))
+            self._row_info.append(("collision", -1, tuple(self.collision.names), None, self.m_rows))
+            self.m_rows += ncol
+        # collision_knot (the grid: its collision rows): the distance at each end of the non-transition entries'
+        # intervals (one row per knot and pair), >= margin + KNOT_CLEARANCE (the grid: >= margin)
         knots = []
         for j, p in sorted(have):
             knots.append((j, 0.0, p))
@@ -341,9 +348,10 @@ class SipProblem:
         self.knot_pair = np.array([k[2] for k in knots], dtype=int)
         self.knot_first = self.m_rows
         if knots:
-            self._rows_lb.append(np.full(len(knots), (margin + KNOT_CLEARANCE) * COLLISION_SCALE))
+            self._rows_lb.append(np.full(len(knots), (margin + (KNOT_CLEARANCE if sip else 0.0)) * COLLISION_SCALE))
             self._rows_ub.append(np.full(len(knots), np.inf))
-            self._row_info.append(("collision_knot", -1, tuple(self.collision.names), None, self.m_rows))
+            self._row_info.append(("collision_knot" if sip else "collision", -1, tuple(self.collision.names), None,
+                                   self.m_rows))
             self.m_rows += len(knots)
         # region: in-plane coordinates of a partially defined contact where it is created
         spans = sc.contact_spans()
@@ -442,18 +450,18 @@ class SipProblem:
                 cols.append(cs)
         # collision entry e: ctrl j..j+3 of every free DoF and every duration
         j = self.col_interval
-        ce = np.concatenate([V.ctrl[j[:, None] + np.arange(4)].reshape(j.size, -1),
+        nf = V.free_dofs.size
+        ce = np.concatenate([V.ctrl[j[:, None] + np.arange(4)].reshape(j.size, 4 * nf),
                              np.broadcast_to(V.durations, (j.size, self.K))], axis=1)
         self._col_mask = self._collision_mask()
         rows.append(np.broadcast_to((self.col_first + np.arange(j.size))[:, None], ce.shape)[self._col_mask])
         cols.append(ce[self._col_mask])
         jk = self.knot_interval
-        ck = np.concatenate([V.ctrl[jk[:, None] + np.arange(4)].reshape(jk.size, -1),
+        ck = np.concatenate([V.ctrl[jk[:, None] + np.arange(4)].reshape(jk.size, 4 * nf),
                              np.broadcast_to(V.durations, (jk.size, self.K))], axis=1)
         self._knot_mask = self._collision_mask(self.knot_pair)
         rows.append(np.broadcast_to((self.knot_first + np.arange(jk.size))[:, None], ck.shape)[self._knot_mask])
         cols.append(ck[self._knot_mask])
-        nf = V.free_dofs.size
         for i, (_, j0, _) in enumerate(self.regions):
             cs = np.concatenate([V.ctrl[j0:j0 + 4].ravel(), V.durations])
             for a in range(2):
@@ -561,16 +569,14 @@ class SipProblem:
 
         self._evaluate(x)
         empty = (np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0))
-        if self.options.discretization != "sip":
-            return empty
         if getattr(self, "_point_hessian", None) is None:
             self._point_hessian = PointHessian(self.robot.model)
         plan = self.unpack(x)
         layout = SplineLayout(plan.durations, self.intervals_per_phase)
-        mins = self._col_mins
+        mins = self._col_mins                     # None without interval minima (the grid)
         items: list[_CurvatureItem] = []
-        lam_c = lam[self.col_first: self.col_first + mins.value.size] * COLLISION_SCALE
-        for e in np.flatnonzero(mins.active & (lam_c != 0.0)):
+        lam_c = lam[self.col_first: self.col_first + self.col_interval.size] * COLLISION_SCALE
+        for e in (np.flatnonzero(mins.active & (lam_c != 0.0)) if mins is not None else ()):
             items.append(_CurvatureItem(lam_c[e], int(mins.interval[e]), float(mins.tau[e]), int(mins.prim[e]),
                                         mins.witness_a[e], mins.witness_b[e], mins.normal[e], float(mins.value[e]),
                                         mins.grad_ctrl[e].sum(axis=0), self._col_mask[e], int(mins.pair[e])))
@@ -1030,8 +1036,9 @@ class SipProblem:
                                    np.broadcast_to((d1[:, None] / self.vel_limit)[..., None], R.shape + (1,)),
                                    dT], axis=2)
         jac_parts.append(vel_vals.reshape(-1))
-        # collision
-        if self.options.discretization == "sip":
+        # collision (interval minima: the SIP only)
+        self._col_mins = None
+        if self.col_interval.size:
             mins = self.collision.interval_minima(P, layout, gradients=True)
             if not (np.array_equal(mins.interval, self.col_interval) and np.array_equal(mins.pair, self.col_pair)):
                 raise RuntimeError("collision entries changed between evaluations")
@@ -1044,10 +1051,8 @@ class SipProblem:
             gv = np.where(mins.active, sat, self.col_constant)
             dsat = np.where(mins.active, dsat, 0.0)
             gc, gT = mins.grad_ctrl[..., free] * dsat[:, None, None], mins.grad_durations * dsat[:, None]
-        else:
-            gv, gc, gT = self._grid_distances(P, layout)
-        g[self.col_first: self.col_first + gv.size] = gv * COLLISION_SCALE
-        jac_parts.append(np.concatenate([gc.reshape(gv.size, -1), gT], axis=1)[self._col_mask] * COLLISION_SCALE)
+            g[self.col_first: self.col_first + gv.size] = gv * COLLISION_SCALE
+            jac_parts.append(np.concatenate([gc.reshape(gv.size, -1), gT], axis=1)[self._col_mask] * COLLISION_SCALE)
         if self.knot_interval.size:
             kv, kc, kT = self.knot_rows(P, layout)
             g[self.knot_first: self.knot_first + kv.size] = kv * COLLISION_SCALE
@@ -1147,25 +1152,6 @@ class SipProblem:
             jac[2 * i: 2 * i + 2, 4 * free.size:] = A @ (Pc.T @ b.dN_dT[0, 0])       # (2, K)
         return val * COLLISION_SCALE, jac * COLLISION_SCALE
 
-    def _grid_distances(self, P, layout):
-        """Baseline collision rows: each (interval, pair) entry's distance at the interval start only."""
-        free = self.vars.free_dofs
-        n_e = self.col_interval.size
-        val = np.empty(n_e)
-        gc = np.zeros((n_e, 4, free.size))
-        gT = np.zeros((n_e, self.K))
-        for j in np.unique(self.col_interval):
-            sel = np.flatnonzero(self.col_interval == j)
-            b = layout.basis(int(j), np.array([0.0]), 0)
-            q = b.N[0, 0] @ P[b.ctrl]                                      # (nv,)
-            pd = self.collision.pair_distances(q, gradients=True)
-            pairs = self.col_pair[sel]
-            val[sel] = pd.value[pairs]
-            G = pd.gradient[pairs]                                         # (s, nv)
-            gc[sel] = b.N[0, 0][None, :, None] * G[:, None, free]
-            gT[sel] = G @ (P[b.ctrl].T @ b.dN_dT[0, 0])                    # (s, K)
-        return val, gc, gT
-
     def _row_scale(self, fam: str, kern) -> np.ndarray:
         if fam == "torque":
             return 1.0 / self.robot.torque_limit
@@ -1202,9 +1188,12 @@ class SipProblem:
         per family (torque, friction, contact) the max over intervals and rows of |g - p| on ``samples`` equally
         spaced tau per interval, in the rows' scaled units (torque / limit, force / (m g), cone / (m g)^2,
         residual [cm]), with the worst row's name and interval. The Bernstein bound holds for p; the audit then
-        checks g itself on its dense grid."""
+        checks g itself on its dense grid. The grid discretization bounds no polynomial (its rows are values at
+        the knots): empty dict."""
         from pipeline.interval_bounds import remainder
 
+        if self.options.discretization != "sip":
+            return {}
         plan = self.unpack(x)
         layout = SplineLayout(plan.durations, self.intervals_per_phase)
         m = self.intervals_per_phase
@@ -1250,14 +1239,14 @@ class SipProblem:
         elif fam == "velocity":
             c, d = divmod(off, len(labels))
             info.update(name=f"velocity/{labels[d]}", control_point=c)
+        elif fam in ("collision", "collision_knot") and first == self.knot_first and self.knot_interval.size:
+            j = int(self.knot_interval[off])                # a knot row (the grid's collision rows are all knots)
+            info.update(name=f"{self.collision.names[int(self.knot_pair[off])]}@knot", interval=j,
+                        phase=j // self.intervals_per_phase, end=int(self.knot_tau[off]))
         elif fam == "collision":
             j = int(self.col_interval[off])
             info.update(name=self.collision.names[int(self.col_pair[off])], interval=j,
                         phase=j // self.intervals_per_phase, transition=bool(self.col_transition[off]))
-        elif fam == "collision_knot":
-            j = int(self.knot_interval[off])
-            info.update(name=f"{self.collision.names[int(self.knot_pair[off])]}@knot", interval=j,
-                        phase=j // self.intervals_per_phase, end=int(self.knot_tau[off]))
         elif fam == "region":
             _, j0, _ = self.regions[off // 2]
             info.update(name=f"region/{labels[off]}", interval=j0, phase=j0 // self.intervals_per_phase)

@@ -1,20 +1,20 @@
 """Audit a plan on a dense time grid: every constraint between the optimizer's grid points, pass/fail for CI.
 
-``mcsip audit SCENARIO [--plan sip|grid|import] [--rate HZ]`` evaluates the plan with
-:func:`pipeline.audit.audit_plan` and writes, in ``runs/<scenario>/audit/`` (``audit-grid/`` for the grid
-baseline, ``audit-import/`` for the initial plan): ``audit.json``, ``audit.md``, ``junit.xml``
-(:mod:`pipeline.reports`) and the plots ``torques.png`` (torques against their limits), ``friction.png``
-(friction margins), ``distances.png`` (collision distances, like the paper's Fig. 7), ``contact_forces.png``
-(forces per contact surface, Fig. 5) and ``knee_torques.png`` (Fig. 6). Auditing the SIP plan also audits the
-grid baseline when its plan exists and writes ``audit/comparison.md``. A plan that fails raises
-:class:`pipeline.audit.AuditFailed` (exit code 4) after every report is written.
+``mcsip audit SCENARIO [--plan sip|import] [--rate HZ]`` evaluates the plan with
+:func:`pipeline.audit.audit_plan` and writes, in ``runs/<scenario>/audit/`` (``audit-import/`` for the initial
+plan): ``audit.json``, ``audit.md``, ``junit.xml`` (:mod:`pipeline.reports`) and the plots ``torques.png``
+(torques against their limits), ``friction.png`` (friction margins), ``distances.png`` (collision distances, like
+the paper's Fig. 7), ``contact_forces.png`` (forces per contact surface, Fig. 5) and ``knee_torques.png``
+(Fig. 6). A plan that fails raises :class:`pipeline.audit.AuditFailed` (exit code 4) after every report is
+written: the SIP plan's audit gates the run. The grid baseline has its own stage, ``audit-grid``
+(:mod:`stages.audit_grid`, the same reports in ``audit-grid/``, a verdict that does not gate); the compare stage
+puts the two side by side.
 """
 
 from __future__ import annotations
 
 import argparse
 import io
-import json
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +29,7 @@ DEPENDS = ("optimize",)
 #: --plan -> (stage directory holding plan.npz, output directory name, how to produce the plan)
 PLAN_SOURCES = {
     "sip": ("optimize", "audit", "run `mcsip optimize {scenario}` first"),
-    "grid": ("optimize-grid", "audit-grid", "run `mcsip optimize {scenario} --discretization grid` first"),
+    "grid": ("optimize-grid", "audit-grid", "run `mcsip optimize-grid {scenario}` first"),   # stages.audit_grid
     "import": ("import", "audit-import", "run `mcsip import {scenario}` first"),
 }
 
@@ -38,25 +38,24 @@ KNEES = {"hrp2": ("LLEG_JOINT3", "RLEG_JOINT3")}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--plan", choices=tuple(PLAN_SOURCES), default="sip",
-                        help="which plan: the SIP optimum, the grid baseline or the imported initial plan")
+    parser.add_argument("--plan", choices=("sip", "import"), default="sip",
+                        help="which plan: the SIP optimum or the imported initial plan (the grid baseline: "
+                             "`mcsip audit-grid`)")
     parser.add_argument("--plan-file", default=None, metavar="PATH",
                         help="audit this plan.npz instead (reports still go to the --plan kind's directory)")
     parser.add_argument("--rate", type=positive_rate, default=1000.0, metavar="HZ", help="dense grid rate [Hz]")
     parser.add_argument("--exact-distances", action="store_true",
                         help="python-fcl on every pair at every sample (no conservative prefilter)")
-    parser.add_argument("--no-compare", action="store_true",
-                        help="with --plan sip, do not audit the grid baseline nor write comparison.md")
     parser.add_argument("--no-plots", action="store_true", help="write the reports only, no PNG")
 
 
-def _plan_path(ctx, kind: str) -> Path:
+def plan_path(ctx, kind: str) -> Path:
     src = PLAN_SOURCES[kind][0]
     return Path(ctx.runs_dir) / ctx.scenario.name / src / "plan.npz"
 
 
 def output_dir(ctx) -> Path:
-    """Where this run writes (audit/ or audit-grid/): the runner puts the manifest there."""
+    """Where this run writes (audit/ or audit-import/): the runner puts the manifest there."""
     return _out_dir(ctx, getattr(ctx.options, "plan", "sip"))
 
 
@@ -65,7 +64,7 @@ def _out_dir(ctx, kind: str) -> Path:
     return Path(ctx.out_dir) if name == "audit" else stage_dir(ctx.runs_dir, ctx.scenario.name, name)
 
 
-def _audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
+def audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
     """Audit the plan at ``path``, write its reports (and plots) in ``out_dir``; return the report dict."""
     from pipeline.audit import audit_plan
     from pipeline.plan import Plan
@@ -89,7 +88,7 @@ def _audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
 
 def run(ctx) -> dict:
     from pipeline.audit import AuditFailed
-    from pipeline.reports import comparison_markdown, failure_message
+    from pipeline.reports import failure_message
     from pipeline.robot import load_robot
 
     defaults = argparse.ArgumentParser(add_help=False)
@@ -100,30 +99,11 @@ def run(ctx) -> dict:
             setattr(opts, k, getattr(ctx.options, k))
     kind = opts.plan
     robot = load_robot(ctx.scenario.robot)
-    path = Path(opts.plan_file) if opts.plan_file else _plan_path(ctx, kind)
+    path = Path(opts.plan_file) if opts.plan_file else plan_path(ctx, kind)
     out_dir = _out_dir(ctx, kind)
-    report = _audit_one(ctx, robot, kind, path, out_dir, opts)
-    _print_summary(kind, report)
-
-    compared = None
-    sip_dir = Path(ctx.out_dir)
-    if kind == "sip" and not opts.no_compare and _plan_path(ctx, "grid").exists():
-        grid = _audit_one(ctx, robot, "grid", _plan_path(ctx, "grid"), _out_dir(ctx, "grid"), opts)
-        _print_summary("grid", grid)
-        atomic_write_text(sip_dir / "comparison.md", comparison_markdown(report, grid))
-        compared = "grid"
-    elif kind == "grid" and (sip_dir / "audit.json").exists():
-        sip = json.loads((sip_dir / "audit.json").read_text())
-        if sip.get("plan", {}).get("kind") == "sip":
-            atomic_write_text(sip_dir / "comparison.md", comparison_markdown(sip, report))
-            compared = "sip"
-    if compared:
-        print(f"[audit] wrote {sip_dir / 'comparison.md'}")
-
-    summary = {"plan": kind, "plan_file": str(path), "pass": report["pass"], "out_dir": str(out_dir),
-               "rate_hz": report["rate_hz"], "failing_families": report["failing_families"],
-               "worst_margins": {k: f["worst_margin"] for k, f in report["families"].items()},
-               "compared_with": compared}
+    report = audit_one(ctx, robot, kind, path, out_dir, opts)
+    print_summary(kind, report)
+    summary = audit_summary(kind, path, out_dir, report)
     if not report["pass"]:
         raise AuditFailed(f"the {kind} plan of {ctx.scenario.name} fails the audit at {report['rate_hz']:g} Hz: "
                           f"{failure_message(report)}; reports in {out_dir}",
@@ -131,7 +111,14 @@ def run(ctx) -> dict:
     return summary
 
 
-def _print_summary(kind: str, report: dict) -> None:
+def audit_summary(kind: str, path: Path, out_dir: Path, report: dict) -> dict:
+    """The stage summary (manifest) of an audit report."""
+    return {"plan": kind, "plan_file": str(path), "pass": report["pass"], "out_dir": str(out_dir),
+            "rate_hz": report["rate_hz"], "failing_families": report["failing_families"],
+            "worst_margins": {k: f["worst_margin"] for k, f in report["families"].items()}}
+
+
+def print_summary(kind: str, report: dict) -> None:
     print(f"[audit] {kind} plan: {'PASS' if report['pass'] else 'FAIL'} at {report['rate_hz']:g} Hz "
           f"({report['n_samples']} samples)")
     for name, f in report["families"].items():

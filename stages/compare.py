@@ -9,7 +9,9 @@ simulate stage's ``flexible.npz`` / ``rigid.npz`` (and ``simulate.json``), and w
   ``rerun runs/<scenario>/compare/plan_vs_sim.rrd``;
 - ``plan_vs_sim.png``: the same time series, for readers without a viewer;
 - ``runs/<scenario>/report.md``: the summary of every stage's artifacts (:func:`pipeline.report.build_report`),
-  written even when the recording cannot be (artifacts missing are reported as "not run").
+  the SIP plan and the grid baseline side by side (solves, and per audit family the worst violation, its time
+  and its worst stretch between grid points), written even when the recording cannot be (artifacts missing are
+  reported as "not run"). It reads only the stages' JSON files, never runs a stage.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from pipeline.artifacts import read_npz
 from stages.common import option, positive_rate, trajectory_path
 
 HELP = "compare the plan with its simulations: Rerun recording, plot and the run's report.md"
-DEPENDS = ("optimize", "audit", "simulate")   # the audit for report.md
+DEPENDS = ("optimize", "audit", "simulate", "optimize-grid", "audit-grid")   # the audits and the grid for report.md
 
 #: Simulated runs, in the order they are shown.
 RUNS = ("flexible", "rigid")

@@ -1,7 +1,8 @@
 """Optimize stage: the semi-infinite program of the scenario, solved by IPOPT from the import stage's plan.
 
-Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/`` (``--discretization grid``:
-``optimize-grid/``, the classical time-grid baseline):
+Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/`` (the grid baseline, the
+stage ``optimize-grid`` (:mod:`stages.optimize_grid`), writes the same files to ``optimize-grid/`` through
+:func:`optimize`):
 
 - ``plan.npz``: the optimal plan (control points, beta, durations; :class:`pipeline.plan.Plan`), or the best
   iterate if IPOPT failed or was stopped; ``checkpoint.npz``: the best iterate, saved while solving
@@ -12,7 +13,8 @@ Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/
   ``n_constraints``, constraint rows per family, the cost terms of eq. 6.1, the max violation per family as the
   solver saw it (scaled rows: torque / limit, force / (m g), residuals in cm, distances in dm), and, on failure,
   the worst constraints by name, phase and time, and ``approximation_remainder``: per family, the max of
-  |g - p| between the interpolation nodes on 41 samples per interval (the remainder of §5.2, scaled units).
+  |g - p| between the interpolation nodes on 41 samples per interval (the remainder of §5.2, scaled units;
+  empty for the grid, which bounds no polynomial).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import time
 
 import numpy as np
 
-from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text, stage_dir
+from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text
 from pipeline.errors import ArtifactError, NotConverged, SolverError
 
 HELP = "plan the motion: semi-infinite program with interval polynomial bounds, IPOPT"
@@ -30,9 +32,6 @@ DEPENDS = ("import",)
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--discretization", choices=("sip", "grid"), default="sip",
-                        help="sip: constraints over every interval (Bernstein bounds); grid: only at grid points "
-                             "(baseline, written to optimize-grid/)")
     parser.add_argument("--time-budget", type=float, default=1800.0,
                         help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues)")
     parser.add_argument("--resume", action="store_true", help="start from the saved best iterate (checkpoint.npz)")
@@ -215,27 +214,25 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     return second
 
 
-def output_dir(ctx):
-    """optimize/ for the SIP, optimize-grid/ for the baseline."""
-    if getattr(ctx.options, "discretization", "sip") == "grid":
-        return stage_dir(ctx.runs_dir, ctx.scenario.name, "optimize-grid")
-    return ctx.out_dir
-
-
 def run(ctx) -> dict:
+    return optimize(ctx, "sip", ctx.out_dir)
+
+
+def optimize(ctx, discretization: str, out) -> dict:
+    """Build the NLP of ``discretization`` ("sip" or "grid", :class:`pipeline.sip.SipOptions`) from the import
+    plan, solve it (:func:`solve_sip`) and write the module's artifacts in ``out``; the summary of ``run``."""
     from pipeline.plan import Plan, export_trajectory
     from pipeline.robot import load_robot
     from pipeline.sip import SipOptions, SipProblem
 
     sc, opts = ctx.scenario, ctx.options
-    out = output_dir(ctx)
     init_path = ctx.input_dir("import") / "plan.npz"
     if not init_path.exists():
         raise ArtifactError(f"no initial plan at {init_path}: run `mcsip import {sc.name}` first")
     initial = Plan.load(init_path)
     robot = load_robot(sc.robot)
     t_build = time.perf_counter()
-    problem = SipProblem(sc, robot, initial, SipOptions(discretization=opts.discretization, friction_form=opts.friction,
+    problem = SipProblem(sc, robot, initial, SipOptions(discretization=discretization, friction_form=opts.friction,
                                                     hessian=opts.hessian, contact_form=opts.contact,
                                                     contact_tol=opts.contact_tol))
     x0 = problem.pack(initial)
@@ -248,7 +245,7 @@ def run(ctx) -> dict:
     rows, _ = problem.jacobian_structure()
     n_free = int(np.sum(problem.x_lb < problem.x_ub))
     sizes = problem.family_sizes()
-    print(f"[optimize] {opts.discretization}: {problem.n} variables ({n_free} free), {problem.m} constraints "
+    print(f"[optimize] {discretization}: {problem.n} variables ({n_free} free), {problem.m} constraints "
           f"({', '.join(f'{k} {v}' for k, v in sizes.items())}), {rows.size} Jacobian nonzeros; built in "
           f"{time.perf_counter() - t_build:.1f} s", flush=True)
 
@@ -280,7 +277,7 @@ def run(ctx) -> dict:
     wall = time.perf_counter() - t0
     x = result.x if result.success else result.best_x
     plan = problem.unpack(x)
-    plan.meta.update(stage="optimize", discretization=opts.discretization, status=result.status,
+    plan.meta.update(stage="optimize", discretization=discretization, status=result.status,
                      success=bool(result.success))
     plan.save(out / "plan.npz")
     plan.save(ckpt)
@@ -289,10 +286,11 @@ def run(ctx) -> dict:
     atomic_write_npz(out / "trajectory.npz", **traj)
     viol = problem.family_violations(x)
     rem = problem.approximation_remainder(x)
-    print("[optimize] approximation remainder |g - p| between the nodes (scaled rows): " + ", ".join(
-        f"{fam} {r['max']:.1e} ({r['row']}, interval {r['interval']})" for fam, r in rem.items()), flush=True)
+    if rem:
+        print("[optimize] approximation remainder |g - p| between the nodes (scaled rows): " + ", ".join(
+            f"{fam} {r['max']:.1e} ({r['row']}, interval {r['interval']})" for fam, r in rem.items()), flush=True)
     summary = {
-        "scenario": sc.name, "discretization": opts.discretization, "status": result.status,
+        "scenario": sc.name, "discretization": discretization, "status": result.status,
         "success": bool(result.success), "stopped_by": result.stopped_by, "iterations": result.iterations,
         "wall_time_s": round(wall, 2), "n_variables": problem.n, "n_free_variables": n_free,
         "n_constraints": problem.m, "constraints_by_family": sizes, "jacobian_nonzeros": int(rows.size),

@@ -359,29 +359,45 @@ def test_cli_audit_of_a_failing_plan_exits_4_with_one_line_and_writes_every_repo
     for png in ("torques", "friction", "distances", "contact_forces", "knee_torques"):
         assert (out / f"{png}.png").read_bytes()[:4] == b"\x89PNG"
     assert json.loads((out / "manifest.json").read_text())["status"] == "failed"
-    assert not (out / "comparison.md").exists()
 
 
-def test_cli_audit_compares_with_the_grid_baseline(tmp_path, capsys, robot, stand, stand_path):
-    """A passing SIP plan and a failing grid plan: exit 0, audit-grid/ written, comparison.md locates the
-    baseline's violation (also after `--plan grid`, which exits 4); with an identical baseline, comparison.md
-    says it has none."""
+def test_cli_audit_grid_records_a_failing_baseline_and_exits_0(tmp_path, capsys, robot, stand, stand_path):
+    """A passing SIP plan and a grid plan that drifts: `mcsip audit` writes only audit/ (not the baseline's),
+    `mcsip audit-grid` writes only audit-grid/, exits 0 with the FAIL verdict recorded in audit.json and its
+    manifest's summary (the family, violated at and between grid points); `--plan grid` is no longer an audit
+    option."""
     from pipeline.cli import main
 
     good, bad = arm_plan(robot, stand), arm_plan(robot, stand, base_shift=(0.0, 0.005))
     runs = _runs(tmp_path, {"optimize": good, "optimize-grid": bad})
     assert main(["audit", str(stand_path), "--runs-dir", str(runs), "--rate", "50", "--no-plots"]) == 0
-    grid = json.loads((runs / "stand" / "audit-grid" / "audit.json").read_text())
-    assert grid["pass"] is False and grid["plan"]["kind"] == "grid"
-    text = (runs / "stand" / "audit" / "comparison.md").read_text()
-    assert "contact_position" in text and "Where the grid baseline violates" in text
-    (runs / "stand" / "audit" / "comparison.md").unlink()
-    assert main(["audit", str(stand_path), "--plan", "grid", "--runs-dir", str(runs), "--rate", "50",
-                 "--no-plots"]) == 4                  # the baseline alone fails, and is compared again
-    assert (runs / "stand" / "audit" / "comparison.md").read_text() == text
-    runs2 = _runs(tmp_path / "same", {"optimize": good, "optimize-grid": good})
-    assert main(["audit", str(stand_path), "--runs-dir", str(runs2), "--rate", "50", "--no-plots"]) == 0
-    assert "no violations" in (runs2 / "stand" / "audit" / "comparison.md").read_text()
+    assert not (runs / "stand" / "audit-grid").exists()
+    assert sorted(p.name for p in (runs / "stand" / "audit").iterdir()) == ["audit.json", "audit.md", "junit.xml",
+                                                                             "manifest.json"]
+    sip_before = {p.name: p.read_bytes() for p in (runs / "stand" / "audit").iterdir()}
+    assert main(["audit-grid", str(stand_path), "--runs-dir", str(runs), "--rate", "50", "--no-plots"]) == 0
+    assert {p.name: p.read_bytes() for p in (runs / "stand" / "audit").iterdir()} == sip_before
+    out = runs / "stand" / "audit-grid"
+    grid = json.loads((out / "audit.json").read_text())
+    assert grid["pass"] is False and grid["plan"]["kind"] == "grid" and "contact_position" in grid["failing_families"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["status"] == "ok" and manifest["summary"]["pass"] is False
+    assert "contact_position" in manifest["summary"]["failing_families"]
+    assert set(manifest["summary"]["between_grid_points"]) | set(manifest["summary"]["at_grid_points"]) >= {
+        "contact_position"}
+    assert "the grid baseline fails the audit" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["audit", str(stand_path), "--plan", "grid", "--runs-dir", str(runs)])
+    assert "invalid choice: 'grid'" in capsys.readouterr().err
+
+
+def test_cli_audit_grid_without_a_grid_plan_says_what_to_run(tmp_path, capsys, stand_path):
+    """No optimize-grid/plan.npz: a one-line error naming the file and `mcsip optimize-grid`."""
+    from pipeline.cli import main
+
+    code = main(["audit-grid", str(stand_path), "--runs-dir", str(tmp_path / "runs")])
+    err = capsys.readouterr().err
+    assert code == 2 and "no grid plan at" in err and "run `mcsip optimize-grid stand` first" in err
 
 
 def test_cli_audit_without_a_plan_says_what_to_run(tmp_path, capsys, stand_path):

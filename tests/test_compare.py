@@ -49,14 +49,25 @@ SUMMARY = {"scenario": SCENARIO, "discretization": "sip", "status": "Maximum_Ite
            "max_violation": 0.0123}
 
 
+GRID_SUMMARY = dict(SUMMARY, discretization="grid", status="Solve_Succeeded", success=True, iterations=77,
+                    wall_time_s=65.43, n_constraints=4321, objective={"total": 10.9876, "total_duration_s": 3.21},
+                    max_violation=1.5e-07)
+
+
 def _audit(passed: bool, scale: float) -> dict:
     fams = {}
     for i, name in enumerate(("torque", "friction", "collision")):
         fams[name] = {"pass": passed or i > 0, "unit": "-", "tolerance": 1e-6,
                       "worst_margin": round(scale * (i - 0.7), 4), "t_worst": 1.234 + i, "phase_worst": i,
                       "time_in_violation_s": 0.0 if passed else 0.056 * (i + 1)}
+    # torque's worst stretch, between grid points, and a milder one containing a knot
+    viols = [] if passed else [
+        {"family": "torque", "constraint": "torque/RLEG_JOINT3", "t_start": 1.2, "t_end": 1.256, "duration_s": 0.056,
+         "worst_margin": round(scale * -0.7, 4), "t_worst": 1.234, "on_grid": False},
+        {"family": "torque", "constraint": "torque/LLEG_JOINT3", "t_start": 2.0, "t_end": 2.01, "duration_s": 0.01,
+         "worst_margin": -0.001, "t_worst": 2.005, "on_grid": True}]
     return {"schema": "mcsip.audit/1", "pass": passed, "scenario": SCENARIO, "rate_hz": 1000.0, "duration_s": 5.2,
-            "failing_families": [] if passed else ["torque"], "families": fams}
+            "failing_families": [] if passed else ["torque"], "families": fams, "violations": viols}
 
 
 @pytest.fixture(scope="module")
@@ -73,10 +84,11 @@ def runs(tmp_path_factory):
     np.savez(opt / "trajectory.npz", **traj)
     (opt / "summary.json").write_text(json.dumps(SUMMARY))
     simulate.run(_ctx(root, "simulate", no_video=True, hold=0.2))
-    for sub, doc in (("audit", _audit(False, 0.1)), ("audit-grid", _audit(True, 0.2))):
+    for sub, doc in (("audit", _audit(True, 0.1)), ("audit-grid", _audit(False, 0.2))):
         (root / SCENARIO / sub).mkdir()
         (root / SCENARIO / sub / "audit.json").write_text(json.dumps(doc))
-    (root / SCENARIO / "audit" / "comparison.md").write_text("# comparison\n")
+    (root / SCENARIO / "optimize-grid").mkdir()
+    (root / SCENARIO / "optimize-grid" / "summary.json").write_text(json.dumps(GRID_SUMMARY))
     return root
 
 
@@ -175,7 +187,21 @@ def test_report_numbers_are_those_of_the_artifacts(runs, compared):
         for fam, f in a["families"].items():
             assert (f"| {fam} | {'pass' if f['pass'] else 'FAIL'} | {v(f['worst_margin'])} | {f['unit']} | "
                     f"{v(f['t_worst'])} | {v(f['phase_worst'])} | {v(f['time_in_violation_s'])} |") in text
-    assert "[audit/comparison.md](audit/comparison.md)" in text
+    # the SIP plan and the grid baseline side by side: solves, then per family worst margin, time in violation and
+    # the worst stretch between grid points
+    g = json.loads((base / "optimize-grid" / "summary.json").read_text())
+    for label, key in (("iterations", "iterations"), ("solve time [s]", "wall_time_s"), ("solver status", "status")):
+        assert f"| {label} | {v(s[key])} | {v(g[key])} |" in text
+    assert f"| objective | {v(s['objective']['total'])} | {v(g['objective']['total'])} |" in text
+    sip_a, grid_a = (json.loads((base / sub / "audit.json").read_text()) for sub in ("audit", "audit-grid"))
+    worst = grid_a["violations"][0]
+    for fam in sip_a["families"]:
+        a, b = sip_a["families"][fam], grid_a["families"][fam]
+        off = (f"{v(worst['worst_margin'])} at {v(worst['t_worst'])} s ({v(worst['duration_s'])} s)"
+               if fam == "torque" else "-")
+        assert (f"| {fam} | {a['unit']} | pass | {v(a['worst_margin'])} | {v(a['time_in_violation_s'])} | - | "
+                f"{'pass' if b['pass'] else 'FAIL'} | {v(b['worst_margin'])} | {v(b['time_in_violation_s'])} | "
+                f"{off} |") in text, fam
     sim = json.loads((base / "simulate" / "simulate.json").read_text())
     assert set(sim["runs"]) == {"flexible", "rigid"}
     for name, m in sim["runs"].items():
