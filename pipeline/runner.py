@@ -54,8 +54,8 @@ def default_options(module) -> argparse.Namespace:
 
 
 def _manifest_dir(module, ctx: StageContext) -> Path:
-    """A stage's output directory: ``ctx.out_dir`` unless the module redirects it (``output_dir(ctx)``, e.g. the
-    grid baseline's ``optimize-grid/``)."""
+    """A stage's output directory: ``ctx.out_dir`` unless the module redirects it (``output_dir(ctx)``, e.g.
+    ``mcsip audit --plan import``'s ``audit-import/``)."""
     hook = getattr(module, "output_dir", None)
     return Path(hook(ctx)) if hook is not None else ctx.out_dir
 
