@@ -151,19 +151,17 @@ def _comparison_section(base: Path) -> list[str]:
                    ["iterations", *solve("iterations")], ["solve time [s]", *solve("wall_time_s")],
                    ["objective", *obj], ["motion duration [s]", *dur], ["constraints", *solve("n_constraints")],
                    ["max violation (scaled, as the solver saw it)", *solve("max_violation")]]) + [""]
-    docs = [d for d, _ in audits]
-    if any(d is None for d in docs):
-        return out + [f"Audit of the {name} plan: {why} (no `{aud}/audit.json`)."
-                      for (name, _, aud), (d, why) in zip(PLANS, audits) if d is None] + [""]
-    out += ["- verdicts: " + "; ".join(f"{name} plan **{'PASS' if d.get('pass') else 'FAIL'}** at "
-                                       f"{v(d.get('rate_hz'))} Hz" for (name, _, _), d in zip(PLANS, docs)), ""]
+    docs = [d or {} for d, _ in audits]
+    out += ["- verdicts: " + "; ".join(
+        f"{name} plan {why} (no `{aud}/audit.json`)" if d is None else
+        f"{name} plan **{'PASS' if d.get('pass') else 'FAIL'}** at {v(d.get('rate_hz'))} Hz"
+        for (name, _, aud), (d, why) in zip(PLANS, audits)), ""]
     rows = []
-    fams = list(dict.fromkeys(list(docs[0].get("families") or {}) + list(docs[1].get("families") or {})))
-    for fam in fams:
-        row = [fam, v(((docs[0].get("families") or {}).get(fam) or (docs[1].get("families") or {}).get(fam)
-                       or {}).get("unit"))]
-        for d in docs:
-            f = (d.get("families") or {}).get(fam)
+    families = [d.get("families") or {} for d in docs]
+    for fam in dict.fromkeys(list(families[0]) + list(families[1])):
+        row = [fam, v((families[0].get(fam) or families[1].get(fam) or {}).get("unit"))]
+        for d, fs in zip(docs, families):
+            f = fs.get(fam)
             if f is None:
                 row += ["-", "-", "-", "-"]
                 continue
