@@ -43,7 +43,9 @@ def run(ctx) -> dict:
     from pipeline.robot import load_robot
     from stages.audit import audit_one, plan_path, print_summary, audit_summary
 
-    opts = argparse.Namespace(rate=1000.0, exact_distances=False, no_plots=False)
+    defaults = argparse.ArgumentParser(add_help=False)
+    add_arguments(defaults)
+    opts = defaults.parse_args([])                   # the options not given (e.g. a test's context) at their defaults
     for k in vars(opts):
         if hasattr(ctx.options, k):
             setattr(opts, k, getattr(ctx.options, k))
