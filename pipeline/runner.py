@@ -7,9 +7,11 @@ reruns it. A failing stage stops the run with its name; what earlier stages wrot
 optimizer that stops on a feasible plan it has not proven optimal (:class:`~pipeline.errors.NotConverged`)
 records ``status: "not_converged"``; the run goes on with that plan, skips the stage next time like a successful
 one (the solve is deterministic: same inputs, same plan), and ends with the NotConverged exit code (3) after
-naming it. A baseline stage (``GATING = False`` in its module) never stops the run nor changes its exit code: its
-failure is recorded in its manifest, warned about when it happens and again at the end, and, its inputs
-unchanged, skipped next time like a success. Ctrl-C stops the stage and the run (exit code 130).
+naming it. A baseline stage (``GATING = False`` in its module: the grid baseline's ``optimize-grid`` and
+``audit-grid``) never stops the run nor changes its exit code: its failure is recorded in its manifest, warned
+about when it happens and again at the end, and, its inputs unchanged, skipped next time like a success
+(``force`` reruns it); the stages after it read whatever it left. Ctrl-C stops the stage and the run (exit code
+130).
 
 Each stage runs in a fresh Python process (``python -m pipeline.cli <stage>``), as ``mcsip <stage>`` does, so
 that its result does not depend on what ran before it in the same process: coal's distance queries keep
@@ -64,8 +66,8 @@ def default_options(module) -> argparse.Namespace:
 
 
 def _manifest_dir(module, ctx: StageContext) -> Path:
-    """A stage's output directory: ``ctx.out_dir`` unless the module redirects it (``output_dir(ctx)``, e.g. the
-    grid baseline's ``optimize-grid/``)."""
+    """A stage's output directory: ``ctx.out_dir`` unless the module redirects it (``output_dir(ctx)``, e.g.
+    ``mcsip audit --plan import``'s ``audit-import/``)."""
     hook = getattr(module, "output_dir", None)
     return Path(hook(ctx)) if hook is not None else ctx.out_dir
 

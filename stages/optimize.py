@@ -1,7 +1,8 @@
 """Optimize stage: the semi-infinite program of the scenario, solved by IPOPT from the import stage's plan.
 
-Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/`` (``--discretization grid``:
-``optimize-grid/``, the classical time-grid baseline):
+Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/`` (the grid baseline, the
+stage ``optimize-grid`` (:mod:`stages.optimize_grid`), writes the same files to ``optimize-grid/`` through
+:func:`optimize`):
 
 - ``plan.npz``: the optimal plan (control points, beta, durations; :class:`pipeline.plan.Plan`), or the best
   iterate if IPOPT failed or was stopped; ``checkpoint.npz``: the best iterate, saved while solving
@@ -12,7 +13,8 @@ Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/
   ``n_constraints``, constraint rows per family, the cost terms of eq. 6.1, the max violation per family as the
   solver saw it (scaled rows: torque / limit, force / (m g), residuals in cm, distances in dm), and, on failure,
   the worst constraints by name, phase and time, and ``approximation_remainder``: per family, the max of
-  |g - p| between the interpolation nodes on 41 samples per interval (the remainder of §5.2, scaled units).
+  |g - p| between the interpolation nodes on 41 samples per interval (the remainder of §5.2, scaled units;
+  empty for the grid, which bounds no polynomial).
 
 Nothing computed is lost. An attempt writes these files in ``optimize/attempt/`` while it runs (the checkpoint
 every 10 iterations) and moves them to ``optimize/`` when it ends, with one exception: an attempt that does not
@@ -32,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text, stage_dir
+from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text
 from pipeline.errors import ArtifactError, Interrupted, NotConverged, SolverError
 from stages.common import nonnegative_int, positive_float, positive_int, stage_command
 
@@ -44,9 +46,6 @@ UNHASHED_OPTIONS = ("resume", "force")
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--discretization", choices=("sip", "grid"), default="sip",
-                        help="sip: constraints over every interval (Bernstein bounds); grid: only at grid points "
-                             "(baseline, written to optimize-grid/)")
     parser.add_argument("--time-budget", type=positive_float("s"), default=1800.0,
                         help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues)")
     parser.add_argument("--resume", action="store_true",
@@ -240,13 +239,6 @@ PLAN_FILES = ("plan.npz", "trajectory.npz", "summary.json", "progress.log", "ipo
 ATTEMPT_DIR = "attempt"
 
 
-def output_dir(ctx):
-    """optimize/ for the SIP, optimize-grid/ for the baseline."""
-    if getattr(ctx.options, "discretization", "sip") == "grid":
-        return stage_dir(ctx.runs_dir, ctx.scenario.name, "optimize-grid")
-    return ctx.out_dir
-
-
 def converged_plan(out) -> dict | None:
     """The status of the plan kept in ``out`` if it reached IPOPT success (``plan.npz``'s metadata), else None
     (no plan, an unreadable one, or a best iterate of a failed solve)."""
@@ -276,7 +268,7 @@ def _promote(attempt: Path, out: Path) -> None:
 
 def run(ctx) -> dict:
     """Solve the scenario's SIP (see the module docstring)."""
-    return optimize(ctx, "sip", output_dir(ctx))
+    return optimize(ctx, "sip", ctx.out_dir)
 
 
 def optimize(ctx, discretization: str, out: Path) -> dict:
