@@ -52,6 +52,13 @@ NUMERIC = [
     (["simulate", S, "--hold", "1e9"], ["--hold", "<= 60"]),
     (["compare", S, "--rate", "0"], ["--rate", "> 0", "<= 1000"]),
     (["compare", S, "--rate", "5000"], ["--rate", "<= 1000"]),
+    (["optimize-grid", S, "--time-budget", "-1"], ["--time-budget", "> 0", "[s]"]),
+    (["optimize-grid", S, "--max-iter", "0"], ["--max-iter", "integer >= 1"]),
+    (["optimize-grid", S, "--warmup-iter", "-1"], ["--warmup-iter", "integer >= 0"]),
+    (["optimize-grid", S, "--contact-tol", "0"], ["--contact-tol", "> 0"]),
+    (["optimize-grid", S, "--tol", "-1"], ["--tol", "> 0"]),
+    (["optimize-grid", S, "--constr-viol-tol", "0"], ["--constr-viol-tol", "> 0"]),
+    (["audit-grid", S, "--rate", "0"], ["--rate", "> 0", "<= 10000", "Hz"]),
 ]
 
 

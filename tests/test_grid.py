@@ -176,19 +176,19 @@ def test_failing_baseline_stages_do_not_stop_the_run(tmp_path, monkeypatch, caps
     monkeypatch.setattr(stages, "ORDER", ("optimize-grid", "audit-grid", "compare"))
     monkeypatch.setattr(og, "run", failed_solve)
     monkeypatch.setattr(cmp, "run", lambda ctx: calls.append("compare") or {})
-    assert run_pipeline("shift_weight", runs_dir=tmp_path) == 0
+    assert run_pipeline("shift_weight", runs_dir=tmp_path, isolate=False) == 0
     out = capsys.readouterr().out
     assert calls == ["compare"] and "planted: local infeasibility" in out and "no grid plan at" in out
     for stage in ("optimize-grid", "audit-grid"):
         manifest = json.loads((tmp_path / "shift_weight" / stage / "manifest.json").read_text())
         assert manifest["status"] == "failed", stage
-    assert run_pipeline("shift_weight", runs_dir=tmp_path) == 0
+    assert run_pipeline("shift_weight", runs_dir=tmp_path, isolate=False) == 0
     out = capsys.readouterr().out
     assert "[optimize-grid] up to date" in out and "[audit-grid] up to date" in out
     assert "WARNING: stage 'optimize-grid' (baseline, failed)" in out
     monkeypatch.setattr(cmp, "run", failed_solve)          # compare gates
     with pytest.raises(McsipError, match="stage 'compare' failed"):
-        run_pipeline("shift_weight", runs_dir=tmp_path, force=True)
+        run_pipeline("shift_weight", runs_dir=tmp_path, force=True, isolate=False)
 
 
 def test_grid_stages_are_subcommands_and_registered():
