@@ -128,7 +128,7 @@ def json_list(path: Path) -> None:
 
 # ------------------------------------------------------------------------------------------------ the table
 OPT = ["--max-iter", "1", "--warmup-iter", "0", "--time-budget", "5"]      # a missed error costs seconds, not minutes
-AUDIT = ["--rate", "10", "--no-plots", "--no-compare"]
+AUDIT = ["--rate", "10", "--no-plots"]
 SIM = ["--no-video", "--flexible-ankles", "--hold", "0"]
 CMP = ["--no-recording"]
 
