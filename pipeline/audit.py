@@ -41,11 +41,36 @@ family                        margin of each named constraint                   
 ``contact_orientation``       ``-|e|``, e = components of ``log3(R_t^T R)``              rad
 ``contact_region`` (c.u, c.v) ``h - |a (p - c)|``: inside the surface (pipeline.region)    m
 ``collision`` (pair)          ``d - margin_required``                                    m
+``contact_velocity``          ``1 - |de/dt| / limit``, e = each fixed and constant       -
+(contact.component)           component of the contact vector (as ``contact_*``)
+``force_jump`` (contact)      ``limit - |F(t_b+) - F(t_b-)|`` at each phase boundary     N
 ============================  =========================================================  =====
 
 Forces are in the contact frame ``R_e`` (z normal). Contact drift is evaluated over the whole span of a contact
 (all its consecutive phases): a *fixed* component against its target, a *constant* one against its value at the
 contact's creation (the start of its first phase); free components are not checked.
+
+Contact velocity (``contact_velocity``). Over a contact's whole span (its first sample, the touchdown, included)
+the rate of each fixed and each constant component, from the plan's ``q, v`` and Pinocchio's 6-D
+LOCAL_WORLD_ALIGNED frame Jacobian of the surface frame (``[p' ; w] = J v``, world): ``d/dt R_t^T (p - p_t) =
+R_t^T p'`` [m/s] for x, y, z and ``d/dt log3(R_t^T R) = Jlog3(R_t^T R) R^T w`` [rad/s] for roll, pitch, yaw
+(the environment is static: these are the velocities relative to it). The limit is the scenario's
+``contact_velocity_limit`` (linear for x, y, z, angular for the rotations). Per contact, ``details`` gives the
+worst translation and rotation rate, its component, time, phase and the surface position then, and the rates at
+the contact's creation.
+
+Load continuity (``force_jump``). At every phase boundary t_b between two phases, the jump of each contact's
+planned force (sum over its points, world, zero on the side where it is not active) between the sample at the end
+of the phase before and the one at the start of the phase after, ``|F(t_b+) - F(t_b-)|`` [N]; the limit is
+``force_jump_limit`` x m g (default :data:`FORCE_JUMP_LIMIT`: 5 %). The margin sits on the boundary sample of the
+phase after, NaN elsewhere; a jump is instantaneous, so its time in violation is 0 s. ``details`` gives, per
+contact, the largest jump [N and fraction of m g], its boundary, time and the normal loads on both sides.
+
+Gating (:data:`GATING`). A family whose ``gating`` flag is False is evaluated and reported like the others (its
+own pass / fail in ``audit.json``, ``audit.md``, ``junit.xml``), but does not decide the plan's verdict
+(:attr:`AuditResult.passed`, the audit stage's exit code). ``contact_velocity`` and ``force_jump`` do not gate
+yet: the SIP has no rows for them, so today's plans fail them (issue 17, items 1-2); flip them in :data:`GATING`
+when it does.
 
 Collision pairs. A robot-environment pair is not checked in the phases where that body touches that environment
 body (:meth:`pipeline.scenario.Scenario.robot_environment_pairs`). In the phase before a touch-down or after a
@@ -89,11 +114,19 @@ from pipeline.scenario import POSE_COMPONENTS
 
 #: Constraint families, in report order.
 FAMILIES = ("joint_position", "joint_velocity", "torque", "friction", "contact_position", "contact_orientation",
-            "contact_region", "collision")
+            "contact_region", "collision", "contact_velocity", "force_jump")
 
 #: Unit of each family's margins.
 FAMILY_UNITS = {"joint_position": "rad", "joint_velocity": "-", "torque": "-", "friction": "N",
-                "contact_position": "m", "contact_orientation": "rad", "contact_region": "m", "collision": "m"}
+                "contact_position": "m", "contact_orientation": "rad", "contact_region": "m", "collision": "m",
+                "contact_velocity": "-", "force_jump": "N"}
+
+#: Whether a family's failure fails the audit (see the module docstring). The ONE place to flip: the two families
+#: of issue 17 report their verdict but do not gate until the SIP has contact-velocity and load-continuity rows.
+GATING = {f: f not in ("contact_velocity", "force_jump") for f in FAMILIES}
+
+#: Default limit of a planned force jump at a phase boundary, as a fraction of the robot's weight m g [-].
+FORCE_JUMP_LIMIT = 0.05
 
 #: Pieces per capsule in the distance lower bounds (bound slack <= L / (2 k) per capsule).
 BOUND_PIECES = 4
@@ -134,13 +167,19 @@ class Tolerances:
     contact_region: float = 1e-4
     # Collision: d >= margin_required - this [m].
     collision: float = 1e-4
+    # Contact velocity, relative to its limit [-].
+    contact_velocity: float = 1e-6
+    # Force jump at a phase boundary, relative to the robot's weight m g [-] (as friction).
+    force_jump_relative_to_weight: float = 1e-6
 
     def absolute(self, weight: float) -> dict[str, float]:
         """Tolerance of every family in its margin unit; ``weight`` = m g [N]."""
         return {"joint_position": self.joint_position, "joint_velocity": self.joint_velocity,
                 "torque": self.torque, "friction": self.friction_relative_to_weight * weight,
                 "contact_position": self.contact_position, "contact_orientation": self.contact_orientation,
-                "contact_region": self.contact_region, "collision": self.collision}
+                "contact_region": self.contact_region, "collision": self.collision,
+                "contact_velocity": self.contact_velocity,
+                "force_jump": self.force_jump_relative_to_weight * weight}
 
 
 class Samples(NamedTuple):
@@ -242,14 +281,21 @@ class AuditResult:
     distance_exact: np.ndarray                  # (n, n_pairs) bool
     required_margin: np.ndarray                 # (n, n_pairs) [m], NaN where the pair is not checked
     diagnostics: dict = field(default_factory=dict)
+    gating: dict = field(default_factory=lambda: dict(GATING))   # family -> whether it decides the verdict
+    details: dict = field(default_factory=dict)  # family -> per-contact figures (contact_velocity, force_jump)
 
     @property
     def passed(self) -> bool:
-        return all(f.passed for f in self.families.values())
+        """Every gating family passes (:data:`GATING`)."""
+        return all(f.passed for k, f in self.families.items() if self.gating.get(k, True))
 
     def failing(self) -> dict[str, FamilySummary]:
-        """The families that fail, in report order."""
-        return {k: f for k, f in self.families.items() if not f.passed}
+        """The gating families that fail, in report order."""
+        return {k: f for k, f in self.families.items() if not f.passed and self.gating.get(k, True)}
+
+    def failing_non_gating(self) -> dict[str, FamilySummary]:
+        """The families that fail but do not gate (reported, not deciding the verdict), in report order."""
+        return {k: f for k, f in self.families.items() if not f.passed and not self.gating.get(k, True)}
 
 
 # ---------------------------------------------------------------------------------------------------- plan
@@ -489,7 +535,8 @@ def violation_stretches(series: Series, samples: Samples, layout, grid_times: np
 # ------------------------------------------------------------------------------------------------ the audit
 def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Tolerances | None = None,
                exact_distances: bool = False, distance_slack: float = 0.02,
-               transition_window: float | None = None) -> AuditResult:
+               transition_window: float | None = None, force_jump_limit: float = FORCE_JUMP_LIMIT,
+               gating: dict | None = None) -> AuditResult:
     """Evaluate ``plan`` (:class:`pipeline.plan.Plan`) of ``scenario`` for ``robot`` (ZYX-root
     :class:`~pipeline.robot.RobotModel`) at ``rate`` [Hz]; see the module docstring.
 
@@ -497,6 +544,8 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
     ``distance_slack`` [m] > 0: with the prefilter, a pair whose distance bound exceeds its required margin by
     more than this is not evaluated at that sample (it cannot be in violation there).
     ``transition_window`` [s]: see :func:`required_margins`.
+    ``force_jump_limit`` [-]: largest force jump of a contact at a phase boundary, fraction of m g.
+    ``gating``: family -> whether it decides the verdict (default :data:`GATING`; missing families gate).
     Raises :class:`ArtifactError` if the plan does not fit the scenario.
     """
     from pipeline.fcl_distance import FclDistance
@@ -532,6 +581,13 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
         "contact_orientation": series("contact_orientation", *drift_rot),
         "contact_region": series("contact_region", *_contact_region(scenario, S, dyn["surface_p"])),
     }
+    vel_names, vel_margin, vel_details = _contact_velocity(scenario, S, dyn["surface_R"], dyn["surface_p"],
+                                                           dyn["surface_v"])
+    out["contact_velocity"] = series("contact_velocity", vel_names, vel_margin)
+    jump_limit = float(force_jump_limit) * mass * GRAVITY
+    jump_names, jump_margin, jump_details = _force_jumps(scenario, S, plan.phase_start, dyn, jump_limit,
+                                                         mass * GRAVITY)
+    out["force_jump"] = series("force_jump", jump_names, jump_margin)
 
     req = required_margins(scenario, S, plan.phase_start, plan.durations, plan.intervals_per_phase, fd.pairs,
                            transition_window)
@@ -542,13 +598,15 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
                               exact=exact | ~checked)
     t_sum = time.perf_counter()
 
-    families = {f: summarize(out[f], S) for f in FAMILIES}
+    instant = S._replace(weight=np.zeros_like(S.weight))              # a force jump lasts no time
+    families = {f: summarize(out[f], instant if f == "force_jump" else S) for f in FAMILIES}
     grid = plan.meta.get("constraint_grid") if isinstance(plan.meta, dict) else None
     if grid is not None:
         grid_times, grid_source = np.asarray(grid, dtype=float).reshape(-1), "plan.meta"
     else:
         grid_times, grid_source = np.concatenate((layout.interval_start, [layout.total_time])), "knots"
-    violations = [v for f in FAMILIES for v in violation_stretches(out[f], S, layout, grid_times)]
+    violations = [v for f in FAMILIES
+                  for v in violation_stretches(out[f], instant if f == "force_jump" else S, layout, grid_times)]
     n_env = len(scenario.collision.robot_environment)
     t_end = time.perf_counter()
     diagnostics = {
@@ -567,7 +625,13 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
         joint_names=jn, torque=dyn["tau"], torque_limit=np.asarray(robot.torque_limit, dtype=float),
         point_names=dyn["point_names"], point_surface=dyn["point_surface"], forces=dyn["forces"],
         force_active=dyn["active"], pair_names=tuple(fd.names), pair_is_self=np.arange(len(fd.pairs)) >= n_env,
-        distance=dist, distance_exact=exact, required_margin=req, diagnostics=diagnostics)
+        distance=dist, distance_exact=exact, required_margin=req, diagnostics=diagnostics,
+        gating={f: bool((GATING if gating is None else gating).get(f, True)) for f in FAMILIES},
+        details={"contact_velocity": {"limit": {"linear_m_s": float(scenario.contact_velocity_limit[0]),
+                                                "angular_rad_s": float(scenario.contact_velocity_limit[1])},
+                                      "contacts": vel_details},
+                 "force_jump": {"limit_N": jump_limit, "limit_fraction_of_weight": float(force_jump_limit),
+                                "contacts": jump_details}})
 
 
 def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
@@ -576,7 +640,9 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
     Returns ``tau`` (n, 30) [N.m] SoT order; ``forces`` (n, P, 3) [N] world and ``active`` (n, P) for every
     (contact, point) of the scenario (``point_names``, ``point_surface``); ``friction`` (n, 2 P) margins
     [N] named ``friction_names``; ``surface_R`` / ``surface_p``: contact -> (n, 3, 3) / (n, 3) surface frame
-    placements, NaN outside its phases; ``H`` (n, n_links, 4, 4) placements of ``link_names``;
+    placements, NaN outside its phases; ``surface_v``: contact -> (n, 6) its frame's velocity ``J v``
+    (LOCAL_WORLD_ALIGNED: origin velocity [m/s], angular velocity [rad/s], world), NaN outside its phases;
+    ``H`` (n, n_links, 4, 4) placements of ``link_names``;
     ``base_residual``: max |rnea - sum J^T F| over the six root DoFs [N, N.m].
     """
     model, data = robot.model, robot.model.createData()
@@ -596,6 +662,7 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
         "friction_names": friction_names, "friction": np.full((n, len(friction_names)), np.nan),
         "surface_R": {c.name: np.full((n, 3, 3), np.nan) for c in contacts},
         "surface_p": {c.name: np.full((n, 3), np.nan) for c in contacts},
+        "surface_v": {c.name: np.full((n, 6), np.nan) for c in contacts},
         "H": np.empty((n, len(link_ids), 4, 4)), "base_residual": 0.0,
     }
     H = out["H"]
@@ -616,6 +683,7 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
         J = np.empty((m_k, npt, 3, nv))                                    # their LOCAL_WORLD_ALIGNED Jacobians
         Rs = np.empty((m_k, len(sids), 3, 3))
         ps = np.empty((m_k, len(sids), 3))
+        Vs = np.empty((m_k, len(sids), 6))                                 # surface frame velocities J v
         for r, s in enumerate(sel):
             qs, vs, as_ = S.q[s], S.v[s], S.a[s]
             D[r] = rnea(model, data, qs, vs, as_)
@@ -629,11 +697,13 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
                 H[s, i] = oMf[f].homogeneous
             for i, f in enumerate(sids):
                 Rs[r, i], ps[r, i] = oMf[f].rotation, oMf[f].translation
+                Vs[r, i] = frame_jac(model, data, f, _LWA) @ vs
             for i, f in enumerate(pids):
                 P[r, i] = oMf[f].translation
                 J[r, i] = frame_jac(model, data, f, _LWA)[:3]
         for i, c in enumerate(pcs):
             out["surface_R"][c.name][sel], out["surface_p"][c.name][sel] = Rs[:, i], ps[:, i]
+            out["surface_v"][c.name][sel] = Vs[:, i]
 
         # Appendix A about the centre of mass: F = W^-1 G^T Psi^-1 w
         beta = plan.beta_at(k, S.tau[sel])                                 # (m_k, nc)
@@ -759,3 +829,86 @@ def _contact_drift(scenario, S: Samples, surf_R, surf_p):
             names.append(f"{name}.{comp}")
             cols.append(col)
     return tuple((names, np.column_stack(cols) if cols else np.zeros((n, 0))) for names, cols in (pos, rot))
+
+
+def _contact_velocity(scenario, S: Samples, surf_R, surf_p, surf_v):
+    """Contact-velocity margins ``1 - |de_i/dt| / limit`` of every fixed and constant component of every contact
+    over its span (module docstring): (names ``<contact>.<component>``, (n, m) margins, per-contact details)."""
+    lin_lim, ang_lim = (float(x) for x in scenario.contact_velocity_limit)
+    names, cols, details = [], [], {}
+    n = S.t.size
+    for name, (k0, k1) in scenario.contact_spans().items():
+        c = scenario.contacts[name]
+        idx = np.flatnonzero((S.phase >= k0) & (S.phase <= k1))          # idx[0]: the touchdown sample
+        Rt = c.target.rotation()
+        rate = np.empty((idx.size, 6))
+        rate[:, :3] = surf_v[name][idx, :3] @ Rt                           # R_t^T p' [m/s]
+        for r, (R, w) in enumerate(zip(surf_R[name][idx], surf_v[name][idx, 3:])):
+            rate[r, 3:] = pin.Jlog3(Rt.T @ R) @ (R.T @ w)                  # d/dt log3(R_t^T R) [rad/s]
+        checked = c.fixed_mask() | c.constant_mask()
+        entry = {"t_start": float(S.t[idx[0]]), "phase_start": int(S.phase[idx[0]])}
+        for part, comps, lim in (("linear", range(3), lin_lim), ("angular", range(3, 6), ang_lim)):
+            comps = [i for i in comps if checked[i]]
+            unit = "m_s" if part == "linear" else "rad_s"
+            if not comps:
+                entry[part] = None
+                continue
+            speed = np.abs(rate[:, comps])                                 # (m, nc)
+            r, j = np.unravel_index(int(np.argmax(speed)), speed.shape)
+            entry[part] = {f"worst_{unit}": float(speed[r, j]), "component": POSE_COMPONENTS[comps[j]],
+                           "t": float(S.t[idx[r]]), "phase": int(S.phase[idx[r]]),
+                           "surface_xyz": [float(x) for x in surf_p[name][idx[r]]],
+                           f"at_creation_{unit}": float(speed[0].max()),
+                           "limit": lim, "pass": bool(speed[r, j] <= lim * (1.0 + 1e-12))}
+            for i in comps:
+                col = np.full(n, np.nan)
+                col[idx] = 1.0 - np.abs(rate[:, i]) / lim
+                names.append(f"{name}.{POSE_COMPONENTS[i]}")
+                cols.append(col)
+        details[name] = entry
+    return names, (np.column_stack(cols) if cols else np.zeros((n, 0))), details
+
+
+def _force_jumps(scenario, S: Samples, phase_start, dyn: dict, limit: float, weight: float):
+    """Force-jump margins ``limit - |F(t_b+) - F(t_b-)|`` [N] of every contact at every phase boundary where it
+    is active on either side, on the boundary sample of the phase after (module docstring): (names, (n, m)
+    margins, per-contact details with the largest jump)."""
+    n = S.t.size
+    point_names = dyn["point_names"]
+    forces = dyn["forces"]                                                  # (n, P, 3) world, 0 where inactive
+    K = scenario.num_phases
+    eps = 1e-9 * max(1.0, float(phase_start[-1]))
+
+    def at(tb, k):
+        hit = np.flatnonzero((np.abs(S.t - tb) <= eps) & (S.phase == k))
+        return int(hit[0]) if hit.size else None
+
+    names, cols, details = [], [], {}
+    for name, c in scenario.contacts.items():
+        pcols = [point_names.index(f"{name}.{p}") for p in c.points]
+        normal = c.target.rotation()[:, 2]
+        col = np.full(n, np.nan)
+        worst = None
+        for b in range(1, K):
+            before = name in scenario.phases[b - 1].contacts
+            after = name in scenario.phases[b].contacts
+            if not (before or after):
+                continue
+            tb = float(phase_start[b])
+            s0, s1 = at(tb, b - 1), at(tb, b)
+            if s0 is None or s1 is None:        # dense_samples puts both sides of every boundary on the grid
+                raise ValueError(f"no samples on both sides of phase boundary {b} (t = {tb} s)")
+            F0, F1 = forces[s0, pcols].sum(axis=0), forces[s1, pcols].sum(axis=0)
+            jump = float(np.linalg.norm(F1 - F0))
+            col[s1] = limit - jump
+            if worst is None or jump > worst["jump_N"]:
+                kind = "created" if not before else "released" if not after else "held"
+                worst = {"jump_N": jump, "jump_fraction_of_weight": jump / weight, "boundary": b, "t": tb,
+                         "kind": kind, "normal_before_N": float(F0 @ normal), "normal_after_N": float(F1 @ normal),
+                         "pass": bool(jump <= limit)}
+        if worst is None:
+            continue
+        names.append(name)
+        cols.append(col)
+        details[name] = worst
+    return names, (np.column_stack(cols) if cols else np.zeros((n, 0))), details

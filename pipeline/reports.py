@@ -4,14 +4,18 @@ SIP-versus-grid ``comparison.md``. Pure functions of an :class:`pipeline.audit.A
 
 ``audit.json`` (schema :data:`SCHEMA`), every time in s and every margin in its family's unit:
 
-- ``pass`` (bool), ``scenario``, ``plan`` {``kind`` (sip, grid, import), ``path``, ``hash``, ``meta``},
-  ``rate_hz``, ``n_samples``, ``duration_s``, ``phase_start``, ``failing_families`` (names);
-- ``families``: one entry per family of :data:`pipeline.audit.FAMILIES` with ``pass``, ``unit``,
+- ``pass`` (bool: every *gating* family passes), ``scenario``, ``plan`` {``kind`` (sip, grid, import), ``path``,
+  ``hash``, ``meta``}, ``rate_hz``, ``n_samples``, ``duration_s``, ``phase_start``, ``failing_families`` (the
+  gating families that fail), ``failing_non_gating`` (the families that fail but do not gate,
+  :data:`pipeline.audit.GATING`);
+- ``families``: one entry per family of :data:`pipeline.audit.FAMILIES` with ``pass``, ``gating``, ``unit``,
   ``tolerance`` (a constraint is violated where its margin < -tolerance), ``margin`` (its definition),
   ``worst_margin``, ``worst_margin_exact``, ``worst_constraint``, ``t_worst``, ``phase_worst``,
   ``time_in_violation_s`` (time where any of its constraints is violated), ``n_constraints``, ``n_violated``
   and ``constraints``: name -> {``worst_margin``, ``exact``, ``t_worst``, ``phase_worst``,
-  ``time_in_violation_s``} (null margins for a constraint that never applies);
+  ``time_in_violation_s``} (null margins for a constraint that never applies); ``contact_velocity`` and
+  ``force_jump`` also carry ``details``: their limit and, per contact, the worst rate (component, time, phase,
+  surface position, rate at creation) resp. the largest jump at a phase boundary (N and fraction of m g);
 - ``violations``: the contiguous violation stretches (at most :data:`MAX_VIOLATIONS`, the worst of each family
   first; ``n_violations`` counts them all) with ``family``, ``constraint``, ``t_start``, ``t_end``,
   ``duration_s``, ``worst_margin``, ``t_worst``, ``phase_worst``, ``interval``, ``tau_interval``,
@@ -41,6 +45,8 @@ MARGINS = {
     "contact_orientation": "-|drift| of fixed and constant components of log3(R_target^T R)",
     "contact_region": "half extent - |in-plane offset| of a partially defined contact on its environment face",
     "collision": "python-fcl signed distance - required margin (0 near touch-down / lift-off)",
+    "contact_velocity": "1 - |rate| / limit of each fixed and constant contact component (Pinocchio J v)",
+    "force_jump": "limit - |F(t_b+) - F(t_b-)| of each contact's planned force at each phase boundary",
 }
 
 
@@ -59,7 +65,7 @@ def audit_report(result: AuditResult, *, plan_kind: str, plan_path: str, plan_ha
     for name in FAMILIES:
         f = result.families[name]
         fams[name] = {
-            "pass": f.passed, "unit": f.unit, "tolerance": f.tolerance, "margin": MARGINS[name],
+            "pass": f.passed, "gating": bool(result.gating.get(name, True)), "unit": f.unit, "tolerance": f.tolerance, "margin": MARGINS[name],
             "worst_margin": _num(f.worst_margin), "worst_margin_exact": f.exact,
             "worst_constraint": f.worst_constraint, "t_worst": _num(f.t_worst), "phase_worst": f.phase_worst,
             "time_in_violation_s": f.time_in_violation_s, "n_constraints": f.n_constraints,
@@ -68,6 +74,8 @@ def audit_report(result: AuditResult, *, plan_kind: str, plan_path: str, plan_ha
                                      "t_worst": _num(c.t_worst), "phase_worst": c.phase_worst,
                                      "time_in_violation_s": c.time_in_violation_s} for c in f.constraints},
         }
+        if name in result.details:
+            fams[name]["details"] = result.details[name]
     order = {f: i for i, f in enumerate(FAMILIES)}
     viols = sorted(result.violations, key=lambda v: (order[v.family], v.worst_margin))
     if len(viols) > MAX_VIOLATIONS:   # keep the worst of every family, then fill by severity
@@ -85,7 +93,8 @@ def audit_report(result: AuditResult, *, plan_kind: str, plan_path: str, plan_ha
         "n_samples": int(S.t.size),
         "duration_s": float(result.phase_start[-1]),
         "phase_start": [float(x) for x in result.phase_start],
-        "failing_families": [k for k, f in result.families.items() if not f.passed],
+        "failing_families": list(result.failing()),
+        "failing_non_gating": list(result.failing_non_gating()),
         "tolerances": {k: result.families[k].tolerance for k in FAMILIES},
         "families": fams,
         "n_violations": len(result.violations),
@@ -123,9 +132,16 @@ def audit_markdown(report: dict) -> str:
     """``audit.md``: verdict, one row per family, the worst constraints, the violation stretches."""
     plan = report["plan"]
     verdict = "PASS" if report["pass"] else "FAIL"
+    non_gating = [k for k, f in report["families"].items() if not f.get("gating", True)]
     lines = [
         f"# Audit of the {plan['kind']} plan of `{report['scenario']}`: {verdict}",
         "",
+    ]
+    if non_gating:
+        failing_ng = report.get("failing_non_gating") or []
+        lines += [f"Not gating (reported, not part of the verdict yet): {', '.join(non_gating)}"
+                  + (f"; of them failing: **{', '.join(failing_ng)}**." if failing_ng else "; all pass."), ""]
+    lines += [
         f"Plan `{plan['path']}` (hash {plan['hash']}), {report['duration_s']:.3f} s, "
         f"{len(report['phase_start']) - 1} phases, evaluated at {report['rate_hz']:g} Hz "
         f"({report['n_samples']} samples, both sides of every phase boundary included) without the optimizer's "
@@ -139,13 +155,14 @@ def audit_markdown(report: dict) -> str:
         "|---|---|---|---|---|---|---|---|",
     ]
     for name, f in report["families"].items():
-        res = "pass" if f["pass"] else "**FAIL**"
+        res = "pass" if f["pass"] else "**FAIL**" if f.get("gating", True) else "**FAIL** (not gating)"
         wm = _fmt(f["worst_margin"], f["unit"])
         if f["worst_margin"] is not None and not f["worst_margin_exact"]:
             wm = "≥ " + wm
         lines.append(f"| {name} | {res} | {wm} | {f['tolerance']:.3g} {f['unit']} | {_where(f)} | "
                      f"{f['worst_constraint'] or '-'} | {f['time_in_violation_s']:.3f} s | "
                      f"{f['n_violated']} / {f['n_constraints']} |")
+    lines += _detail_lines(report)
     lines += ["", "## Margins", ""]
     lines += [f"- `{name}` [{report['families'][name]['unit']}]: {MARGINS[name]}" for name in report["families"]]
     lines += ["", "## Closest constraints", ""]
@@ -196,17 +213,54 @@ def audit_markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _detail_lines(report: dict) -> list[str]:
+    """The per-contact tables of ``contact_velocity`` (worst rate) and ``force_jump`` (largest jump)."""
+    fams = report["families"]
+    out = []
+    cv = (fams.get("contact_velocity") or {}).get("details")
+    if cv and cv.get("contacts"):
+        lim = cv["limit"]
+        out += ["", f"## Contact velocity per contact (limit {lim['linear_m_s'] * 1e3:.3g} mm/s, "
+                f"{lim['angular_rad_s'] * 1e3:.3g} mrad/s)", "",
+                "| contact | created at [s] | worst linear [mm/s] | component | at [s] | phase | at creation [mm/s] | "
+                "worst angular [mrad/s] | component | at [s] | at creation [mrad/s] | result |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for name, d in cv["contacts"].items():
+            lin, ang = d.get("linear"), d.get("angular")
+            cells = [name, f"{d['t_start']:.3f}"]
+            cells += ([f"{1e3 * lin['worst_m_s']:.4g}", lin["component"], f"{lin['t']:.3f}", str(lin["phase"]),
+                       f"{1e3 * lin['at_creation_m_s']:.4g}"] if lin else ["-"] * 5)
+            cells += ([f"{1e3 * ang['worst_rad_s']:.4g}", ang["component"], f"{ang['t']:.3f}",
+                       f"{1e3 * ang['at_creation_rad_s']:.4g}"] if ang else ["-"] * 4)
+            ok = all(p["pass"] for p in (lin, ang) if p)
+            cells.append("pass" if ok else "FAIL")
+            out.append("| " + " | ".join(cells) + " |")
+    fj = (fams.get("force_jump") or {}).get("details")
+    if fj and fj.get("contacts"):
+        out += ["", f"## Largest planned force jump per contact at a phase boundary (limit {fj['limit_N']:.4g} N = "
+                f"{100 * fj['limit_fraction_of_weight']:.3g} % m g)", "",
+                "| contact | jump [N] | jump [% m g] | boundary | t [s] | contact | normal before [N] | "
+                "normal after [N] | result |", "|---|---|---|---|---|---|---|---|---|"]
+        for name, d in fj["contacts"].items():
+            out.append(f"| {name} | {d['jump_N']:.4g} | {100 * d['jump_fraction_of_weight']:.3g} | {d['boundary']} | "
+                       f"{d['t']:.3f} | {d['kind']} | {d['normal_before_N']:.4g} | {d['normal_after_N']:.4g} | "
+                       f"{'pass' if d['pass'] else 'FAIL'} |")
+    return out
+
+
 def junit_xml(report: dict) -> str:
-    """``junit.xml``: one test suite, one test case per family; a failing family carries a ``failure`` element
-    whose message gives its worst margin, and the margin itself as the ``worst_margin`` property."""
+    """``junit.xml``: one test suite, one test case per family; a failing gating family carries a ``failure``
+    element whose message gives its worst margin, and the margin itself as the ``worst_margin`` property; a
+    failing non-gating family a ``skipped`` element with the same figures (property ``gating`` = false)."""
     plan = report["plan"]
     fams = report["families"]
-    failures = sum(not f["pass"] for f in fams.values())
+    failures = sum(not f["pass"] and f.get("gating", True) for f in fams.values())
+    skipped = sum(not f["pass"] and not f.get("gating", True) for f in fams.values())
     wall = report["diagnostics"].get("wall_time_s", {})
     total = wall.get("total", 0.0) if isinstance(wall, dict) else 0.0
     suites = ET.Element("testsuites", name="mcsip audit", tests=str(len(fams)), failures=str(failures))
     suite = ET.SubElement(suites, "testsuite", name=f"audit.{report['scenario']}.{plan['kind']}",
-                          tests=str(len(fams)), failures=str(failures), errors="0", skipped="0",
+                          tests=str(len(fams)), failures=str(failures), errors="0", skipped=str(skipped),
                           time=f"{total:.3f}")
     props = ET.SubElement(suite, "properties")
     for k, v in (("plan", plan["path"]), ("plan_hash", plan["hash"]), ("rate_hz", f"{report['rate_hz']:g}")):
@@ -217,7 +271,14 @@ def junit_xml(report: dict) -> str:
         cprops = ET.SubElement(case, "properties")
         for k in ("worst_margin", "tolerance", "t_worst", "phase_worst", "worst_constraint", "time_in_violation_s"):
             ET.SubElement(cprops, "property", name=k, value="" if f[k] is None else str(f[k]))
-        if not f["pass"]:
+        ET.SubElement(cprops, "property", name="gating", value=str(f.get("gating", True)).lower())
+        if not f["pass"] and not f.get("gating", True):
+            # a failing non-gating family: reported as skipped (visible, not a CI failure) with its figures
+            ET.SubElement(case, "skipped", type="NonGatingViolation",
+                          message=f"FAILS but does not gate yet: worst margin {f['worst_margin']:.6g} {f['unit']} "
+                                  f"< -{f['tolerance']:.3g} at {_where(f)} [{f['worst_constraint']}]; "
+                                  f"{f['n_violated']} of {f['n_constraints']} constraints violated")
+        elif not f["pass"]:
             msg = (f"worst margin {f['worst_margin']:.6g} {f['unit']} < -{f['tolerance']:.3g} at {_where(f)} "
                    f"[{f['worst_constraint']}]; {f['n_violated']} of {f['n_constraints']} constraints violated "
                    f"for {f['time_in_violation_s']:.3f} s")

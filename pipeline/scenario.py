@@ -15,6 +15,12 @@ Conventions (Lengagne et al. 2013, Section 3):
   the optimizer, but constant while the contact holds) or, only for the rotations of point contacts, *free*.
 - Phases are numbered from 0. Phase boundary ``k`` (0 <= k <= num_phases) is the instant between phase ``k - 1``
   and phase ``k``; boundary 0 is the start and boundary ``num_phases`` the end of the motion.
+- ``contact_velocity_limit: [linear, angular]`` (optional, default ``[0.001, 0.001]``: 1 mm/s and 1 mrad/s):
+  while a contact holds, the rate of each of its fixed and constant components (the derivative of
+  ``R_target^T (p - p_target)`` [m/s] for x, y, z and of ``log3(R_target^T R)`` [rad/s] for roll, pitch, yaw)
+  must stay within this bound, touchdowns included: a contact surface that still moves is an impact or a
+  slide the rigid-contact plan does not model. The audit's ``contact_velocity`` family checks it
+  (:mod:`pipeline.audit`).
 """
 
 from __future__ import annotations
@@ -272,6 +278,9 @@ class Scenario:
     constant_joints: tuple[str, ...] = ()
     # (min, max) bounds of every phase duration [s].
     duration_bounds: tuple[float, float] = (0.2, 5.0)
+    # (linear [m/s], angular [rad/s]) bound of the rate of every fixed and constant component of an active
+    # contact (see the module docstring).
+    contact_velocity_limit: tuple[float, float] = (1e-3, 1e-3)
     # Robot surface -> the robot collision bodies carrying it (derived from the robot description).
     surface_bodies: dict[str, tuple[str, ...]] = field(default_factory=dict)
     # File the scenario was loaded from (None if built in code).
@@ -669,6 +678,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
             "cost",
             "constant_joints",
             "duration_bounds",
+            "contact_velocity_limit",
         ),
     )
     name = top["name"].string()
@@ -693,6 +703,13 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
             node.fail(f"expected [min, max] with 0 < min < max [s]; got {_show(node.value)}")
         duration_bounds = (lo, hi)
     phases = _parse_phases(top["phases"], contacts, duration_bounds)
+    contact_velocity_limit = Scenario.contact_velocity_limit
+    if "contact_velocity_limit" in top:
+        node = top["contact_velocity_limit"]
+        lin, ang = node.vector(2, unit="m/s, rad/s")
+        if not (lin > 0 and ang > 0):
+            node.fail(f"expected [linear, angular] > 0 [m/s, rad/s]; got {_show(node.value)}")
+        contact_velocity_limit = (lin, ang)
     used = {c for p in phases for c in p.contacts}
     for cname, cnode in contact_nodes.items():
         if cname not in used:
@@ -743,6 +760,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         cost=cost,
         constant_joints=constant_joints,
         duration_bounds=duration_bounds,
+        contact_velocity_limit=contact_velocity_limit,
         source=source,
         surface_bodies=surface_bodies,
     )

@@ -255,3 +255,8 @@ constant_joints: [HEAD_JOINT0, HEAD_JOINT1, RARM_JOINT4, RARM_JOINT5, RARM_JOINT
                   LARM_JOINT6]
 
 duration_bounds: [0.2, 5.0]         # [min, max] of every phase duration [s]
+
+# While a contact holds, each of its fixed and constant components may change by at most this rate, touchdowns
+# included (1 mm/s, 1 mrad/s; the default if omitted): a surface still moving in contact is an impact or a slide
+# that the rigid-contact plan does not model. Checked by the audit's contact_velocity family.
+contact_velocity_limit: [0.001, 0.001]   # [linear m/s, angular rad/s]

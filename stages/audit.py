@@ -7,7 +7,9 @@ baseline, ``audit-import/`` for the initial plan): ``audit.json``, ``audit.md``,
 (friction margins), ``distances.png`` (collision distances, like the paper's Fig. 7), ``contact_forces.png``
 (forces per contact surface, Fig. 5) and ``knee_torques.png`` (Fig. 6). Auditing the SIP plan also audits the
 grid baseline when its plan exists and writes ``audit/comparison.md``. A plan that fails raises
-:class:`pipeline.audit.AuditFailed` (exit code 4) after every report is written.
+:class:`pipeline.audit.AuditFailed` (exit code 4) after every report is written; a failing family that does not
+gate (:data:`pipeline.audit.GATING`: ``contact_velocity`` and ``force_jump`` until the SIP has rows for them) is
+reported as failing in every report and printed "FAIL (not gating)", but does not fail the stage.
 """
 
 from __future__ import annotations
@@ -125,6 +127,7 @@ def run(ctx) -> dict:
 
     summary = {"plan": kind, "plan_file": str(path), "pass": report["pass"], "out_dir": str(out_dir),
                "rate_hz": report["rate_hz"], "failing_families": report["failing_families"],
+               "failing_non_gating": report.get("failing_non_gating", []),
                "worst_margins": {k: f["worst_margin"] for k, f in report["families"].items()},
                "compared_with": compared}
     if not report["pass"]:
@@ -139,7 +142,8 @@ def _print_summary(kind: str, report: dict) -> None:
           f"({report['n_samples']} samples)")
     for name, f in report["families"].items():
         wm = "-" if f["worst_margin"] is None else f"{f['worst_margin']:.4g}"
-        print(f"[audit]   {name:20s} {'pass' if f['pass'] else 'FAIL'}  worst {wm} {f['unit']}"
+        verdict = "pass" if f["pass"] else "FAIL" if f.get("gating", True) else "FAIL (not gating)"
+        print(f"[audit]   {name:20s} {verdict}  worst {wm} {f['unit']}"
               + (f"  [{f['worst_constraint']}]" if f["worst_constraint"] else "")
               + (f"  {f['time_in_violation_s']:.3f} s in violation" if not f["pass"] else ""))
 

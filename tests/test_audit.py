@@ -311,7 +311,7 @@ def test_distance_bounds_are_below_fcl_at_random_configurations(robot):
 # ------------------------------------------------------------------------------------------------ reports
 def test_junit_has_one_testcase_per_family_and_failures_carry_the_worst_margin(robot, stand):
     """junit.xml parses, has one test case per family, and each failing family's failure message and property give its
-    worst margin."""
+    worst margin; a failing non-gating family (the sliding feet fail contact_velocity) is a skipped case."""
     res = audit_plan(arm_plan(robot, stand, base_shift=(0.0, 0.005)), stand, robot, rate=RATE)
     report = audit_report(res, plan_kind="sip", plan_path="plan.npz", plan_hash="0")
     root = ET.fromstring(junit_xml(report).split("\n", 1)[1])
@@ -321,7 +321,11 @@ def test_junit_has_one_testcase_per_family_and_failures_carry_the_worst_margin(r
     for case in cases:
         fam = report["families"][case.get("name")]
         fail = case.find("failure")
-        assert (fail is None) == fam["pass"]
+        skip = case.find("skipped")
+        assert (fail is None) == (fam["pass"] or not fam["gating"])
+        assert (skip is None) == (fam["pass"] or fam["gating"])
+        if skip is not None:
+            assert f"{fam['worst_margin']:.6g}" in skip.get("message")
         prop = {p.get("name"): p.get("value") for p in case.iter("property")}
         if fam["worst_margin"] is None:             # a family with no constraint here (no region contact)
             assert prop["worst_margin"] == "" and fam["pass"]
