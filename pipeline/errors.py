@@ -3,6 +3,10 @@
 Every error a user can cause (bad scenario, unknown body, infeasible contact, solver failure, diverging
 simulation) is a :class:`McsipError`. The CLI prints its message on one line and exits non-zero; anything
 else is a bug and keeps its traceback.
+
+Exit codes: 2 a user error (the default), 3 a solver or simulation failure (:class:`SolverError`,
+:class:`NotConverged`, :class:`SimulationError`), 4 a plan that fails its audit (``pipeline.audit.AuditFailed``),
+5 a simulated replay that does not execute the plan as planned (:class:`FidelityError`).
 """
 
 from __future__ import annotations
@@ -52,6 +56,18 @@ class SimulationError(McsipError):
     """A simulation diverged or produced non-finite values."""
 
     exit_code = 3
+
+
+class FidelityError(McsipError):
+    """The flexible-ankle replay does not execute the plan as planned: its fidelity verdict
+    (``simulate.json`` ``fidelity``, :mod:`pipeline.fidelity`) fails. Raised after every artifact of the simulate
+    stage is written; ``verdict`` is that section."""
+
+    exit_code = 5
+
+    def __init__(self, message: str, verdict: dict | None = None):
+        super().__init__(message)
+        self.verdict = verdict or {}
 
 
 def unknown_name_message(kind: str, name: str, valid) -> str:

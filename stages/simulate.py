@@ -9,7 +9,11 @@ writes in ``runs/<scenario>/simulate/``:
 - ``flexible.npz``, ``rigid.npz``: the 1 kHz recordings (:class:`pipeline.simulation.Recording`: waist pose,
   joint positions and velocities, actuator torques, bush deflections, the contact wrench on each robot
   contact surface, unplanned contact forces of the collision bodies, penetration, MuJoCo qpos);
-- ``simulate.json``: settings, and per run the metrics of :func:`pipeline.simulation.evaluate` (fall, tracking,
+- ``simulate.json``: settings; ``fidelity``: the verdict of the flexible-ankle replay (the default one: joint PD,
+  flexible ankles, as on the robot) on the four criteria of :mod:`pipeline.fidelity` (foot force RMS, no
+  unplanned load, contacts carry load, no foot hop), pass / fail per criterion with the measured figures, and
+  whether it gates; per run the same verdict (``runs.<ankles>.fidelity``: the rigid one is reported, never
+  gated) and the metrics of :func:`pipeline.simulation.evaluate` (fall, tracking,
   planned vs simulated contact forces, knee torques, contact events against the plan: timing, missing and
   extra contacts, foot hops, contacts released while planned, the state at the end, and the verdicts
   ``seated`` and ``ended_in_planned_contacts`` on the final phase's contacts), ``plan_contacts`` (whether each
@@ -20,6 +24,10 @@ writes in ``runs/<scenario>/simulate/``:
   at most :data:`MAX_FRAMES` frames of 480x360;
 - ``forces.png``: planned vs simulated vertical force of each foot (the paper's Fig. 5) and knee torques
   (Fig. 6).
+
+When the flexible-ankle replay's fidelity verdict fails, the stage raises :class:`pipeline.errors.FidelityError`
+(exit code 5) after writing everything, unless the gate is off (:data:`pipeline.fidelity.GATE`, the one switch,
+or ``--no-fidelity-gate`` for one run). A rigid-only run (``--rigid-ankles``) has no gated verdict.
 """
 
 from __future__ import annotations
@@ -33,10 +41,12 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline import GRAVITY
 from pipeline.errors import McsipError, SimulationError
 from stages.common import bounded, option, trajectory_path
 
-HELP = "simulate the optimized plan in MuJoCo (joint PD tracking, flexible and rigid ankles)"
+HELP = ("simulate the optimized plan in MuJoCo (joint PD tracking, flexible and rigid ankles); exits 5 if the "
+        "flexible-ankle replay does not execute the plan as planned")
 DEPENDS = ("optimize",)
 
 #: Video frame size (width, height) [px], frame rate [1/s] and the frame budget (long motions get fewer fps).
@@ -63,6 +73,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hold", type=bounded(float, minimum=0.0, maximum=MAX_HOLD, unit="s"), default=1.0,
                         help="seconds simulated after the plan's end, tracking its final state [s]")
     parser.add_argument("--no-video", action="store_true", help="do not render the videos")
+    parser.add_argument("--no-fidelity-gate", action="store_true",
+                        help="report the fidelity verdict but exit 0 when it fails (default: exit 5)")
 
 
 
@@ -71,6 +83,8 @@ def run(ctx) -> dict:
 
     default_gl_backend()     # before MuJoCo is imported: the videos render offscreen
     from pipeline.artifacts import atomic_write_json, atomic_write_npz
+    from pipeline.errors import FidelityError
+    from pipeline.fidelity import GATE, failure_summary, fidelity_verdict
     from pipeline.mjscene import ContactSettings, build_scene
     from pipeline.simulation import (Bounds, SimulationDiverged, compare_runs, evaluate, final_summary,
                                      load_reference, plan_contact_gaps, settings_dict, simulate)
@@ -114,6 +128,9 @@ def run(ctx) -> dict:
             raise SimulationError(f"{ankles} ankles: {exc}; recording in {kept}") from None
         atomic_write_npz(out / f"{ankles}.npz", **rec.arrays())
         results[ankles] = evaluate(ref, rec, total_mass=total_mass, torque_limit=torque_limit, bounds=bounds)
+        controller = "joint PD + planned torque feed-forward" if feedforward else "joint PD"
+        results[ankles]["fidelity"] = fidelity_verdict(ref, rec, scenario, spec, weight=total_mass * GRAVITY,
+                                                       controller=controller)
         recordings[ankles] = (model, rec)
         m = results[ankles]
         balance = f"FELL at {m['fall_time_s']:.2f} s" if m["fell"] else "stayed up"
@@ -126,6 +143,9 @@ def run(ctx) -> dict:
               f"mrad", flush=True)
         print(f"[simulate]   {ankles}: hops at contact creation {hops}; released while planned: {released or 'none'}; "
               f"vertical force RMS error: {forces}", flush=True)
+        fid = m["fidelity"]
+        print(f"[simulate]   {ankles}: fidelity {'PASS' if fid['pass'] else 'FAIL'}"
+              + ("" if fid["pass"] else f": {failure_summary(fid)}"), flush=True)
 
     artifacts = {ankles: f"{ankles}.npz" for ankles in runs}
     if not option(ctx, "no_video", False):
@@ -149,6 +169,7 @@ def run(ctx) -> dict:
         "plan_contacts": placement,
         "robot_mass_kg": round(total_mass, 4),
         "artifacts": artifacts,
+        "fidelity": _fidelity_section(results, gated=GATE and not option(ctx, "no_fidelity_gate", False)),
         "runs": results,
     }
     if len(results) == 2:
@@ -156,7 +177,24 @@ def run(ctx) -> dict:
         for line in doc["differences"]:
             print(f"[simulate] {line}")
     atomic_write_json(out / "simulate.json", doc)
-    return {"runs": {a: _summary(m) for a, m in results.items()}, "differences": doc.get("differences", [])}
+    fid = doc["fidelity"]
+    if fid["run"] is not None and not fid["pass"]:
+        msg = (f"the {fid['run']}-ankle replay ({fid['controller']}) does not execute the plan as planned: "
+               f"{failure_summary(fid)}; details in {out / 'simulate.json'} (fidelity)")
+        if fid["gated"]:
+            raise FidelityError(msg, fid)
+        print(f"[simulate] WARNING (fidelity gate off): {msg}", flush=True)
+    return {"runs": {a: _summary(m) for a, m in results.items()}, "differences": doc.get("differences", []),
+            "fidelity": {"run": fid["run"], "pass": fid["pass"], "failing": fid["failing"], "gated": fid["gated"]}}
+
+
+def _fidelity_section(results: dict, *, gated: bool) -> dict:
+    """``simulate.json`` ``fidelity``: the flexible-ankle run's verdict (the default replay), ``run`` naming it
+    (None without a flexible run: nothing gates) and ``gated``; the rigid run's verdict stays in its run."""
+    if "flexible" not in results:
+        return {"run": None, "pass": None, "failing": [], "gated": False,
+                "note": "no flexible-ankle replay: the verdict that gates was not computed"}
+    return {"run": "flexible", "gated": bool(gated), **results["flexible"]["fidelity"]}
 
 
 def _summary(m: dict) -> dict:

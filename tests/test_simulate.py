@@ -408,6 +408,34 @@ def test_stage_writes_recordings_report_video_and_plot(plans, tmp_path):
     assert (ctx.out_dir / "forces.png").stat().st_size > 10000
     assert any("hops" in line for line in doc["differences"])
     assert any(line.startswith("final contacts held: flexible 2/2; rigid 2/2") for line in doc["differences"])
+    fid = doc["fidelity"]                               # standing still: executed as planned
+    assert fid["run"] == "flexible" and fid["gated"] and fid["pass"], fid["failing"]
+    assert set(fid["criteria"]) == {"foot_force_rms", "no_unplanned_load", "contacts_carry_load", "no_foot_hop"}
+    assert not doc["runs"]["rigid"]["fidelity"]["failing"] and summary["fidelity"]["pass"]
+
+
+def test_stage_exits_5_when_the_flexible_replay_is_not_faithful(plans, tmp_path):
+    """The plan that lifts a foot without shifting the weight falls: the fidelity verdict fails, the stage writes
+    simulate.json and raises FidelityError (exit 5) naming the failing criteria; with --no-fidelity-gate it
+    only warns."""
+    import json
+
+    import stages.simulate as stage
+    from pipeline.errors import FidelityError
+
+    path, sc = plans["no_shift"]
+    ctx = _ctx(sc, tmp_path, plan_dir=str(path), hold=0.0, flexible_ankles=True, no_video=True)
+    with pytest.raises(FidelityError) as err:
+        stage.run(ctx)
+    assert err.value.exit_code == 5 and "\n" not in str(err.value)
+    doc = json.loads((ctx.out_dir / "simulate.json").read_text())
+    fid = doc["fidelity"]
+    assert not fid["pass"] and fid["gated"] and fid["failing"]
+    assert all(name in str(err.value) for name in fid["failing"])
+    ctx = _ctx(sc, tmp_path, plan_dir=str(path), hold=0.0, flexible_ankles=True, no_video=True,
+               no_fidelity_gate=True)
+    assert stage.run(ctx)["fidelity"] == {"run": "flexible", "pass": False, "failing": fid["failing"],
+                                          "gated": False}
 
 
 def test_stage_rigid_only_with_feedforward(plans, tmp_path):
