@@ -74,6 +74,11 @@ class Criteria:
     hop_time: float = 0.010
 
 
+def _r(x, digits: int = 3) -> float:
+    """A JSON figure, rounded once here (the report prints it as is): N to 1 mN, s to 0.1 ms by default."""
+    return round(float(x), digits)
+
+
 def feet_of(spec) -> tuple[str, ...]:
     """The robot's feet: its contact surfaces carried by a sole plate behind an ankle bush (spec order)."""
     plates = {b.child for b in spec.bushes}
@@ -136,11 +141,11 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
         i = surfaces.index(f)
         err = np.asarray(rec.wrench, dtype=float)[:n][in_plan, i, 2] - f_plan[in_plan, i, 2]
         e = float(np.sqrt(np.mean(err ** 2))) if err.size else 0.0
-        rms[f] = {"rms_error_N": e, "rms_error_weight_pct": 100 * e / W, "pass": e <= c.foot_force_rms * W}
+        rms[f] = {"rms_error_N": _r(e), "rms_error_weight_pct": _r(100 * e / W), "pass": e <= c.foot_force_rms * W}
     crit = {"foot_force_rms": {
         "pass": all(r["pass"] for r in rms.values()),
         "limit": f"vertical force RMS error of each foot over the plan <= {100 * c.foot_force_rms:g} % m g",
-        "limit_N": c.foot_force_rms * W, "feet": rms}}
+        "limit_N": _r(c.foot_force_rms * W), "feet": rms}}
 
     # 2. no unplanned load: (a) bodies not in a planned contact, (b) contact peaks
     thr = c.unplanned_load * W
@@ -149,8 +154,8 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
     for i, s in enumerate(surfaces):
         on = (contact[:, i] < 0) & (load_sim[:, i] > thr)
         if on.any():
-            bodies[s] = {"kind": "surface", "time_s": float(on.sum() * dt), "peak_N": float(load_sim[on, i].max()),
-                         "t_first": float(t[np.argmax(on)])}
+            bodies[s] = {"kind": "surface", "time_s": _r(on.sum() * dt, 4), "peak_N": _r(load_sim[on, i].max()),
+                         "t_first": _r(t[np.argmax(on)], 4)}
             loaded_any |= on
     in_contact = contact >= 0
     body_load = np.asarray(rec.body_normal_force, dtype=float)[:n]
@@ -159,10 +164,10 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
         planned = in_contact[:, carried].any(axis=1) if carried else np.zeros(n, dtype=bool)
         on = ~planned & (body_load[:, b] > thr)
         if on.any():
-            bodies[name] = {"kind": "collision body", "time_s": float(on.sum() * dt),
-                            "peak_N": float(body_load[on, b].max()), "t_first": float(t[np.argmax(on)])}
+            bodies[name] = {"kind": "collision body", "time_s": _r(on.sum() * dt, 4),
+                            "peak_N": _r(body_load[on, b].max()), "t_first": _r(t[np.argmax(on)], 4)}
             loaded_any |= on
-    unplanned_s = float(loaded_any.sum() * dt)
+    unplanned_s = _r(loaded_any.sum() * dt, 4)
     peaks = {}
     for name, ct in scenario.contacts.items():
         i = surfaces.index(ct.surface)
@@ -172,15 +177,15 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
         planned_peak = float(load_plan[span, i].max())
         k = int(np.flatnonzero(span)[np.argmax(load_sim[span, i])])
         limit = c.peak_factor * planned_peak + c.peak_margin * W
-        peaks[name] = {"surface": ct.surface, "planned_peak_N": planned_peak, "simulated_peak_N": float(load_sim[k, i]),
-                       "t_peak": float(t[k]), "limit_N": limit, "pass": float(load_sim[k, i]) <= limit}
+        peaks[name] = {"surface": ct.surface, "planned_peak_N": _r(planned_peak), "simulated_peak_N": _r(load_sim[k, i]),
+                       "t_peak": _r(t[k], 4), "limit_N": _r(limit), "pass": bool(load_sim[k, i] <= limit)}
     crit["no_unplanned_load"] = {
         "pass": unplanned_s <= c.unplanned_time + 1e-12 and all(p["pass"] for p in peaks.values()),
         "limit": (f"bodies not in a planned contact loaded > {100 * c.unplanned_load:g} % m g for <= "
                   f"{1e3 * c.unplanned_time:g} ms in all; each contact's peak <= {c.peak_factor:g} x planned peak "
                   f"+ {100 * c.peak_margin:g} % m g"),
         "unplanned_time_s": unplanned_s, "unplanned_time_pass": unplanned_s <= c.unplanned_time + 1e-12,
-        "threshold_N": thr, "limit_s": c.unplanned_time, "bodies": bodies, "peaks": peaks,
+        "threshold_N": _r(thr), "limit_s": c.unplanned_time, "bodies": bodies, "peaks": peaks,
         "peaks_pass": all(p["pass"] for p in peaks.values())}
 
     # 3. every planned contact carries load while its planned load is significant
@@ -194,8 +199,9 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
         got = need & (load_sim[:, i] > c.carry_load * W)
         frac = float(got.sum() / need.sum()) if need.any() else None
         lost = _runs(need & ~got)
-        carry[name] = {"surface": ct.surface, "planned_loaded_s": float(need.sum() * dt), "carried_fraction": frac,
-                       "unloaded_s": float((need & ~got).sum() * dt), "unloaded_stretches": len(lost),
+        carry[name] = {"surface": ct.surface, "planned_loaded_s": _r(need.sum() * dt, 4),
+                       "carried_fraction": None if frac is None else _r(frac, 4),
+                       "unloaded_s": _r((need & ~got).sum() * dt, 4), "unloaded_stretches": len(lost),
                        "pass": frac is None or frac >= c.carry_fraction}
     crit["contacts_carry_load"] = {
         "pass": all(x["pass"] for x in carry.values()),
@@ -211,9 +217,9 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
         stretches = _runs(drop)
         longest = max(stretches, key=lambda ab: ab[1] - ab[0], default=None)
         long_s = 0.0 if longest is None else (longest[1] - longest[0]) * dt
-        hops[f] = {"longest_drop_s": float(long_s), "t_longest": None if longest is None else float(t[longest[0]]),
+        hops[f] = {"longest_drop_s": _r(long_s, 4), "t_longest": None if longest is None else _r(t[longest[0]], 4),
                    "drops_over_limit": sum((b - a) * dt > c.hop_time + 1e-12 for a, b in stretches),
-                   "dropped_s": float(drop.sum() * dt), "pass": long_s <= c.hop_time + 1e-12}
+                   "dropped_s": _r(drop.sum() * dt, 4), "pass": long_s <= c.hop_time + 1e-12}
     crit["no_foot_hop"] = {
         "pass": all(h["pass"] for h in hops.values()),
         "limit": (f"a foot planned with > {100 * c.hop_planned:g} % m g does not drop below {100 * c.hop_floor:g} % "
@@ -222,8 +228,8 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
 
     failing = [k for k in CRITERIA if not crit[k]["pass"]]
     return {"pass": covered and not failing, "failing": failing, "controller": controller,
-            "covered": {"pass": covered, "plan_s": float(ref.duration), "recorded_s": float(n * dt)},
-            "weight_N": W, "criteria": crit, "thresholds": asdict(c)}
+            "covered": {"pass": covered, "plan_s": _r(ref.duration, 4), "recorded_s": _r(n * dt, 4)},
+            "weight_N": _r(W), "criteria": crit, "thresholds": asdict(c)}
 
 
 def failure_summary(verdict: dict) -> str:

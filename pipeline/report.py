@@ -2,7 +2,8 @@
 
 :func:`build_report` reads ``optimize/summary.json`` (problem size, solve time), ``audit/audit.json`` and
 ``audit-grid/audit.json`` (verdicts; ``audit/comparison.md`` linked), ``simulate/simulate.json`` (fall, force
-and knee-torque errors, contact events, flexible vs rigid differences) and lists the plots, videos, the Rerun
+and knee-torque errors, contact events, flexible vs rigid differences; the fidelity verdict, first) and lists the
+plots, videos, the Rerun
 recording and the JSON artifacts that exist, as links relative to the report. Every number is printed as it
 is in the JSON (its ``json.dumps`` text), never retyped or rounded again; a stage whose artifact is missing is
 reported as "not run", an unreadable one as "unreadable", and the report is still written.
@@ -88,11 +89,14 @@ def _optimize_section(base: Path) -> list[str]:
 def _audit_lines(doc: dict) -> list[str]:
     verdict = "PASS" if doc.get("pass") else "FAIL"
     failing = doc.get("failing_families") or []
+    ng = doc.get("failing_non_gating") or []
     out = [f"- verdict: **{verdict}** at {v(doc.get('rate_hz'))} Hz over {v(doc.get('duration_s'))} s"
-           + (f"; failing: {', '.join(failing)}" if failing else ""), ""]
+           + (f"; failing: {', '.join(failing)}" if failing else "")
+           + (f"; failing but not gating yet: {', '.join(ng)}" if ng else ""), ""]
     rows = []
     for name, f in (doc.get("families") or {}).items():
-        rows.append([name, "pass" if f.get("pass") else "FAIL", v(f.get("worst_margin")), v(f.get("unit")),
+        res = "pass" if f.get("pass") else "FAIL" if f.get("gating", True) else "FAIL (not gating)"
+        rows.append([name, res, v(f.get("worst_margin")), v(f.get("unit")),
                      v(f.get("t_worst")), v(f.get("phase_worst")), v(f.get("time_in_violation_s"))])
     if rows:
         out += _table(["family", "verdict", "worst margin", "unit", "t worst [s]", "phase", "time in violation [s]"],
@@ -206,7 +210,7 @@ def _artifacts_section(base: Path) -> list[str]:
 
 def _verdicts(base: Path) -> list[str]:
     """One line per stage: the verdict a reader wants first."""
-    out = ["## Verdict", ""]
+    out = ["## Verdict", ""] + _fidelity_verdict_lines(base)
     doc, why = _read(base / "optimize" / "summary.json")
     if doc is None:
         out.append(f"- plan: {why}")
@@ -241,7 +245,169 @@ def build_report(runs_dir, scenario_name: str) -> str:
     lines = [f"# {scenario_name}: run report", "",
              f"Built by `mcsip compare` from the artifacts in `{base}`; every number below is read from the "
              "linked JSON files.", ""]
-    for section in (_verdicts, _optimize_section, _audit_section, _simulate_section, _plots_section,
-                    _artifacts_section):
+    for section in (_verdicts, _fidelity_section, _optimize_section, _timing_section, _audit_section,
+                    _simulate_section, _plots_section, _artifacts_section):
         lines += section(base)
     return "\n".join(lines).rstrip() + "\n"
+
+
+# ------------------------------------------------------------------------------ fidelity and timing (issue 17)
+#: The fidelity criteria in report order, with the figure shown next to each (pipeline.fidelity).
+FIDELITY_CRITERIA = ("foot_force_rms", "no_unplanned_load", "contacts_carry_load", "no_foot_hop")
+
+#: The seed paper's sitting motion (Lengagne et al. 2013, Sections 6.1 and 6.3): 13 phases; its final contact
+#: stance begins at t = 12 s (Section 6.3, Fig. 7a). The text gives no other phase time nor the total duration.
+PAPER_PHASES = 13
+PAPER_FINAL_STANCE_S = 12.0
+
+
+def _fidelity_runs(doc: dict) -> list[tuple[str, dict, bool]]:
+    """(ankles, verdict, gated) of every run of ``simulate.json`` that has a fidelity verdict, gated run first."""
+    fid = doc.get("fidelity") or {}
+    out = []
+    for name, m in (doc.get("runs") or {}).items():
+        if isinstance(m.get("fidelity"), dict):
+            out.append((name, m["fidelity"], name == fid.get("run") and bool(fid.get("gated"))))
+    return sorted(out, key=lambda r: r[0] != fid.get("run"))
+
+
+def _fidelity_verdict_lines(base: Path) -> list[str]:
+    """The first line of the report: does the simulated robot execute the plan as planned?"""
+    doc, why = _read(base / "simulate" / "simulate.json")
+    if doc is None:
+        return [f"- **execution fidelity**: {why}"]
+    fid = doc.get("fidelity")
+    if not isinstance(fid, dict):
+        return ["- **execution fidelity**: not evaluated (simulate.json has no fidelity section: rerun "
+                "`mcsip simulate`)"]
+    if fid.get("run") is None:
+        return [f"- **execution fidelity**: {v(fid.get('note'))}"]
+    verdict = "PASS" if fid.get("pass") else "FAIL"
+    failing = fid.get("failing") or []
+    if not (fid.get("covered") or {}).get("pass", True):
+        failing = ["run stopped before the plan's end"] + failing
+    gate = "gates `mcsip simulate`" if fid.get("gated") else "gate off: reported only"
+    line = (f"- **execution fidelity, {fid['run']} ankles ({v(fid.get('controller'))}): {verdict}** ({gate})"
+            + (f"; failing: **{', '.join(failing)}**" if failing else "; the plan is executed as planned"))
+    return [line]
+
+
+def _criterion_figures(name: str, c: dict) -> str:
+    """The measured figures of one criterion, as in the JSON."""
+    if name == "foot_force_rms":
+        return "; ".join(f"{f} {v(x.get('rms_error_N'))} N = {v(x.get('rms_error_weight_pct'))} % m g"
+                         for f, x in (c.get("feet") or {}).items())
+    if name == "no_unplanned_load":
+        bodies = ", ".join(f"{b} {v(x.get('time_s'))} s, peak {v(x.get('peak_N'))} N from {v(x.get('t_first'))} s"
+                           for b, x in (c.get("bodies") or {}).items()) or "none"
+        peaks = ", ".join(f"{k} {v(x.get('simulated_peak_N'))} N (limit {v(x.get('limit_N'))} N) at "
+                          f"{v(x.get('t_peak'))} s" for k, x in (c.get("peaks") or {}).items() if not x.get("pass"))
+        return (f"unplanned load {v(c.get('unplanned_time_s'))} s in all ({bodies}); peaks over their bound: "
+                f"{peaks or 'none'}")
+    if name == "contacts_carry_load":
+        return "; ".join(f"{k} {v(x.get('carried_fraction'))} of {v(x.get('planned_loaded_s'))} s"
+                         + ("" if x.get("pass") else " **FAIL**") for k, x in (c.get("contacts") or {}).items())
+    if name == "no_foot_hop":
+        return "; ".join(f"{f} longest drop {v(x.get('longest_drop_s'))} s at {v(x.get('t_longest'))} s, "
+                         f"{v(x.get('drops_over_limit'))} over the limit" for f, x in (c.get("feet") or {}).items())
+    return "-"
+
+
+def _fidelity_section(base: Path) -> list[str]:
+    """Per replay, every criterion with its result, its limit and the measured figures."""
+    doc, _ = _read(base / "simulate" / "simulate.json")
+    runs = _fidelity_runs(doc) if doc else []
+    if not runs:
+        return []
+    out = ["## Execution fidelity (is the plan executed as planned?)", ""]
+    for name, fid, gated in runs:
+        cov = fid.get("covered") or {}
+        out += [f"### {name} ankles, {v(fid.get('controller'))}: **{'PASS' if fid.get('pass') else 'FAIL'}** "
+                f"({'gated' if gated else 'reported, not gated'})", ""]
+        if not cov.get("pass", True):
+            out += [f"The run stopped at {v(cov.get('recorded_s'))} s of the plan's {v(cov.get('plan_s'))} s.", ""]
+        rows = []
+        for crit in FIDELITY_CRITERIA:
+            c = (fid.get("criteria") or {}).get(crit)
+            if c is None:
+                continue
+            rows.append([crit, "pass" if c.get("pass") else "**FAIL**", v(c.get("limit")),
+                         _criterion_figures(crit, c)])
+        out += _table(["criterion", "result", "passes when", "measured"], rows) + [""]
+    return out
+
+
+def _timing_section(base: Path) -> list[str]:
+    """The motion's total and phase durations next to the paper's, and what is still different."""
+    opt, _ = _read(base / "optimize" / "summary.json")
+    audit, _ = _read(base / "audit" / "audit.json")
+    durations = (opt or {}).get("durations_s")
+    if not durations:
+        return []
+    starts = (audit or {}).get("phase_start")
+    if not starts or len(starts) != len(durations) + 1:
+        starts = [0.0]
+        for d in durations:
+            starts.append(starts[-1] + float(d))
+    lo = None
+    try:
+        from pipeline.scenario import load_scenario
+
+        sc = load_scenario(base.name)
+        lo = sc.duration_bounds[0]
+        contacts = [" ".join(p.contacts) for p in sc.phases]
+    except Exception:                    # a report without its scenario file: no bound, no contact names
+        contacts = ["-"] * len(durations)
+    if len(contacts) != len(durations):
+        contacts = ["-"] * len(durations)
+    total = float(starts[-1])
+    final = float(starts[-2])
+    out = ["## Timing against the paper", "",
+           f"Motion: {total:.3f} s in {len(durations)} phases; its final phase (stance) begins at {final:.3f} s. "
+           f"The paper's sitting motion ({PAPER_PHASES} phases): final contact stance at t = {PAPER_FINAL_STANCE_S:g} "
+           "s (Section 6.3, Fig. 7a); the text gives no other phase time and no total duration.", ""]
+    rows = []
+    for k, d in enumerate(durations):
+        at_lo = lo is not None and abs(float(d) - lo) <= 1e-6
+        paper = f"begins at ≈ {PAPER_FINAL_STANCE_S:g} s" if k == len(durations) - 1 == PAPER_PHASES - 1 else "-"
+        rows.append([str(k), contacts[k], f"{float(starts[k]):.3f}", v(d) + (" (lower bound)" if at_lo else ""),
+                     paper])
+    out += _table(["phase", "contacts", "start [s]", "duration [s]", "paper"], rows) + [""]
+    n_lo = sum(lo is not None and abs(float(d) - lo) <= 1e-6 for d in durations)
+    diffs = [f"- **Speed.** The final stance begins at {final:.3f} s instead of ≈ {PAPER_FINAL_STANCE_S:g} s "
+             f"({PAPER_FINAL_STANCE_S / final:.1f} x faster than the paper)"
+             + (f"; {n_lo} of {len(durations)} phases sit at the lower duration bound ({lo:g} s)" if n_lo else "")
+             + ". The cost's duration term pushes every phase as short as the constraints allow; the paper's "
+               "authors say their first solutions were \"too fast or result in high impacts\" and were not executed "
+               "until they added artificial constraints or retuned the weights (Section 6.3). This plan has no such "
+               "additions."]
+    fams = (audit or {}).get("families") or {}
+    cv, fj = fams.get("contact_velocity"), fams.get("force_jump")
+    if cv and fj:
+        worst_cv = max(((k, x["linear"]) for k, x in ((cv.get("details") or {}).get("contacts") or {}).items()
+                        if x.get("linear")), key=lambda kx: kx[1]["worst_m_s"], default=None)
+        worst_fj = max((((fj.get("details") or {}).get("contacts") or {}).items()),
+                       key=lambda kx: kx[1]["jump_N"], default=None)
+        bits = []
+        if worst_cv:
+            bits.append(f"worst contact surface speed {1e3 * worst_cv[1]['worst_m_s']:.3g} mm/s ({worst_cv[0]}, "
+                        f"t = {worst_cv[1]['t']:.3f} s)")
+        if worst_fj:
+            bits.append(f"largest planned force jump at a boundary {100 * worst_fj[1]['jump_fraction_of_weight']:.3g} "
+                        f"% m g ({worst_fj[0]}, {worst_fj[1]['kind']} at t = {worst_fj[1]['t']:.3f} s)")
+        state = ("they pass" if cv.get("pass") and fj.get("pass") else "they fail")
+        gate = "" if cv.get("gating", True) and fj.get("gating", True) else ", reported without gating"
+        diffs.append(f"- **Impacts and load transfer.** The audit's contact_velocity and force_jump families: {state}"
+                     f"{gate} ({'; '.join(bits)}). Until the SIP bounds a contact's velocity and keeps the planned "
+                     "forces continuous across phase boundaries, touchdowns are impacts and loads are switched "
+                     "instantly, which the rigid-contact plan does not model.")
+    sim, _ = _read(base / "simulate" / "simulate.json")
+    fid = (sim or {}).get("fidelity") or {}
+    if fid.get("run"):
+        diffs.append(f"- **Execution.** The {fid['run']}-ankle replay ({v(fid.get('controller'))}) "
+                     + ("executes the plan as planned on every fidelity criterion." if fid.get("pass") else
+                        f"does not execute the plan as planned: {', '.join(fid.get('failing') or ['run stopped'])}.")
+                     + " The paper's HRP-2 executed its plan with joint PD only, with small foot hops at touchdown "
+                       "and the left hand leaving the table at the end (Section 6.3); here the robot is MuJoCo's "
+                       "rigid-body model with the ankle bushes of FACTS.md, not the real robot.")
+    return out + ["What is still different from the paper:", ""] + diffs + [""]
