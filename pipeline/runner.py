@@ -5,7 +5,10 @@ robot parameter file, the manifests of the stages it depends on); ``force`` reru
 the run with its name; what earlier stages wrote stays. One exception: an optimizer that stops on a feasible
 plan it has not proven optimal (:class:`~pipeline.errors.NotConverged`) records ``status: "not_converged"``;
 the run goes on with that plan, skips the stage next time like a successful one (the solve is deterministic:
-same inputs, same plan), and ends with the NotConverged exit code (3) after naming it.
+same inputs, same plan), and ends with the NotConverged exit code (3) after naming it. A simulation whose fidelity
+verdict fails (:class:`~pipeline.errors.FidelityError`, raised after its artifacts are written) is handled the
+same way (status ``"verdict_failed"``): the compare stage still writes the report, and the run ends with exit
+code 5. With both, the first one's exit code wins.
 """
 
 from __future__ import annotations
@@ -17,7 +20,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.artifacts import atomic_write_json, content_hash, stage_dir
-from pipeline.errors import McsipError, NotConverged
+from pipeline.errors import FidelityError, McsipError, NotConverged
+
+#: Stage errors after which the run goes on (the stage wrote its artifacts) -> the status its manifest records.
+GOES_ON = {NotConverged: "not_converged", FidelityError: "verdict_failed"}
 
 
 @dataclass
@@ -62,8 +68,9 @@ def _run_stage(name: str, module, ctx: StageContext, digest: str) -> dict:
     where = _manifest_dir(module, ctx)
     try:
         summary = module.run(ctx)
-    except NotConverged as exc:
-        atomic_write_json(where / "manifest.json", {"stage": name, "status": "not_converged", "input_hash": digest,
+    except tuple(GOES_ON) as exc:
+        status = next(v for k, v in GOES_ON.items() if isinstance(exc, k))
+        atomic_write_json(where / "manifest.json", {"stage": name, "status": status, "input_hash": digest,
                                                     "wall_time_s": round(time.perf_counter() - t0, 3),
                                                     "error": str(exc)})
         raise
@@ -128,19 +135,20 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False) -> i
         out = stage_dir(runs_dir, scenario.name, name)
         digest = _input_hash(module, name, scenario, scenario_path, Path(runs_dir), default_options(module))
         old = _manifest(out)
-        if not force and old and old.get("status") in ("ok", "not_converged") and old.get("input_hash") == digest:
+        if not force and old and old.get("status") in ("ok", *GOES_ON.values()) and old.get("input_hash") == digest:
             print(f"[{name}] up to date (input hash {digest}), skipped")
-            if old.get("status") == "not_converged":
-                warnings.append(NotConverged(f"stage {name!r}: {old.get('error', 'not converged')}"))
+            for cls, status in GOES_ON.items():
+                if old.get("status") == status:
+                    warnings.append(cls(f"stage {name!r}: {old.get('error', status)}"))
             continue
         print(f"[{name}] running ...", flush=True)
         ctx = StageContext(scenario=scenario, scenario_path=scenario_path, runs_dir=Path(runs_dir), out_dir=out,
                            options=default_options(module))
         try:
             _run_stage(name, module, ctx, digest)
-        except NotConverged as exc:
-            print(f"[{name}] WARNING: {exc}; going on with that plan", flush=True)
-            warnings.append(NotConverged(f"stage {name!r}: {exc}"))
+        except tuple(GOES_ON) as exc:
+            print(f"[{name}] WARNING: {exc}; going on", flush=True)
+            warnings.append(type(exc)(f"stage {name!r}: {exc}"))
         except McsipError as exc:
             wrapped = McsipError(f"stage {name!r} failed: {exc}")
             wrapped.exit_code = exc.exit_code          # keep the stage's exit code (e.g. 4: audit failed)

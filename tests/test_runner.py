@@ -88,6 +88,36 @@ def test_not_converged_stage_lets_the_run_go_on_and_exits_non_zero(tmp_path, mon
     assert "[import] up to date" in out and "[audit] up to date" in out
 
 
+def test_failed_fidelity_verdict_lets_the_report_be_written_and_exits_5(tmp_path, monkeypatch, capsys):
+    """A simulate stage whose fidelity verdict fails (FidelityError, after its artifacts) does not stop the run:
+    the compare stage (the report) still runs, the run ends with exit code 5, and the next run skips the stage but
+    fails again."""
+    import stages.compare as cmp
+    import stages.simulate as sim
+    from pipeline.errors import FidelityError
+
+    calls = []
+
+    def unfaithful(ctx):
+        raise FidelityError("planted: foot_force_rms")
+
+    def report(ctx):
+        calls.append("compare")
+        return {}
+
+    monkeypatch.setattr(stages, "ORDER", ("simulate", "compare"))
+    monkeypatch.setattr(sim, "run", unfaithful)
+    monkeypatch.setattr(cmp, "run", report)
+    with pytest.raises(FidelityError, match="planted") as err:
+        run_pipeline("shift_weight", runs_dir=tmp_path)
+    assert err.value.exit_code == 5 and calls == ["compare"]
+    manifest = json.loads((tmp_path / "shift_weight" / "simulate" / "manifest.json").read_text())
+    assert manifest["status"] == "verdict_failed"
+    with pytest.raises(FidelityError):
+        run_pipeline("shift_weight", runs_dir=tmp_path)
+    assert "[simulate] up to date" in capsys.readouterr().out
+
+
 def test_interrupted_write_leaves_the_old_file_intact(tmp_path, monkeypatch):
     """Ctrl-C in the middle of a write (after the data went to disk, before the rename) leaves the previous file
     unchanged and no temporary file behind."""
