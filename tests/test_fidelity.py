@@ -210,3 +210,35 @@ def test_the_gate_raises_fidelity_error_with_its_own_exit_code():
     assert issubclass(FidelityError, McsipError) and FidelityError.exit_code == 5
     assert len({FidelityError.exit_code, AuditFailed.exit_code, SolverError.exit_code, McsipError.exit_code}) == 4
     assert FidelityError("x", {"pass": False}).verdict == {"pass": False}
+
+
+def test_report_puts_the_fidelity_verdict_first_and_times_the_motion_against_the_paper(scenario, spec, tmp_path):
+    """report.md (built from fabricated artifacts): the first verdict line is the gated replay's fidelity FAIL
+    naming the failing criterion, a fidelity section lists every criterion with its figures for both replays, and
+    the timing section gives the phase durations next to the paper's final stance at 12 s."""
+    import json
+
+    from pipeline.report import build_report
+
+    ref, rec = faithful(spec)
+    _set(rec, "seat", 0.9, 0.93, 7.8 * W)
+    bad = verdict(scenario, spec, ref, rec)
+    good = verdict(scenario, spec, *faithful(spec))
+    base = tmp_path / "runs" / "sit_small"
+    for sub, name, doc in (
+            ("simulate", "simulate.json", {"fidelity": {"run": "flexible", "gated": True, **bad},
+                                           "runs": {"flexible": {"fidelity": bad}, "rigid": {"fidelity": good}}}),
+            ("optimize", "summary.json", {"status": "Solve_Succeeded", "success": True, "durations_s": [1.0, 1.0]}),
+            ("audit", "audit.json", {"pass": True, "phase_start": [0.0, 1.0, 2.0], "families": {}})):
+        (base / sub).mkdir(parents=True)
+        (base / sub / name).write_text(json.dumps(doc))
+    md = build_report(tmp_path / "runs", "sit_small")
+    verdict_block = md.split("## Verdict", 1)[1].strip().splitlines()
+    assert verdict_block[0].startswith("- **execution fidelity, flexible ankles (joint PD): FAIL** (gates")
+    assert "failing: **no_unplanned_load**" in verdict_block[0]
+    fid = md.split("## Execution fidelity", 1)[1].split("\n## ", 1)[0]
+    assert "### flexible ankles, joint PD: **FAIL** (gated)" in fid and "### rigid ankles, joint PD: **PASS**" in fid
+    assert all(f"| {c} |" in fid for c in CRITERIA) and "seat 0.03 s" in fid
+    timing = md.split("## Timing against the paper", 1)[1].split("\n## ", 1)[0]
+    assert "final contact stance at t = 12 s" in timing and "| 1 | - | 1.000 | 1.0 | - |" in timing
+    assert "What is still different from the paper" in timing and "does not execute the plan as planned" in timing
