@@ -72,7 +72,8 @@ def runs(tmp_path_factory):
     traj = export_trajectory(moving_plan(robot, sc, amplitude=0.02), sc, robot, rate=100.0)
     np.savez(opt / "trajectory.npz", **traj)
     (opt / "summary.json").write_text(json.dumps(SUMMARY))
-    simulate.run(_ctx(root, "simulate", no_video=True, hold=0.2))
+    # a random plan, not executed as planned: its fidelity verdict is reported, not gated
+    simulate.run(_ctx(root, "simulate", no_video=True, hold=0.2, no_fidelity_gate=True))
     for sub, doc in (("audit", _audit(False, 0.1)), ("audit-grid", _audit(True, 0.2))):
         (root / SCENARIO / sub).mkdir()
         (root / SCENARIO / sub / "audit.json").write_text(json.dumps(doc))
