@@ -239,7 +239,7 @@ def _detail_lines(report: dict) -> list[str]:
     if fj and fj.get("contacts"):
         out += ["", f"## Largest planned force jump per contact at a phase boundary (limit {fj['limit_N']:.4g} N = "
                 f"{100 * fj['limit_fraction_of_weight']:.3g} % m g)", "",
-                "| contact | jump [N] | jump [% m g] | boundary | t [s] | contact | normal before [N] | "
+                "| contact | jump [N] | jump [% m g] | boundary | t [s] | event | normal before [N] | "
                 "normal after [N] | result |", "|---|---|---|---|---|---|---|---|---|"]
         for name, d in fj["contacts"].items():
             out.append(f"| {name} | {d['jump_N']:.4g} | {100 * d['jump_fraction_of_weight']:.3g} | {d['boundary']} | "
