@@ -260,6 +260,9 @@ FIDELITY_CRITERIA = ("foot_force_rms", "no_unplanned_load", "contacts_carry_load
 PAPER_PHASES = 13
 PAPER_FINAL_STANCE_S = 12.0
 
+#: The scenario that reproduces the paper's sitting motion (its timing is compared with the paper's).
+PAPER_SCENARIO = "sit_on_chair"
+
 
 def _fidelity_runs(doc: dict) -> list[tuple[str, dict, bool]]:
     """(ankles, verdict, gated) of every run of ``simulate.json`` that has a fidelity verdict, gated run first."""
@@ -338,7 +341,8 @@ def _fidelity_section(base: Path) -> list[str]:
 
 
 def _timing_section(base: Path) -> list[str]:
-    """The motion's total and phase durations next to the paper's, and what is still different."""
+    """The motion's total and phase durations (``optimize/summary.json``, phase starts from ``audit/audit.json``);
+    for the paper's scenario (:data:`PAPER_SCENARIO`) next to the paper's timing, with what is still different."""
     opt, _ = _read(base / "optimize" / "summary.json")
     audit, _ = _read(base / "audit" / "audit.json")
     durations = (opt or {}).get("durations_s")
@@ -346,41 +350,43 @@ def _timing_section(base: Path) -> list[str]:
         return []
     starts = (audit or {}).get("phase_start")
     if not starts or len(starts) != len(durations) + 1:
-        starts = [0.0]
-        for d in durations:
-            starts.append(starts[-1] + float(d))
-    lo = None
+        starts = None
+    lo, contacts = None, ["-"] * len(durations)
     try:
         from pipeline.scenario import load_scenario
 
         sc = load_scenario(base.name)
-        lo = sc.duration_bounds[0]
-        contacts = [" ".join(p.contacts) for p in sc.phases]
+        if sc.num_phases == len(durations):
+            lo, contacts = sc.duration_bounds[0], [" ".join(p.contacts) for p in sc.phases]
     except Exception:                    # a report without its scenario file: no bound, no contact names
-        contacts = ["-"] * len(durations)
-    if len(contacts) != len(durations):
-        contacts = ["-"] * len(durations)
-    total = float(starts[-1])
-    final = float(starts[-2])
-    out = ["## Timing against the paper", "",
-           f"Motion: {total:.3f} s in {len(durations)} phases; its final phase (stance) begins at {final:.3f} s. "
-           f"The paper's sitting motion ({PAPER_PHASES} phases): final contact stance at t = {PAPER_FINAL_STANCE_S:g} "
-           "s (Section 6.3, Fig. 7a); the text gives no other phase time and no total duration.", ""]
+        pass
+    paper = base.name == PAPER_SCENARIO and len(durations) == PAPER_PHASES
+    at_lo = [lo is not None and abs(float(d) - lo) <= 1e-3 * lo for d in durations]
+    total = sum(float(d) for d in durations)
+    final = total - float(durations[-1])
+    out = ["## Timing", "",
+           f"Motion: {v(starts[-1]) if starts else f'{total:.3f}'} s in {len(durations)} phases"
+           + (f", {sum(at_lo)} of them at the lower duration bound ({lo:g} s)" if any(at_lo) else "") + "."]
+    if paper:
+        out[-1] += (f" The paper's sitting motion ({PAPER_PHASES} phases) reaches its final contact stance at "
+                    f"t = {PAPER_FINAL_STANCE_S:g} s (Section 6.3, Fig. 7a); this one at {final:.3f} s. The paper's "
+                    "text gives no other phase time and no total duration.")
+    out.append("")
+    header = ["phase", "contacts", "start [s]", "duration [s]"] + (["paper"] if paper else [])
     rows = []
     for k, d in enumerate(durations):
-        at_lo = lo is not None and abs(float(d) - lo) <= 1e-6
-        paper = f"begins at ≈ {PAPER_FINAL_STANCE_S:g} s" if k == len(durations) - 1 == PAPER_PHASES - 1 else "-"
-        rows.append([str(k), contacts[k], f"{float(starts[k]):.3f}", v(d) + (" (lower bound)" if at_lo else ""),
-                     paper])
-    out += _table(["phase", "contacts", "start [s]", "duration [s]", "paper"], rows) + [""]
-    n_lo = sum(lo is not None and abs(float(d) - lo) <= 1e-6 for d in durations)
+        row = [str(k), contacts[k], v(starts[k]) if starts else "-", v(d) + (" (lower bound)" if at_lo[k] else "")]
+        if paper:
+            row.append(f"begins at ≈ {PAPER_FINAL_STANCE_S:g} s" if k == len(durations) - 1 else "-")
+        rows.append(row)
+    out += _table(header, rows) + [""]
+    if not paper:
+        return out
     diffs = [f"- **Speed.** The final stance begins at {final:.3f} s instead of ≈ {PAPER_FINAL_STANCE_S:g} s "
-             f"({PAPER_FINAL_STANCE_S / final:.1f} x faster than the paper)"
-             + (f"; {n_lo} of {len(durations)} phases sit at the lower duration bound ({lo:g} s)" if n_lo else "")
-             + ". The cost's duration term pushes every phase as short as the constraints allow; the paper's "
-               "authors say their first solutions were \"too fast or result in high impacts\" and were not executed "
-               "until they added artificial constraints or retuned the weights (Section 6.3). This plan has no such "
-               "additions."]
+             f"({PAPER_FINAL_STANCE_S / final:.1f} x faster than the paper). The cost's duration term pushes every "
+             "phase as short as the constraints allow; the paper's authors say their first solutions were \"too fast "
+             "or result in high impacts\" and were not executed until they added artificial constraints or retuned "
+             "the weights (Section 6.3). This plan has no such additions."]
     fams = (audit or {}).get("families") or {}
     cv, fj = fams.get("contact_velocity"), fams.get("force_jump")
     if cv and fj:
@@ -390,12 +396,13 @@ def _timing_section(base: Path) -> list[str]:
                        key=lambda kx: kx[1]["jump_N"], default=None)
         bits = []
         if worst_cv:
-            bits.append(f"worst contact surface speed {1e3 * worst_cv[1]['worst_m_s']:.3g} mm/s ({worst_cv[0]}, "
-                        f"t = {worst_cv[1]['t']:.3f} s)")
+            bits.append(f"worst contact surface speed {v(worst_cv[1]['worst_m_s'])} m/s ({worst_cv[0]}, "
+                        f"t = {v(worst_cv[1]['t'])} s)")
         if worst_fj:
-            bits.append(f"largest planned force jump at a boundary {100 * worst_fj[1]['jump_fraction_of_weight']:.3g} "
-                        f"% m g ({worst_fj[0]}, {worst_fj[1]['kind']} at t = {worst_fj[1]['t']:.3f} s)")
-        state = ("they pass" if cv.get("pass") and fj.get("pass") else "they fail")
+            bits.append(f"largest planned force jump at a boundary {v(worst_fj[1]['jump_N'])} N = "
+                        f"{v(worst_fj[1]['jump_fraction_of_weight'])} m g ({worst_fj[0]}, {worst_fj[1]['kind']} at "
+                        f"t = {v(worst_fj[1]['t'])} s)")
+        state = "they pass" if cv.get("pass") and fj.get("pass") else "they fail"
         gate = "" if cv.get("gating", True) and fj.get("gating", True) else ", reported without gating"
         diffs.append(f"- **Impacts and load transfer.** The audit's contact_velocity and force_jump families: {state}"
                      f"{gate} ({'; '.join(bits)}). Until the SIP bounds a contact's velocity and keeps the planned "

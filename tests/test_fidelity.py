@@ -239,6 +239,17 @@ def test_report_puts_the_fidelity_verdict_first_and_times_the_motion_against_the
     fid = md.split("## Execution fidelity", 1)[1].split("\n## ", 1)[0]
     assert "### flexible ankles, joint PD: **FAIL** (gated)" in fid and "### rigid ankles, joint PD: **PASS**" in fid
     assert all(f"| {c} |" in fid for c in CRITERIA) and "seat 0.03 s" in fid
-    timing = md.split("## Timing against the paper", 1)[1].split("\n## ", 1)[0]
-    assert "final contact stance at t = 12 s" in timing and "| 1 | - | 1.000 | 1.0 | - |" in timing
+    timing = md.split("## Timing", 1)[1].split("\n## ", 1)[0]
+    assert "| 1 | - | 1.0 | 1.0 |" in timing and "paper" not in timing      # not the paper's scenario
+    import pipeline.report as report
+
+    (tmp_path / "runs" / "sit_small").rename(tmp_path / "runs" / report.PAPER_SCENARIO)
+    base = tmp_path / "runs" / report.PAPER_SCENARIO
+    durations = [0.5] * 12 + [1.0]
+    (base / "optimize" / "summary.json").write_text(json.dumps({"durations_s": durations}))
+    (base / "audit" / "audit.json").write_text(json.dumps(
+        {"pass": True, "phase_start": [0.5 * k for k in range(13)] + [7.0], "families": {}}))
+    timing = build_report(tmp_path / "runs", report.PAPER_SCENARIO).split("## Timing", 1)[1].split("\n## ", 1)[0]
+    assert "final contact stance at t = 12 s" in timing and "this one at 6.000 s" in timing
+    assert "| 12 | LF2 RF2 LW SEAT | 6.0 | 1.0 | begins at ≈ 12 s |" in timing
     assert "What is still different from the paper" in timing and "does not execute the plan as planned" in timing
