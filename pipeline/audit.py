@@ -582,11 +582,11 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
         "contact_region": series("contact_region", *_contact_region(scenario, S, dyn["surface_p"])),
     }
     vel_names, vel_margin, vel_details = _contact_velocity(scenario, S, dyn["surface_R"], dyn["surface_p"],
-                                                           dyn["surface_v"])
+                                                           dyn["surface_v"], abs_tol["contact_velocity"])
     out["contact_velocity"] = series("contact_velocity", vel_names, vel_margin)
     jump_limit = float(force_jump_limit) * mass * GRAVITY
     jump_names, jump_margin, jump_details = _force_jumps(scenario, S, plan.phase_start, dyn, jump_limit,
-                                                         mass * GRAVITY)
+                                                         mass * GRAVITY, abs_tol["force_jump"])
     out["force_jump"] = series("force_jump", jump_names, jump_margin)
 
     req = required_margins(scenario, S, plan.phase_start, plan.durations, plan.intervals_per_phase, fd.pairs,
@@ -831,9 +831,10 @@ def _contact_drift(scenario, S: Samples, surf_R, surf_p):
     return tuple((names, np.column_stack(cols) if cols else np.zeros((n, 0))) for names, cols in (pos, rot))
 
 
-def _contact_velocity(scenario, S: Samples, surf_R, surf_p, surf_v):
+def _contact_velocity(scenario, S: Samples, surf_R, surf_p, surf_v, tolerance: float):
     """Contact-velocity margins ``1 - |de_i/dt| / limit`` of every fixed and constant component of every contact
-    over its span (module docstring): (names ``<contact>.<component>``, (n, m) margins, per-contact details)."""
+    over its span (module docstring): (names ``<contact>.<component>``, (n, m) margins, per-contact details;
+    a detail passes like the family: ``|rate| <= limit (1 + tolerance)``)."""
     lin_lim, ang_lim = (float(x) for x in scenario.contact_velocity_limit)
     names, cols, details = [], [], {}
     n = S.t.size
@@ -859,7 +860,7 @@ def _contact_velocity(scenario, S: Samples, surf_R, surf_p, surf_v):
                            "t": float(S.t[idx[r]]), "phase": int(S.phase[idx[r]]),
                            "surface_xyz": [float(x) for x in surf_p[name][idx[r]]],
                            f"at_creation_{unit}": float(speed[0].max()),
-                           "limit": lim, "pass": bool(speed[r, j] <= lim * (1.0 + 1e-12))}
+                           "limit": lim, "pass": bool(speed[r, j] <= lim * (1.0 + tolerance))}
             for i in comps:
                 col = np.full(n, np.nan)
                 col[idx] = 1.0 - np.abs(rate[:, i]) / lim
@@ -869,10 +870,11 @@ def _contact_velocity(scenario, S: Samples, surf_R, surf_p, surf_v):
     return names, (np.column_stack(cols) if cols else np.zeros((n, 0))), details
 
 
-def _force_jumps(scenario, S: Samples, phase_start, dyn: dict, limit: float, weight: float):
+def _force_jumps(scenario, S: Samples, phase_start, dyn: dict, limit: float, weight: float, tolerance: float):
     """Force-jump margins ``limit - |F(t_b+) - F(t_b-)|`` [N] of every contact at every phase boundary where it
     is active on either side, on the boundary sample of the phase after (module docstring): (names, (n, m)
-    margins, per-contact details with the largest jump)."""
+    margins, per-contact details with the largest jump; it passes like the family: ``jump <= limit + tolerance``
+    [N])."""
     n = S.t.size
     point_names = dyn["point_names"]
     forces = dyn["forces"]                                                  # (n, P, 3) world, 0 where inactive
@@ -905,7 +907,7 @@ def _force_jumps(scenario, S: Samples, phase_start, dyn: dict, limit: float, wei
                 kind = "created" if not before else "released" if not after else "held"
                 worst = {"jump_N": jump, "jump_fraction_of_weight": jump / weight, "boundary": b, "t": tb,
                          "kind": kind, "normal_before_N": float(F0 @ normal), "normal_after_N": float(F1 @ normal),
-                         "pass": bool(jump <= limit)}
+                         "pass": bool(jump <= limit + tolerance)}
         if worst is None:
             continue
         names.append(name)
