@@ -57,7 +57,7 @@ R_t^T p'`` [m/s] for x, y, z and ``d/dt log3(R_t^T R) = Jlog3(R_t^T R) R^T w`` [
 (the environment is static: these are the velocities relative to it). The limit is the scenario's
 ``contact_velocity_limit`` (linear for x, y, z, angular for the rotations). Per contact, ``details`` gives the
 worst translation and rotation rate, its component, time, phase and the surface position then, and the rates at
-the contact's creation.
+the contact's creation (rounded for the JSON: rates to 1e-7, times to 0.1 ms, positions to 10 um).
 
 Load continuity (``force_jump``). At every phase boundary t_b between two phases, the jump of each contact's
 planned force (sum over its points, world, zero on the side where it is not active) between the sample at the end
@@ -847,7 +847,7 @@ def _contact_velocity(scenario, S: Samples, surf_R, surf_p, surf_v, tolerance: f
         for r, (R, w) in enumerate(zip(surf_R[name][idx], surf_v[name][idx, 3:])):
             rate[r, 3:] = pin.Jlog3(Rt.T @ R) @ (R.T @ w)                  # d/dt log3(R_t^T R) [rad/s]
         checked = c.fixed_mask() | c.constant_mask()
-        entry = {"t_start": float(S.t[idx[0]]), "phase_start": int(S.phase[idx[0]])}
+        entry = {"t_start": round(float(S.t[idx[0]]), 4), "phase_start": int(S.phase[idx[0]])}
         for part, comps, lim in (("linear", range(3), lin_lim), ("angular", range(3, 6), ang_lim)):
             comps = [i for i in comps if checked[i]]
             unit = "m_s" if part == "linear" else "rad_s"
@@ -856,10 +856,10 @@ def _contact_velocity(scenario, S: Samples, surf_R, surf_p, surf_v, tolerance: f
                 continue
             speed = np.abs(rate[:, comps])                                 # (m, nc)
             r, j = np.unravel_index(int(np.argmax(speed)), speed.shape)
-            entry[part] = {f"worst_{unit}": float(speed[r, j]), "component": POSE_COMPONENTS[comps[j]],
-                           "t": float(S.t[idx[r]]), "phase": int(S.phase[idx[r]]),
-                           "surface_xyz": [float(x) for x in surf_p[name][idx[r]]],
-                           f"at_creation_{unit}": float(speed[0].max()),
+            entry[part] = {f"worst_{unit}": round(float(speed[r, j]), 7), "component": POSE_COMPONENTS[comps[j]],
+                           "t": round(float(S.t[idx[r]]), 4), "phase": int(S.phase[idx[r]]),
+                           "surface_xyz": [round(float(x), 5) for x in surf_p[name][idx[r]]],
+                           f"at_creation_{unit}": round(float(speed[0].max()), 7),
                            "limit": lim, "pass": bool(speed[r, j] <= lim * (1.0 + tolerance))}
             for i in comps:
                 col = np.full(n, np.nan)
@@ -890,7 +890,7 @@ def _force_jumps(scenario, S: Samples, phase_start, dyn: dict, limit: float, wei
         pcols = [point_names.index(f"{name}.{p}") for p in c.points]
         normal = c.target.rotation()[:, 2]
         col = np.full(n, np.nan)
-        worst = None
+        worst, worst_jump = None, 0.0
         for b in range(1, K):
             before = name in scenario.phases[b - 1].contacts
             after = name in scenario.phases[b].contacts
@@ -903,10 +903,12 @@ def _force_jumps(scenario, S: Samples, phase_start, dyn: dict, limit: float, wei
             F0, F1 = forces[s0, pcols].sum(axis=0), forces[s1, pcols].sum(axis=0)
             jump = float(np.linalg.norm(F1 - F0))
             col[s1] = limit - jump
-            if worst is None or jump > worst["jump_N"]:
+            if worst is None or jump > worst_jump:
+                worst_jump = jump
                 kind = "created" if not before else "released" if not after else "held"
-                worst = {"jump_N": jump, "jump_fraction_of_weight": jump / weight, "boundary": b, "t": tb,
-                         "kind": kind, "normal_before_N": float(F0 @ normal), "normal_after_N": float(F1 @ normal),
+                worst = {"jump_N": round(jump, 3), "jump_fraction_of_weight": round(jump / weight, 4), "boundary": b,
+                         "t": round(tb, 4), "kind": kind, "normal_before_N": round(float(F0 @ normal), 3),
+                         "normal_after_N": round(float(F1 @ normal), 3),
                          "pass": bool(jump <= limit + tolerance)}
         if worst is None:
             continue

@@ -115,7 +115,7 @@ def test_still_feet_pass_and_a_planted_slide_is_caught(robot, stand):
     assert 1e-3 < vx.max() < 5e-3
     assert f.worst_margin == pytest.approx(1.0 - vx.max() / 1e-3, rel=1e-6)
     d = res.details["contact_velocity"]["contacts"][f.worst_constraint.split(".")[0]]["linear"]
-    assert d["worst_m_s"] == pytest.approx(vx.max(), rel=1e-6) and d["component"] == "x" and not d["pass"]
+    assert d["worst_m_s"] == pytest.approx(vx.max(), abs=1e-7) and d["component"] == "x" and not d["pass"]
     assert d["t"] == pytest.approx(res.samples.t[np.argmax(vx)]) and len(d["surface_xyz"]) == 3
     assert res.passed and "contact_velocity" in res.failing_non_gating() and not res.failing()
     gated = audit_plan(plan, stand, robot, rate=RATE, gating=dict(GATING, contact_velocity=True))
@@ -164,7 +164,8 @@ def test_continuous_load_passes_and_a_planted_beta_jump_is_caught(robot, stand):
     d = bad.details["force_jump"]["contacts"]
     assert d["LF0"]["kind"] == "held" and d["LF0"]["boundary"] == 1
     assert d["LF0"]["normal_after_N"] < d["LF0"]["normal_before_N"] - 0.05 * _weight(robot)
-    assert f.worst_margin == pytest.approx(0.05 * _weight(robot) - max(d["LF0"]["jump_N"], d["RF0"]["jump_N"]))
+    assert f.worst_margin == pytest.approx(0.05 * _weight(robot) - max(d["LF0"]["jump_N"], d["RF0"]["jump_N"]),
+                                           abs=1e-3)                  # details are rounded to 1 mN
     assert bad.passed and "force_jump" in bad.failing_non_gating()
 
 
