@@ -7,7 +7,9 @@ reruns it. A failing stage stops the run with its name; what earlier stages wrot
 optimizer that stops on a feasible plan it has not proven optimal (:class:`~pipeline.errors.NotConverged`)
 records ``status: "not_converged"``; the run goes on with that plan, skips the stage next time like a successful
 one (the solve is deterministic: same inputs, same plan), and ends with the NotConverged exit code (3) after
-naming it. A baseline stage (``GATING = False`` in its module: the grid baseline's ``optimize-grid`` and
+naming it. A simulation whose fidelity verdict fails (:class:`~pipeline.errors.FidelityError`, raised after
+its artifacts are written) is handled the same way (status ``"verdict_failed"``): the compare stage still writes
+the report, and the run ends with exit code 5; with both, the first one's exit code wins. A baseline stage (``GATING = False`` in its module: the grid baseline's ``optimize-grid`` and
 ``audit-grid``) never stops the run nor changes its exit code: its failure is recorded in its manifest, warned
 about when it happens and again at the end, and, its inputs unchanged, skipped next time like a success
 (``force`` reruns it); the stages after it read whatever it left. Ctrl-C stops the stage and the run (exit code
@@ -33,7 +35,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pipeline.artifacts import atomic_write_json, check_output_dir, content_hash, stage_dir
-from pipeline.errors import Interrupted, McsipError, NotConverged
+from pipeline.errors import FidelityError, Interrupted, McsipError, NotConverged
+
+#: Stage errors after which the run goes on (the stage wrote its artifacts) -> the status its manifest records.
+GOES_ON = {NotConverged: "not_converged", FidelityError: "verdict_failed"}
 
 
 @dataclass
@@ -84,8 +89,8 @@ def _run_stage(name: str, module, ctx: StageContext, digest: str) -> dict:
 
     try:
         summary = module.run(ctx)
-    except NotConverged as exc:
-        record("not_converged", error=str(exc))
+    except tuple(GOES_ON) as exc:
+        record(next(v for k, v in GOES_ON.items() if isinstance(exc, k)), error=str(exc))
         raise
     except Interrupted as exc:
         record("interrupted", error=str(exc))
@@ -192,8 +197,9 @@ def _child_outcome(name: str, module, ctx: StageContext, code: int, error: str) 
     if code == 0:
         return
     status = (_manifest(_manifest_dir(module, ctx)) or {}).get("status")
-    if status == "not_converged":
-        raise NotConverged(error or f"stage {name!r} did not converge")
+    for cls, recorded in GOES_ON.items():
+        if status == recorded:
+            raise cls(error or f"stage {name!r}: {recorded}")
     if status == "interrupted" or code in (Interrupted.exit_code, -signal.SIGINT):
         raise Interrupted(error or f"stage {name!r} interrupted")
     exc = McsipError(error or f"exited with code {code} (see its output above)")
@@ -234,13 +240,15 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False, unti
         digest = _input_hash(module, name, scenario, scenario_path, Path(runs_dir), default_options(module))
         old = _manifest(out)
         gating = getattr(module, "GATING", True)
-        done = ("ok", "not_converged") if gating else ("ok", "not_converged", "failed")
+        done = ("ok", *GOES_ON.values()) if gating else ("ok", *GOES_ON.values(), "failed")
         if not force and old and old.get("status") in done and old.get("input_hash") == digest:
             print(f"[{name}] up to date (input hash {digest}), skipped")
             if old.get("status") != "ok" and not gating:
                 baseline.append(f"stage {name!r} (baseline, {old['status']}): {old.get('error', '')}")
-            elif old.get("status") == "not_converged":
-                warnings.append(NotConverged(f"stage {name!r}: {old.get('error', 'not converged')}"))
+            else:
+                for cls, status in GOES_ON.items():
+                    if old.get("status") == status:
+                        warnings.append(cls(f"stage {name!r}: {old.get('error', status)}"))
             continue
         print(f"[{name}] running ...", flush=True)
         ctx = StageContext(scenario=scenario, scenario_path=scenario_path, runs_dir=Path(runs_dir), out_dir=out,
@@ -258,9 +266,9 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False, unti
                 print(f"[{name}] WARNING: baseline stage {status}: {exc}; the run goes on", flush=True)
                 baseline.append(f"stage {name!r} (baseline, {status}): {exc}")
                 continue
-            if isinstance(exc, NotConverged):
-                print(f"[{name}] WARNING: {exc}; going on with that plan", flush=True)
-                warnings.append(NotConverged(f"stage {name!r}: {exc}"))
+            if isinstance(exc, tuple(GOES_ON)):
+                print(f"[{name}] WARNING: {exc}; going on", flush=True)
+                warnings.append(type(exc)(f"stage {name!r}: {exc}"))
                 continue
             wrapped = McsipError(f"stage {name!r} failed: {exc}")
             wrapped.exit_code = exc.exit_code          # keep the stage's exit code (e.g. 4: audit failed)

@@ -8,7 +8,9 @@ the paper's Fig. 7), ``contact_forces.png`` (forces per contact surface, Fig. 5)
 (Fig. 6). A plan that fails raises :class:`pipeline.audit.AuditFailed` (exit code 4) after every report is
 written: the SIP plan's audit gates the run. The grid baseline has its own stage, ``audit-grid``
 (:mod:`stages.audit_grid`, the same reports in ``audit-grid/``, a verdict that does not gate); the compare stage
-puts the two side by side.
+puts the two side by side. A failing family that does not gate
+(:data:`pipeline.audit.GATING`: ``contact_velocity`` and ``force_jump`` until the SIP has rows for them) is
+reported as failing in every report and printed "FAIL (not gating)", but does not fail the stage.
 """
 
 from __future__ import annotations
@@ -119,6 +121,7 @@ def audit_summary(kind: str, path: Path, out_dir: Path, report: dict) -> dict:
     """The stage summary (manifest) of an audit report."""
     return {"plan": kind, "plan_file": str(path), "pass": report["pass"], "out_dir": str(out_dir),
             "rate_hz": report["rate_hz"], "failing_families": report["failing_families"],
+            "failing_non_gating": report.get("failing_non_gating", []),
             "worst_margins": {k: f["worst_margin"] for k, f in report["families"].items()}}
 
 
@@ -127,7 +130,8 @@ def print_summary(kind: str, report: dict) -> None:
           f"({report['n_samples']} samples)")
     for name, f in report["families"].items():
         wm = "-" if f["worst_margin"] is None else f"{f['worst_margin']:.4g}"
-        print(f"[audit]   {name:20s} {'pass' if f['pass'] else 'FAIL'}  worst {wm} {f['unit']}"
+        verdict = "pass" if f["pass"] else "FAIL" if f.get("gating", True) else "FAIL (not gating)"
+        print(f"[audit]   {name:20s} {verdict}  worst {wm} {f['unit']}"
               + (f"  [{f['worst_constraint']}]" if f["worst_constraint"] else "")
               + (f"  {f['time_in_violation_s']:.3f} s in violation" if not f["pass"] else ""))
 
