@@ -16,16 +16,18 @@ with L labels and q coefficients per interval: L (q + (m - 1)(q - 1)) if q > 1 (
 interval but a phase's first is the previous one's last and is left out), L m if q = 1.
 
 - variables N = (J + 3) nf + sum_k 2 nc_k + K (control points, beta at both ends of each phase, durations);
-- ``torque``: sum_k kept(nj, q) rows, q = n + 1 (``grid``: 1), each with C_k = 4 nf + 2 nc_k + t_k nonzeros;
+- ``torque``: sum_k kept(nj, q) rows, q = n + 1 (``grid``: 2, both ends of each interval), each with
+  C_k = 4 nf + 2 nc_k + t_k nonzeros;
 - ``friction``: sum_k kept(f np_k, q) rows (f = 2 for the cone, 4 for the pyramid), C_k nonzeros each;
 - ``contact``: per contact c of phase k, kept(r_c, q_c) rows, q_c = n + 1 (tolerance form), Ne + 1 (equality
-  form) or 1 (grid), each with 4 s_c + t_k nonzeros, s_c = the free DoFs that move its surface frame;
+  form) or 2 (grid), each with 4 s_c + t_k nonzeros, s_c = the free DoFs that move its surface frame;
 - ``velocity``: (J + 2) nvel rows of 2 + K nonzeros;
-- ``collision``: sum_k m P_k rows, P_k = the pairs checked in phase k, a robot-environment pair against a ground
+- ``collision`` (``sip``): sum_k m P_k rows, P_k = the pairs checked in phase k, a robot-environment pair against a ground
   (:meth:`pipeline.scenario.EnvironmentBody.is_ground`) counting once per end sphere of the robot body's
   capsules; 4 s_p + K nonzeros each, s_p = the free DoFs that move either body of the pair;
-- ``collision_knot`` (``sip`` only): per pair, one row per non-transition entry plus one per run of consecutive
-  such entries (the run's last end), 4 s_p + K nonzeros each;
+- ``collision_knot``: per pair, one row per non-transition entry plus one per run of consecutive such entries (the
+  run's last end), 4 s_p + K nonzeros each; the grid has no interval minima, and these knot rows are its
+  ``collision`` rows;
 - ``region``: 2 rows of 4 nf + K nonzeros per partially defined contact on a box (:mod:`pipeline.region`);
 - ``rest``: 2 nf rows of 2 nonzeros.
 
@@ -250,8 +252,8 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
     nvel = sum(1 for j in rc.joints if j not in constant)
     nf = _ROOT_DOFS + nvel
     is_sip = discretization == "sip"
-    q_ineq = nq if is_sip else 1
-    q_contact = (nq if contact_form == "tolerance" else Ne + 1) if is_sip else 1
+    q_ineq = nq if is_sip else 2                      # the grid: the values at both ends of each interval
+    q_contact = (nq if contact_form == "tolerance" else Ne + 1) if is_sip else 2
     kf = 2 if friction_form == "cone" else 4
 
     def free_support(joints) -> int:
@@ -320,16 +322,16 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
     n_split = 0
     for pair, count, sup, env in pairs:
         checked = [(pair in checked_env[k]) if env else True for k in range(K)]
-        e = m * sum(checked) * count
+        e = m * sum(checked) * count if is_sip else 0     # the grid: no interval minima
         entries += e
         rows["collision"] += e
         nnz["collision"] += e * (4 * sup + K)
         n_split += count
-        if is_sip:
-            kn = _knots(checked, K, m) * count
-            knots += kn
-            rows["collision_knot"] += kn
-            nnz["collision_knot"] += kn * (4 * sup + K)
+        kn = _knots(checked, K, m) * count
+        knots += kn
+        family = "collision_knot" if is_sip else "collision"   # the grid's collision rows are the knots'
+        rows[family] += kn
+        nnz[family] += kn * (4 * sup + K)
     for c in scenario.contacts.values():
         if not ("x" in c.fixed and "y" in c.fixed) and scenario.body(c.env).shape == "box":
             rows["region"] += 2
