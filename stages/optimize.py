@@ -46,8 +46,10 @@ UNHASHED_OPTIONS = ("resume", "force")
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--time-budget", type=positive_float("s"), default=1800.0,
-                        help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues)")
+    parser.add_argument("--time-budget", type=positive_float("s"), default=None,
+                        help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues). "
+                             "Off by default: a wall-clock limit makes the plan depend on the machine's speed and "
+                             "load; --max-iter bounds the solve")
     parser.add_argument("--resume", action="store_true",
                         help="start from the saved best iterate (attempt/checkpoint.npz of an interrupted or unkept "
                              "attempt, else checkpoint.npz)")

@@ -72,13 +72,16 @@ def test_numeric_option_out_of_range_is_one_line_naming_option_and_range(argv, n
 
 
 def _numeric_options():
-    """(command, option) of every option of every subcommand whose default is a number."""
+    """(command, option) of every option of every subcommand whose default is a number or whose type is a range
+    check (an option off by default, e.g. --time-budget)."""
     from pipeline.cli import build_parser
 
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     for command, parser in sub.choices.items():
         for action in parser._actions:
-            if isinstance(action.default, (int, float)) and not isinstance(action.default, bool):
+            numeric_default = isinstance(action.default, (int, float)) and not isinstance(action.default, bool)
+            bounded_type = getattr(action.type, "__name__", "").startswith(("float (", "int ("))   # default None
+            if numeric_default or bounded_type:
                 yield command, action
 
 
