@@ -27,6 +27,10 @@ Kinematic residuals (eq. 3.2) of the surface frame (``p``, ``R``) against its ta
 in :data:`POSE_COMPONENTS` order: ``fixed`` (kappa = 1) gives ``R_t^T (p - p_t)`` (x, y, z) [m] and
 ``log3(R_t^T R)`` (roll, pitch, yaw slots) [rad]; ``constant`` (kappa = 0) gives the velocity components
 ``R_t^T pdot`` [m/s] and ``R_t^T omega`` [rad/s] (omega: world angular velocity), which must vanish.
+With ``PhaseContacts(fixed_rates=True)`` the fixed components get these rate rows too (``<name>.d<comp>``, after
+the position rows): the velocity of the surface in every held component, which the SIP bounds so that a contact
+surface does not move (:mod:`pipeline.sip`); near the held pose, where |log3| <= 5e-4 rad, ``R_t^T omega`` is the
+derivative of ``log3(R_t^T R)`` to within that angle (relative).
 """
 
 from __future__ import annotations
@@ -133,10 +137,15 @@ class ContactModel:
     def n_points(self) -> int:
         return len(self.points)
 
-    def residual_names(self) -> list[str]:
-        """Names of this contact's residual rows: ``<name>.<comp>`` (fixed), ``<name>.d<comp>`` (constant)."""
+    def residual_names(self, fixed_rates: bool = False) -> list[str]:
+        """Names of this contact's residual rows: ``<name>.<comp>`` (fixed), ``<name>.d<comp>`` (constant, and with
+        ``fixed_rates`` also fixed: :meth:`rate_mask`)."""
         return ([f"{self.name}.{c}" for c, b in zip(POSE_COMPONENTS, self.fixed) if b]
-                + [f"{self.name}.d{c}" for c, b in zip(POSE_COMPONENTS, self.constant) if b])
+                + [f"{self.name}.d{c}" for c, b in zip(POSE_COMPONENTS, self.rate_mask(fixed_rates)) if b])
+
+    def rate_mask(self, fixed_rates: bool = False) -> np.ndarray:
+        """(6,) bool: the components with a rate row, the constant ones (and the fixed ones with ``fixed_rates``)."""
+        return self.constant | self.fixed if fixed_rates else self.constant
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,13 +153,15 @@ class PhaseContacts:
     """The active contacts of one phase and the constant arrays the kernel stacks them with.
 
     ``contacts``: the phase's :class:`ContactModel` list (order = order of the beta values);
-    ``friction_form``: one of :data:`FRICTION_FORMS`. Raises :class:`InfeasibleError` if the contacts
+    ``friction_form``: one of :data:`FRICTION_FORMS`; ``fixed_rates``: rate rows for the fixed components too
+    (see the module docstring). Raises :class:`InfeasibleError` if the contacts
     cannot carry an arbitrary wrench (fewer than 3 contact points; collinear points are caught when
     ``Psi`` turns out singular).
     """
 
     contacts: tuple[ContactModel, ...]
     friction_form: str = "cone"
+    fixed_rates: bool = False
     # Derived, stacked over all contact points (np) or contacts (nc):
     point_contact: np.ndarray = field(init=False)    # (np,) contact index of each point
     point_ids: np.ndarray = field(init=False)        # (np,) Pinocchio frame ids of the points
@@ -185,8 +196,9 @@ class PhaseContacts:
         set_("friction", np.array([c.friction for c in cs], dtype=float))
         set_("target_rotation_T", np.array([c.target_rotation.T for c in cs]).reshape(-1, 3, 3))
         set_("target_position", np.array([c.target_position for c in cs]).reshape(-1, 3))
-        # Rows per contact: its fixed components, then its constant ones (POSE_COMPONENTS order each).
-        cand = [(k, blk, i) for k, c in enumerate(cs) for kind, mask in ((0, c.fixed), (2, c.constant))
+        # Rows per contact: its fixed components, then its rate components (POSE_COMPONENTS order each).
+        cand = [(k, blk, i) for k, c in enumerate(cs)
+                for kind, mask in ((0, c.fixed), (2, c.rate_mask(self.fixed_rates)))
                 for blk, i in ((kind + j // 3, j % 3) for j in range(6) if mask[j])]
         blocks = []
         for blk in range(4):
@@ -221,7 +233,7 @@ class PhaseContacts:
 
     def residual_names(self) -> list[str]:
         """Rows of the contact family (see :meth:`ContactModel.residual_names`)."""
-        return [n for c in self.contacts for n in c.residual_names()]
+        return [n for c in self.contacts for n in c.residual_names(self.fixed_rates)]
 
 
 # ------------------------------------------------------------------ friction

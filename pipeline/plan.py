@@ -129,15 +129,16 @@ class Plan:
                             f"rerun `{producer}`")
 
 
-def phase_kernels(scenario, robot, *, friction_form: str = "cone"):
-    """One :class:`~pipeline.dynamics.DynamicsKernel` per phase, with the scenario's contacts."""
+def phase_kernels(scenario, robot, *, friction_form: str = "cone", fixed_rates: bool = False):
+    """One :class:`~pipeline.dynamics.DynamicsKernel` per phase, with the scenario's contacts (``fixed_rates``: rate
+    rows for their fixed components too, :class:`~pipeline.contact.PhaseContacts`)."""
     from pipeline.contact import ContactModel, PhaseContacts
     from pipeline.dynamics import DynamicsKernel
 
     kernels = []
     for k in range(scenario.num_phases):
         contacts = PhaseContacts(tuple(ContactModel.from_scenario(robot, c) for c in scenario.phase_contacts(k)),
-                                 friction_form=friction_form)
+                                 friction_form=friction_form, fixed_rates=fixed_rates)
         kernels.append(DynamicsKernel(robot, contacts))
     return kernels
 

@@ -33,6 +33,27 @@ optimizer's problem (variables, rows, Jacobian nonzeros, memory: :mod:`pipeline.
 the memory the process may use: ``mcsip check`` prints the estimate and refuses above it, as do the import and
 optimize stages before allocating anything.
 
+Physical executability (``sip:``, both read by :class:`pipeline.sip.SipProblem`):
+
+- ``sip.contact_velocity_limit: [linear, angular]`` (optional, default ``[0.001, 0.001]``: 1 mm/s and 1 mrad/s;
+  ``null``: none): while a contact holds, the velocity of its surface in each fixed and constant component
+  (``R_target^T pdot`` [m/s] for x, y, z and ``R_target^T omega`` [rad/s] for roll, pitch, yaw: near the held pose
+  the rates of ``R_target^T (p - p_target)`` and ``log3(R_target^T R)``) is bounded by this over every interval
+  (Bernstein coefficients, as the other continuous constraints), touchdowns included: the spline is C2, so a
+  contact's first interval starting at rest in its components means the previous phase ends there at rest, and
+  a touchdown is not an impact the rigid-contact plan does not model. The constant components keep their tighter
+  bound (``SipOptions.contact_rate_tol``) if it is below this one. ``null`` keeps only the position tolerance for
+  the fixed components (their drift inside it is then unbounded in rate).
+- ``sip.load_transfer``: ``continuous`` (default) or ``free``. ``continuous``: the planned contact forces are
+  continuous across phase boundaries (rows on the forces at the boundary's Lobatto nodes, see
+  :mod:`pipeline.sip`): a contact present on both sides of a boundary has the same force on both sides, a contact
+  created at a boundary starts with no more than the minimum load (the friction rows' minimum normal force per
+  point plus a small tolerance) and picks its load up during its phase, a released contact hands its load over
+  before the boundary. It is the default because a robot cannot switch a load between two contacts in no time:
+  a load that jumps at a boundary is a step in the ground reaction the controller cannot follow (an impact at a
+  touchdown). ``free``: the paper's formulation (Appendix A), beta free in each phase, the forces may jump at a
+  boundary.
+
 Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
 (:func:`pipeline.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
 outward normal of (roll and pitch fixed: the face's plane, every point), a point contact's pad (radius) touching
@@ -83,6 +104,8 @@ GROUND_EXTENT = 2.0
 MAX_PHASES = 100
 MAX_INTERVALS_PER_PHASE = 50
 MAX_POLY_ORDER = 12
+#: Values of ``sip.load_transfer`` (see the module docstring).
+LOAD_TRANSFERS = ("continuous", "free")
 MAX_COLLISION_SAMPLES = 50
 MAX_ENVIRONMENT_BODIES = 100
 MAX_COLLISION_PAIRS = 500
@@ -281,6 +304,11 @@ class SipSettings:
     collision_samples: int = 5
     # Distance below which a collision pair becomes an active constraint [m].
     activation_distance: float = 0.05
+    # Bound on the velocity of a held contact surface in each fixed and constant component, (linear [m/s],
+    # angular [rad/s]); None: the fixed components only within the position tolerance (see the module docstring).
+    contact_velocity_limit: tuple[float, float] | None = (1e-3, 1e-3)
+    # Contact forces across phase boundaries, one of LOAD_TRANSFERS: "continuous" or "free" (module docstring).
+    load_transfer: str = "continuous"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1020,7 +1048,8 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
                       f"{SipSettings().activation_distance:g} m; set sip.activation_distance")
         return SipSettings()
     f = node.mapping(
-        optional=("intervals_per_phase", "poly_order", "equality_order", "collision_samples", "activation_distance")
+        optional=("intervals_per_phase", "poly_order", "equality_order", "collision_samples", "activation_distance",
+                  "contact_velocity_limit", "load_transfer")
     )
     d = SipSettings()
     poly_order = _bounded(f, "poly_order", d.poly_order, 1, MAX_POLY_ORDER, "the paper: 5")
@@ -1037,12 +1066,28 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
     intervals = _bounded(f, "intervals_per_phase", d.intervals_per_phase, 1, MAX_INTERVALS_PER_PHASE,
                          "the paper: 6")
     samples = _bounded(f, "collision_samples", d.collision_samples, 2, MAX_COLLISION_SAMPLES, "default 5")
+    velocity_limit = d.contact_velocity_limit
+    if "contact_velocity_limit" in f and f["contact_velocity_limit"].value is not None:
+        cv = f["contact_velocity_limit"]
+        lin, ang = cv.vector(2, unit="m/s, rad/s")
+        if not (lin > 0 and ang > 0):
+            cv.fail(f"expected [linear, angular] > 0 [m/s, rad/s] (or null: no bound); got {_show(cv.value)}")
+        velocity_limit = (lin, ang)
+    elif "contact_velocity_limit" in f:
+        velocity_limit = None
+    transfer = d.load_transfer
+    if "load_transfer" in f:
+        transfer = f["load_transfer"].string()
+        if transfer not in LOAD_TRANSFERS:
+            f["load_transfer"].fail(_unknown("load_transfer", transfer, LOAD_TRANSFERS))
     return SipSettings(
         intervals_per_phase=intervals,
         poly_order=poly_order,
         equality_order=equality_order,
         collision_samples=samples,
         activation_distance=activation,
+        contact_velocity_limit=velocity_limit,
+        load_transfer=transfer,
     )
 
 

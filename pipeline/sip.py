@@ -100,7 +100,8 @@ from pipeline.region import REGION_MARGIN, contact_regions
 DISCRETIZATIONS = ("sip", "grid")
 CONTACT_FORMS = ("equality", "tolerance")
 HESSIANS = ("lbfgs", "gauss-newton", "exact")
-FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region", "rest")
+FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region", "load_transfer",
+            "rest")
 CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
 COLLISION_SCALE = 10.0     # distance rows in dm
 KNOT_CLEARANCE = 1e-3      # [m] the collision_knot rows ask this much beyond the margin (see the module docstring)
@@ -132,6 +133,9 @@ class SipOptions:
     contact_rate_tol: float = 1.25e-4    # [m/s, rad/s] the same for the constant components (velocity rows): their
                                          # position drifts by the integral, <= 0.5 mm over 4 s of contact (with
                                          # 5e-4 m/s an exact-Hessian plan drifted a wrist 1.04 mm: audit FAIL)
+    load_transfer_tol: float = 0.005     # [fraction of m g] the load_transfer rows' tolerance per contact point and
+                                         # world force component (and on a new or released point's normal force
+                                         # above min_normal_force), see the module docstring
     cone_margin: float = 4.0             # [N^2] friction cone rows |Ft|^2 - mu^2 Fn^2 <= -cone_margin: a margin
                                          # ~cone_margin / (2 mu Fn) [N] for the remainder between the nodes (at 0 an
                                          # exact-Hessian plan's seat cone was 0.006 N outside for 1 ms: audit FAIL)
@@ -154,6 +158,24 @@ class _CurvatureItem(NamedTuple):
     gq: np.ndarray
     mask: np.ndarray
     pair: int
+
+
+class _LoadTransfer(NamedTuple):
+    """The load_transfer rows of one phase boundary b (between phases b - 1 and b): row = A_prev F_prev + A_next
+    F_next, F_prev (3 np_prev,) the world forces of phase b - 1's points at its end, F_next (3 np_next,) phase b's at
+    its start [N], both already divided by m g in the matrices; bounds, names and Jacobian columns (x indices:
+    control points b m .. b m + 2 of every free DoF, control-point major, then phase b - 1's and phase b's beta,
+    then the durations ``durations`` index)."""
+
+    boundary: int
+    first: int                   # first row
+    A_prev: np.ndarray           # (R, 3 np_prev)
+    A_next: np.ndarray           # (R, 3 np_next)
+    lb: np.ndarray               # (R,)
+    ub: np.ndarray               # (R,)
+    labels: tuple
+    cols: np.ndarray             # (C,)
+    durations: list              # phases of the duration columns
 
 
 class VariableLayout(NamedTuple):
@@ -220,7 +242,11 @@ class SipProblem:
             self.map_ineq = self.map_eq = ends
         self.map_contact = self.map_eq if options.contact_form == "equality" else self.map_ineq
         ctol = 0.0 if options.contact_form == "equality" else options.contact_tol * CONTACT_SCALE
-        self.kernels = phase_kernels(sc, robot, friction_form=options.friction_form)
+        # rate rows for the fixed components (the contact velocity bound); not in the equality form, whose
+        # vanishing monomial coefficients 0..Ne already hold the residual's rate at zero
+        self.velocity_limit = sc.sip.contact_velocity_limit if options.contact_form == "tolerance" else None
+        self.kernels = phase_kernels(sc, robot, friction_form=options.friction_form,
+                                     fixed_rates=self.velocity_limit is not None)
         A = sc.sip.activation_distance
         self.col_blend = min(SATURATION_BLEND, 0.5 * (A - sc.collision.margin))
         self.col_constant = A - 0.5 * self.col_blend                     # value of the entries beyond A
@@ -281,8 +307,7 @@ class SipProblem:
             if kern.contacts.friction_form == "cone":                      # rows (-Fn, cone) per point
                 fric_ub[0::2] = -options.min_normal_force / (robot.total_mass * GRAVITY)
                 fric_ub[1::2] = -options.cone_margin / (robot.total_mass * GRAVITY) ** 2
-            rate = np.array([lbl.rsplit(".", 1)[1].startswith("d") for lbl in kern.contact_rows], dtype=bool)
-            ctol_rows = np.where(rate, ctol * options.contact_rate_tol / options.contact_tol, ctol)
+            ctol_rows = self._contact_tolerances(kern) * (0.0 if options.contact_form == "equality" else CONTACT_SCALE)
             for fam, labels, lo_, hi_, ncoef in (
                 ("torque", kern.torque_rows, -np.ones(30), np.ones(30), self.map_ineq.shape[0]),
                 ("friction", kern.friction_rows, None, fric_ub, self.map_ineq.shape[0]),
@@ -366,6 +391,16 @@ class SipProblem:
                                                        for a in ("u", "v")), None, self.m_rows))
             self.m_rows += half.size
         self._pin_data = robot.model.createData()
+        # load_transfer: the contact forces at both sides of every phase boundary
+        self.lt_first = self.m_rows
+        self.load_transfer = self._load_transfer_rows() if sc.sip.load_transfer == "continuous" else []
+        if self.load_transfer:
+            nlt = sum(lt.lb.size for lt in self.load_transfer)
+            self._rows_lb.append(np.concatenate([lt.lb for lt in self.load_transfer]))
+            self._rows_ub.append(np.concatenate([lt.ub for lt in self.load_transfer]))
+            self._row_info.append(("load_transfer", -1, tuple(lb for lt in self.load_transfer for lb in lt.labels),
+                                   None, self.m_rows))
+            self.m_rows += nlt
         # rest at the end: P[-1] = P[-2] = P[-3] for every free DoF
         self.rest_first = self.m_rows
         self._rows_lb.append(np.zeros(2 * nf))
@@ -380,6 +415,103 @@ class SipProblem:
         self._hess_structure, self._hess_map = self._build_hessian_structure()
         self._second_order = self._build_second_order() if options.hessian == "exact" else None
         self._key: bytes | None = None
+
+    def _contact_tolerances(self, kern) -> np.ndarray:
+        """(r,) the ``contact`` rows' bounds of phase kernel ``kern`` before scaling: ``contact_tol`` [m, rad] for a
+        fixed component's residual; for a rate row [m/s, rad/s] ``contact_velocity_limit`` (linear or angular) of a
+        fixed component and ``contact_rate_tol`` of a constant one (or the velocity limit if it is smaller)."""
+        from pipeline.contact import POSE_COMPONENTS
+
+        opt, lim = self.options, self.velocity_limit
+        out = []
+        for c in kern.contacts.contacts:
+            for label in c.residual_names(kern.contacts.fixed_rates):
+                comp = label.rsplit(".", 1)[1]
+                if not comp.startswith("d"):
+                    out.append(opt.contact_tol)
+                    continue
+                i = POSE_COMPONENTS.index(comp[1:])
+                bound = None if lim is None else lim[int(i >= 3)]
+                if c.constant[i]:
+                    out.append(opt.contact_rate_tol if bound is None else min(opt.contact_rate_tol, bound))
+                else:
+                    out.append(bound)
+        return np.array(out, dtype=float)
+
+    def _load_transfer_rows(self) -> list[_LoadTransfer]:
+        """The load_transfer rows of every phase boundary (see the module docstring): per contact point present on
+        both sides (same contact, same point frame) its three world force components, F_prev - F_next within
+        ±``load_transfer_tol`` m g; per point of a contact created at the boundary (released at it), the normal
+        force n . F of phase b's start (phase b - 1's end) at most ``min_normal_force`` + ``load_transfer_tol`` m g,
+        n the environment surface's outward normal (the friction rows hold it >= ``min_normal_force``)."""
+        opt, mg, m, V = self.options, self.mg, self.scenario.sip.intervals_per_phase, self.vars
+        tol = opt.load_transfer_tol
+        fn_max = opt.min_normal_force / mg + tol
+        out, first = [], self.m_rows
+        for b in range(1, self.K):
+            cp, cn = self.kernels[b - 1].contacts, self.kernels[b].contacts
+            pp, pn = cp.point_names(), cn.point_names()
+            rows_p, rows_n, lo, hi, labels = [], [], [], [], []
+
+            def normal(contacts, i):
+                return contacts.env_rotation[contacts.point_contact[i]][:, 2]
+
+            for i, name in enumerate(pp):
+                ap = np.zeros(3 * len(pp))
+                an = np.zeros(3 * len(pn))
+                if name in pn:
+                    j = pn.index(name)
+                    for a in range(3):
+                        ap_a, an_a = ap.copy(), an.copy()
+                        ap_a[3 * i + a], an_a[3 * j + a] = 1.0 / mg, -1.0 / mg
+                        rows_p.append(ap_a)
+                        rows_n.append(an_a)
+                        lo.append(-tol)
+                        hi.append(tol)
+                        labels.append(f"{name}.f{'xyz'[a]}")
+                else:
+                    ap[3 * i: 3 * i + 3] = normal(cp, i) / mg
+                    rows_p.append(ap)
+                    rows_n.append(an)
+                    lo.append(-np.inf)
+                    hi.append(fn_max)
+                    labels.append(f"{name}.released")
+            for j, name in enumerate(pn):
+                if name in pp:
+                    continue
+                ap, an = np.zeros(3 * len(pp)), np.zeros(3 * len(pn))
+                an[3 * j: 3 * j + 3] = normal(cn, j) / mg
+                rows_p.append(ap)
+                rows_n.append(an)
+                lo.append(-np.inf)
+                hi.append(fn_max)
+                labels.append(f"{name}.created")
+            tl = sorted(set(self._local_durations(b - 1)) | set(self._local_durations(b)))
+            cols = np.concatenate([V.ctrl[b * m: b * m + 3].ravel(), V.beta[b - 1].ravel(), V.beta[b].ravel(),
+                                   V.durations[tl]])
+            out.append(_LoadTransfer(b, first, np.array(rows_p), np.array(rows_n), np.array(lo), np.array(hi),
+                                     tuple(labels), cols, tl))
+            first += len(labels)
+        return out
+
+    def _load_transfer_values(self, evs) -> tuple[np.ndarray, np.ndarray]:
+        """The load_transfer rows (n_rows,) and their Jacobian values in the order of the pattern, from the phases'
+        evaluations at the Lobatto nodes (``force`` family): phase b - 1's last node (tau = 1 of its last interval
+        b m - 1, whose control points b m - 1 .. b m + 2 have a zero first basis function there) and phase b's first
+        (tau = 0 of interval b m, control points b m .. b m + 3, the last with a zero basis): the same q, v, a (C2
+        spline), each phase's own contacts and beta."""
+        free, last = self.vars.free_dofs, self.intervals_per_phase * (self.poly.order + 1) - 1
+        vals, jacs = [], []
+        for lt in self.load_transfer:
+            fp, fn = evs[lt.boundary - 1].force, evs[lt.boundary].force
+            Jc = (lt.A_prev @ fp.d_ctrl[last][:, 1:4][..., free].reshape(fp.d_ctrl.shape[1], -1)
+                  + lt.A_next @ fn.d_ctrl[0][:, 0:3][..., free].reshape(fn.d_ctrl.shape[1], -1))
+            Jbp = lt.A_prev @ fp.d_beta[last].reshape(fp.d_beta.shape[1], -1)
+            Jbn = lt.A_next @ fn.d_beta[0].reshape(fn.d_beta.shape[1], -1)
+            JT = lt.A_prev @ fp.d_T[last][:, lt.durations] + lt.A_next @ fn.d_T[0][:, lt.durations]
+            vals.append(lt.A_prev @ fp.value[last] + lt.A_next @ fn.value[0])
+            jacs.append(np.concatenate([Jc, Jbp, Jbn, JT], axis=1).ravel())
+        return np.concatenate(vals), np.concatenate(jacs)
 
     # -------------------------------------------------------------------- packing
     def pack(self, plan: Plan) -> np.ndarray:
@@ -419,7 +551,7 @@ class SipProblem:
         for c in kern.contacts.contacts:
             sup = self._support_dofs([model.frames[self.robot.frame_id(c.frame)].parentJoint])
             row = np.concatenate([np.tile(sup, 4), np.zeros(nb, dtype=bool), np.ones(nt, dtype=bool)])
-            parts.append(np.broadcast_to(row, (len(c.residual_names()) * ncoef, row.size)))
+            parts.append(np.broadcast_to(row, (len(c.residual_names(kern.contacts.fixed_rates)) * ncoef, row.size)))
         return np.concatenate(parts, axis=0)
 
     def _collision_mask(self, pairs=None) -> np.ndarray:
@@ -467,6 +599,10 @@ class SipProblem:
             for a in range(2):
                 rows.append(np.full(cs.size, self.region_first + 2 * i + a))
                 cols.append(cs)
+        for lt in self.load_transfer:
+            R = lt.labels.__len__()
+            rows.append(np.repeat(lt.first + np.arange(R), lt.cols.size))
+            cols.append(np.tile(lt.cols, R))
         rr = self.rest_first + np.arange(2 * nf)
         rows.append(np.repeat(rr, 2))
         a = np.concatenate([V.ctrl[-1], V.ctrl[-2]])
@@ -798,6 +934,14 @@ class SipProblem:
             kf = dg_dF.shape[2]
             mu_f = mus["friction"].reshape(n, npt, kf)
             nu = np.einsum("npk,npkj->npj", mu_f, dg_dF).reshape(n, 3 * npt)
+            nu_lt = np.zeros((n, 3 * npt))                                        # load_transfer rows: linear in F
+            for lt in self.load_transfer:
+                lam_lt = lam[lt.first: lt.first + len(lt.labels)]
+                if lt.boundary - 1 == k:
+                    nu_lt[n - 1] += lt.A_prev.T @ lam_lt
+                if lt.boundary == k:
+                    nu_lt[0] += lt.A_next.T @ lam_lt
+            nu = nu + nu_lt
             z = np.concatenate(self._node_z(ev, layout, plan, k), axis=1)
             # an interval's last node is the next one's first (the spline is C2 inside the phase: same z), and the
             # functional is linear in its weights: one evaluation there with the two nodes' weights summed, its
@@ -819,7 +963,8 @@ class SipProblem:
                 JFp = JF.reshape(n, npt, 3, -1)
                 Hz += np.einsum("np,npic,pij,npjd->ncd", mu_f[..., 1], JFp, Q, JFp, optimize=True)
             gz = (np.einsum("nr,nrc->nc", mu_tau, Jt) + np.einsum("nr,nrc->nc", mus["friction"], se.friction.jac)
-                  + np.einsum("nr,nrc->nc", mus["contact"], se.contact.jac))      # (n, nz) grad of the node l
+                  + np.einsum("nr,nrc->nc", mus["contact"], se.contact.jac)
+                  + np.einsum("nr,nrc->nc", nu_lt, JF))                          # (n, nz) grad of the node l
             out.append(self._chain_hessian(k, ev, layout, plan, Hz, gz, sigma))
         return np.concatenate(out)
 
@@ -973,7 +1118,7 @@ class SipProblem:
             js = np.arange(k * m, (k + 1) * m)
             ev = kern.evaluate_intervals(layout, P, plan.beta[k], js, self.tau,
                                          families=("torque", "friction", "contact", "cost_torque", "cost_jerk",
-                                                   "jerk"))
+                                                   "jerk") + (("force",) if self.load_transfer else ()))
             evs.append(ev)
             tlocal = self._local_durations(k)
             if self.options.hessian == "gauss-newton":
@@ -1063,6 +1208,10 @@ class SipProblem:
             rv, rj = self.region_rows(P, layout)
             g[self.region_first: self.region_first + rv.size] = rv
             jac_parts.append(rj.ravel())
+        if self.load_transfer:
+            lv, lj = self._load_transfer_values(evs)
+            g[self.lt_first: self.lt_first + lv.size] = lv
+            jac_parts.append(lj)
         # rest
         nf = free.size
         g[self.rest_first: self.rest_first + nf] = P[-1, free] - P[-2, free]
@@ -1247,6 +1396,11 @@ class SipProblem:
             j = int(self.col_interval[off])
             info.update(name=self.collision.names[int(self.col_pair[off])], interval=j,
                         phase=j // self.intervals_per_phase, transition=bool(self.col_transition[off]))
+        elif fam == "load_transfer":
+            lt = next(t for t in reversed(self.load_transfer) if i >= t.first)
+            m = self.intervals_per_phase
+            info.update(name=f"load_transfer/{labels[off]}", phase=lt.boundary, boundary=lt.boundary,
+                        interval=lt.boundary * m)
         elif fam == "region":
             _, j0, _ = self.regions[off // 2]
             info.update(name=f"region/{labels[off]}", interval=j0, phase=j0 // self.intervals_per_phase)
