@@ -11,7 +11,7 @@ Counts (the formulas follow ``SipProblem.__init__`` and ``_build_structure``). K
 J = K m intervals, n = ``sip.poly_order`` (n + 1 Lobatto nodes), Ne = ``sip.equality_order``; the robot has nj
 actuated joints and nv = nj + 6 DoFs (ZYX root), nf = nv - (constant joints) of them free, nvel = nf - 6 of them
 actuated. Phase k has nc_k contacts, np_k contact points, r_k contact residual rows (one per fixed or constant
-component) and t_k = |{k-1, k, k+1} ∩ [0, K)| local durations. ``kept(L, q)`` is the number of rows of a family
+component, plus one per fixed component with ``sip.contact_velocity_limit`` in the tolerance form: its rate) and t_k = |{k-1, k, k+1} ∩ [0, K)| local durations. ``kept(L, q)`` is the number of rows of a family
 with L labels and q coefficients per interval: L (q + (m - 1)(q - 1)) if q > 1 (the first coefficient of every
 interval but a phase's first is the previous one's last and is left out), L m if q = 1.
 
@@ -27,6 +27,9 @@ interval but a phase's first is the previous one's last and is left out), L m if
 - ``collision_knot`` (``sip`` only): per pair, one row per non-transition entry plus one per run of consecutive
   such entries (the run's last end), 4 s_p + K nonzeros each;
 - ``region``: 2 rows of 4 nf + K nonzeros per partially defined contact on a box (:mod:`pipeline.region`);
+- ``load_transfer`` (``sip.load_transfer: continuous``): per phase boundary b (1..K-1), 3 rows per contact point
+  present on both sides and 1 per point of a contact created or released there, each with 3 nf + 2 nc_{b-1} +
+  2 nc_b + t'_b nonzeros, t'_b = |{b-2, .., b+1} ∩ [0, K)|;
 - ``rest``: 2 nf rows of 2 nonzeros.
 
 These counts are exact (``tests/test_bad_sizes_geometry.py`` compares them with the SipProblem), and so is the
@@ -263,7 +266,11 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
         return robot_info(scenario.robot).surfaces[surface].link
 
     rows = dict.fromkeys(("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region",
-                          "rest"), 0)
+                          "load_transfer", "rest"), 0)
+    rates = sip.contact_velocity_limit is not None and contact_form == "tolerance"
+
+    def residuals(c) -> int:                            # contact rows per interval coefficient of contact c
+        return len(c.fixed) + len(c.constant) + (len(c.fixed) if rates else 0)
     nnz = dict(rows)
     blocks = kernel = 0
     block_entries = 0                                   # Hessian blocks: sum_k m C_k (C_k + 1) / 2
@@ -275,7 +282,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
         contacts = scenario.phase_contacts(k)
         nc = len(contacts)
         npt = sum(len(c.points) for c in contacts)
-        res = sum(len(c.fixed) + len(c.constant) for c in contacts)
+        res = sum(residuals(c) for c in contacts)
         t = len([p for p in (k - 1, k, k + 1) if 0 <= p < K])
         C = 4 * nf + 2 * nc + t
         variables += 2 * nc
@@ -285,7 +292,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
             nnz[fam] += r * C
             blocks += m * labels * q * C
         for c in contacts:
-            r = _kept(len(c.fixed) + len(c.constant), q_contact, m)
+            r = _kept(residuals(c), q_contact, m)
             rows["contact"] += r
             nnz["contact"] += r * (4 * free_support(rc.link_support[link_of_surface(c.surface)]) + t)
         blocks += m * res * q_contact * C
@@ -334,6 +341,15 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
         if not ("x" in c.fixed and "y" in c.fixed) and scenario.body(c.env).shape == "box":
             rows["region"] += 2
             nnz["region"] += 2 * (4 * nf + K)
+    if sip.load_transfer == "continuous":
+        for b in range(1, K):
+            before, after = scenario.phase_contacts(b - 1), scenario.phase_contacts(b)
+            pp = {(c.name, p) for c in before for p in c.points}
+            pn = {(c.name, p) for c in after for p in c.points}
+            r = 3 * len(pp & pn) + len(pp ^ pn)
+            t2 = len([p for p in range(b - 2, b + 2) if 0 <= p < K])
+            rows["load_transfer"] += r
+            nnz["load_transfer"] += r * (3 * nf + 2 * len(before) + 2 * len(after) + t2)
     rows["rest"] = 2 * nf
     nnz["rest"] = 4 * nf
     rows = {f: v for f, v in rows.items() if v or f in ("velocity", "collision", "rest")}

@@ -33,6 +33,16 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
     (L-BFGS, 300 iterations): equality (Ne = 2) objective 85 and still 5e-4 infeasible; tolerance 0.2 mm: 16.3,
     0.5 mm: 14.2, 1 mm: 12.1, all feasible. This is the default; ``"equality"`` stays available
     (``mcsip optimize --contact equality``);
+
+  the contact velocity (``sip.contact_velocity_limit``, tolerance form): the position band alone lets a surface
+  move inside it, a touchdown then arrives at speed (an impact the rigid-contact plan does not model) and a held
+  foot may sink or slide within the band. So every held component also has a rate row, ``<contact>.d<comp>``:
+  ``R_t^T pdot`` [m/s] and ``R_t^T omega`` [rad/s] of the surface frame (:mod:`pipeline.contact`), polynomials in
+  time like the residuals, whose Bernstein coefficients lie within the limit (linear for x, y, z, angular for the
+  rotations; a constant component keeps ``contact_rate_tol`` if smaller). Rows scaled as the residuals (cm/s).
+  The first coefficient of a contact's first interval is the velocity at its start, which the C2 spline shares
+  with the end of the previous phase: the swing arrives at rest. Their Jacobians are the kernel's (the q- and
+  v-derivatives of the frame velocity), their curvature the CasADi mirror's (its velocity residual block);
 - ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
 - ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
   search, :mod:`pipeline.collision`) >= margin, saturated smoothly to a constant near ``activation_distance``
@@ -51,6 +61,22 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
 - ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface,
   :data:`pipeline.region.REGION_MARGIN` from the edges (:mod:`pipeline.region`): the surface frame's in-plane
   coordinates at the start of the contact's first phase; the contact rows then hold it there;
+- ``load_transfer`` (``sip.load_transfer: continuous``): the planned forces do not jump at a phase boundary b
+  (between phases b - 1 and b). The forces are F = W^-1 G^T Psi^-1 w (App. A), functions of (q, v, a) and of the
+  phase's beta; at the boundary q, v, a are the same on both sides (C2 spline), the contact set and beta are not.
+  The rows use the forces at the boundary's two Lobatto nodes, which the kernel evaluates anyway (phase b - 1's
+  last, phase b's first), divided by m g: per contact point present on both sides (same contact and point frame)
+  its three world components F_end(b-1) - F_start(b) within ±``load_transfer_tol`` (0.5 % m g); per point of a
+  contact created at b (released at b) its normal force n . F at the start of phase b (end of phase b - 1) at most
+  ``min_normal_force`` + ``load_transfer_tol`` m g. Why rows and not a reparametrized beta: beta enters the forces
+  through a weighted pseudo-inverse, so no beta value gives zero load (the friction rows keep every point at
+  ``min_normal_force`` or more, on purpose: a zero load makes the cone degenerate), and a continuing contact's
+  force at the boundary depends on every contact's beta on each side; a two-sided band on a smooth function of
+  the same variables is what IPOPT handles well (rows linear in F: their curvature is the force's, given to the
+  mirror as weights on F at those nodes). The betas at a phase's ends are the variables that satisfy them (a
+  large beta is a small share: W^-1 ~ 1 / beta), the load then moves linearly with beta over the phase. Columns:
+  the three control points that act at the knot (the fourth of each side has a zero basis, slope and curvature
+  there), both phases' beta and the durations of phases b - 2 .. b + 1. ``free``: no such rows (the paper's);
 - ``rest``: zero velocity and acceleration at the end (the last three control points equal).
 Joint position limits are bounds on the control points (convex hull, App. B.2).
 
@@ -75,7 +101,8 @@ of the DoFs supporting either body of the pair: the dropped entries are structur
 (sit_on_chair: 4.22 M -> 3.38 M nonzeros; contact 0.85 M -> 0.35 M, collision 0.67 M -> 0.32 M).
 
 Hessian (``SipOptions(hessian="exact")``, :meth:`SipProblem.hessian_values`): the Hessian of the Lagrangian over the
-same per-interval blocks, exact for the cost and the torque, friction, contact and velocity rows (second derivatives
+same per-interval blocks, exact for the cost and the torque, friction, contact (with their rate rows),
+load_transfer and velocity rows (second derivatives
 of the kernel from its CasADi mirror, :mod:`pipeline.second_order`, chained exactly through the spline basis and
 the durations), the region rows, and the collision rows wherever the witnesses stay on their features
 (:meth:`pipeline.collision.CollisionModel.core_hessian`, plus an interior interval minimum's argmin motion:

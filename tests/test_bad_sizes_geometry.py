@@ -165,15 +165,19 @@ def test_check_and_optimize_refuse_above_the_memory_limit(tmp_path, monkeypatch)
 
 # ------------------------------------------------------------------------------------------------ the estimate
 
-def _dummy_problem(name: str, **options):
+def _dummy_problem(name: str, sip=None, **options):
     """The SipProblem of a shipped scenario around a still half-sitting plan (its sizes do not depend on the plan),
-    and the scenario."""
+    and the scenario (``sip``: changes to its sip settings)."""
+    import dataclasses
+
     from pipeline.plan import Plan
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
     sc = load_scenario(name)
+    if sip:
+        sc = dataclasses.replace(sc, sip=dataclasses.replace(sc.sip, **sip))
     robot = load_robot(sc.robot)
     K, m = sc.num_phases, sc.sip.intervals_per_phase
     plan = Plan(sc.name, sc.robot, np.ones(K), m, np.tile(robot.half_sitting(), (K * m + 3, 1)),
@@ -195,14 +199,17 @@ def _family_nonzeros(prob) -> dict:
     ("shift_weight", {"contact_form": "equality"}),
     ("shift_weight", {"discretization": "grid"}),
     ("shift_weight", {"friction_form": "pyramid"}),
+    ("shift_weight", {"sip": {"contact_velocity_limit": None, "load_transfer": "free"}}),
     ("sit_on_chair", {}),
-], ids=["shift_weight", "shift_weight-equality", "shift_weight-grid", "shift_weight-pyramid", "sit_on_chair"])
+], ids=["shift_weight", "shift_weight-equality", "shift_weight-grid", "shift_weight-pyramid",
+        "shift_weight-no-velocity-limit-free-load", "sit_on_chair"])
 def test_estimate_counts_are_exactly_the_sip_problems(name, options):
     """Variables, rows and Jacobian nonzeros per family and the Hessian pattern's nonzeros, from the scenario and
     the parameter file alone, equal the built SipProblem's (sit_on_chair: regions, cylinders, 70 pairs)."""
     from pipeline.problem_size import estimate_problem_size
 
     sc, prob = _dummy_problem(name, hessian="lbfgs", **options)
+    options = {k: v for k, v in options.items() if k != "sip"}
     size = estimate_problem_size(sc, hessian="lbfgs", **options)
     assert size.variables == prob.n
     assert size.rows == prob.family_sizes()
