@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from stages.common import positive_rate
+from stages.common import rate_type
 
 HELP = "check the grid baseline's plan on a dense time grid (a failing verdict is recorded, exit 0)"
 DEPENDS = ("optimize-grid",)
@@ -25,7 +25,9 @@ GATING = False
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--rate", type=positive_rate, default=1000.0, metavar="HZ", help="dense grid rate [Hz]")
+    from stages.audit import MAX_RATE
+
+    parser.add_argument("--rate", type=rate_type(MAX_RATE), default=1000.0, metavar="HZ", help="dense grid rate [Hz]")
     parser.add_argument("--exact-distances", action="store_true",
                         help="python-fcl on every pair at every sample (no conservative prefilter)")
     parser.add_argument("--no-plots", action="store_true", help="write the reports only, no PNG")
