@@ -27,8 +27,9 @@ interval but a phase's first is the previous one's last and is left out), L m if
 - ``collision_knot`` (``sip`` only): per pair, one row per non-transition entry plus one per run of consecutive
   such entries (the run's last end), 4 s_p + K nonzeros each;
 - ``region``: 2 rows of 4 nf + K nonzeros per partially defined contact on a box (:mod:`pipeline.region`);
-- ``load_transfer`` (``sip.load_transfer: continuous``): per phase boundary b (1..K-1), 3 rows per contact point
-  present on both sides and 1 per point of a contact created or released there, each with 3 nf + 2 nc_{b-1} +
+- ``load_transfer`` (``sip.load_transfer: continuous``): per phase boundary b (1..K-1), per contact present on
+  both sides 3 rows (its force) plus, with more than one point, 3 (its moment; 2 for an edge of two points, whose
+  moment along the edge vanishes), and 1 per contact created or released there, each with 3 nf + 2 nc_{b-1} +
   2 nc_b + t'_b nonzeros, t'_b = |{b-2, .., b+1} ∩ [0, K)|;
 - ``rest``: 2 nf rows of 2 nonzeros.
 
@@ -344,9 +345,10 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
     if sip.load_transfer == "continuous":
         for b in range(1, K):
             before, after = scenario.phase_contacts(b - 1), scenario.phase_contacts(b)
-            pp = {(c.name, p) for c in before for p in c.points}
-            pn = {(c.name, p) for c in after for p in c.points}
-            r = 3 * len(pp & pn) + len(pp ^ pn)
+            held = {c.name for c in after}
+            kept = [c for c in before if c.name in held]
+            r = (sum(3 + {1: 0, 2: 2}.get(len(c.points), 3) for c in kept)
+                 + len({c.name for c in before} ^ held))
             t2 = len([p for p in range(b - 2, b + 2) if 0 <= p < K])
             rows["load_transfer"] += r
             nnz["load_transfer"] += r * (3 * nf + 2 * len(before) + 2 * len(after) + t2)

@@ -65,18 +65,26 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   (between phases b - 1 and b). The forces are F = W^-1 G^T Psi^-1 w (App. A), functions of (q, v, a) and of the
   phase's beta; at the boundary q, v, a are the same on both sides (C2 spline), the contact set and beta are not.
   The rows use the forces at the boundary's two Lobatto nodes, which the kernel evaluates anyway (phase b - 1's
-  last, phase b's first), divided by m g: per contact point present on both sides (same contact and point frame)
-  its three world components F_end(b-1) - F_start(b) within ±``load_transfer_tol`` (0.5 % m g); per point of a
-  contact created at b (released at b) its normal force n . F at the start of phase b (end of phase b - 1) at most
-  ``min_normal_force`` + ``load_transfer_tol`` m g. Why rows and not a reparametrized beta: beta enters the forces
-  through a weighted pseudo-inverse, so no beta value gives zero load (the friction rows keep every point at
-  ``min_normal_force`` or more, on purpose: a zero load makes the cone degenerate), and a continuing contact's
-  force at the boundary depends on every contact's beta on each side; a two-sided band on a smooth function of
-  the same variables is what IPOPT handles well (rows linear in F: their curvature is the force's, given to the
-  mirror as weights on F at those nodes). The betas at a phase's ends are the variables that satisfy them (a
-  large beta is a small share: W^-1 ~ 1 / beta), the load then moves linearly with beta over the phase. Columns:
-  the three control points that act at the knot (the fourth of each side has a zero basis, slope and curvature
-  there), both phases' beta and the durations of phases b - 2 .. b + 1. ``free``: no such rows (the paper's);
+  last, phase b's first): per contact present on both sides, the jump of its resultant force (/ m g) and, for more
+  than one point, of its moment about its target position (/ (m g MOMENT_ARM), the points' lever arms at the
+  target pose), each world component within ±``load_transfer_tol`` (1 %); per contact created at b (released at
+  b), its total normal force at the start of phase b (end of phase b - 1) at most its points' ``min_normal_force``
+  + ``load_transfer_tol`` m g: it picks its load up during its phase (hands it over during the previous one).
+  Why a contact's wrench and not its points' forces: a contact's point forces are W^-1 G_p^T lambda / beta_c, so
+  the jumps of its 3 n_p point components span only the 6 dimensions of lambda_prev / beta_prev - lambda_next /
+  beta_next (3 for a point contact); bounding each point component gives a planar contact 12 rows of rank 6, and
+  when more than six of them reach their bounds the active gradients are dependent (the equality form's trouble:
+  undetermined multipliers; sit_on_chair stalled, 0.7 infeasible after 80 iterations). One row per wrench
+  component is independent; a contact's centre of pressure is then continuous as well. Why rows and not a
+  reparametrized beta: beta enters through a weighted pseudo-inverse, no beta gives zero load (the friction rows
+  keep every point at ``min_normal_force`` or more, on purpose: at zero load the cone is degenerate), and a
+  continuing contact's force depends on every contact's beta on both sides; a two-sided band on a smooth
+  function of the same variables is what IPOPT handles well. The rows are linear in F: their curvature is the
+  force's, given to the CasADi mirror as weights on F at those two nodes. The betas at a phase's ends carry them
+  (a large beta is a small share: W^-1 ~ 1 / beta); the load then moves with beta, linear in time, over the phase.
+  Columns: the three control points that act at the knot (the fourth of each side has a zero basis, slope and
+  curvature there), both phases' beta and the durations of phases b - 2 .. b + 1. ``free``: no such rows (the
+  paper's formulation);
 - ``rest``: zero velocity and acceleration at the end (the last three control points equal).
 Joint position limits are bounds on the control points (convex hull, App. B.2).
 
@@ -131,6 +139,7 @@ FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "collision
             "rest")
 CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
 COLLISION_SCALE = 10.0     # distance rows in dm
+MOMENT_ARM = 0.1          # [m] the load_transfer moment rows are scaled by m g times this (a foot's half length)
 KNOT_CLEARANCE = 1e-3      # [m] the collision_knot rows ask this much beyond the margin (see the module docstring)
 SATURATION_BLEND = 0.01    # [m] collision rows saturate smoothly over this width below the activation distance
 ARGMIN_STEP = 2e-3         # normalized-time step of the argmin curvature's central differences
@@ -160,9 +169,9 @@ class SipOptions:
     contact_rate_tol: float = 1.25e-4    # [m/s, rad/s] the same for the constant components (velocity rows): their
                                          # position drifts by the integral, <= 0.5 mm over 4 s of contact (with
                                          # 5e-4 m/s an exact-Hessian plan drifted a wrist 1.04 mm: audit FAIL)
-    load_transfer_tol: float = 0.005     # [fraction of m g] the load_transfer rows' tolerance per contact point and
-                                         # world force component (and on a new or released point's normal force
-                                         # above min_normal_force), see the module docstring
+    load_transfer_tol: float = 0.01      # [fraction of m g] the load_transfer rows' tolerance per contact and world
+                                         # component of its force jump (its moment jump: times MOMENT_ARM), and on
+                                         # a new or released contact's normal force above its min_normal_force
     cone_margin: float = 4.0             # [N^2] friction cone rows |Ft|^2 - mu^2 Fn^2 <= -cone_margin: a margin
                                          # ~cone_margin / (2 mu Fn) [N] for the remainder between the nodes (at 0 an
                                          # exact-Hessian plan's seat cone was 0.006 N outside for 1 ms: audit FAIL)
@@ -466,53 +475,61 @@ class SipProblem:
         return np.array(out, dtype=float)
 
     def _load_transfer_rows(self) -> list[_LoadTransfer]:
-        """The load_transfer rows of every phase boundary (see the module docstring): per contact point present on
-        both sides (same contact, same point frame) its three world force components, F_prev - F_next within
-        ±``load_transfer_tol`` m g; per point of a contact created at the boundary (released at it), the normal
-        force n . F of phase b's start (phase b - 1's end) at most ``min_normal_force`` + ``load_transfer_tol`` m g,
-        n the environment surface's outward normal (the friction rows hold it >= ``min_normal_force``)."""
+        """The load_transfer rows of every phase boundary b (see the module docstring), linear in the world forces of
+        the two sides' contact points: per contact present on both sides, the jump of its resultant force (3 rows,
+        / m g) and, with more than one point, of its moment about its target position (3 rows, / (m g
+        MOMENT_ARM); the lever arms are the points' offsets in the surface frame turned by the target rotation,
+        where the contact rows hold them; a row that vanishes identically, the moment along an edge, is left out),
+        within ±``load_transfer_tol``; per contact created at b (released at b), its total normal force at phase b's
+        start (phase b - 1's end) at most its points' ``min_normal_force`` + ``load_transfer_tol`` m g (the friction
+        rows keep each point at ``min_normal_force`` or more)."""
+        from pipeline.contact import skew
+
         opt, mg, m, V = self.options, self.mg, self.scenario.sip.intervals_per_phase, self.vars
         tol = opt.load_transfer_tol
-        fn_max = opt.min_normal_force / mg + tol
         out, first = [], self.m_rows
         for b in range(1, self.K):
             cp, cn = self.kernels[b - 1].contacts, self.kernels[b].contacts
-            pp, pn = cp.point_names(), cn.point_names()
+            names_p, names_n = [c.name for c in cp.contacts], [c.name for c in cn.contacts]
             rows_p, rows_n, lo, hi, labels = [], [], [], [], []
 
-            def normal(contacts, i):
-                return contacts.env_rotation[contacts.point_contact[i]][:, 2]
-
-            for i, name in enumerate(pp):
-                ap = np.zeros(3 * len(pp))
-                an = np.zeros(3 * len(pn))
-                if name in pn:
-                    j = pn.index(name)
-                    for a in range(3):
-                        ap_a, an_a = ap.copy(), an.copy()
-                        ap_a[3 * i + a], an_a[3 * j + a] = 1.0 / mg, -1.0 / mg
-                        rows_p.append(ap_a)
-                        rows_n.append(an_a)
-                        lo.append(-tol)
-                        hi.append(tol)
-                        labels.append(f"{name}.f{'xyz'[a]}")
-                else:
-                    ap[3 * i: 3 * i + 3] = normal(cp, i) / mg
-                    rows_p.append(ap)
-                    rows_n.append(an)
-                    lo.append(-np.inf)
-                    hi.append(fn_max)
-                    labels.append(f"{name}.released")
-            for j, name in enumerate(pn):
-                if name in pp:
-                    continue
-                ap, an = np.zeros(3 * len(pp)), np.zeros(3 * len(pn))
-                an[3 * j: 3 * j + 3] = normal(cn, j) / mg
+            def add(ap, an, low, high, label):
+                if np.abs(ap).max(initial=0.0) + np.abs(an).max(initial=0.0) < 1e-12:
+                    return
                 rows_p.append(ap)
                 rows_n.append(an)
-                lo.append(-np.inf)
-                hi.append(fn_max)
-                labels.append(f"{name}.created")
+                lo.append(low)
+                hi.append(high)
+                labels.append(label)
+
+            for side, contacts, others in ((0, cp, names_n), (1, cn, names_p)):
+                for ci, c in enumerate(contacts.contacts):
+                    pts = np.flatnonzero(contacts.point_contact == ci)
+                    if c.name in others and side == 1:
+                        continue                               # a continuing contact: done from the previous side
+                    if c.name not in others:                   # released (side 0) or created (side 1)
+                        a = np.zeros(3 * contacts.n_points)
+                        for p in pts:
+                            a[3 * p: 3 * p + 3] = contacts.env_rotation[ci][:, 2] / mg
+                        zero = np.zeros(3 * (cn if side == 0 else cp).n_points)
+                        add(*((a, zero) if side == 0 else (zero, a)), -np.inf,
+                            pts.size * opt.min_normal_force / mg + tol,
+                            f"{c.name}.{'released' if side == 0 else 'created'}")
+                        continue
+                    cj = names_n.index(c.name)
+                    pts_n = np.flatnonzero(cn.point_contact == cj)
+                    lever = self._contact_levers(c)                # (npts, 3) world
+                    for a_ in range(3):
+                        ap, an = np.zeros(3 * cp.n_points), np.zeros(3 * cn.n_points)
+                        ap[3 * pts + a_], an[3 * pts_n + a_] = 1.0 / mg, -1.0 / mg
+                        add(ap, an, -tol, tol, f"{c.name}.f{'xyz'[a_]}")
+                    if pts.size > 1:
+                        S = skew(lever) / (mg * MOMENT_ARM)          # (npts, 3, 3): moment of each point's force
+                        for a_ in range(3):
+                            ap, an = np.zeros(3 * cp.n_points), np.zeros(3 * cn.n_points)
+                            for i, (p, q) in enumerate(zip(pts, pts_n)):
+                                ap[3 * p: 3 * p + 3], an[3 * q: 3 * q + 3] = S[i, a_], -S[i, a_]
+                            add(ap, an, -tol, tol, f"{c.name}.m{'xyz'[a_]}")
             tl = sorted(set(self._local_durations(b - 1)) | set(self._local_durations(b)))
             cols = np.concatenate([V.ctrl[b * m: b * m + 3].ravel(), V.beta[b - 1].ravel(), V.beta[b].ravel(),
                                    V.durations[tl]])
@@ -520,6 +537,18 @@ class SipProblem:
                                      tuple(labels), cols, tl))
             first += len(labels)
         return out
+
+    def _contact_levers(self, contact) -> np.ndarray:
+        """(npts, 3) the lever arms [m] of a contact's points about its surface frame's origin, world frame, at the
+        target pose: R_t times the points' offsets in the surface frame (fixed in the same body)."""
+        import pinocchio as pin
+
+        model = self.robot.model
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, pin.neutral(model))
+        s = data.oMf[contact.frame_id]
+        return np.array([contact.target_rotation @ (s.rotation.T @ (data.oMf[i].translation - s.translation))
+                         for i in contact.point_ids])
 
     def _load_transfer_values(self, evs) -> tuple[np.ndarray, np.ndarray]:
         """The load_transfer rows (n_rows,) and their Jacobian values in the order of the pattern, from the phases'

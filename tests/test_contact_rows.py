@@ -121,11 +121,24 @@ def test_contact_velocity_and_load_transfer_jacobians_match_finite_differences(s
     assert _fd_check(prob, x, lt, rng) < 1e-6
 
 
-def test_load_transfer_rows_are_the_force_jumps_at_the_boundaries(shift):
-    """The load_transfer rows are (F_end of phase b - 1 - F_start of phase b) / (m g) per point present on both
-    sides and n . F / (m g) of a released (created) point at the end (start), from the kernels evaluated at the
-    boundary posture with each phase's own beta; a planted jump (the support foot's beta at the start of phase 1
-    changed) is reported as that boundary's violation."""
+def _levers(robot, contact):
+    """The points' offsets from the surface frame, in the world at the target rotation (from the URDF placements)."""
+    import pinocchio as pin
+
+    model = robot.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, pin.neutral(model))
+    s = data.oMf[robot.frame_id(contact.surface)]
+    R = contact.target.rotation()
+    return [R @ s.rotation.T @ (data.oMf[robot.frame_id(p)].translation - s.translation) for p in contact.points]
+
+
+def test_load_transfer_rows_are_the_wrench_jumps_at_the_boundaries(shift):
+    """The load_transfer rows are, per contact held across a boundary, the jump of its resultant force / (m g) and
+    of its moment about its target / (m g 0.1 m) (phase b - 1's end minus phase b's start), and per released
+    (created) contact its total normal force at the end (start) / (m g), from the kernels evaluated at the boundary
+    posture with each phase's own beta; a planted jump (the new foot's beta at the start of phase 2 divided by 20:
+    a larger share) is reported at that boundary only."""
     from pipeline.sip import SipOptions
 
     sc, robot, plan, prob = shift
@@ -133,40 +146,54 @@ def test_load_transfer_rows_are_the_force_jumps_at_the_boundaries(shift):
     g = prob.constraints(x)
     layout = plan.layout()
     m = prob.intervals_per_phase
-    labels = [prob.describe_row(i)["name"] for i in range(prob.lt_first, prob.lt_first + len(g) - prob.lt_first)
-              if prob.describe_row(i)["family"] == "load_transfer"]
-    assert {lb.rsplit(".", 1)[1] for lb in labels} == {"fx", "fy", "fz", "released", "created"}
     row = prob.lt_first
+    seen = set()
     for b in (1, 2):
         kp, kn = prob.kernels[b - 1], prob.kernels[b]
         ep = kp.evaluate_interval(layout, plan.ctrl, plan.beta[b - 1], b * m - 1, [1.0], families=("force",))
         en = kn.evaluate_interval(layout, plan.ctrl, plan.beta[b], b * m, [0.0], families=("force",))
-        Fp = dict(zip(kp.contacts.point_names(), ep.sample.forces[0]))
-        Fn = dict(zip(kn.contacts.point_names(), en.sample.forces[0]))
-        want = []
-        for name, F in Fp.items():
-            if name in Fn:
-                want += list((F - Fn[name]) / prob.mg)
+
+        def wrenches(kern, forces):
+            out = {}
+            for ci, c in enumerate(kern.contacts.contacts):
+                F = forces[kern.contacts.point_contact == ci]
+                lever = _levers(robot, sc.contacts[c.name])
+                out[c.name] = (F.sum(axis=0), sum(np.cross(r, f) for r, f in zip(lever, F)))
+            return out
+
+        Wp, Wn = wrenches(kp, ep.sample.forces[0]), wrenches(kn, en.sample.forces[0])
+        want, names = [], []
+        for name, (f, mo) in Wp.items():
+            if name in Wn:
+                want += list((f - Wn[name][0]) / prob.mg) + list((mo - Wn[name][1]) / (prob.mg * 0.1))
+                names += [f"{name}.{k}" for k in ("fx", "fy", "fz", "mx", "my", "mz")]
             else:
-                want.append(F[2] / prob.mg)                 # flat floor: the normal is z
-        want += [F[2] / prob.mg for name, F in Fn.items() if name not in Fp]
+                want.append(f[2] / prob.mg)                 # flat floor: the normal is z
+                names.append(f"{name}.released")
+        for name, (f, _) in Wn.items():
+            if name not in Wp:
+                want.append(f[2] / prob.mg)
+                names.append(f"{name}.created")
+        got = [prob.describe_row(i)["name"] for i in range(row, row + len(want))]
+        assert got == [f"load_transfer/{n}" for n in names]
         np.testing.assert_allclose(g[row: row + len(want)], want, rtol=0, atol=1e-12)
+        seen |= {n.rsplit(".", 1)[1] for n in names}
         row += len(want)
     assert row == prob.lt_first + prob.family_sizes()["load_transfer"]
-    # planted fault: the ratio of the betas at the start of phase 2 changed: a jump at boundary 2 only
+    assert seen == {"fx", "fy", "fz", "mx", "my", "mz", "released", "created"}
+    # planted fault: the new foot's beta at the start of phase 2 divided by 20 (W^-1 ~ 1 / beta: a larger share)
     y = x.copy()
-    y[prob.vars.beta[2][1, 0]] /= 20.0                    # W^-1 ~ 1 / beta: the new foot takes more load
-
-    def worst(z):
-        out = {1: 0.0, 2: 0.0}
-        for v in prob.violations(z, top=len(g)):
-            if v["family"] == "load_transfer":
-                out[v["boundary"]] = max(out[v["boundary"]], v["violation_scaled"])
-        return out
-
-    before, after = worst(x), worst(y)
-    assert after[1] == before[1] and after[2] > before[2] + 0.05, (before, after)
-    assert SipOptions().load_transfer_tol * prob.mg < 0.01 * prob.mg
+    y[prob.vars.beta[2][1, 0]] /= 20.0
+    gy = prob.constraints(y)
+    lt = prob.load_transfer
+    b1 = np.arange(lt[0].first, lt[1].first)
+    np.testing.assert_array_equal(gy[b1], g[b1])
+    created = lt[1].first + list(lt[1].labels).index("RF1.created")
+    assert gy[created] > g[created] + 0.05 and gy[created] > prob.g_ub[created]
+    worst = max(prob.violations(y, top=len(g)), key=lambda v: v["violation_scaled"] if v["family"] ==
+                "load_transfer" and v["name"].endswith("RF1.created") else -1)
+    assert worst["boundary"] == 2 and worst["name"] == "load_transfer/RF1.created"
+    assert SipOptions().load_transfer_tol <= 0.01
 
 
 def test_free_load_transfer_has_no_rows(shift):
