@@ -24,6 +24,10 @@ One approximation, on purpose: the orientation residual ``log3(R_t^T R)`` is tak
 ``w = vee(R_t^T R - R^T R_t) / 2`` (= sin(theta) n): the series of log3 to third order, smooth at the identity
 where the contacts are held (|theta| <= 5e-4 rad), where the exact log3 has a removable 0/0.
 
+The residual rows are the kernel's, rates included (``contacts.residual_blocks``: the velocity blocks of the constant
+components and, with ``PhaseContacts(fixed_rates=True)``, of the fixed ones); the load_transfer rows of
+:mod:`pipeline.sip` are linear in the forces and reach this functional through its weights ``nu`` on F.
+
 Model: the ZYX-root robot (all joints 1-DoF revolute or prismatic, nq == nv). Spatial vectors are written at the
 world origin, [linear; angular] as in Pinocchio, so that the recursive Newton-Euler needs no frame changes: joint
 i's motion subspace is ``S_i = [o_i x z_i; z_i]`` (revolute, world axis z_i through o_i) or ``[z_i; 0]``
