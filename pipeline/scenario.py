@@ -46,10 +46,10 @@ Physical executability (``sip:``, both read by :class:`pipeline.sip.SipProblem`)
   the fixed components (their drift inside it is then unbounded in rate).
 - ``sip.load_transfer``: ``continuous`` (default) or ``free``. ``continuous``: the planned contact forces are
   continuous across phase boundaries (rows on the forces at the boundary's Lobatto nodes, see
-  :mod:`pipeline.sip`): a contact present on both sides of a boundary has the same force on both sides, a contact
-  created at a boundary starts with no more than the minimum load (the friction rows' minimum normal force per
-  point plus a small tolerance) and picks its load up during its phase, a released contact hands its load over
-  before the boundary. It is the default because a robot cannot switch a load between two contacts in no time:
+  :mod:`pipeline.sip`): a contact present on both sides of a boundary has the same force and moment on both
+  sides (within ``SipOptions.load_transfer_tol``, 1 % of m g per component), a contact created at a boundary
+  starts with no more than the minimum load (the friction rows' minimum normal force per point, plus that
+  tolerance) and picks its load up during its phase, a released contact hands its load over before the boundary. It is the default because a robot cannot switch a load between two contacts in no time:
   a load that jumps at a boundary is a step in the ground reaction the controller cannot follow (an impact at a
   touchdown). ``free``: the paper's formulation (Appendix A), beta free in each phase, the forces may jump at a
   boundary.
