@@ -319,8 +319,9 @@ class SipProblem:
         for k in range(K):
             lb[beta_idx[k]], ub[beta_idx[k]] = options.beta_bounds
             # the forces are invariant to scaling every beta of a phase by one factor (F = W^-1 G^T Psi^-1 w is
-            # homogeneous of degree 0 in beta): fix the gauge with the first contact's beta = 1
-            lb[beta_idx[k][0]] = ub[beta_idx[k][0]] = 1.0
+            # homogeneous of degree 0 in beta): fix the gauge with one contact's beta = 1 (_gauge_contact)
+            g_ = self._gauge_contact(k)
+            lb[beta_idx[k][g_]] = ub[beta_idx[k][g_]] = 1.0
         lo, hi = sc.duration_bounds
         lb[dur_idx], ub[dur_idx] = lo, hi
         for p in sc.phases:
@@ -451,6 +452,19 @@ class SipProblem:
         self._hess_structure, self._hess_map = self._build_hessian_structure()
         self._second_order = self._build_second_order() if options.hessian == "exact" else None
         self._key: bytes | None = None
+
+    def _gauge_contact(self, k: int) -> int:
+        """Index in phase k's contacts of the one whose beta is fixed at 1: the first. With continuous load transfer,
+        the first that is held over the whole phase (not created at its start nor released at its end) if there is
+        one: a new (released) contact's load is near zero at that end, which takes a ratio of about 100 between its
+        beta and the others'; were its own beta the fixed one, the others would be pushed to the lower bound."""
+        sc = self.scenario
+        if sc.sip.load_transfer != "continuous":
+            return 0
+        names = sc.phases[k].contacts
+        before = set(sc.phases[k - 1].contacts) if k > 0 else set(names)
+        after = set(sc.phases[k + 1].contacts) if k + 1 < sc.num_phases else set(names)
+        return next((i for i, c in enumerate(names) if c in before and c in after), 0)
 
     def _contact_tolerances(self, kern) -> np.ndarray:
         """(r,) the ``contact`` rows' bounds of phase kernel ``kern`` before scaling: ``contact_tol`` [m, rad] for a
