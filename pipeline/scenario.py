@@ -44,15 +44,19 @@ Physical executability (``sip:``, both read by :class:`pipeline.sip.SipProblem`)
   a touchdown is not an impact the rigid-contact plan does not model. The constant components keep their tighter
   bound (``SipOptions.contact_rate_tol``) if it is below this one. ``null`` keeps only the position tolerance for
   the fixed components (their drift inside it is then unbounded in rate).
-- ``sip.load_transfer``: ``continuous`` (default) or ``free``. ``continuous``: the planned contact forces are
+- ``sip.load_transfer``: ``free`` (default) or ``continuous``. ``continuous``: the planned contact forces are
   continuous across phase boundaries (rows on the forces at the boundary's Lobatto nodes, see
   :mod:`pipeline.sip`): a contact present on both sides of a boundary has the same force and moment on both
   sides (within ``SipOptions.load_transfer_tol``, 1 % of m g per component), a contact created at a boundary
   starts with no more than the minimum load (the friction rows' minimum normal force per point, plus that
-  tolerance) and picks its load up during its phase, a released contact hands its load over before the boundary. It is the default because a robot cannot switch a load between two contacts in no time:
-  a load that jumps at a boundary is a step in the ground reaction the controller cannot follow (an impact at a
-  touchdown). ``free``: the paper's formulation (Appendix A), beta free in each phase, the forces may jump at a
-  boundary.
+  tolerance) and picks its load up during its phase, a released contact hands its load over before the
+  boundary. A robot cannot switch a load between two contacts in no time: a load that jumps at a boundary is a
+  step in the ground reaction its controller cannot follow (at a touchdown, an impact), so ``continuous`` is the
+  physical choice. ``free``: the paper's formulation (Appendix A), beta free in each phase, the forces may jump
+  at a boundary. ``free`` is the default for now only because ``continuous`` does not converge yet: sit_on_chair
+  with both row families stalled near feasibility within the optimize stage's time budget, shift_weight (2
+  intervals per phase) reached IPOPT's iteration limit; the rows are exact (tested) and ready to be made the
+  default once the solve is.
 
 Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
 (:func:`pipeline.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
@@ -307,8 +311,8 @@ class SipSettings:
     # Bound on the velocity of a held contact surface in each fixed and constant component, (linear [m/s],
     # angular [rad/s]); None: the fixed components only within the position tolerance (see the module docstring).
     contact_velocity_limit: tuple[float, float] | None = (1e-3, 1e-3)
-    # Contact forces across phase boundaries, one of LOAD_TRANSFERS: "continuous" or "free" (module docstring).
-    load_transfer: str = "continuous"
+    # Contact forces across phase boundaries, one of LOAD_TRANSFERS: "free" or "continuous" (module docstring).
+    load_transfer: str = "free"
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -250,9 +250,9 @@ sip:
   activation_distance: 0.05         # [m] pairs farther than this are not constraints
   contact_velocity_limit: [0.001, 0.001]   # [m/s, rad/s] a held contact surface moves slower than this in each
                                     # fixed and constant component, touchdowns included (null: no bound)
-  load_transfer: continuous         # contact forces continuous across phase boundaries: a new contact picks its
-                                    # load up over its phase, a released one hands it over before (free: the
-                                    # paper's free beta per phase, forces may jump at a boundary)
+  load_transfer: free               # the paper's free beta per phase: forces may jump at a boundary; continuous:
+                                    # a new contact picks its load up over its phase, a released one hands it
+                                    # over before (not the default yet: see pipeline/scenario.py)
 
 cost:                               # eq. 6.1: a int sum tau^2 dt + b int sum jerk^2 dt + c T (paper values)
   torque: 1.0e-2                    # a

@@ -199,10 +199,11 @@ def _family_nonzeros(prob) -> dict:
     ("shift_weight", {"contact_form": "equality"}),
     ("shift_weight", {"discretization": "grid"}),
     ("shift_weight", {"friction_form": "pyramid"}),
-    ("shift_weight", {"sip": {"contact_velocity_limit": None, "load_transfer": "free"}}),
+    ("shift_weight", {"sip": {"contact_velocity_limit": None}}),
     ("sit_on_chair", {}),
+    ("sit_on_chair", {"sip": {"load_transfer": "continuous"}}),
 ], ids=["shift_weight", "shift_weight-equality", "shift_weight-grid", "shift_weight-pyramid",
-        "shift_weight-no-velocity-limit-free-load", "sit_on_chair"])
+        "shift_weight-no-velocity-limit", "sit_on_chair", "sit_on_chair-continuous-load"])
 def test_estimate_counts_are_exactly_the_sip_problems(name, options):
     """Variables, rows and Jacobian nonzeros per family and the Hessian pattern's nonzeros, from the scenario and
     the parameter file alone, equal the built SipProblem's (sit_on_chair: regions, cylinders, 70 pairs)."""

@@ -14,7 +14,7 @@ def shift():
     from pipeline.scenario import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
-    sc = load_scenario("shift_weight")
+    sc = _with_sip(load_scenario("shift_weight"), load_transfer="continuous")
     robot = load_robot(sc.robot)
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
     return sc, robot, plan, SipProblem(sc, robot, plan, SipOptions())
@@ -231,15 +231,15 @@ def test_bad_sip_settings_are_one_line_errors(tmp_path, text, names):
 
 
 def test_sip_settings_read_from_the_scenario(tmp_path):
-    """Defaults (1 mm/s, 1 mrad/s; continuous), an explicit limit, ``null`` and ``free`` as written."""
+    """Defaults (1 mm/s, 1 mrad/s; free), an explicit limit, ``null`` and ``continuous`` as written."""
     from pipeline import REPO_ROOT
     from pipeline.scenario import load_scenario
 
     assert load_scenario("shift_weight").sip.contact_velocity_limit == (1e-3, 1e-3)
-    assert load_scenario("shift_weight").sip.load_transfer == "continuous"
+    assert load_scenario("shift_weight").sip.load_transfer == "free"
     src = (REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text()
-    for text, limit, transfer in (("contact_velocity_limit: [0.002, 0.003]", (0.002, 0.003), "continuous"),
-                                  ("contact_velocity_limit: null\n  load_transfer: free", None, "free")):
+    for text, limit, transfer in (("contact_velocity_limit: [0.002, 0.003]", (0.002, 0.003), "free"),
+                                  ("contact_velocity_limit: null\n  load_transfer: continuous", None, "continuous")):
         path = tmp_path / "shift_weight.yaml"
         path.write_text(src.replace("sip:\n", f"sip:\n  {text}\n", 1))
         sc = load_scenario(path)

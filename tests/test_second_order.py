@@ -103,20 +103,23 @@ def test_orientation_series_matches_log3_near_the_identity(sitting):
 
 
 def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient():
-    """SipProblem's "exact" Hessian of sigma f + lam . g (torque, friction, contact, velocity and collision_knot rows;
-    shift_weight has no region rows, and the interval minima, whose argmin term comes from differences in tau, have
-    their own tests below)
-    equals central differences of the exact Lagrangian gradient, durations included, on shift_weight; nothing lies
+    """SipProblem's "exact" Hessian of sigma f + lam . g (torque, friction, contact with the fixed components' rates,
+    load_transfer, velocity and collision_knot rows; shift_weight has no region rows, and the interval minima, whose
+    argmin term comes from differences in tau, have their own tests below) equals central differences of the exact Lagrangian gradient, durations included, on shift_weight; nothing lies
     outside the declared pattern."""
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
+    import dataclasses
+
     sc = load_scenario("shift_weight")
+    sc = dataclasses.replace(sc, sip=dataclasses.replace(sc.sip, load_transfer="continuous"))   # its rows too
     robot = load_robot(sc.robot)
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
     prob = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
+    assert prob.family_sizes()["load_transfer"] > 0
     rng = np.random.default_rng(0)
     free = np.flatnonzero(prob.x_lb < prob.x_ub)
     x = prob.pack(plan) + 1e-3 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub)
