@@ -35,15 +35,18 @@ optimize stages before allocating anything.
 
 Physical executability (``sip:``, both read by :class:`pipeline.sip.SipProblem`):
 
-- ``sip.contact_velocity_limit: [linear, angular]`` (optional, default ``[0.001, 0.001]``: 1 mm/s and 1 mrad/s;
-  ``null``: none): while a contact holds, the velocity of its surface in each fixed and constant component
+- ``sip.contact_velocity_limit: [linear, angular]`` (optional, e.g. ``[0.001, 0.001]``: 1 mm/s and 1 mrad/s;
+  default ``null``: none): while a contact holds, the velocity of its surface in each fixed and constant component
   (``R_target^T pdot`` [m/s] for x, y, z and ``R_target^T omega`` [rad/s] for roll, pitch, yaw: near the held pose
   the rates of ``R_target^T (p - p_target)`` and ``log3(R_target^T R)``) is bounded by this over every interval
   (Bernstein coefficients, as the other continuous constraints), touchdowns included: the spline is C2, so a
   contact's first interval starting at rest in its components means the previous phase ends there at rest, and
   a touchdown is not an impact the rigid-contact plan does not model. The constant components keep their tighter
   bound (``SipOptions.contact_rate_tol``) if it is below this one. ``null`` keeps only the position tolerance for
-  the fixed components (their drift inside it is then unbounded in rate).
+  the fixed components (their drift inside it is then unbounded in rate). ``null`` is the default for now only
+  because with the bound sit_on_chair's solve did not reach IPOPT's tolerance within the optimize stage's time
+  budget on the development machine (its best feasible iterate passed the audit, every contact surface then
+  slower than the bound); shift_weight solves with it.
 - ``sip.load_transfer``: ``free`` (default) or ``continuous``. ``continuous``: the planned contact forces are
   continuous across phase boundaries (rows on the forces at the boundary's Lobatto nodes, see
   :mod:`pipeline.sip`): a contact present on both sides of a boundary has the same force and moment on both
@@ -310,7 +313,7 @@ class SipSettings:
     activation_distance: float = 0.05
     # Bound on the velocity of a held contact surface in each fixed and constant component, (linear [m/s],
     # angular [rad/s]); None: the fixed components only within the position tolerance (see the module docstring).
-    contact_velocity_limit: tuple[float, float] | None = (1e-3, 1e-3)
+    contact_velocity_limit: tuple[float, float] | None = None
     # Contact forces across phase boundaries, one of LOAD_TRANSFERS: "free" or "continuous" (module docstring).
     load_transfer: str = "free"
 

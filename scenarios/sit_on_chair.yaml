@@ -248,8 +248,9 @@ sip:
   equality_order: 2                 # Ne, order for the equality (contact) constraints (0..poly_order)
   collision_samples: 5              # coarse samples per interval before the golden-section search (2..50)
   activation_distance: 0.05         # [m] pairs farther than this are not constraints
-  contact_velocity_limit: [0.001, 0.001]   # [m/s, rad/s] a held contact surface moves slower than this in each
-                                    # fixed and constant component, touchdowns included (null: no bound)
+  contact_velocity_limit: null      # [linear m/s, angular rad/s], e.g. [0.001, 0.001]: a held contact surface moves
+                                    # slower than this in each fixed and constant component, touchdowns included
+                                    # (null: no bound; not the default yet, see pipeline/scenario.py)
   load_transfer: free               # the paper's free beta per phase: forces may jump at a boundary; continuous:
                                     # a new contact picks its load up over its phase, a released one hands it
                                     # over before (not the default yet: see pipeline/scenario.py)

@@ -14,7 +14,7 @@ def shift():
     from pipeline.scenario import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
-    sc = _with_sip(load_scenario("shift_weight"), load_transfer="continuous")
+    sc = _with_sip(load_scenario("shift_weight"), load_transfer="continuous", contact_velocity_limit=(1e-3, 1e-3))
     robot = load_robot(sc.robot)
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
     return sc, robot, plan, SipProblem(sc, robot, plan, SipOptions())
@@ -231,11 +231,11 @@ def test_bad_sip_settings_are_one_line_errors(tmp_path, text, names):
 
 
 def test_sip_settings_read_from_the_scenario(tmp_path):
-    """Defaults (1 mm/s, 1 mrad/s; free), an explicit limit, ``null`` and ``continuous`` as written."""
+    """Defaults (no velocity bound; free), an explicit limit, ``null`` and ``continuous`` as written."""
     from pipeline import REPO_ROOT
     from pipeline.scenario import load_scenario
 
-    assert load_scenario("shift_weight").sip.contact_velocity_limit == (1e-3, 1e-3)
+    assert load_scenario("shift_weight").sip.contact_velocity_limit is None
     assert load_scenario("shift_weight").sip.load_transfer == "free"
     src = (REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text()
     for text, limit, transfer in (("contact_velocity_limit: [0.002, 0.003]", (0.002, 0.003), "free"),

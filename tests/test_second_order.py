@@ -115,7 +115,8 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
     import dataclasses
 
     sc = load_scenario("shift_weight")
-    sc = dataclasses.replace(sc, sip=dataclasses.replace(sc.sip, load_transfer="continuous"))   # its rows too
+    sc = dataclasses.replace(sc, sip=dataclasses.replace(sc.sip, load_transfer="continuous",   # their rows too
+                                                         contact_velocity_limit=(1e-3, 1e-3)))
     robot = load_robot(sc.robot)
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
     prob = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
