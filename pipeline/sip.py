@@ -344,7 +344,8 @@ class SipProblem:
             if kern.contacts.friction_form == "cone":                      # rows (-Fn, cone) per point
                 fric_ub[0::2] = -options.min_normal_force / (robot.total_mass * GRAVITY)
                 fric_ub[1::2] = -options.cone_margin / (robot.total_mass * GRAVITY) ** 2
-            ctol_rows = self._contact_tolerances(kern) * (0.0 if options.contact_form == "equality" else CONTACT_SCALE)
+            tols = self._contact_tolerances(kern)        # as ctol scaled (the same arithmetic as before the rates)
+            ctol_rows = np.where(tols == options.contact_tol, ctol, ctol * tols / options.contact_tol)
             for fam, labels, lo_, hi_, ncoef in (
                 ("torque", kern.torque_rows, -np.ones(30), np.ones(30), self.map_ineq.shape[0]),
                 ("friction", kern.friction_rows, None, fric_ub, self.map_ineq.shape[0]),
