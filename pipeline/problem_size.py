@@ -11,7 +11,7 @@ Counts (the formulas follow ``SipProblem.__init__`` and ``_build_structure``). K
 J = K m intervals, n = ``sip.poly_order`` (n + 1 Lobatto nodes), Ne = ``sip.equality_order``; the robot has nj
 actuated joints and nv = nj + 6 DoFs (ZYX root), nf = nv - (constant joints) of them free, nvel = nf - 6 of them
 actuated. Phase k has nc_k contacts, np_k contact points, r_k contact residual rows (one per fixed or constant
-component) and t_k = |{k-1, k, k+1} ∩ [0, K)| local durations. ``kept(L, q)`` is the number of rows of a family
+component, plus one per fixed component with ``sip.contact_velocity_limit`` in the tolerance form: its rate) and t_k = |{k-1, k, k+1} ∩ [0, K)| local durations. ``kept(L, q)`` is the number of rows of a family
 with L labels and q coefficients per interval: L (q + (m - 1)(q - 1)) if q > 1 (the first coefficient of every
 interval but a phase's first is the previous one's last and is left out), L m if q = 1.
 
@@ -29,6 +29,10 @@ interval but a phase's first is the previous one's last and is left out), L m if
   run's last end), 4 s_p + K nonzeros each; the grid has no interval minima, and these knot rows are its
   ``collision`` rows;
 - ``region``: 2 rows of 4 nf + K nonzeros per partially defined contact on a box (:mod:`pipeline.region`);
+- ``load_transfer`` (``sip.load_transfer: continuous``): per phase boundary b (1..K-1), per contact present on
+  both sides 3 rows (its force) plus, with more than one point, 3 (its moment; 2 for an edge of two points, whose
+  moment along the edge vanishes), and 1 per contact created or released there, each with 3 nf + 2 nc_{b-1} +
+  2 nc_b + t'_b nonzeros, t'_b = |{b-2, .., b+1} ∩ [0, K)|;
 - ``rest``: 2 nf rows of 2 nonzeros.
 
 These counts are exact (``tests/test_bad_sizes_geometry.py`` compares them with the SipProblem), and so is the
@@ -265,7 +269,11 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
         return robot_info(scenario.robot).surfaces[surface].link
 
     rows = dict.fromkeys(("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region",
-                          "rest"), 0)
+                          "load_transfer", "rest"), 0)
+    rates = sip.contact_velocity_limit is not None and contact_form == "tolerance"
+
+    def residuals(c) -> int:                            # contact rows per interval coefficient of contact c
+        return len(c.fixed) + len(c.constant) + (len(c.fixed) if rates else 0)
     nnz = dict(rows)
     blocks = kernel = 0
     block_entries = 0                                   # Hessian blocks: sum_k m C_k (C_k + 1) / 2
@@ -277,7 +285,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
         contacts = scenario.phase_contacts(k)
         nc = len(contacts)
         npt = sum(len(c.points) for c in contacts)
-        res = sum(len(c.fixed) + len(c.constant) for c in contacts)
+        res = sum(residuals(c) for c in contacts)
         t = len([p for p in (k - 1, k, k + 1) if 0 <= p < K])
         C = 4 * nf + 2 * nc + t
         variables += 2 * nc
@@ -287,7 +295,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
             nnz[fam] += r * C
             blocks += m * labels * q * C
         for c in contacts:
-            r = _kept(len(c.fixed) + len(c.constant), q_contact, m)
+            r = _kept(residuals(c), q_contact, m)
             rows["contact"] += r
             nnz["contact"] += r * (4 * free_support(rc.link_support[link_of_surface(c.surface)]) + t)
         blocks += m * res * q_contact * C
@@ -336,6 +344,16 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
         if not ("x" in c.fixed and "y" in c.fixed) and scenario.body(c.env).shape == "box":
             rows["region"] += 2
             nnz["region"] += 2 * (4 * nf + K)
+    if sip.load_transfer == "continuous":
+        for b in range(1, K):
+            before, after = scenario.phase_contacts(b - 1), scenario.phase_contacts(b)
+            held = {c.name for c in after}
+            kept = [c for c in before if c.name in held]
+            r = (sum(3 + {1: 0, 2: 2}.get(len(c.points), 3) for c in kept)
+                 + len({c.name for c in before} ^ held))
+            t2 = len([p for p in range(b - 2, b + 2) if 0 <= p < K])
+            rows["load_transfer"] += r
+            nnz["load_transfer"] += r * (3 * nf + 2 * len(before) + 2 * len(after) + t2)
     rows["rest"] = 2 * nf
     nnz["rest"] = 4 * nf
     rows = {f: v for f, v in rows.items() if v or f in ("velocity", "collision", "rest")}
