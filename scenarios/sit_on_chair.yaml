@@ -250,7 +250,8 @@ sip:
   activation_distance: 0.05         # [m] pairs farther than this are not constraints
   contact_velocity_limit: null      # [linear m/s, angular rad/s], e.g. [0.001, 0.001]: a held contact surface moves
                                     # slower than this in each fixed and constant component, touchdowns included
-                                    # (null: no bound; not the default yet, see pipeline/scenario.py)
+                                    # (null: no bound; not the default yet, see pipeline/scenario.py). The SIP's
+                                    # rows; the audit checks the top-level contact_velocity_limit below
   load_transfer: free               # the paper's free beta per phase: forces may jump at a boundary; continuous:
                                     # a new contact picks its load up over its phase, a released one hands it
                                     # over before (not the default yet: see pipeline/scenario.py)
