@@ -208,9 +208,9 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     if hessian != "exact" or warmup_iter <= 0:
         return solve(problem, x0, options=opts("lbfgs" if hessian != "exact" else "exact", max_iter),
                      time_budget=remaining(), progress=prog, feasibility_tol=constr_viol_tol)
-    first = solve(problem, x0, options=opts("lbfgs", warmup_iter), time_budget=remaining(), progress=prog,
-                  feasibility_tol=constr_viol_tol, use_problem_hessian=False)
-    if first.stopped_by is not None:
+    first = solve(problem, x0, options=opts("lbfgs", min(warmup_iter, max_iter)), time_budget=remaining(),
+                  progress=prog, feasibility_tol=constr_viol_tol, use_problem_hessian=False)
+    if first.stopped_by is not None or first.iterations >= max_iter:   # stopped, or max_iter spent on the warm-up
         return first
     second = exact_from_warmup(first.iterations, "monotone")
     if not second.success and second.stopped_by is None and second.status not in NO_RETRY_STATUSES:

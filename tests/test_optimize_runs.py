@@ -177,3 +177,13 @@ def test_ctrl_c_stops_the_stage_and_the_run_and_resume_continues(imported, tmp_p
 
     res = run_cli(["optimize", SCENARIO, "--runs-dir", runs, "--resume", "--max-iter", "2", "--warmup-iter", "1"])
     assert f"resuming from {opt / 'attempt' / 'checkpoint.npz'}" in res.stdout
+
+
+def test_max_iter_bounds_the_warm_up_too(imported, tmp_path):
+    """--max-iter is the limit of the whole solve: with the default 60-iteration L-BFGS warm-up, --max-iter 2 stops
+    after 2 iterations (the warm-up used to run its 60 first)."""
+    runs = _copy_runs(imported, tmp_path / "runs")
+    res = run_cli(["optimize", SCENARIO, "--runs-dir", runs, "--max-iter", "2"])
+    assert res.code != 0
+    summary = json.loads((_optimize_dir(runs) / "summary.json").read_text())
+    assert summary["iterations"] == 2 and summary["status"] == "Maximum_Iterations_Exceeded", summary["status"]
