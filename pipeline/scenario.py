@@ -56,10 +56,8 @@ Physical executability (``sip:``, both read by :class:`pipeline.sip.SipProblem`)
   boundary. A robot cannot switch a load between two contacts in no time: a load that jumps at a boundary is a
   step in the ground reaction its controller cannot follow (at a touchdown, an impact), so ``continuous`` is the
   physical choice. ``free``: the paper's formulation (Appendix A), beta free in each phase, the forces may jump
-  at a boundary. ``free`` is the default for now only because ``continuous`` does not converge yet: sit_on_chair
-  with both row families stalled near feasibility within the optimize stage's time budget, shift_weight (2
-  intervals per phase) reached IPOPT's iteration limit; the rows are exact (tested) and ready to be made the
-  default once the solve is.
+  at a boundary. ``free`` is the default for now only because the solve with ``continuous`` does not converge yet
+  (docs/decisions.md); the rows are exact (tested) and ready to be made the default once it does.
 
 Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
 (:func:`pipeline.region.target_off_surface`): a planar contact's points on the face its target's z axis is the

@@ -74,7 +74,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   the jumps of its 3 n_p point components span only the 6 dimensions of lambda_prev / beta_prev - lambda_next /
   beta_next (3 for a point contact); bounding each point component gives a planar contact 12 rows of rank 6, and
   when more than six of them reach their bounds the active gradients are dependent (the equality form's trouble:
-  undetermined multipliers; sit_on_chair's solve stalled far from feasibility). One row per wrench
+  undetermined multipliers; see docs/decisions.md). One row per wrench
   component is independent; a contact's centre of pressure is then continuous as well. Why rows and not a
   reparametrized beta: beta enters through a weighted pseudo-inverse, no beta gives zero load (the friction rows
   keep every point at ``min_normal_force`` or more, on purpose: at zero load the cone is degenerate), and a

@@ -188,3 +188,10 @@ def test_unwritable_output_directory_is_named_even_as_root(tmp_path, monkeypatch
                          (["model", "hrp2", "--out", tmp_path / "hrp2"], "--out"),
                          (["bench", "model", "--out", tmp_path / "bench.json"], "--out")):
         assert_clean_error(run_cli(argv), option, str(tmp_path), "cannot write", "permission denied")
+
+
+def test_unknown_stage_for_until_is_one_line_naming_it(tmp_path):
+    """``mcsip run --until`` takes a stage name; another word stops at parse time, naming the option."""
+    result = run_cli(["run", "shift_weight", "--until", "optimise", "--runs-dir", tmp_path / "runs"])
+    assert_clean_error(result, "--until", "optimise", "optimize")
+    assert not (tmp_path / "runs").exists()
