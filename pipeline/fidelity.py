@@ -169,32 +169,30 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
             loaded_any |= on
     unplanned_s = _r(loaded_any.sum() * dt, 4)
     peaks = {}
-    for name, ct in scenario.contacts.items():
-        i = surfaces.index(ct.surface)
-        span = contact[:, i] == cid[name]
-        if not span.any():
-            continue
+    # (contact, its scenario entry, its surface's column, the samples where it is planned) of every planned contact
+    held = [(name, ct, surfaces.index(ct.surface), contact[:, surfaces.index(ct.surface)] == cid[name])
+            for name, ct in scenario.contacts.items()]
+    held = [h for h in held if h[3].any()]
+    for name, ct, i, span in held:
         planned_peak = float(load_plan[span, i].max())
         k = int(np.flatnonzero(span)[np.argmax(load_sim[span, i])])
         limit = c.peak_factor * planned_peak + c.peak_margin * W
         peaks[name] = {"surface": ct.surface, "planned_peak_N": _r(planned_peak), "simulated_peak_N": _r(load_sim[k, i]),
                        "t_peak": _r(t[k], 4), "limit_N": _r(limit), "pass": bool(load_sim[k, i] <= limit)}
+    unplanned_pass = unplanned_s <= c.unplanned_time + 1e-12
+    peaks_pass = all(p["pass"] for p in peaks.values())
     crit["no_unplanned_load"] = {
-        "pass": unplanned_s <= c.unplanned_time + 1e-12 and all(p["pass"] for p in peaks.values()),
+        "pass": unplanned_pass and peaks_pass,
         "limit": (f"bodies not in a planned contact loaded > {100 * c.unplanned_load:g} % m g for <= "
                   f"{1e3 * c.unplanned_time:g} ms in all; each contact's peak <= {c.peak_factor:g} x planned peak "
                   f"+ {100 * c.peak_margin:g} % m g"),
-        "unplanned_time_s": unplanned_s, "unplanned_time_pass": unplanned_s <= c.unplanned_time + 1e-12,
+        "unplanned_time_s": unplanned_s, "unplanned_time_pass": unplanned_pass,
         "threshold_N": _r(thr), "limit_s": c.unplanned_time, "bodies": bodies, "peaks": peaks,
-        "peaks_pass": all(p["pass"] for p in peaks.values())}
+        "peaks_pass": peaks_pass}
 
     # 3. every planned contact carries load while its planned load is significant
     carry = {}
-    for name, ct in scenario.contacts.items():
-        i = surfaces.index(ct.surface)
-        span = contact[:, i] == cid[name]
-        if not span.any():
-            continue
+    for name, ct, i, span in held:
         need = span & (load_plan[:, i] > c.carry_planned * W)
         got = need & (load_sim[:, i] > c.carry_load * W)
         frac = float(got.sum() / need.sum()) if need.any() else None
