@@ -18,9 +18,10 @@ Evaluation of each sample (k = its phase, tau = normalized phase time):
 - ``q, v, a``: the plan's cubic B-splines evaluated by ``scipy.interpolate.BSpline`` on the plan's knots.
 - Contact forces, Appendix A, directly: the required wrench about the centre of mass from the centroidal
   dynamics, ``w = [m (c'' - g) ; dL_G/dt]`` (``pin.computeCentroidalMomentumTimeVariation``), then
-  ``F = W^-1 G^T Psi^-1 w`` with ``G_i = [I ; [p_i - c]x]``, ``W_i^-1 = R_e diag(1/(beta alpha), 1/(beta alpha),
-  1/beta) R_e^T``, ``Psi = sum_i G_i W_i^-1 G_i^T`` (``R_e`` = the contact's target rotation, beta from the
-  plan, alpha and mu from the scenario). ``F``: force of the environment on the robot, world frame [N].
+  ``F = W^-1 G^T Psi^-1 w`` with ``G_i = [I ; [p_i - c]x]``, ``W_i^-1 = gamma R_e diag(1/alpha, 1/alpha, 1)
+  R_e^T``, ``Psi = sum_i G_i W_i^-1 G_i^T`` (``R_e`` = the contact's target rotation, the weight gamma from the
+  plan's share coefficients: 1 / beta, or gamma itself with ``sip.load_transfer: continuous``; alpha and mu from
+  the scenario). ``F``: force of the environment on the robot, world frame [N].
 - Torques: ``tau = rnea(q, v, a) - sum_i J_i^T F_i`` on the actuated joints (``J_i``: Pinocchio's
   LOCAL_WORLD_ALIGNED frame Jacobian of contact point i). Its six root rows must vanish: their maximum is the
   ``base_wrench_residual`` diagnostic, a check of the centroidal wrench against the RNEA's base rows.
@@ -109,7 +110,9 @@ import numpy as np
 import pinocchio as pin
 
 from pipeline import GRAVITY
+from pipeline.contact import share_weights
 from pipeline.errors import ArtifactError, InfeasibleError, McsipError
+from pipeline.plan import plan_share
 from pipeline.scenario import POSE_COMPONENTS
 
 #: Constraint families, in report order.
@@ -320,8 +323,12 @@ def check_plan(plan, scenario, robot) -> None:
             b = np.asarray(plan.beta[k])
             if b.shape != (nc, 2):
                 problems.append(f"beta of phase {k} has shape {b.shape}, expected ({nc}, 2)")
-            elif not np.all(np.isfinite(b)) or np.any(b <= 0):
+            elif plan_share(scenario) == "beta" and (not np.all(np.isfinite(b)) or np.any(b <= 0)):
                 problems.append(f"beta of phase {k} must be finite and > 0, got {b.tolist()}")
+            elif plan_share(scenario) == "gamma" and (not np.all(np.isfinite(b)) or np.any(b < 0)
+                                                       or np.all(b == 0, axis=0).any()):
+                problems.append(f"the contact weights (gamma) of phase {k} must be finite, >= 0 and not all zero "
+                                f"at a phase end, got {b.tolist()}")
         if not np.all(np.isfinite(plan.ctrl)):
             problems.append("its control points are not all finite")
     if problems:
@@ -706,13 +713,13 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
             out["surface_v"][c.name][sel] = Vs[:, i]
 
         # Appendix A about the centre of mass: F = W^-1 G^T Psi^-1 w
-        beta = plan.beta_at(k, S.tau[sel])                                 # (m_k, nc)
+        gamma = share_weights(plan.beta_at(k, S.tau[sel]), plan_share(scenario))[0]   # (m_k, nc) weights
         point_c = np.repeat(np.arange(len(pcs)), [len(c.points) for c in pcs])
         Re = np.array([c.target.rotation() for c in pcs])[point_c]         # (np, 3, 3) z = contact normal
         alpha = np.array([c.alpha for c in pcs])[point_c]
         mu = np.array([c.friction for c in pcs])[point_c]
         diag = np.stack((1.0 / alpha, 1.0 / alpha, np.ones(npt)), axis=-1)   # (np, 3)
-        Winv = np.einsum("pij,pj,pkj->pik", Re, diag, Re)[None] / beta[:, point_c, None, None]  # (m_k, np, 3, 3)
+        Winv = np.einsum("pij,pj,pkj->pik", Re, diag, Re)[None] * gamma[:, point_c, None, None]  # (m_k, np, 3, 3)
         G = np.zeros((m_k, npt, 6, 3))                                     # G_i = [I ; [p_i - c]x]
         G[:, :, :3, :] = np.eye(3)
         G[:, :, 3:, :] = _skew(P - com[:, None, :])

@@ -9,7 +9,8 @@ Conventions (Lengagne et al. 2013, Sections 3.1, 3.3, 3.4):
 - Each contact has a target frame (``R_t``, ``p_t``, world) for its robot surface frame and an environment
   frame rotation ``R_e`` whose z axis is the outward normal of the environment surface (by default
   ``R_e = R_t``: the surface frame's z points into the robot, along the force).
-- One weight ``beta`` per contact (all its points), ``alpha`` weights the tangential components (Appendix A).
+- One weight per contact (all its points), ``alpha`` weights the tangential components (Appendix A): the
+  paper's ``beta`` (``W^-1 ~ 1 / beta``) or its inverse ``gamma`` (:data:`SHARES`, :func:`share_weights`).
 
 Friction (eq. 3.4). The paper's merged form (3.5) ``Fx^2 + Fy^2 - sign(Fz) mu^2 Fz^2`` has a second
 derivative that jumps at ``Fz = 0``. :data:`FRICTION_FORMS`:
@@ -50,6 +51,31 @@ FRICTION_FORMS = ("cone", "pyramid")
 
 #: Default tangential weight alpha of Appendix A [-] (the paper's value, Section 6.1).
 DEFAULT_ALPHA = 1000.0
+
+#: Parametrizations of a contact's share of the load (its weight gamma, ``W^-1 = gamma W0^-1``, Appendix A):
+#: ``"beta"``, the paper's beta > 0 with gamma = 1 / beta; ``"gamma"``, gamma itself >= 0 (zero: no load).
+SHARES = ("beta", "gamma")
+
+#: The share parametrization of each ``sip.load_transfer`` (:mod:`pipeline.scenario`): ``free`` is the paper's
+#: beta linear over each phase; ``continuous`` has gamma piecewise linear over the motion, zero where a contact
+#: is created or released (:mod:`pipeline.sip`).
+SHARE_OF_LOAD_TRANSFER = {"free": "beta", "continuous": "gamma"}
+
+
+def share_weights(p: np.ndarray, share: str) -> tuple[np.ndarray, np.ndarray]:
+    """The weights gamma of share coefficients ``p`` (any shape) and d gamma / d p, elementwise: ``share`` "beta":
+    gamma = 1 / p (p > 0), "gamma": gamma = p (p >= 0). Raises :class:`InfeasibleError` outside that domain."""
+    p = np.asarray(p, dtype=float)
+    if share == "beta":
+        if np.any(p <= 0):
+            raise InfeasibleError(f"beta must be > 0, got min {p.min()!r}")
+        g = 1.0 / p
+        return g, -g * g
+    if share == "gamma":
+        if np.any(p < 0):
+            raise InfeasibleError(f"gamma must be >= 0, got min {p.min()!r}")
+        return p, np.ones_like(p)
+    raise ValueError(unknown_name_message("load share parametrization", share, SHARES))
 
 _SMALL_ANGLE = 1e-4  # [rad] below it, log3 / Jlog3 use their Taylor series
 

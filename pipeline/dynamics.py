@@ -15,11 +15,17 @@ Forces (Appendix A, eq. .6--.9). Reference point = root origin ``p0 = q[0:3]``. 
 ``J2_i^T F_i = [F_i ; E^T (r_i x F_i)]`` with ``r_i = p_i - p0`` and ``E(yaw, pitch, roll)`` the map from Euler
 rates to world angular velocity, so the required wrench is ``w = [D[0:3] ; E^-T D[3:6]]`` (world force and
 moment about p0) and ``G_i = [I ; [r_i]x]``. The forces minimizing ``1/2 sum F_i^T W_i F_i`` subject to
-``sum G_i F_i = w``, ``W_i^-1 = R_e diag(1/alpha, 1/alpha, 1) R_e^T / beta_c`` are
+``sum G_i F_i = w``, ``W_i^-1 = gamma_c W0_i^-1``, ``W0_i^-1 = R_e diag(1/alpha, 1/alpha, 1) R_e^T`` are
 
-    lambda = Psi^-1 w,  Psi = sum_i G_i W_i^-1 G_i^T (6x6),  F_i = W_i^-1 G_i^T lambda.
+    lambda = Psi^-1 w,  Psi = sum_i gamma_c G_i W0_i^-1 G_i^T (6x6),  F_i = gamma_c Ft_i,  Ft_i = W0_i^-1 G_i^T lambda.
 
-The solution does not depend on the reference point; ``D[:6] = J2^T F`` holds to round-off.
+The solution does not depend on the reference point; ``D[:6] = J2^T F`` holds to round-off. ``gamma_c`` >= 0 is
+contact c's share weight, from the kernel's inputs p by :attr:`DynamicsKernel.share`
+(:func:`pipeline.contact.share_weights`): ``"beta"``, the paper's ``gamma = 1 / beta`` with beta > 0; ``"gamma"``,
+``gamma = p`` >= 0, where ``gamma_c = 0`` gives contact c exactly no load while the others carry the wrench (Psi
+stays invertible if they can). ``Ft`` (the force per unit weight) stays defined there: with share ``"gamma"``
+the friction rows are on ``Ft``, the force the contact takes as its weight grows from zero (same cone, the
+minimum normal force per unit weight), so a contact created with no load is not a degenerate cone.
 
 Derivatives (no finite differences, no AD):
 
@@ -27,7 +33,9 @@ Derivatives (no finite differences, no AD):
   WORLD frame and ``data.oMi``); every frame Jacobian is built from ``data.J`` in numpy:
   ``J_p = support_mask * (V0 - [p]x Z)`` with ``(V0, Z)`` the linear/angular rows of ``data.J``.
 - ``F``: implicit differentiation of the KKT system through ``Psi^-1``, ``G(q)`` (``dr_i/dq = J_i`` without
-  the root translation columns), ``E(q)`` (analytic in yaw and pitch) and ``W(beta)``.
+  the root translation columns), ``E(q)`` (analytic in yaw and pitch) and ``W(gamma)``: ``d Psi / d gamma_c
+  lambda = sum_{i in c} G_i Ft_i``, ``d F_i / d gamma_c = gamma_c d Ft_i / d gamma_c + Ft_i`` (no division by
+  gamma), then times ``d gamma / d p``.
 - ``d(J^T F)/dq`` at fixed world F (the torque's kinematic term) in closed form from the joint axes: with
   ``z_b`` the world axis of DoF b (zero for translations) and ``Q[:, a] = sum_i J_i[:, a] x F_i``,
   ``T[a, b] = z_b . Q[:, a]`` if b is an ancestor of (or equal to) a, ``T[b, a]`` if a is a strict ancestor
@@ -35,7 +43,8 @@ Derivatives (no finite differences, no AD):
   the kinematic Hessian with F, exact; the same identities give the q-derivatives of frame velocities.
 
 Shapes: ``n`` samples, ``nv`` DoFs (Pinocchio v order), ``nc`` contacts, ``np`` contact points; the
-sample-level Jacobian columns are stacked ``[q (nv) | v (nv) | a (nv) | beta (nc)]``.
+sample-level Jacobian columns are stacked ``[q (nv) | v (nv) | a (nv) | beta (nc)]`` ("beta" = the share
+coefficients p, whichever the parametrization).
 """
 
 from __future__ import annotations
@@ -45,7 +54,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from pipeline.contact import PhaseContacts, contact_residuals, friction_values, skew
+from pipeline.contact import SHARES, PhaseContacts, contact_residuals, friction_values, share_weights, skew
 from pipeline.errors import InfeasibleError, unknown_name_message
 
 
@@ -93,8 +102,10 @@ class SampleEval(NamedTuple):
 
     ``torque``: joint torques, SoT order [N.m], m = 30. ``force``: contact forces, world frame, rows
     ``<contact>.<point>.f<x|y|z>`` [N], m = 3 np. ``friction``: friction constraints (<= 0), see
-    :mod:`pipeline.contact`. ``contact``: kinematic residuals (= 0). ``forces``: ``force.value`` as
-    (n, np, 3) [N]. ``base_residual``: ``D[:6] - J2^T F`` (n, 6), zero to round-off.
+    :mod:`pipeline.contact`, on ``friction_force``: ``force`` itself (share "beta") or the force per unit weight
+    ``Ft = F / gamma`` (share "gamma", see the module docstring). ``contact``: kinematic residuals (= 0).
+    ``forces``: ``force.value`` as (n, np, 3) [N]. ``base_residual``: ``D[:6] - J2^T F`` (n, 6), zero to
+    round-off.
     """
 
     torque: SampleFamily
@@ -103,6 +114,10 @@ class SampleEval(NamedTuple):
     contact: SampleFamily
     forces: np.ndarray
     base_residual: np.ndarray
+    friction_force: SampleFamily | None = None
+
+    def _with_friction_force(self) -> "SampleEval":
+        return self if self.friction_force is not None else self._replace(friction_force=self.force)
 
 
 class IntervalFamily(NamedTuple):
@@ -219,9 +234,12 @@ class DynamicsKernel:
     :class:`~pipeline.contact.PhaseContacts`. Holds its own Pinocchio data (not thread-safe).
     """
 
-    def __init__(self, robot, contacts: PhaseContacts):
+    def __init__(self, robot, contacts: PhaseContacts, *, share: str = "beta"):
         if robot.root != "zyx":
             raise ValueError(f"DynamicsKernel needs the 'zyx' root model, got {robot.root!r}")
+        if share not in SHARES:
+            raise ValueError(unknown_name_message("load share parametrization", share, SHARES))
+        self.share = share
         self.robot = robot
         self.contacts = contacts
         self.model = robot.model
@@ -249,7 +267,7 @@ class DynamicsKernel:
         self._need_rates = bool(any(c.rate_mask(contacts.fixed_rates).any() for c in contacts.contacts))
         pc = contacts.point_contact
         self._pc = pc
-        self._Winv = contacts.weight_inv[pc]                      # (np, 3, 3) times 1/beta
+        self._Winv = contacts.weight_inv[pc]                      # (np, 3, 3) W0^-1: W^-1 = gamma W0^-1
         ind = np.zeros((3 * self.n_points, self.nc))
         ind[np.arange(3 * self.n_points), np.repeat(pc, 3)] = 1.0
         self._ind = ind                                           # (3 np, nc) point rows -> contact
@@ -303,15 +321,15 @@ class DynamicsKernel:
     # -------------------------------------------------------------- sample level
     def evaluate(self, q, v, a, beta) -> SampleEval:
         """All families at n samples: ``q``, ``v``, ``a`` (n, nv) [rad, rad/s, rad/s^2; Pinocchio order],
-        ``beta`` (n, nc) > 0. 1-D inputs are one sample. See :class:`SampleEval`."""
+        ``beta`` (n, nc): the contacts' share coefficients p (:attr:`share`: beta > 0, or gamma >= 0); the
+        Jacobians' last nc columns are with respect to them. 1-D inputs are one sample. See :class:`SampleEval`."""
         q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
         beta = np.atleast_2d(np.asarray(beta, dtype=float))
         n, nv, nc, npt = q.shape[0], self.nv, self.nc, self.n_points
         if q.shape[1] != nv or v.shape != q.shape or a.shape != q.shape or beta.shape != (n, nc):
             raise ValueError(f"expected q, v, a of shape ({n}, {nv}) and beta ({n}, {nc}); got "
                              f"{q.shape}, {v.shape}, {a.shape}, {beta.shape}")
-        if np.any(beta <= 0):
-            raise InfeasibleError(f"beta must be > 0, got min {beta.min()!r}")
+        gam, dgam = share_weights(beta, self.share)                   # (n, nc) gamma and d gamma / d p
         ncol = self.ncol
         D, dD, dtau, Jw, H = self._pinocchio(q, v, a)
 
@@ -339,44 +357,47 @@ class DynamicsKernel:
         rhs_u[:, :, 4] -= np.einsum("nji,nj->ni", dEp, u)
         dw[:, 3:6, : 3 * nv] = EiT @ rhs_u
 
-        # ---- forces (Appendix A)
+        # ---- forces (Appendix A): F_i = gamma_c W0_i^-1 G_i^T lambda = gamma_c Ft_i
         r = p[:, :npt] - q[:, None, 0:3]                              # (n, np, 3)
         skr = skew(r)                                                 # (n, np, 3, 3)
         G = np.empty((n, 6, 3 * npt))
         G[:, 0:3] = self._I3
         G[:, 3:6] = skr.transpose(0, 2, 1, 3).reshape(n, 3, 3 * npt)
-        Ab = self._Winv[None] / beta[:, self._pc, None, None]         # (n, np, 3, 3) W^-1
+        g3 = np.repeat(gam[:, self._pc], 3, axis=1)                   # (n, 3 np) gamma of each force component
         G4 = G.reshape(n, 6, npt, 3).transpose(0, 2, 1, 3)            # (n, np, 6, 3)
-        GA = (G4 @ Ab).transpose(0, 2, 1, 3).reshape(n, 6, 3 * npt)   # (n, 6, 3 np) G W^-1
-        Psi = GA @ np.swapaxes(G, 1, 2)                               # (n, 6, 6)
-        # One solve gives lambda and K^T = Psi^-1 G W^-1, K (3 np x 6) the weighted pseudo-inverse of G:
-        # F = K w (eq. 3.8) and dF = K (dw - dPsi lambda) + ..., fewer right-hand sides than dlambda.
+        GA0 = (G4 @ self._Winv[None]).transpose(0, 2, 1, 3).reshape(n, 6, 3 * npt)   # (n, 6, 3 np) G W0^-1
+        Psi = (GA0 * g3[:, None, :]) @ np.swapaxes(G, 1, 2)           # (n, 6, 6) sum gamma G W0^-1 G^T
+        # One solve gives lambda and K0^T = Psi^-1 G W0^-1: Ft = K0 w (eq. 3.8 per unit gamma) and
+        # dFt = K0 (dw - dPsi lambda) + ..., fewer right-hand sides than dlambda.
         try:
-            sol = np.linalg.solve(Psi, np.concatenate((w[..., None], GA), axis=2))   # (n, 6, 1 + 3 np)
+            sol = np.linalg.solve(Psi, np.concatenate((w[..., None], GA0), axis=2))   # (n, 6, 1 + 3 np)
         except np.linalg.LinAlgError as exc:
             raise InfeasibleError(f"singular contact wrench matrix Psi for contacts "
                                   f"{[c.name for c in self.contacts.contacts]}: {exc}") from None
         lam = sol[:, :, 0]                                            # (n, 6)
-        K = np.swapaxes(sol[:, :, 1:], 1, 2)                          # (n, 3 np, 6)
-        F_flat = np.einsum("nij,ni->nj", GA, lam)                     # (n, 3 np) = W^-1 G^T lambda
+        K0 = np.swapaxes(sol[:, :, 1:], 1, 2)                         # (n, 3 np, 6)
+        Ft_flat = np.einsum("nij,ni->nj", GA0, lam)                   # (n, 3 np) = W0^-1 G^T lambda
+        F_flat = g3 * Ft_flat
         F = F_flat.reshape(n, npt, 3)
 
-        # ---- force Jacobians: d(Psi lambda) = dw, F = W^-1 G^T lambda
+        # ---- force Jacobians: d(Psi lambda) = dw, Ft = W0^-1 G^T lambda, F = gamma Ft
         Rq = Jp.copy()
         Rq[..., 0:3] = 0.0                                            # dr/dq (n, np, 3, nv)
         Rq_flat = Rq.reshape(n, 3 * npt, nv)
-        Y = (Ab @ skew(lam[:, None, 3:6])) @ Rq                       # (n, np, 3, nv) W^-1 [lam_m]x dr
-        Y_flat = Y.reshape(n, 3 * npt, nv)
+        Y0 = (self._Winv[None] @ skew(lam[:, None, 3:6])) @ Rq        # (n, np, 3, nv) W0^-1 [lam_m]x dr
+        Y0_flat = Y0.reshape(n, 3 * npt, nv)
         skF_flat = skew(F).transpose(0, 2, 1, 3).reshape(n, 3, 3 * npt)
         S = skF_flat @ Rq_flat                                        # (n, 3, nv) sum F x dr
         rhs = dw
-        rhs[:, :, :nv] -= G @ Y_flat
+        rhs[:, :, :nv] -= G @ (g3[..., None] * Y0_flat)
         rhs[:, 3:6, :nv] += S
-        wc = (G * F_flat[:, None, :]) @ self._ind                     # (n, 6, nc) wrench of each contact
-        rhs[:, :, 3 * nv :] += wc / beta[:, None, :]
-        dF = K @ rhs                                                  # (n, 3 np, ncol) W^-1 G^T dlambda
-        dF[:, :, :nv] += Y_flat
-        dF[:, :, 3 * nv :] -= (F_flat[:, :, None] / beta[:, None, :]) * self._ind[None]
+        rhs[:, :, 3 * nv :] -= (G * Ft_flat[:, None, :]) @ self._ind  # d Psi / d gamma_c lambda = sum_c G Ft
+        dFt = K0 @ rhs                                                # (n, 3 np, ncol) W0^-1 G^T dlambda
+        dFt[:, :, :nv] += Y0_flat
+        dF = g3[..., None] * dFt
+        dF[:, :, 3 * nv :] += Ft_flat[:, :, None] * self._ind[None]
+        dFt[:, :, 3 * nv :] *= dgam[:, None, :]                       # gamma columns -> p columns
+        dF[:, :, 3 * nv :] *= dgam[:, None, :]
 
         # ---- torques: tau = D - J^T F, d/dq adds -d(J^T F)/dq at fixed world F
         vi = self.vi
@@ -389,10 +410,14 @@ class DynamicsKernel:
         dtau -= np.swapaxes(Jp_flat[:, :, vi], 1, 2) @ dF             # (n, 30, ncol), dD[vi] from _pinocchio
         dtau[:, :, :nv] += T_act
 
-        # ---- friction
-        g, dg_dF = friction_values(self.contacts, F)                  # (n, np, k), (n, np, k, 3)
+        # ---- friction, on F (share "beta") or on Ft (share "gamma": defined at zero load, see the module docstring)
+        if self.share == "gamma":
+            Ff, dFf = Ft_flat.reshape(n, npt, 3), dFt
+        else:
+            Ff, dFf = F, dF
+        g, dg_dF = friction_values(self.contacts, Ff)                 # (n, np, k), (n, np, k, 3)
         kf = g.shape[-1]
-        dfric = (dg_dF @ dF.reshape(n, npt, 3, ncol)).reshape(n, npt * kf, ncol)
+        dfric = (dg_dF @ dFf.reshape(n, npt, 3, ncol)).reshape(n, npt * kf, ncol)
 
         # ---- contact residuals of the surface frames
         Js = Jlin[:, npt:]                                            # (n, nc, 3, nv)
@@ -414,7 +439,9 @@ class DynamicsKernel:
             contact=SampleFamily("contact", self.contact_rows, cval, cjac, nv),
             forces=F,
             base_residual=tau_full[:, :6],
-        )
+            friction_force=(SampleFamily("friction_force", self.force_rows, Ff.reshape(n, 3 * npt), dFf, nv)
+                            if self.share == "gamma" else None),
+        )._with_friction_force()
 
     # -------------------------------------------------------------- interval level
     def evaluate_intervals(self, layout, P, beta_coef, intervals, tau, *, families=None) -> IntervalEval:

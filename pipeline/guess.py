@@ -30,7 +30,7 @@ import pinocchio as pin
 from pipeline.bspline import SplineLayout, interpolate_waypoints
 from pipeline.contact import PhaseContacts
 from pipeline.dynamics import DynamicsKernel
-from pipeline.plan import Plan
+from pipeline.plan import Plan, initial_shares
 from pipeline.stance import held_contact
 
 
@@ -189,5 +189,5 @@ def initial_plan(robot, scenario, settings: GuessSettings | None = None, *, prog
     ctrl, report = contact_consistent_ctrl(robot, sc, layout, Q)
     plan = Plan(scenario=sc.name, robot=sc.robot, durations=durations, intervals_per_phase=sc.sip.intervals_per_phase,
                 ctrl=ctrl, dof_names=tuple(robot.model.names[j] for j in range(1, robot.model.njoints)),
-                beta=[np.ones((len(p.contacts), 2)) for p in sc.phases], meta={"stage": "import"})
+                beta=initial_shares(sc), meta={"stage": "import"})
     return InitialGuess(plan, stances, timing, report)

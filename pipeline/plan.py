@@ -9,8 +9,11 @@ Plan contents (all SI):
 - ``durations`` (K,) [s], ``intervals_per_phase`` m: the knot layout (:class:`pipeline.bspline.SplineLayout`);
 - ``ctrl`` (K m + 3, nv): control points of every DoF of the ZYX-root model (:func:`pipeline.robot.load_robot`),
   columns in Pinocchio's v order, named by ``dof_names``;
-- ``beta``: per phase, (nc_k, 2) values of each active contact's beta at the phase start and end (Appendix A;
-  beta is linear in time over the phase), contacts in the scenario's phase order.
+- ``beta``: per phase, (nc_k, 2) values of each active contact's share coefficient at the phase start and end
+  (Appendix A; linear in time over the phase), contacts in the scenario's phase order. What they are depends on
+  the scenario's ``sip.load_transfer`` (:func:`plan_share`): the paper's beta (``free``) or the weight
+  gamma = 1 / beta (``continuous``: zero where a contact is created or released, the same value on both sides of
+  a boundary for a contact held across it).
 """
 
 from __future__ import annotations
@@ -131,7 +134,8 @@ class Plan:
 
 def phase_kernels(scenario, robot, *, friction_form: str = "cone", fixed_rates: bool = False):
     """One :class:`~pipeline.dynamics.DynamicsKernel` per phase, with the scenario's contacts (``fixed_rates``: rate
-    rows for their fixed components too, :class:`~pipeline.contact.PhaseContacts`)."""
+    rows for their fixed components too, :class:`~pipeline.contact.PhaseContacts`) and the share parametrization
+    of its ``sip.load_transfer`` (:func:`plan_share`)."""
     from pipeline.contact import ContactModel, PhaseContacts
     from pipeline.dynamics import DynamicsKernel
 
@@ -139,8 +143,48 @@ def phase_kernels(scenario, robot, *, friction_form: str = "cone", fixed_rates: 
     for k in range(scenario.num_phases):
         contacts = PhaseContacts(tuple(ContactModel.from_scenario(robot, c) for c in scenario.phase_contacts(k)),
                                  friction_form=friction_form, fixed_rates=fixed_rates)
-        kernels.append(DynamicsKernel(robot, contacts))
+        kernels.append(DynamicsKernel(robot, contacts, share=plan_share(scenario)))
     return kernels
+
+
+def plan_share(scenario) -> str:
+    """What a plan's ``beta`` arrays hold for this scenario (:data:`pipeline.contact.SHARE_OF_LOAD_TRANSFER`):
+    "beta" (``sip.load_transfer: free``) or "gamma" (``continuous``)."""
+    from pipeline.contact import SHARE_OF_LOAD_TRANSFER
+
+    return SHARE_OF_LOAD_TRANSFER[scenario.sip.load_transfer]
+
+
+def share_boundaries(scenario) -> list[tuple[str, int, int]]:
+    """The contact lives of a scenario: (contact name, first phase, last phase) for every run of consecutive
+    phases a contact is held in, in order of first phase then scenario phase order. With share "gamma" a
+    life's weight is zero at its first phase's start unless that is phase 0 (created there) and at its last
+    phase's end unless that is the last phase (released there)."""
+    lives, open_ = [], {}
+    K = scenario.num_phases
+    for k in range(K + 1):
+        names = scenario.phases[k].contacts if k < K else ()
+        for c in list(open_):
+            if c not in names:
+                lives.append((c, open_.pop(c), k - 1))
+        for c in names:
+            open_.setdefault(c, k)
+    return sorted(lives, key=lambda l: (l[1], scenario.phases[l[1]].contacts.index(l[0])))
+
+
+def initial_shares(scenario) -> list[np.ndarray]:
+    """The import guess's share coefficients, per phase (nc_k, 2): beta = 1 (share "beta"); gamma = 1, but 0 at a
+    contact's creation (a phase start other than the motion's) and release (a phase end other than the
+    motion's), so that the guess already satisfies the continuous load transfer (share "gamma")."""
+    K = scenario.num_phases
+    out = [np.ones((len(p.contacts), 2)) for p in scenario.phases]
+    if plan_share(scenario) == "gamma":
+        for name, first, last in share_boundaries(scenario):
+            if first > 0:
+                out[first][scenario.phases[first].contacts.index(name), 0] = 0.0
+            if last < K - 1:
+                out[last][scenario.phases[last].contacts.index(name), 1] = 0.0
+    return out
 
 
 def zyx_to_freeflyer(robot, ff_robot, q, v, a):

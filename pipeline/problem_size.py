@@ -29,10 +29,8 @@ interval but a phase's first is the previous one's last and is left out), L m if
   run's last end), 4 s_p + K nonzeros each; the grid has no interval minima, and these knot rows are its
   ``collision`` rows;
 - ``region``: 2 rows of 4 nf + K nonzeros per partially defined contact on a box (:mod:`pipeline.region`);
-- ``load_transfer`` (``sip.load_transfer: continuous``): per phase boundary b (1..K-1), per contact present on
-  both sides 3 rows (its force) plus, with more than one point, 3 (its moment; 2 for an edge of two points, whose
-  moment along the edge vanishes), and 1 per contact created or released there, each with 3 nf + 2 nc_{b-1} +
-  2 nc_b + t'_b nonzeros, t'_b = |{b-2, .., b+1} ∩ [0, K)|;
+- ``load_transfer`` (``sip.load_transfer: continuous``): per phase boundary b (1..K-1), one row per contact held
+  across it (its weight on both sides), 2 nonzeros each;
 - ``rest``: 2 nf rows of 2 nonzeros.
 
 These counts are exact (``tests/test_bad_sizes_geometry.py`` compares them with the SipProblem), and so is the
@@ -346,14 +344,9 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
             nnz["region"] += 2 * (4 * nf + K)
     if sip.load_transfer == "continuous":
         for b in range(1, K):
-            before, after = scenario.phase_contacts(b - 1), scenario.phase_contacts(b)
-            held = {c.name for c in after}
-            kept = [c for c in before if c.name in held]
-            r = (sum(3 + {1: 0, 2: 2}.get(len(c.points), 3) for c in kept)
-                 + len({c.name for c in before} ^ held))
-            t2 = len([p for p in range(b - 2, b + 2) if 0 <= p < K])
-            rows["load_transfer"] += r
-            nnz["load_transfer"] += r * (3 * nf + 2 * len(before) + 2 * len(after) + t2)
+            held = set(scenario.phases[b - 1].contacts) & set(scenario.phases[b].contacts)
+            rows["load_transfer"] += len(held)
+            nnz["load_transfer"] += 2 * len(held)
     rows["rest"] = 2 * nf
     nnz["rest"] = 4 * nf
     rows = {f: v for f, v in rows.items() if v or f in ("velocity", "collision", "rest")}

@@ -5,11 +5,14 @@ IPOPT's Newton step needs the Hessian of the Lagrangian. Its curvature comes fro
 the spline layer above them is linear in the control points (the duration terms are added in :mod:`pipeline.sip`).
 This module gives, per sample, the exact Hessian in z of a *linear* functional of those outputs,
 
-    l(z) = mu_tau . tau(z) + nu . F(z) + mu_res . residual(z).
+    l(z) = mu_tau . tau(z) + nu . Ff(z) + mu_res . residual(z),
 
-The quadratic functions of them (the friction rows, quadratic in F; the cost |tau|^2) are reduced to it by the
-chain rule in :mod:`pipeline.sip`: Hess phi(F(z)) = J_F^T (Hess phi) J_F + Hess (grad phi . F), with the first
-derivatives from the kernel. (Differentiating them here instead triples the expression: 3.1 M instructions
+``Ff`` the forces the friction rows are on (the kernel's ``friction_force``: the contact forces F with share
+"beta", the forces per unit weight Ft = F / gamma with share "gamma", :mod:`pipeline.dynamics`; the last nc entries
+of z are the share coefficients of :attr:`~pipeline.dynamics.DynamicsKernel.share`). The quadratic functions of
+them (the friction rows, quadratic in Ff; the cost |tau|^2) are reduced to it by the chain rule in
+:mod:`pipeline.sip`: Hess phi(Ff(z)) = J_Ff^T (Hess phi) J_Ff + Hess (grad phi . Ff), with the first derivatives
+from the kernel. (Differentiating them here instead triples the expression: 3.1 M instructions
 against 1.07 M for this functional on a two-feet phase of HRP-2, 13.6 against 3.3 ms per sample.)
 
 Why CasADi here and not Pinocchio: the PyPI Pinocchio has no ``pinocchio.casadi`` and its second-order
@@ -25,8 +28,7 @@ One approximation, on purpose: the orientation residual ``log3(R_t^T R)`` is tak
 where the contacts are held (|theta| <= 5e-4 rad), where the exact log3 has a removable 0/0.
 
 The residual rows are the kernel's, rates included (``contacts.residual_blocks``: the velocity blocks of the constant
-components and, with ``PhaseContacts(fixed_rates=True)``, of the fixed ones); the load_transfer rows of
-:mod:`pipeline.sip` are linear in the forces and reach this functional through its weights ``nu`` on F.
+components and, with ``PhaseContacts(fixed_rates=True)``, of the fixed ones).
 
 Model: the ZYX-root robot (all joints 1-DoF revolute or prismatic, nq == nv). Spatial vectors are written at the
 world origin, [linear; angular] as in Pinocchio, so that the recursive Newton-Euler needs no frame changes: joint
@@ -124,8 +126,9 @@ def _vee_skew_part(R):
 class SampleHessian:
     """Per-sample Hessian of the phase kernel's weighted outputs (see the module docstring).
 
-    ``kernel``: the phase's :class:`~pipeline.dynamics.DynamicsKernel`. Per sample: ``z`` = (q, v, a, beta),
-    (3 nv + nc,); weights ``mu_tau`` (30,) on the torques (SoT order), ``nu`` (3 np,) on the world contact forces,
+    ``kernel``: the phase's :class:`~pipeline.dynamics.DynamicsKernel`. Per sample: ``z`` = (q, v, a, p),
+    (3 nv + nc,), p the share coefficients; weights ``mu_tau`` (30,) on the torques (SoT order), ``nu`` (3 np,) on
+    the friction forces Ff (world frame; the kernel's ``friction_force``),
     ``mu_res`` on the contact residuals (the kernel's row orders). :attr:`values` (z -> tau, F, friction,
     residual) is the mirror itself, for the tests.
     """
@@ -176,17 +179,18 @@ class SampleHessian:
         Ei = self._euler_rate_inverse(q[3], q[4])
         w = ca.vertcat(D[0:3], Ei.T @ D[3:6])
         pc = contacts.point_contact
-        Gs, Ws = [], []
+        gam = 1.0 / beta if kernel.share == "beta" else beta         # contact weights gamma (nc,)
+        Gs = []
         Psi = ca.SX.zeros(6, 6)
         for k in range(npt):
             r = pf[k] - q[0:3]
             G = ca.vertcat(ca.SX.eye(3), ca.skew(r))
-            W = ca.DM(contacts.weight_inv[pc[k]]) / beta[int(pc[k])]
-            Psi += G @ W @ G.T
+            Psi += gam[int(pc[k])] * (G @ ca.DM(contacts.weight_inv[pc[k]]) @ G.T)
             Gs.append(G)
-            Ws.append(W)
         lam = _spd_solve(Psi, w)
-        F = [Ws[k] @ Gs[k].T @ lam for k in range(npt)]
+        Ft = [ca.DM(contacts.weight_inv[pc[k]]) @ Gs[k].T @ lam for k in range(npt)]   # per unit weight
+        F = [gam[int(pc[k])] * Ft[k] for k in range(npt)]
+        Ff = Ft if kernel.share == "gamma" else F                      # what the friction rows are on
         # ---- torques: D - sum_k J_k^T F_k, J_k^T F_k = S_a . [F_k; p_k x F_k] over the supports of its body
         ext = [0] * nv
         for k in range(npt):
@@ -199,7 +203,7 @@ class SampleHessian:
         # ---- friction
         fric = []
         for k in range(npt):
-            Fl = ca.DM(contacts.env_rotation[pc[k]]).T @ F[k]
+            Fl = ca.DM(contacts.env_rotation[pc[k]]).T @ Ff[k]
             mu = float(contacts.friction[pc[k]])
             if contacts.friction_form == "cone":
                 fric += [-Fl[2], Fl[0] ** 2 + Fl[1] ** 2 - (mu * Fl[2]) ** 2]
@@ -228,13 +232,13 @@ class SampleHessian:
                 res[int(row)] = e[comp]
         res = ca.vertcat(*res) if nr else ca.SX(0, 1)
         self.n_fric, self.n_res, self.n_force = fric.numel(), res.numel(), 3 * npt
-        Fv = ca.vertcat(*F)
+        Fv, Ffv = ca.vertcat(*F), ca.vertcat(*Ff)
         mt = ca.SX.sym("mu_tau", tau.numel())
         nu = ca.SX.sym("nu_force", self.n_force)
         mr = ca.SX.sym("mu_res", self.n_res)
-        ell = ca.dot(mt, tau) + ca.dot(nu, Fv) + (ca.dot(mr, res) if nr else 0)
-        self.values = ca.Function("kernel_values", [z], [tau, Fv, fric, res], ["z"],
-                                  ["tau", "force", "friction", "residual"])
+        ell = ca.dot(mt, tau) + ca.dot(nu, Ffv) + (ca.dot(mr, res) if nr else 0)
+        self.values = ca.Function("kernel_values", [z], [tau, Fv, fric, res, Ffv], ["z"],
+                                  ["tau", "force", "friction", "residual", "friction_force"])
         self.hessian_fn = ca.Function("linear_functional_hessian", [z, mt, nu, mr], [ca.hessian(ell, z)[0]])
         self._mapped: dict[int, ca.Function] = {}
 
@@ -244,8 +248,9 @@ class SampleHessian:
         return ca.vertcat(ca.horzcat(cy * tp, sy * tp, 1), ca.horzcat(-sy, cy, 0), ca.horzcat(cy / cp, sy / cp, 0))
 
     def hessian(self, z: np.ndarray, mu_tau: np.ndarray, nu_force: np.ndarray, mu_res: np.ndarray) -> np.ndarray:
-        """Hessians in z of ``mu_tau . tau + nu_force . F + mu_res . residual`` at n samples: ``z`` (n, nz),
-        ``mu_tau`` (n, 30), ``nu_force`` (n, 3 np) (world forces, the kernel's point order), ``mu_res`` (n, nr);
+        """Hessians in z of ``mu_tau . tau + nu_force . Ff + mu_res . residual`` at n samples: ``z`` (n, nz),
+        ``mu_tau`` (n, 30), ``nu_force`` (n, 3 np) (on the friction forces Ff, world frame, the kernel's point
+        order), ``mu_res`` (n, nr);
         returns (n, nz, nz). Evaluated on two threads."""
         n = z.shape[0]
         ev = self._mapped.get(n)

@@ -4,8 +4,9 @@ Variables x (:class:`VariableLayout`):
 
 - the control points of every DoF that moves (base included; the scenario's constant joints are left out),
   ``ctrl[c, i]`` for all c: the first three are fixed by their bounds (the start posture, at rest);
-- the beta coefficients of every (phase, contact): values at the phase start and end, beta linear in time;
-  the first contact's are fixed at 1 (the forces depend on the ratios of the betas only);
+- the share coefficients of every (phase, contact): values at the phase start and end, linear in time: the
+  paper's beta (``sip.load_transfer: free``; the first contact's fixed at 1 in every phase, as the forces depend on
+  the ratios of the betas only) or the weights gamma (``continuous``, see ``load_transfer`` below);
 - the phase durations T_k (bounded by the scenario's ``duration_bounds``; a fixed duration has lb = ub).
 
 Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
@@ -61,30 +62,23 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
 - ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface,
   :data:`pipeline.region.REGION_MARGIN` from the edges (:mod:`pipeline.region`): the surface frame's in-plane
   coordinates at the start of the contact's first phase; the contact rows then hold it there;
-- ``load_transfer`` (``sip.load_transfer: continuous``): the planned forces do not jump at a phase boundary b
-  (between phases b - 1 and b). The forces are F = W^-1 G^T Psi^-1 w (App. A), functions of (q, v, a) and of the
-  phase's beta; at the boundary q, v, a are the same on both sides (C2 spline), the contact set and beta are not.
-  The rows use the forces at the boundary's two Lobatto nodes, which the kernel evaluates anyway (phase b - 1's
-  last, phase b's first): per contact present on both sides, the jump of its resultant force (/ m g) and, for more
-  than one point, of its moment about its target position (/ (m g MOMENT_ARM), the points' lever arms at the
-  target pose), each world component within ±``load_transfer_tol`` (1 %); per contact created at b (released at
-  b), its total normal force at the start of phase b (end of phase b - 1) at most its points' ``min_normal_force``
-  + ``load_transfer_tol`` m g: it picks its load up during its phase (hands it over during the previous one).
-  Why a contact's wrench and not its points' forces: a contact's point forces are W^-1 G_p^T lambda / beta_c, so
-  the jumps of its 3 n_p point components span only the 6 dimensions of lambda_prev / beta_prev - lambda_next /
-  beta_next (3 for a point contact); bounding each point component gives a planar contact 12 rows of rank 6, and
-  when more than six of them reach their bounds the active gradients are dependent (the equality form's trouble:
-  undetermined multipliers; see docs/decisions.md). One row per wrench
-  component is independent; a contact's centre of pressure is then continuous as well. Why rows and not a
-  reparametrized beta: beta enters through a weighted pseudo-inverse, no beta gives zero load (the friction rows
-  keep every point at ``min_normal_force`` or more, on purpose: at zero load the cone is degenerate), and a
-  continuing contact's force depends on every contact's beta on both sides; a two-sided band on a smooth
-  function of the same variables is what IPOPT handles well. The rows are linear in F: their curvature is the
-  force's, given to the CasADi mirror as weights on F at those two nodes. The betas at a phase's ends carry them
-  (a large beta is a small share: W^-1 ~ 1 / beta); the load then moves with beta, linear in time, over the phase.
-  Columns: the three control points that act at the knot (the fourth of each side has a zero basis, slope and
-  curvature there), both phases' beta and the durations of phases b - 2 .. b + 1. ``free``: no such rows (the
-  paper's formulation);
+- ``load_transfer`` (``sip.load_transfer: continuous``): the planned forces do not jump at a phase boundary, by
+  construction. The forces are F = W^-1 G^T Psi^-1 w (App. A) with W^-1 = gamma_c W0^-1; q, v, a are continuous
+  (C2 spline), so the forces are continuous wherever every contact's weight gamma_c is, and a contact that
+  appears or disappears at a boundary has gamma_c = 0 there. So with this setting the share coefficients are
+  the weights gamma themselves (share "gamma", :mod:`pipeline.dynamics`), linear over each phase like the paper's
+  beta, with gamma = 0 (a fixed variable) at a contact's creation and release (a contact created at a boundary
+  starts with no load and picks it up over its phase; one about to be released hands its load over during its
+  last phase), one row per contact held across a boundary b: gamma at phase b - 1's end - gamma at phase b's
+  start = 0 (linear, two nonzeros, no curvature), and one gauge for the whole motion (the forces are invariant
+  to one common scaling of every gamma): the first contact's gamma at the start = 1. The friction rows are then on
+  the forces per unit weight Ft = F / gamma, which stay defined and in the cone at gamma = 0 (a contact picks up
+  its load along a direction inside its cone, its centre of pressure inside the support: ``min_normal_force``
+  per unit weight). Why by construction and not by rows on the force jumps: rows bound the jumps only within a
+  tolerance, at the price of coupled two-sided bands on nonlinear functions of every beta on both sides (the
+  paper's beta reaches zero load only at beta = infinity), which IPOPT did not solve (docs/decisions.md); the
+  weights make the continuity exact and linear. ``free``: the paper's formulation, beta per phase, the forces may
+  jump at a boundary;
 - ``rest``: zero velocity and acceleration at the end (the last three control points equal).
 Joint position limits are bounds on the control points (convex hull, App. B.2).
 
@@ -110,7 +104,7 @@ of the DoFs supporting either body of the pair: the dropped entries are structur
 
 Hessian (``SipOptions(hessian="exact")``, :meth:`SipProblem.hessian_values`): the Hessian of the Lagrangian over the
 same per-interval blocks, exact for the cost and the torque, friction, contact (with their rate rows),
-load_transfer and velocity rows (second derivatives
+velocity rows (the load_transfer rows are linear; second derivatives
 of the kernel from its CasADi mirror, :mod:`pipeline.second_order`, chained exactly through the spline basis and
 the durations), the region rows, and the collision rows wherever the witnesses stay on their features
 (:meth:`pipeline.collision.CollisionModel.core_hessian`, plus an interior interval minimum's argmin motion:
@@ -129,7 +123,8 @@ import numpy as np
 from pipeline import GRAVITY
 from pipeline.bspline import SplineLayout
 from pipeline.interval_bounds import interval_polynomial
-from pipeline.plan import Plan, phase_kernels
+from pipeline.errors import ScenarioError
+from pipeline.plan import Plan, phase_kernels, plan_share, share_boundaries
 from pipeline.region import REGION_MARGIN, contact_regions
 
 DISCRETIZATIONS = ("sip", "grid")
@@ -139,7 +134,6 @@ FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "collision
             "rest")
 CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
 COLLISION_SCALE = 10.0     # distance rows in dm
-MOMENT_ARM = 0.1          # [m] the load_transfer moment rows are scaled by m g times this (a foot's half length)
 KNOT_CLEARANCE = 1e-3      # [m] the collision_knot rows ask this much beyond the margin (see the module docstring)
 SATURATION_BLEND = 0.01    # [m] collision rows saturate smoothly over this width below the activation distance
 ARGMIN_STEP = 2e-3         # normalized-time step of the argmin curvature's central differences
@@ -156,7 +150,8 @@ class SipOptions:
     """Settings of the NLP that are not in the scenario."""
 
     discretization: str = "sip"          # "sip" or "grid"
-    beta_bounds: tuple[float, float] = (0.01, 100.0)
+    beta_bounds: tuple[float, float] = (0.01, 100.0)   # the share coefficients' bounds (beta, or gamma where it
+                                                       # is not fixed at 0 or at the gauge's 1)
     friction_form: str = "cone"
     min_normal_force: float = 2.0        # [N] per contact point: keeps the centre of pressure strictly inside the
                                          # support, where the friction rows are not degenerate (at F = 0 every row
@@ -169,9 +164,6 @@ class SipOptions:
     contact_rate_tol: float = 1.25e-4    # [m/s, rad/s] the same for the constant components (velocity rows): their
                                          # position drifts by the integral, <= 0.5 mm over 4 s of contact (with
                                          # 5e-4 m/s an exact-Hessian plan drifted a wrist 1.04 mm: audit FAIL)
-    load_transfer_tol: float = 0.01      # [fraction of m g] the load_transfer rows' tolerance per contact and world
-                                         # component of its force jump (its moment jump: times MOMENT_ARM), and on
-                                         # a new or released contact's normal force above its min_normal_force
     cone_margin: float = 4.0             # [N^2] friction cone rows |Ft|^2 - mu^2 Fn^2 <= -cone_margin: a margin
                                          # ~cone_margin / (2 mu Fn) [N] for the remainder between the nodes (at 0 an
                                          # exact-Hessian plan's seat cone was 0.006 N outside for 1 ms: audit FAIL)
@@ -194,24 +186,6 @@ class _CurvatureItem(NamedTuple):
     gq: np.ndarray
     mask: np.ndarray
     pair: int
-
-
-class _LoadTransfer(NamedTuple):
-    """The load_transfer rows of one phase boundary b (between phases b - 1 and b): row = A_prev F_prev + A_next
-    F_next, F_prev (3 np_prev,) the world forces of phase b - 1's points at its end, F_next (3 np_next,) phase b's at
-    its start [N], both already divided by m g in the matrices; bounds, names and Jacobian columns (x indices:
-    control points b m .. b m + 2 of every free DoF, control-point major, then phase b - 1's and phase b's beta,
-    then the durations ``durations`` index)."""
-
-    boundary: int
-    first: int                   # first row
-    A_prev: np.ndarray           # (R, 3 np_prev)
-    A_next: np.ndarray           # (R, 3 np_next)
-    lb: np.ndarray               # (R,)
-    ub: np.ndarray               # (R,)
-    labels: tuple
-    cols: np.ndarray             # (C,)
-    durations: list              # phases of the duration columns
 
 
 class VariableLayout(NamedTuple):
@@ -316,12 +290,30 @@ class SipProblem:
                 lb[ctrl_idx[:, i]], ub[ctrl_idx[:, i]] = -1.2, 1.2
         for c in range(3):                                                 # start posture at rest
             lb[ctrl_idx[c]] = ub[ctrl_idx[c]] = initial.ctrl[c, free]
+        self.share = plan_share(sc)
         for k in range(K):
             lb[beta_idx[k]], ub[beta_idx[k]] = options.beta_bounds
-            # the forces are invariant to scaling every beta of a phase by one factor (F = W^-1 G^T Psi^-1 w is
-            # homogeneous of degree 0 in beta): fix the gauge with one contact's beta = 1 (_gauge_contact)
-            g_ = self._gauge_contact(k)
-            lb[beta_idx[k][g_]] = ub[beta_idx[k][g_]] = 1.0
+            if self.share == "beta":
+                # the forces are invariant to scaling every beta of a phase by one factor (F = W^-1 G^T Psi^-1 w
+                # is homogeneous of degree 0 in beta): fix the gauge with the first contact's beta = 1
+                lb[beta_idx[k][0]] = ub[beta_idx[k][0]] = 1.0
+        if self.share == "gamma":
+            # gamma = 0 where a contact is created or released (no load there); gamma is continuous across the
+            # boundaries (the load_transfer rows), so the forces are invariant only to one scaling of every
+            # gamma of the motion at once: the gauge is the first contact's gamma at the start, = 1
+            for name, first, last in share_boundaries(sc):
+                if first > 0:
+                    i = beta_idx[first][sc.phases[first].contacts.index(name), 0]
+                    lb[i] = ub[i] = 0.0
+                if last < K - 1:
+                    i = beta_idx[last][sc.phases[last].contacts.index(name), 1]
+                    lb[i] = ub[i] = 0.0
+            lb[beta_idx[0][0, 0]] = ub[beta_idx[0][0, 0]] = 1.0
+            for b in range(1, K):
+                if not set(sc.phases[b - 1].contacts) & set(sc.phases[b].contacts):
+                    raise ScenarioError(f"phases {b} and {b + 1} share no contact: with sip.load_transfer "
+                                        f"'continuous' the load cannot move from one to the other; hold a contact "
+                                        f"across the boundary or use sip.load_transfer: free")
         lo, hi = sc.duration_bounds
         lb[dur_idx], ub[dur_idx] = lo, hi
         for p in sc.phases:
@@ -429,14 +421,14 @@ class SipProblem:
                                                        for a in ("u", "v")), None, self.m_rows))
             self.m_rows += half.size
         self._pin_data = robot.model.createData()
-        # load_transfer: the contact forces at both sides of every phase boundary
+        # load_transfer (share "gamma"): each contact's weight continuous across the phase boundaries
         self.lt_first = self.m_rows
-        self.load_transfer = self._load_transfer_rows() if sc.sip.load_transfer == "continuous" else []
+        self.load_transfer = self._share_links() if self.share == "gamma" else []
         if self.load_transfer:
-            nlt = sum(lt.lb.size for lt in self.load_transfer)
-            self._rows_lb.append(np.concatenate([lt.lb for lt in self.load_transfer]))
-            self._rows_ub.append(np.concatenate([lt.ub for lt in self.load_transfer]))
-            self._row_info.append(("load_transfer", -1, tuple(lb for lt in self.load_transfer for lb in lt.labels),
+            nlt = len(self.load_transfer)
+            self._rows_lb.append(np.zeros(nlt))
+            self._rows_ub.append(np.zeros(nlt))
+            self._row_info.append(("load_transfer", -1, tuple(f"{c}@{b}" for b, c, _, _ in self.load_transfer),
                                    None, self.m_rows))
             self.m_rows += nlt
         # rest at the end: P[-1] = P[-2] = P[-3] for every free DoF
@@ -453,19 +445,6 @@ class SipProblem:
         self._hess_structure, self._hess_map = self._build_hessian_structure()
         self._second_order = self._build_second_order() if options.hessian == "exact" else None
         self._key: bytes | None = None
-
-    def _gauge_contact(self, k: int) -> int:
-        """Index in phase k's contacts of the one whose beta is fixed at 1: the first. With continuous load transfer,
-        the first that is held over the whole phase (not created at its start nor released at its end) if there is
-        one: a new (released) contact's load is near zero at that end, which takes a ratio of about 100 between its
-        beta and the others'; were its own beta the fixed one, the others would be pushed to the lower bound."""
-        sc = self.scenario
-        if sc.sip.load_transfer != "continuous":
-            return 0
-        names = sc.phases[k].contacts
-        before = set(sc.phases[k - 1].contacts) if k > 0 else set(names)
-        after = set(sc.phases[k + 1].contacts) if k + 1 < sc.num_phases else set(names)
-        return next((i for i, c in enumerate(names) if c in before and c in after), 0)
 
     def _contact_tolerances(self, kern) -> np.ndarray:
         """(r,) the ``contact`` rows' bounds of phase kernel ``kern`` before scaling: ``contact_tol`` [m, rad] for a
@@ -489,100 +468,17 @@ class SipProblem:
                     out.append(bound)
         return np.array(out, dtype=float)
 
-    def _load_transfer_rows(self) -> list[_LoadTransfer]:
-        """The load_transfer rows of every phase boundary b (see the module docstring), linear in the world forces of
-        the two sides' contact points: per contact present on both sides, the jump of its resultant force (3 rows,
-        / m g) and, with more than one point, of its moment about its target position (3 rows, / (m g
-        MOMENT_ARM); the lever arms are the points' offsets in the surface frame turned by the target rotation,
-        where the contact rows hold them; a row that vanishes identically, the moment along an edge, is left out),
-        within ±``load_transfer_tol``; per contact created at b (released at b), its total normal force at phase b's
-        start (phase b - 1's end) at most its points' ``min_normal_force`` + ``load_transfer_tol`` m g (the friction
-        rows keep each point at ``min_normal_force`` or more)."""
-        from pipeline.contact import skew
-
-        opt, mg, m, V = self.options, self.mg, self.scenario.sip.intervals_per_phase, self.vars
-        tol = opt.load_transfer_tol
-        out, first = [], self.m_rows
+    def _share_links(self) -> list[tuple[int, str, int, int]]:
+        """The load_transfer rows (share "gamma"): per phase boundary b and contact held across it, (b, contact, x
+        index of its gamma at phase b - 1's end, x index of its gamma at phase b's start); the row is their
+        difference, = 0."""
+        out = []
         for b in range(1, self.K):
-            cp, cn = self.kernels[b - 1].contacts, self.kernels[b].contacts
-            names_p, names_n = [c.name for c in cp.contacts], [c.name for c in cn.contacts]
-            rows_p, rows_n, lo, hi, labels = [], [], [], [], []
-
-            def add(ap, an, low, high, label):
-                if np.abs(ap).max(initial=0.0) + np.abs(an).max(initial=0.0) < 1e-12:
-                    return
-                rows_p.append(ap)
-                rows_n.append(an)
-                lo.append(low)
-                hi.append(high)
-                labels.append(label)
-
-            for side, contacts, others in ((0, cp, names_n), (1, cn, names_p)):
-                for ci, c in enumerate(contacts.contacts):
-                    pts = np.flatnonzero(contacts.point_contact == ci)
-                    if c.name in others and side == 1:
-                        continue                               # a continuing contact: done from the previous side
-                    if c.name not in others:                   # released (side 0) or created (side 1)
-                        a = np.zeros(3 * contacts.n_points)
-                        for p in pts:
-                            a[3 * p: 3 * p + 3] = contacts.env_rotation[ci][:, 2] / mg
-                        zero = np.zeros(3 * (cn if side == 0 else cp).n_points)
-                        add(*((a, zero) if side == 0 else (zero, a)), -np.inf,
-                            pts.size * opt.min_normal_force / mg + tol,
-                            f"{c.name}.{'released' if side == 0 else 'created'}")
-                        continue
-                    cj = names_n.index(c.name)
-                    pts_n = np.flatnonzero(cn.point_contact == cj)
-                    lever = self._contact_levers(c)                # (npts, 3) world
-                    for a_ in range(3):
-                        ap, an = np.zeros(3 * cp.n_points), np.zeros(3 * cn.n_points)
-                        ap[3 * pts + a_], an[3 * pts_n + a_] = 1.0 / mg, -1.0 / mg
-                        add(ap, an, -tol, tol, f"{c.name}.f{'xyz'[a_]}")
-                    if pts.size > 1:
-                        S = skew(lever) / (mg * MOMENT_ARM)          # (npts, 3, 3): moment of each point's force
-                        for a_ in range(3):
-                            ap, an = np.zeros(3 * cp.n_points), np.zeros(3 * cn.n_points)
-                            for i, (p, q) in enumerate(zip(pts, pts_n)):
-                                ap[3 * p: 3 * p + 3], an[3 * q: 3 * q + 3] = S[i, a_], -S[i, a_]
-                            add(ap, an, -tol, tol, f"{c.name}.m{'xyz'[a_]}")
-            tl = sorted(set(self._local_durations(b - 1)) | set(self._local_durations(b)))
-            cols = np.concatenate([V.ctrl[b * m: b * m + 3].ravel(), V.beta[b - 1].ravel(), V.beta[b].ravel(),
-                                   V.durations[tl]])
-            out.append(_LoadTransfer(b, first, np.array(rows_p), np.array(rows_n), np.array(lo), np.array(hi),
-                                     tuple(labels), cols, tl))
-            first += len(labels)
+            prev, nxt = self.scenario.phases[b - 1].contacts, self.scenario.phases[b].contacts
+            for ci, c in enumerate(nxt):
+                if c in prev:
+                    out.append((b, c, int(self.vars.beta[b - 1][prev.index(c), 1]), int(self.vars.beta[b][ci, 0])))
         return out
-
-    def _contact_levers(self, contact) -> np.ndarray:
-        """(npts, 3) the lever arms [m] of a contact's points about its surface frame's origin, world frame, at the
-        target pose: R_t times the points' offsets in the surface frame (fixed in the same body)."""
-        import pinocchio as pin
-
-        model = self.robot.model
-        data = model.createData()
-        pin.framesForwardKinematics(model, data, pin.neutral(model))
-        s = data.oMf[contact.frame_id]
-        return np.array([contact.target_rotation @ (s.rotation.T @ (data.oMf[i].translation - s.translation))
-                         for i in contact.point_ids])
-
-    def _load_transfer_values(self, evs) -> tuple[np.ndarray, np.ndarray]:
-        """The load_transfer rows (n_rows,) and their Jacobian values in the order of the pattern, from the phases'
-        evaluations at the Lobatto nodes (``force`` family): phase b - 1's last node (tau = 1 of its last interval
-        b m - 1, whose control points b m - 1 .. b m + 2 have a zero first basis function there) and phase b's first
-        (tau = 0 of interval b m, control points b m .. b m + 3, the last with a zero basis): the same q, v, a (C2
-        spline), each phase's own contacts and beta."""
-        free, last = self.vars.free_dofs, self.intervals_per_phase * (self.poly.order + 1) - 1
-        vals, jacs = [], []
-        for lt in self.load_transfer:
-            fp, fn = evs[lt.boundary - 1].force, evs[lt.boundary].force
-            Jc = (lt.A_prev @ fp.d_ctrl[last][:, 1:4][..., free].reshape(fp.d_ctrl.shape[1], -1)
-                  + lt.A_next @ fn.d_ctrl[0][:, 0:3][..., free].reshape(fn.d_ctrl.shape[1], -1))
-            Jbp = lt.A_prev @ fp.d_beta[last].reshape(fp.d_beta.shape[1], -1)
-            Jbn = lt.A_next @ fn.d_beta[0].reshape(fn.d_beta.shape[1], -1)
-            JT = lt.A_prev @ fp.d_T[last][:, lt.durations] + lt.A_next @ fn.d_T[0][:, lt.durations]
-            vals.append(lt.A_prev @ fp.value[last] + lt.A_next @ fn.value[0])
-            jacs.append(np.concatenate([Jc, Jbp, Jbn, JT], axis=1).ravel())
-        return np.concatenate(vals), np.concatenate(jacs)
 
     # -------------------------------------------------------------------- packing
     def pack(self, plan: Plan) -> np.ndarray:
@@ -670,10 +566,9 @@ class SipProblem:
             for a in range(2):
                 rows.append(np.full(cs.size, self.region_first + 2 * i + a))
                 cols.append(cs)
-        for lt in self.load_transfer:
-            R = lt.labels.__len__()
-            rows.append(np.repeat(lt.first + np.arange(R), lt.cols.size))
-            cols.append(np.tile(lt.cols, R))
+        if self.load_transfer:
+            rows.append(np.repeat(self.lt_first + np.arange(len(self.load_transfer)), 2))
+            cols.append(np.array([(i, j) for _, _, i, j in self.load_transfer]).ravel())
         rr = self.rest_first + np.arange(2 * nf)
         rows.append(np.repeat(rr, 2))
         a = np.concatenate([V.ctrl[-1], V.ctrl[-2]])
@@ -999,20 +894,12 @@ class SipProblem:
             tau = se.torque.value
             Jt = se.torque.jac                                                    # (n, 30, nz)
             mu_tau = mus["torque"] + 2.0 * wcost[:, None] * tau
-            F = se.forces                                                         # (n, np, 3)
-            JF = se.force.jac                                                     # (n, 3 np, nz)
+            F = se.friction_force.value.reshape(n, npt, 3)                       # what the friction rows are on
+            JF = se.friction_force.jac                                            # (n, 3 np, nz)
             _, dg_dF = friction_values(kern.contacts, F)                          # (n, np, kf, 3)
             kf = dg_dF.shape[2]
             mu_f = mus["friction"].reshape(n, npt, kf)
             nu = np.einsum("npk,npkj->npj", mu_f, dg_dF).reshape(n, 3 * npt)
-            nu_lt = np.zeros((n, 3 * npt))                                        # load_transfer rows: linear in F
-            for lt in self.load_transfer:
-                lam_lt = lam[lt.first: lt.first + len(lt.labels)]
-                if lt.boundary - 1 == k:
-                    nu_lt[n - 1] += lt.A_prev.T @ lam_lt
-                if lt.boundary == k:
-                    nu_lt[0] += lt.A_next.T @ lam_lt
-            nu = nu + nu_lt
             z = np.concatenate(self._node_z(ev, layout, plan, k), axis=1)
             # an interval's last node is the next one's first (the spline is C2 inside the phase: same z), and the
             # functional is linear in its weights: one evaluation there with the two nodes' weights summed, its
@@ -1034,8 +921,7 @@ class SipProblem:
                 JFp = JF.reshape(n, npt, 3, -1)
                 Hz += np.einsum("np,npic,pij,npjd->ncd", mu_f[..., 1], JFp, Q, JFp, optimize=True)
             gz = (np.einsum("nr,nrc->nc", mu_tau, Jt) + np.einsum("nr,nrc->nc", mus["friction"], se.friction.jac)
-                  + np.einsum("nr,nrc->nc", mus["contact"], se.contact.jac)
-                  + np.einsum("nr,nrc->nc", nu_lt, JF))                          # (n, nz) grad of the node l
+                  + np.einsum("nr,nrc->nc", mus["contact"], se.contact.jac))     # (n, nz) grad of the node l
             out.append(self._chain_hessian(k, ev, layout, plan, Hz, gz, sigma))
         return np.concatenate(out)
 
@@ -1189,7 +1075,7 @@ class SipProblem:
             js = np.arange(k * m, (k + 1) * m)
             ev = kern.evaluate_intervals(layout, P, plan.beta[k], js, self.tau,
                                          families=("torque", "friction", "contact", "cost_torque", "cost_jerk",
-                                                   "jerk") + (("force",) if self.load_transfer else ()))
+                                                   "jerk"))
             evs.append(ev)
             tlocal = self._local_durations(k)
             if self.options.hessian == "gauss-newton":
@@ -1280,9 +1166,9 @@ class SipProblem:
             g[self.region_first: self.region_first + rv.size] = rv
             jac_parts.append(rj.ravel())
         if self.load_transfer:
-            lv, lj = self._load_transfer_values(evs)
-            g[self.lt_first: self.lt_first + lv.size] = lv
-            jac_parts.append(lj)
+            ij = np.array([(i, j) for _, _, i, j in self.load_transfer])
+            g[self.lt_first: self.lt_first + len(ij)] = x[ij[:, 0]] - x[ij[:, 1]]
+            jac_parts.append(np.tile([1.0, -1.0], len(ij)))
         # rest
         nf = free.size
         g[self.rest_first: self.rest_first + nf] = P[-1, free] - P[-2, free]
@@ -1468,10 +1354,9 @@ class SipProblem:
             info.update(name=self.collision.names[int(self.col_pair[off])], interval=j,
                         phase=j // self.intervals_per_phase, transition=bool(self.col_transition[off]))
         elif fam == "load_transfer":
-            lt = next(t for t in reversed(self.load_transfer) if i >= t.first)
-            m = self.intervals_per_phase
-            info.update(name=f"load_transfer/{labels[off]}", phase=lt.boundary, boundary=lt.boundary,
-                        interval=lt.boundary * m)
+            b = self.load_transfer[off][0]
+            info.update(name=f"load_transfer/{labels[off]}", phase=b, boundary=b,
+                        interval=b * self.intervals_per_phase)
         elif fam == "region":
             _, j0, _ = self.regions[off // 2]
             info.update(name=f"region/{labels[off]}", interval=j0, phase=j0 // self.intervals_per_phase)

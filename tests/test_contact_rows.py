@@ -1,6 +1,6 @@
-"""The contact-velocity rows (rate rows of the fixed contact components) and the load_transfer rows of the SIP
-(issue 17, items 1-2): their meaning (the surface's velocity, the force jump at a boundary), their exact Jacobians
-against finite differences, their bounds and the scenario settings that switch them."""
+"""The contact-velocity rows (rate rows of the fixed contact components) and the continuous load transfer of the
+SIP (issue 17, items 1-2): their meaning (the surface's velocity; forces continuous at every boundary), their exact
+Jacobians against finite differences, their bounds and the scenario settings that switch them."""
 
 import numpy as np
 import pytest
@@ -110,8 +110,9 @@ def _fd_check(prob, x, rows, rng, n_cols=50):
 
 def test_contact_velocity_and_load_transfer_jacobians_match_finite_differences(shift):
     """The exact Jacobian of the new rows (fixed components' rates; load_transfer at both boundaries of
-    shift_weight: a released foot, a created one, the support foot on both sides) equals central differences of
-    the rows, durations included, and no true nonzero lies outside the declared pattern."""
+    shift_weight, the support foot's weight on both sides) and of the friction rows on the forces per unit weight
+    equals central differences of the rows, durations included, and no true nonzero lies outside the declared
+    pattern."""
     sc, robot, plan, prob = shift
     rng = np.random.default_rng(3)
     x = prob.pack(plan) + 1e-3 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub)
@@ -119,81 +120,75 @@ def test_contact_velocity_and_load_transfer_jacobians_match_finite_differences(s
     lt = prob.lt_first + np.arange(prob.family_sizes()["load_transfer"])
     assert _fd_check(prob, x, fixed_rate, rng) < 1e-6
     assert _fd_check(prob, x, lt, rng) < 1e-6
+    fric = np.array([i for i in range(prob.m) if prob.describe_row(i)["family"] == "friction"])
+    assert _fd_check(prob, x, fric, rng) < 1e-6
 
 
-def _levers(robot, contact):
-    """The points' offsets from the surface frame, in the world at the target rotation (from the URDF placements)."""
-    import pinocchio as pin
-
-    model = robot.model
-    data = model.createData()
-    pin.framesForwardKinematics(model, data, pin.neutral(model))
-    s = data.oMf[robot.frame_id(contact.surface)]
-    R = contact.target.rotation()
-    return [R @ s.rotation.T @ (data.oMf[robot.frame_id(p)].translation - s.translation) for p in contact.points]
-
-
-def test_load_transfer_rows_are_the_wrench_jumps_at_the_boundaries(shift):
-    """The load_transfer rows are, per contact held across a boundary, the jump of its resultant force / (m g) and
-    of its moment about its target / (m g 0.1 m) (phase b - 1's end minus phase b's start), and per released
-    (created) contact its total normal force at the end (start) / (m g), from the kernels evaluated at the boundary
-    posture with each phase's own beta; a planted jump (the new foot's beta at the start of phase 2 divided by 20:
-    a larger share) is reported at that boundary only."""
-    from pipeline.sip import SipOptions
-
+def test_continuous_load_transfer_makes_the_forces_continuous_at_the_boundaries(shift):
+    """With ``sip.load_transfer: continuous`` the share coefficients are weights gamma: fixed at 0 where a contact
+    is created or released, one gauge (= 1) for the motion, and a load_transfer row per contact held across a
+    boundary (gamma on both sides, = 0). Wherever those hold (any x with them, here the guess moved at random and
+    projected), every contact's force is the same on both sides of every boundary (kernels evaluated at phase
+    b - 1's end and phase b's start, each with its own contacts) and a created (released) contact has exactly no
+    load at its start (end); a planted jump (one continuing contact's gamma at the start of phase 2 doubled) is
+    reported by its row at that boundary and makes that boundary's forces jump."""
     sc, robot, plan, prob = shift
+    rng = np.random.default_rng(5)
+    fixed = prob.x_lb == prob.x_ub
     x = prob.pack(plan)
-    g = prob.constraints(x)
-    layout = plan.layout()
-    m = prob.intervals_per_phase
-    row = prob.lt_first
-    seen = set()
-    for b in (1, 2):
-        kp, kn = prob.kernels[b - 1], prob.kernels[b]
-        ep = kp.evaluate_interval(layout, plan.ctrl, plan.beta[b - 1], b * m - 1, [1.0], families=("force",))
-        en = kn.evaluate_interval(layout, plan.ctrl, plan.beta[b], b * m, [0.0], families=("force",))
-
-        def wrenches(kern, forces):
-            out = {}
-            for ci, c in enumerate(kern.contacts.contacts):
-                F = forces[kern.contacts.point_contact == ci]
-                lever = _levers(robot, sc.contacts[c.name])
-                out[c.name] = (F.sum(axis=0), sum(np.cross(r, f) for r, f in zip(lever, F)))
-            return out
-
-        Wp, Wn = wrenches(kp, ep.sample.forces[0]), wrenches(kn, en.sample.forces[0])
-        want, names = [], []
-        for name, (f, mo) in Wp.items():
-            if name in Wn:
-                want += list((f - Wn[name][0]) / prob.mg) + list((mo - Wn[name][1]) / (prob.mg * 0.1))
-                names += [f"{name}.{k}" for k in ("fx", "fy", "fz", "mx", "my", "mz")]
-            else:
-                want.append(f[2] / prob.mg)                 # flat floor: the normal is z
-                names.append(f"{name}.released")
-        for name, (f, _) in Wn.items():
-            if name not in Wp:
-                want.append(f[2] / prob.mg)
-                names.append(f"{name}.created")
-        got = [prob.describe_row(i)["name"] for i in range(row, row + len(want))]
-        assert got == [f"load_transfer/{n}" for n in names]
-        np.testing.assert_allclose(g[row: row + len(want)], want, rtol=0, atol=1e-12)
-        seen |= {n.rsplit(".", 1)[1] for n in names}
-        row += len(want)
-    assert row == prob.lt_first + prob.family_sizes()["load_transfer"]
-    assert seen == {"fx", "fy", "fz", "mx", "my", "mz", "released", "created"}
-    # planted fault: the new foot's beta at the start of phase 2 divided by 20 (W^-1 ~ 1 / beta: a larger share)
     y = x.copy()
-    y[prob.vars.beta[2][1, 0]] /= 20.0
-    gy = prob.constraints(y)
-    lt = prob.load_transfer
-    b1 = np.arange(lt[0].first, lt[1].first)
-    np.testing.assert_array_equal(gy[b1], g[b1])
-    created = lt[1].first + list(lt[1].labels).index("RF1.created")
-    assert gy[created] > g[created] + 0.05 and gy[created] > prob.g_ub[created]
-    worst = max(prob.violations(y, top=len(g)), key=lambda v: v["violation_scaled"] if v["family"] ==
-                "load_transfer" and v["name"].endswith("RF1.created") else -1)
-    assert worst["boundary"] == 2 and worst["name"] == "load_transfer/RF1.created"
-    assert SipOptions().load_transfer_tol <= 0.01
+    for k in range(prob.K):
+        b = prob.vars.beta[k]
+        y[b] = np.clip(y[b] * rng.uniform(0.5, 2.0, b.shape), prob.x_lb[b], prob.x_ub[b])
+    for _, _, i, j in prob.load_transfer:                           # project onto the rows: the later node wins
+        y[i] = y[j]
+    y[fixed] = prob.x_lb[fixed]
+    names = [(b, c) for b, c, _, _ in prob.load_transfer]
+    assert names == [(1, "LF0"), (2, "LF0")]                      # shift_weight: RF0 released at 1, RF1 created at 2
+    assert prob.x_lb[prob.vars.beta[0][0, 0]] == prob.x_ub[prob.vars.beta[0][0, 0]] == 1.0
+    g = prob.constraints(y)
+    rows = prob.lt_first + np.arange(len(names))
+    np.testing.assert_array_equal(g[rows], 0.0)
+    np.testing.assert_allclose(prob.constraints(x)[rows], 0.0)     # the import guess holds them too
+    Y = prob.unpack(y)
+    layout = Y.layout()
+    m = prob.intervals_per_phase
+
+    def boundary_forces(P, beta):
+        out = []
+        for b in (1, 2):
+            kp, kn = prob.kernels[b - 1], prob.kernels[b]
+            ep = kp.evaluate_interval(layout, P, beta[b - 1], b * m - 1, [1.0], families=())
+            en = kn.evaluate_interval(layout, P, beta[b], b * m, [0.0], families=())
+            fp = {c.name: ep.sample.forces[0][kp.contacts.point_contact == i] for i, c in enumerate(kp.contacts.contacts)}
+            fn = {c.name: en.sample.forces[0][kn.contacts.point_contact == i] for i, c in enumerate(kn.contacts.contacts)}
+            out.append((fp, fn))
+        return out
+
+    for fp, fn in boundary_forces(Y.ctrl, Y.beta):
+        for name in set(fp) | set(fn):
+            a = fp.get(name, np.zeros_like(fn.get(name, 0.0)))
+            c = fn.get(name, np.zeros_like(a))
+            np.testing.assert_allclose(a, c, rtol=0, atol=1e-9 * prob.mg)
+        assert max(np.abs(f).max() for f in fp.values()) > 0.05 * prob.mg
+    # planted faults: a broken row (LF0's gamma at the start of phase 2 doubled: its row reports it; LF0 alone is
+    # loaded there, so the forces do not move) and a created contact with a weight (RF1's gamma at the start of
+    # phase 2 = 0.5 instead of its fixed 0: the forces jump)
+    z = y.copy()
+    z[prob.vars.beta[2][0, 0]] *= 2.0
+    gz = prob.constraints(z)
+    assert gz[rows[1]] != 0.0 and gz[rows[0]] == 0.0
+    worst = max(prob.violations(z, top=len(gz)), key=lambda v: v["violation_scaled"] if v["family"] ==
+                "load_transfer" else -1)
+    assert worst["boundary"] == 2 and worst["name"] == "load_transfer/LF0@2"
+    i = prob.vars.beta[2][1, 0]
+    assert prob.x_lb[i] == prob.x_ub[i] == 0.0
+    z = y.copy()
+    z[i] = 0.5
+    Z = prob.unpack(z)
+    fp, fn = boundary_forces(Z.ctrl, Z.beta)[1]
+    assert np.abs(fn["RF1"]).sum(axis=0)[2] > 0.1 * prob.mg
+    assert np.abs(fp["LF0"] - fn["LF0"]).max() > 0.01 * prob.mg
 
 
 def test_free_load_transfer_has_no_rows(shift):

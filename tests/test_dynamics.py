@@ -260,6 +260,39 @@ def test_sample_jacobians_match_finite_differences(robot, rng, friction_form):
                 assert_jacobian_close(Ja[0], block[:, sl], 1e-5, 1e-8, name=f"{fam} d/d{part} (trial {trial})")
 
 
+def test_gamma_share_matches_beta_share_and_its_jacobians_finite_differences(robot, rng):
+    """share "gamma" (W^-1 = gamma W0^-1) gives the forces of share "beta" with beta = 1 / gamma; its Jacobians,
+    the gamma columns and the friction force Ft = F / gamma included, equal central differences, down to a
+    contact at gamma = 1e-4; at gamma = 0 that contact carries exactly nothing and its friction rows are Ft's."""
+    kernel, q, v, a = kernel_at(rng, robot)
+    gk = DynamicsKernel(robot, kernel.contacts, share="gamma")
+    gam = np.array([1.3, 0.7, 1e-4])
+    ev_b, ev_g = kernel.evaluate(q, v, a, 1.0 / gam), gk.evaluate(q, v, a, gam)
+    for fam in FAMILIES:
+        np.testing.assert_allclose(getattr(ev_g, fam).value if fam != "friction" else ev_g.force.value,
+                                   getattr(ev_b, fam).value if fam != "friction" else ev_b.force.value,
+                                   rtol=1e-9, atol=1e-9)
+    nv = gk.nv
+
+    def f(x):
+        ev = gk.evaluate(x[:nv], x[nv:2 * nv], x[2 * nv:3 * nv], x[3 * nv:])
+        return np.concatenate([ev.force.value[0], ev.torque.value[0], ev.friction.value[0],
+                               ev.friction_force.value[0]])
+
+    Jfd = central_difference(f, np.concatenate((q, v, a, gam)), eps=1e-7)
+    J = np.concatenate([ev_g.force.jac[0], ev_g.torque.jac[0], ev_g.friction.jac[0], ev_g.friction_force.jac[0]])
+    assert_jacobian_close(J, Jfd, 1e-5, 1e-7, name="gamma share")
+    Ft = ev_g.friction_force.value[0].reshape(-1, 3)
+    np.testing.assert_allclose(ev_g.forces[0], np.repeat(gam[kernel.contacts.point_contact], 1)[:, None] * Ft,
+                               rtol=1e-12, atol=1e-12)
+    zero = gk.evaluate(q, v, a, np.array([1.3, 0.7, 0.0]))
+    wrist = kernel.contacts.point_contact == 2
+    assert np.all(zero.forces[0][wrist] == 0.0)
+    assert np.all(np.isfinite(zero.friction.jac)) and np.abs(zero.friction_force.value[0].reshape(-1, 3)[wrist]).max() > 0
+    with pytest.raises(InfeasibleError, match="gamma must be >= 0"):
+        gk.evaluate(q, v, a, np.array([1.0, 1.0, -1e-3]))
+
+
 def test_jacobians_at_the_target_pose_use_the_small_angle_branch(robot, rng):
     """With every surface exactly at its target the fixed residuals vanish and the Jacobians stay exact."""
     q, v, a = random_state(rng, robot)

@@ -26,15 +26,17 @@ def _sample(robot, kernel, rng):
     return np.concatenate([q, rng.normal(size=nv), rng.normal(size=nv), rng.uniform(0.5, 2.0, kernel.nc)])
 
 
-@pytest.mark.parametrize("phase", [0, 5, 9])
-def test_mirror_matches_the_kernel_and_its_hessian_its_jacobians(sitting, phase):
-    """The CasADi mirror gives the kernel's torques, forces, friction and residuals to round-off at a random
-    sample (feet, seat and wrist contacts, with constant components), and its Hessian of a random linear
-    functional equals central differences of the kernel's exact Jacobians contracted with the same weights."""
+@pytest.mark.parametrize("phase, share", [(0, "beta"), (5, "beta"), (9, "beta"), (5, "gamma")])
+def test_mirror_matches_the_kernel_and_its_hessian_its_jacobians(sitting, phase, share):
+    """The CasADi mirror gives the kernel's torques, forces, friction (on the friction forces of the share
+    parametrization) and residuals to round-off at a random sample (feet, seat and wrist contacts, with constant
+    components), and its Hessian of a random linear functional equals central differences of the kernel's exact
+    Jacobians contracted with the same weights."""
+    from pipeline.dynamics import DynamicsKernel
     from pipeline.second_order import SampleHessian
 
     sc, robot, kernels = sitting
-    kern = kernels[phase]
+    kern = kernels[phase] if share == "beta" else DynamicsKernel(robot, kernels[phase].contacts, share=share)
     sh = SampleHessian(kern)
     rng = np.random.default_rng(phase)
     z = _sample(robot, kern, rng)
@@ -44,7 +46,8 @@ def test_mirror_matches_the_kernel_and_its_hessian_its_jacobians(sitting, phase)
         return kern.evaluate(zz[None, :nv], zz[None, nv:2 * nv], zz[None, 2 * nv:3 * nv], zz[None, 3 * nv:])
 
     se = kernel_at(z)
-    tau, F, fric, res = (np.asarray(o).ravel() for o in sh.values(z))
+    tau, F, fric, res, Ff = (np.asarray(o).ravel() for o in sh.values(z))
+    np.testing.assert_allclose(Ff, se.friction_force.value[0], rtol=0, atol=1e-9 * max(1.0, np.abs(Ff).max()))
     np.testing.assert_allclose(tau, se.torque.value[0], rtol=0, atol=1e-9 * max(1.0, np.abs(tau).max()))
     np.testing.assert_allclose(F, se.force.value[0], rtol=0, atol=1e-9 * max(1.0, np.abs(F).max()))
     np.testing.assert_allclose(fric, se.friction.value[0], rtol=0, atol=1e-9 * max(1.0, np.abs(fric).max()))
@@ -57,7 +60,7 @@ def test_mirror_matches_the_kernel_and_its_hessian_its_jacobians(sitting, phase)
 
     def grad(zz):
         s = kernel_at(zz)
-        return s.torque.jac[0].T @ mt + s.force.jac[0].T @ nu + s.contact.jac[0].T @ mr
+        return s.torque.jac[0].T @ mt + s.friction_force.jac[0].T @ nu + s.contact.jac[0].T @ mr
 
     H = sh.hessian(z[None], mt[None], nu[None], mr[None])[0]
     Hfd = np.empty_like(H)
