@@ -69,9 +69,8 @@ contact, the largest jump [N and fraction of m g], its boundary, time and the no
 
 Gating (:data:`GATING`). A family whose ``gating`` flag is False is evaluated and reported like the others (its
 own pass / fail in ``audit.json``, ``audit.md``, ``junit.xml``), but does not decide the plan's verdict
-(:attr:`AuditResult.passed`, the audit stage's exit code). ``contact_velocity`` and ``force_jump`` do not gate
-yet: the SIP has no rows for them, so today's plans fail them (issue 17, items 1-2); flip them in :data:`GATING`
-when it does.
+(:attr:`AuditResult.passed`, the audit stage's exit code). Every family gates by default; ``force_jump`` does not
+with ``sip.load_transfer: free`` (the paper's formulation lets the forces jump, on purpose).
 
 Collision pairs. A robot-environment pair is not checked in the phases where that body touches that environment
 body (:meth:`pipeline.scenario.Scenario.robot_environment_pairs`). In the phase before a touch-down or after a
@@ -126,7 +125,12 @@ FAMILY_UNITS = {"joint_position": "rad", "joint_velocity": "-", "torque": "-", "
 
 #: Whether a family's failure fails the audit (see the module docstring). The ONE place to flip: the two families
 #: of issue 17 report their verdict but do not gate until the SIP has contact-velocity and load-continuity rows.
-GATING = {f: f not in ("contact_velocity", "force_jump") for f in FAMILIES}
+GATING = {f: True for f in FAMILIES}
+
+
+def default_gating(scenario) -> dict:
+    """:data:`GATING` for this scenario: ``force_jump`` informs but does not gate with ``sip.load_transfer: free``."""
+    return {**GATING, "force_jump": GATING["force_jump"] and scenario.sip.load_transfer != "free"}
 
 #: Default limit of a planned force jump at a phase boundary, as a fraction of the robot's weight m g [-].
 FORCE_JUMP_LIMIT = 0.05
@@ -170,8 +174,10 @@ class Tolerances:
     contact_region: float = 1e-4
     # Collision: d >= margin_required - this [m].
     collision: float = 1e-4
-    # Contact velocity, relative to its limit [-].
-    contact_velocity: float = 1e-6
+    # Contact velocity, relative to its limit [-]: the SIP bounds the interpolating polynomial of each rate at the
+    # limit, the true rate differs from it by the polynomial's approximation error, which this allows on top
+    # (rate <= 2 x limit; the SIP's position tolerance is likewise half of contact_position).
+    contact_velocity: float = 1.0
     # Force jump at a phase boundary, relative to the robot's weight m g [-] (as friction).
     force_jump_relative_to_weight: float = 1e-6
 
@@ -552,7 +558,7 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
     more than this is not evaluated at that sample (it cannot be in violation there).
     ``transition_window`` [s]: see :func:`required_margins`.
     ``force_jump_limit`` [-]: largest force jump of a contact at a phase boundary, fraction of m g.
-    ``gating``: family -> whether it decides the verdict (default :data:`GATING`; missing families gate).
+    ``gating``: family -> whether it decides the verdict (default :func:`default_gating`; missing families gate).
     Raises :class:`ArtifactError` if the plan does not fit the scenario.
     """
     from pipeline.fcl_distance import FclDistance
@@ -633,7 +639,7 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
         point_names=dyn["point_names"], point_surface=dyn["point_surface"], forces=dyn["forces"],
         force_active=dyn["active"], pair_names=tuple(fd.names), pair_is_self=np.arange(len(fd.pairs)) >= n_env,
         distance=dist, distance_exact=exact, required_margin=req, diagnostics=diagnostics,
-        gating={f: bool((GATING if gating is None else gating).get(f, True)) for f in FAMILIES},
+        gating={f: bool((default_gating(scenario) if gating is None else gating).get(f, True)) for f in FAMILIES},
         details={"contact_velocity": {"limit": {"linear_m_s": float(scenario.contact_velocity_limit[0]),
                                                 "angular_rad_s": float(scenario.contact_velocity_limit[1])},
                                       "contacts": vel_details},

@@ -11,7 +11,7 @@ Counts (the formulas follow ``SipProblem.__init__`` and ``_build_structure``). K
 J = K m intervals, n = ``sip.poly_order`` (n + 1 Lobatto nodes), Ne = ``sip.equality_order``; the robot has nj
 actuated joints and nv = nj + 6 DoFs (ZYX root), nf = nv - (constant joints) of them free, nvel = nf - 6 of them
 actuated. Phase k has nc_k contacts, np_k contact points, r_k contact residual rows (one per fixed or constant
-component, plus one per fixed component with ``sip.contact_velocity_limit`` in the tolerance form: its rate) and t_k = |{k-1, k, k+1} ∩ [0, K)| local durations. ``kept(L, q)`` is the number of rows of a family
+component, plus one per fixed component in the tolerance form: its rate, bounded by ``contact_velocity_limit``) and t_k = |{k-1, k, k+1} ∩ [0, K)| local durations. ``kept(L, q)`` is the number of rows of a family
 with L labels and q coefficients per interval: L (q + (m - 1)(q - 1)) if q > 1 (the first coefficient of every
 interval but a phase's first is the previous one's last and is left out), L m if q = 1.
 
@@ -268,7 +268,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
 
     rows = dict.fromkeys(("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region",
                           "load_transfer", "rest"), 0)
-    rates = sip.contact_velocity_limit is not None and contact_form == "tolerance"
+    rates = contact_form == "tolerance"
 
     def residuals(c) -> int:                            # contact rows per interval coefficient of contact c
         return len(c.fixed) + len(c.constant) + (len(c.fixed) if rates else 0)

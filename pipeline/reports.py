@@ -8,7 +8,7 @@ SIP plan versus the grid baseline is a section of ``report.md`` (:mod:`pipeline.
 - ``pass`` (bool: every *gating* family passes), ``scenario``, ``plan`` {``kind`` (sip, grid, import), ``path``,
   ``hash``, ``meta``}, ``rate_hz``, ``n_samples``, ``duration_s``, ``phase_start``, ``failing_families`` (the
   gating families that fail), ``failing_non_gating`` (the families that fail but do not gate,
-  :data:`pipeline.audit.GATING`);
+  :func:`pipeline.audit.default_gating`);
 - ``families``: one entry per family of :data:`pipeline.audit.FAMILIES` with ``pass``, ``gating``, ``unit``,
   ``tolerance`` (a constraint is violated where its margin < -tolerance), ``margin`` (its definition),
   ``worst_margin``, ``worst_margin_exact``, ``worst_constraint``, ``t_worst``, ``phase_worst``,

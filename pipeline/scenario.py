@@ -33,31 +33,28 @@ optimizer's problem (variables, rows, Jacobian nonzeros, memory: :mod:`pipeline.
 the memory the process may use: ``mcsip check`` prints the estimate and refuses above it, as do the import and
 optimize stages before allocating anything.
 
-Physical executability (``sip:``, both read by :class:`pipeline.sip.SipProblem`):
+Physical executability:
 
-- ``sip.contact_velocity_limit: [linear, angular]`` (optional, e.g. ``[0.001, 0.001]``: 1 mm/s and 1 mrad/s;
-  default ``null``: none): while a contact holds, the velocity of its surface in each fixed and constant component
+- ``contact_velocity_limit: [linear, angular]`` (top level, optional, default ``[0.001, 0.001]``: 1 mm/s and
+  1 mrad/s): while a contact holds, the velocity of its surface in each fixed and constant component
   (``R_target^T pdot`` [m/s] for x, y, z and ``R_target^T omega`` [rad/s] for roll, pitch, yaw: near the held pose
   the rates of ``R_target^T (p - p_target)`` and ``log3(R_target^T R)``) is bounded by this over every interval
-  (Bernstein coefficients, as the other continuous constraints), touchdowns included: the spline is C2, so a
-  contact's first interval starting at rest in its components means the previous phase ends there at rest, and
-  a touchdown is not an impact the rigid-contact plan does not model. The constant components keep their tighter
-  bound (``SipOptions.contact_rate_tol``) if it is below this one. ``null`` keeps only the position tolerance for
-  the fixed components (their drift inside it is then unbounded in rate). ``null`` is the default for now only
-  because with the bound sit_on_chair's solve did not reach IPOPT's tolerance within the optimize stage's time
-  budget on the development machine (its best feasible iterate passed the audit, every contact surface then
-  slower than the bound); shift_weight solves with it.
-- ``sip.load_transfer``: ``free`` (default) or ``continuous``. ``continuous``: the planned contact forces are
-  continuous across phase boundaries (rows on the forces at the boundary's Lobatto nodes, see
-  :mod:`pipeline.sip`): a contact present on both sides of a boundary has the same force and moment on both
-  sides (within ``SipOptions.load_transfer_tol``, 1 % of m g per component), a contact created at a boundary
-  starts with no more than the minimum load (the friction rows' minimum normal force per point, plus that
-  tolerance) and picks its load up during its phase, a released contact hands its load over before the
-  boundary. A robot cannot switch a load between two contacts in no time: a load that jumps at a boundary is a
-  step in the ground reaction its controller cannot follow (at a touchdown, an impact), so ``continuous`` is the
-  physical choice. ``free``: the paper's formulation (Appendix A), beta free in each phase, the forces may jump
-  at a boundary. ``free`` is the default for now only because the solve with ``continuous`` does not converge yet
-  (docs/decisions.md); the rows are exact (tested) and ready to be made the default once it does.
+  (Bernstein coefficients, as the other continuous constraints; :class:`pipeline.sip.SipProblem`), touchdowns
+  included: the spline is C2, so a contact's first interval starting at rest in its components means the
+  previous phase ends there at rest, and a touchdown is not an impact the rigid-contact plan does not model. The
+  constant components keep their tighter bound (``SipOptions.contact_rate_tol``) if it is below this one. The
+  audit's ``contact_velocity`` family checks the true rate at 1 kHz against it, with the polynomial's
+  approximation error allowed on top (:class:`pipeline.audit.AuditTolerances`), as it does for the position
+  tolerance.
+- ``sip.load_transfer``: ``continuous`` (default) or ``free``. ``continuous``: the planned contact forces are
+  continuous in time, across phase boundaries too: each contact's weight in the force distribution of Appendix A
+  is continuous and zero where the contact is created or released (:mod:`pipeline.sip`), so a new contact starts
+  with no load and picks it up over its first phase, and a released contact hands its load over during its last
+  phase. ``free``: the paper's formulation (Appendix A), beta free in each phase, the forces may jump at a
+  boundary. ``continuous`` is the default because a robot cannot switch a load between two contacts in no time:
+  a load that jumps at a boundary is a step in the ground reaction its controller cannot follow (at a touchdown,
+  an impact); the audit's ``force_jump`` family checks it. With ``continuous`` every two consecutive phases must
+  hold a contact in common (the load has to go through it).
 
 Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
 (:func:`pipeline.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
@@ -67,12 +64,6 @@ not checked. Contacts held together (one phase, or the stance between two) with 
 robot's reach of each other (:func:`pipeline.region.separation_bound`: the link lengths between the two surfaces,
 a bound no posture exceeds; a finer reach test would need the joint limits and is left to the import stage).
 
-- ``contact_velocity_limit: [linear, angular]`` (optional, default ``[0.001, 0.001]``: 1 mm/s and 1 mrad/s):
-  while a contact holds, the rate of each of its fixed and constant components (the derivative of
-  ``R_target^T (p - p_target)`` [m/s] for x, y, z and of ``log3(R_target^T R)`` [rad/s] for roll, pitch, yaw)
-  must stay within this bound, touchdowns included: a contact surface that still moves is an impact or a
-  slide the rigid-contact plan does not model. The audit's ``contact_velocity`` family checks it
-  (:mod:`pipeline.audit`).
 """
 
 from __future__ import annotations
@@ -316,11 +307,8 @@ class SipSettings:
     collision_samples: int = 5
     # Distance below which a collision pair becomes an active constraint [m].
     activation_distance: float = 0.05
-    # Bound on the velocity of a held contact surface in each fixed and constant component, (linear [m/s],
-    # angular [rad/s]); None: the fixed components only within the position tolerance (see the module docstring).
-    contact_velocity_limit: tuple[float, float] | None = None
-    # Contact forces across phase boundaries, one of LOAD_TRANSFERS: "free" or "continuous" (module docstring).
-    load_transfer: str = "free"
+    # Contact forces across phase boundaries, one of LOAD_TRANSFERS: "continuous" or "free" (module docstring).
+    load_transfer: str = "continuous"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -767,6 +755,12 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
     surface_bodies = _surface_bodies(robot, info)
     collision = _parse_collision(top.get("collision"), info, environment)
     sip = _parse_sip(top.get("sip"), margin=collision.margin, root=root)
+    if sip.load_transfer == "continuous":
+        for b in range(1, len(phases)):
+            if not set(phases[b - 1].contacts) & set(phases[b].contacts):
+                top["phases"].fail(f"phases {b} and {b + 1} hold no contact in common: with sip.load_transfer continuous "
+                           f"(the default) the load cannot move from one set to the other; hold a contact across "
+                           f"the boundary or set sip.load_transfer: free")
     cost = _parse_cost(top.get("cost"))
 
     return Scenario(
@@ -1073,7 +1067,7 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
         return SipSettings()
     f = node.mapping(
         optional=("intervals_per_phase", "poly_order", "equality_order", "collision_samples", "activation_distance",
-                  "contact_velocity_limit", "load_transfer")
+                  "load_transfer")
     )
     d = SipSettings()
     poly_order = _bounded(f, "poly_order", d.poly_order, 1, MAX_POLY_ORDER, "the paper: 5")
@@ -1090,15 +1084,6 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
     intervals = _bounded(f, "intervals_per_phase", d.intervals_per_phase, 1, MAX_INTERVALS_PER_PHASE,
                          "the paper: 6")
     samples = _bounded(f, "collision_samples", d.collision_samples, 2, MAX_COLLISION_SAMPLES, "default 5")
-    velocity_limit = d.contact_velocity_limit
-    if "contact_velocity_limit" in f and f["contact_velocity_limit"].value is not None:
-        cv = f["contact_velocity_limit"]
-        lin, ang = cv.vector(2, unit="m/s, rad/s")
-        if not (lin > 0 and ang > 0):
-            cv.fail(f"expected [linear, angular] > 0 [m/s, rad/s] (or null: no bound); got {_show(cv.value)}")
-        velocity_limit = (lin, ang)
-    elif "contact_velocity_limit" in f:
-        velocity_limit = None
     transfer = d.load_transfer
     if "load_transfer" in f:
         transfer = f["load_transfer"].string()
@@ -1110,7 +1095,6 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
         equality_order=equality_order,
         collision_samples=samples,
         activation_distance=activation,
-        contact_velocity_limit=velocity_limit,
         load_transfer=transfer,
     )
 

@@ -248,13 +248,9 @@ sip:
   equality_order: 2                 # Ne, order for the equality (contact) constraints (0..poly_order)
   collision_samples: 5              # coarse samples per interval before the golden-section search (2..50)
   activation_distance: 0.05         # [m] pairs farther than this are not constraints
-  contact_velocity_limit: null      # [linear m/s, angular rad/s], e.g. [0.001, 0.001]: a held contact surface moves
-                                    # slower than this in each fixed and constant component, touchdowns included
-                                    # (null: no bound; not the default yet, see pipeline/scenario.py). The SIP's
-                                    # rows; the audit checks the top-level contact_velocity_limit below
-  load_transfer: free               # the paper's free beta per phase: forces may jump at a boundary; continuous:
-                                    # a new contact picks its load up over its phase, a released one hands it
-                                    # over before (not the default yet: see pipeline/scenario.py)
+  load_transfer: continuous         # forces continuous in time: a new contact picks its load up over its first
+                                    # phase, a released one hands it over during its last (free: the paper's beta
+                                    # per phase, forces may jump at a boundary; pipeline/scenario.py)
 
 cost:                               # eq. 6.1: a int sum tau^2 dt + b int sum jerk^2 dt + c T (paper values)
   torque: 1.0e-2                    # a
@@ -267,7 +263,8 @@ constant_joints: [HEAD_JOINT0, HEAD_JOINT1, RARM_JOINT4, RARM_JOINT5, RARM_JOINT
 
 duration_bounds: [0.2, 5.0]         # [min, max] of every phase duration [s], max <= 60
 
-# While a contact holds, each of its fixed and constant components may change by at most this rate, touchdowns
-# included (1 mm/s, 1 mrad/s; the default if omitted): a surface still moving in contact is an impact or a slide
-# that the rigid-contact plan does not model. Checked by the audit's contact_velocity family.
+# While a contact holds, each of its fixed and constant components moves slower than this, touchdowns included
+# (1 mm/s, 1 mrad/s; the default if omitted): a surface still moving in contact is an impact or a slide that the
+# rigid-contact plan does not model. The SIP bounds it over every interval; the audit's contact_velocity family
+# checks the true rate at 1 kHz (allowing the polynomial approximation error on top, as for the positions).
 contact_velocity_limit: [0.001, 0.001]   # [linear m/s, angular rad/s]

@@ -9,7 +9,7 @@ the paper's Fig. 7), ``contact_forces.png`` (forces per contact surface, Fig. 5)
 written: the SIP plan's audit gates the run. The grid baseline has its own stage, ``audit-grid``
 (:mod:`stages.audit_grid`, the same reports in ``audit-grid/``, a verdict that does not gate); the compare stage
 puts the two side by side. A failing family that does not gate
-(:data:`pipeline.audit.GATING`: ``contact_velocity`` and ``force_jump`` until the SIP has rows for them) is
+(:func:`pipeline.audit.default_gating`: ``force_jump`` with ``sip.load_transfer: free``) is
 reported as failing in every report and printed "FAIL (not gating)", but does not fail the stage.
 """
 

@@ -1,6 +1,7 @@
 """The audit's issue-17 families: ``contact_velocity`` (rate of every fixed and constant contact component, against
 finite differences of the placements) and ``force_jump`` (planned force jumps at phase boundaries); a planted
-sliding contact and a planted force jump are caught, and both families report without gating (audit.GATING)."""
+sliding contact and a planted force jump are caught; contact_velocity gates, force_jump gates except with the
+paper's ``sip.load_transfer: free`` (audit.default_gating)."""
 
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ def robot():
 def stand(tmp_path_factory):
     path = tmp_path_factory.mktemp("scenarios") / "stand.yaml"
     path.write_text(STAND_YAML)
-    return load_scenario(str(path))
+    sc = load_scenario(str(path))        # the paper's beta per phase: the planted beta jumps below
+    return dataclasses.replace(sc, sip=dataclasses.replace(sc.sip, load_transfer="free"))
 
 
 def _weight(robot):
@@ -98,28 +100,30 @@ def test_contact_rates_agree_with_finite_differences_of_the_placements(robot, st
 
 
 def test_still_feet_pass_and_a_planted_slide_is_caught(robot, stand):
-    """Feet still: contact_velocity passes. A 0.9 mm slide of the base over 1 s (feet dragged along): the position
-    family passes (within its 1 mm tolerance) but contact_velocity fails on the x rate, and its worst rate is the
-    base's x speed, per contact with time and place; it does not gate (the audit passes) unless asked."""
+    """Feet still: contact_velocity passes. A 0.9 mm slide of the base over 1 s (feet dragged along) against a
+    0.5 mm/s limit (the audit allows twice the limit, the planner's approximation error): the position family
+    passes (within its 1 mm tolerance) but contact_velocity fails on the x rate, and its worst rate is the base's x
+    speed, per contact with time and place; it gates (the audit fails) unless told not to."""
     still = audit_plan(arm_plan(robot, stand), stand, robot, rate=RATE)
     assert still.families["contact_velocity"].passed
     assert max(still.details["contact_velocity"]["contacts"]["LF0"]["linear"]["worst_m_s"],
                still.details["contact_velocity"]["contacts"]["RF0"]["linear"]["worst_m_s"]) < 1e-6
 
-    plan = arm_plan(robot, stand, base_shift=(0.0, 0.0009))
-    res = audit_plan(plan, stand, robot, rate=RATE)
+    slow = dataclasses.replace(stand, contact_velocity_limit=(5e-4, 1e-3))
+    plan = arm_plan(robot, slow, base_shift=(0.0, 0.0009))
+    res = audit_plan(plan, slow, robot, rate=RATE)
     assert res.families["contact_position"].passed
     f = res.families["contact_velocity"]
     assert not f.passed and f.worst_constraint in ("LF0.x", "RF0.x") and f.time_in_violation_s > 0.1
     vx = np.abs(res.samples.v[:, 0])                                  # ZYX root: v[0] = base x velocity, world
     assert 1e-3 < vx.max() < 5e-3
-    assert f.worst_margin == pytest.approx(1.0 - vx.max() / 1e-3, rel=1e-6)
+    assert f.worst_margin == pytest.approx(1.0 - vx.max() / 5e-4, rel=1e-6) and f.worst_margin < -1.0
     d = res.details["contact_velocity"]["contacts"][f.worst_constraint.split(".")[0]]["linear"]
     assert d["worst_m_s"] == pytest.approx(vx.max(), abs=1e-7) and d["component"] == "x" and not d["pass"]
     assert d["t"] == pytest.approx(res.samples.t[np.argmax(vx)]) and len(d["surface_xyz"]) == 3
-    assert res.passed and "contact_velocity" in res.failing_non_gating() and not res.failing()
-    gated = audit_plan(plan, stand, robot, rate=RATE, gating=dict(GATING, contact_velocity=True))
-    assert not gated.passed and list(gated.failing()) == ["contact_velocity"]
+    assert not res.passed and list(res.failing()) == ["contact_velocity"]
+    ungated = audit_plan(plan, slow, robot, rate=RATE, gating=dict(GATING, contact_velocity=False))
+    assert ungated.passed and "contact_velocity" in ungated.failing_non_gating()
 
 
 def test_the_limit_is_the_scenario_setting(robot, stand):
@@ -167,6 +171,17 @@ def test_continuous_load_passes_and_a_planted_beta_jump_is_caught(robot, stand):
     assert f.worst_margin == pytest.approx(0.05 * _weight(robot) - max(d["LF0"]["jump_N"], d["RF0"]["jump_N"]),
                                            abs=1e-3)                  # details are rounded to 1 mN
     assert bad.passed and "force_jump" in bad.failing_non_gating()
+
+
+def test_force_jump_gates_with_continuous_load_transfer(robot, stand):
+    """With ``sip.load_transfer: continuous`` (weights gamma) force_jump gates: the right foot's weight ramped to 0
+    at its release passes (no jump at the boundary), the same foot released with its weight fails the audit."""
+    sc = dataclasses.replace(two_phase(stand, ("LF0",)), sip=dataclasses.replace(stand.sip, load_transfer="continuous"))
+    ramp = audit_plan(two_phase_plan(robot, sc, [[[1.0, 1.0], [1.0, 0.0]], [[1.0, 1.0]]]), sc, robot, rate=RATE)
+    assert ramp.gating["force_jump"] and ramp.families["force_jump"].passed
+    assert ramp.details["force_jump"]["contacts"]["RF0"]["jump_N"] < 1e-6
+    step = audit_plan(two_phase_plan(robot, sc, [np.ones((2, 2)), [[1.0, 1.0]]]), sc, robot, rate=RATE)
+    assert not step.families["force_jump"].passed and "force_jump" in step.failing()
 
 
 def test_a_foot_released_under_load_is_a_jump_of_its_whole_load(robot, stand):

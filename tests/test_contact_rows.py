@@ -14,7 +14,7 @@ def shift():
     from pipeline.scenario import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
-    sc = _with_sip(load_scenario("shift_weight"), load_transfer="continuous", contact_velocity_limit=(1e-3, 1e-3))
+    sc = load_scenario("shift_weight")            # the defaults: continuous load transfer, 1 mm/s and 1 mrad/s
     robot = load_robot(sc.robot)
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
     return sc, robot, plan, SipProblem(sc, robot, plan, SipOptions())
@@ -44,8 +44,10 @@ def _rate_rows(prob):
 
 def test_fixed_components_get_rate_rows_bounded_by_the_velocity_limit(shift):
     """Every fixed component of every contact has a rate row per interval coefficient, bounded by 1 mm/s or 1 mrad/s
-    (in cm/s, the rows' scale); with ``contact_velocity_limit: null`` they are gone (today's rows)."""
-    from pipeline.sip import CONTACT_SCALE, SipProblem
+    (in cm/s, the rows' scale), the scenario's ``contact_velocity_limit``; the paper's equality form has none."""
+    import dataclasses
+
+    from pipeline.sip import CONTACT_SCALE, SipOptions, SipProblem
 
     sc, robot, plan, prob = shift
     fixed_rate, _ = _rate_rows(prob)
@@ -53,9 +55,10 @@ def test_fixed_components_get_rate_rows_bounded_by_the_velocity_limit(shift):
     assert fixed_rate.size == n_pos > 0                    # shift_weight: feet with all six components fixed
     np.testing.assert_allclose(prob.g_ub[fixed_rate], 1e-3 * CONTACT_SCALE)
     np.testing.assert_allclose(prob.g_lb[fixed_rate], -1e-3 * CONTACT_SCALE)
-    off = SipProblem(_with_sip(sc, contact_velocity_limit=None), robot, plan)
-    assert off.family_sizes()["contact"] == n_pos
-    tight = SipProblem(_with_sip(sc, contact_velocity_limit=(2e-4, 3e-4)), robot, plan)
+    off = SipProblem(sc, robot, plan, SipOptions(contact_form="equality"))
+    assert not any(off.describe_row(i)["name"].rsplit(".", 1)[1].startswith("d") for i in range(off.m)
+                   if off.describe_row(i)["family"] == "contact")
+    tight = SipProblem(dataclasses.replace(sc, contact_velocity_limit=(2e-4, 3e-4)), robot, plan)
     names = [tight.describe_row(i)["name"] for i in fixed_rate]
     expected = [(2e-4 if n.rsplit(".d", 1)[1] in "xyz" else 3e-4) * CONTACT_SCALE for n in names]
     np.testing.assert_allclose(tight.g_ub[fixed_rate], expected)
@@ -203,15 +206,13 @@ def test_free_load_transfer_has_no_rows(shift):
 
 
 @pytest.mark.parametrize("text, names", [
-    ("contact_velocity_limit: [0.001]", ["sip.contact_velocity_limit", "2"]),
-    ("contact_velocity_limit: [0.001, -1]", ["sip.contact_velocity_limit", "> 0"]),
-    ("contact_velocity_limit: fast", ["sip.contact_velocity_limit", "list"]),
+    ("contact_velocity_limit: [0.001, 0.001]", ["sip.contact_velocity_limit", "unknown key", "load_transfer"]),
     ("load_transfer: smooth", ["sip.load_transfer", "continuous", "free"]),
     ("load_transfer: 3", ["sip.load_transfer", "string"]),
 ])
 def test_bad_sip_settings_are_one_line_errors(tmp_path, text, names):
-    """A bad ``sip.contact_velocity_limit`` or ``sip.load_transfer`` is one ScenarioError naming the field and
-    what is valid."""
+    """A bad ``sip.load_transfer`` (or the old ``sip.contact_velocity_limit``, now top level) is one ScenarioError
+    naming the field and what is valid."""
     from pipeline import REPO_ROOT
     from pipeline.errors import ScenarioError
     from pipeline.scenario import load_scenario
@@ -226,16 +227,21 @@ def test_bad_sip_settings_are_one_line_errors(tmp_path, text, names):
 
 
 def test_sip_settings_read_from_the_scenario(tmp_path):
-    """Defaults (no velocity bound; free), an explicit limit, ``null`` and ``continuous`` as written."""
+    """Defaults (continuous), ``free`` as written; with continuous, two consecutive phases without a contact in
+    common are refused in one line."""
     from pipeline import REPO_ROOT
+    from pipeline.errors import ScenarioError
     from pipeline.scenario import load_scenario
 
-    assert load_scenario("shift_weight").sip.contact_velocity_limit is None
-    assert load_scenario("shift_weight").sip.load_transfer == "free"
+    assert load_scenario("shift_weight").sip.load_transfer == "continuous"
     src = (REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text()
-    for text, limit, transfer in (("contact_velocity_limit: [0.002, 0.003]", (0.002, 0.003), "free"),
-                                  ("contact_velocity_limit: null\n  load_transfer: continuous", None, "continuous")):
-        path = tmp_path / "shift_weight.yaml"
-        path.write_text(src.replace("sip:\n", f"sip:\n  {text}\n", 1))
-        sc = load_scenario(path)
-        assert sc.sip.contact_velocity_limit == limit and sc.sip.load_transfer == transfer
+    path = tmp_path / "shift_weight.yaml"
+    path.write_text(src.replace("sip:\n", "sip:\n  load_transfer: free\n", 1))
+    assert load_scenario(path).sip.load_transfer == "free"
+    jump = src.replace("[LF0, RF1]", "[RF1]", 1)
+    assert jump != src
+    path.write_text(jump)
+    with pytest.raises(ScenarioError, match="phases 2 and 3 hold no contact in common.*load_transfer: free"):
+        load_scenario(path)
+    path.write_text(jump.replace("sip:\n", "sip:\n  load_transfer: free\n", 1))
+    load_scenario(path)
