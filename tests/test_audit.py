@@ -344,8 +344,8 @@ def _runs(tmp_path, plans: dict):
 
 def test_cli_audit_of_a_failing_plan_exits_4_with_one_line_and_writes_every_report(tmp_path, capsys, robot, stand,
                                                                                    stand_path):
-    """`mcsip audit` on a drifting plan: exit code 4, one stderr line naming the family, and audit.json,
-    audit.md, junit.xml and the five plots all written."""
+    """`mcsip audit` on a drifting plan (a 5 mm slide of the feet: too far and too fast): exit code 4, one stderr
+    line naming the families, and audit.json, audit.md, junit.xml and the five plots all written."""
     from pipeline.cli import main
 
     runs = _runs(tmp_path, {"optimize": arm_plan(robot, stand, base_shift=(0.0, 0.005))})
@@ -355,7 +355,7 @@ def test_cli_audit_of_a_failing_plan_exits_4_with_one_line_and_writes_every_repo
     assert len(err.splitlines()) == 1 and err.startswith("mcsip audit: error:") and "contact_position" in err
     out = runs / "stand" / "audit"
     report = json.loads((out / "audit.json").read_text())
-    assert report["pass"] is False and report["failing_families"] == ["contact_position"]
+    assert report["pass"] is False and report["failing_families"] == ["contact_position", "contact_velocity"]
     for fam in FAMILIES:
         assert {"worst_margin", "t_worst", "phase_worst", "time_in_violation_s"} <= report["families"][fam].keys()
     assert "FAIL" in (out / "audit.md").read_text()

@@ -199,13 +199,12 @@ def _family_nonzeros(prob) -> dict:
     ("shift_weight", {"contact_form": "equality"}),
     ("shift_weight", {"discretization": "grid"}),
     ("shift_weight", {"friction_form": "pyramid"}),
-    ("shift_weight", {"sip": {"contact_velocity_limit": (1e-3, 1e-3)}}),
-    ("shift_weight", {"contact_form": "equality", "sip": {"contact_velocity_limit": (1e-3, 1e-3)}}),
+    ("shift_weight", {"sip": {"load_transfer": "free"}}),
+    ("shift_weight", {"contact_form": "equality", "sip": {"load_transfer": "free"}}),
     ("sit_on_chair", {}),
-    ("sit_on_chair", {"sip": {"contact_velocity_limit": (1e-3, 1e-3), "load_transfer": "continuous"}}),
+    ("sit_on_chair", {"sip": {"load_transfer": "free"}}),
 ], ids=["shift_weight", "shift_weight-equality", "shift_weight-grid", "shift_weight-pyramid",
-        "shift_weight-velocity-limit", "shift_weight-equality-velocity-limit", "sit_on_chair",
-        "sit_on_chair-velocity-limit-continuous-load"])
+        "shift_weight-free-load", "shift_weight-equality-free-load", "sit_on_chair", "sit_on_chair-free-load"])
 def test_estimate_counts_are_exactly_the_sip_problems(name, options):
     """Variables, rows and Jacobian nonzeros per family and the Hessian pattern's nonzeros, from the scenario and
     the parameter file alone, equal the built SipProblem's (sit_on_chair: regions, cylinders, 70 pairs)."""

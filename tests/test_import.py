@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from pipeline import REPO_ROOT
-from pipeline.plan import Plan
+from pipeline.plan import Plan, initial_shares
 from pipeline.robot import load_robot
 
 MARGIN_TOL = 1e-9
@@ -57,7 +57,8 @@ def test_initial_trajectory_passes_through_the_stances_at_rest_ends(imported):
 
     sc = load_scenario("sit_on_chair")
     assert [b.shape for b in plan.beta] == [(len(p.contacts), 2) for p in sc.phases]
-    assert all(np.all(b == 1.0) for b in plan.beta)
+    assert all(np.array_equal(b, w) for b, w in zip(plan.beta, initial_shares(sc)))   # gamma 1, 0 at transitions
+    assert all(np.all((b == 1.0) | (b == 0.0)) for b in plan.beta) and any(np.any(b == 0.0) for b in plan.beta)
 
 
 @pytest.mark.parametrize("name", ["shift_weight", "sit_on_chair"])
