@@ -186,9 +186,11 @@ def _comparison_section(base: Path) -> list[str]:
 
 def _simulate_section(base: Path) -> list[str]:
     doc, why = _read(base / "simulate" / "simulate.json")
-    out = ["## Simulation (MuJoCo, joint PD tracking)", ""]
+    out = ["## Simulation (MuJoCo)", ""]
     if doc is None:
         return out + [f"{why} (no `simulate/simulate.json`).", ""]
+    ctl = doc.get("controller") or {}
+    out += [f"- controller: {v(ctl.get('description', 'joint PD'))}"]
     runs = doc.get("runs") or {}
     out += [f"- plan {v(doc.get('plan_duration_s'))} s + hold {v(doc.get('hold_s'))} s, step "
             f"{v(doc.get('timestep_s'))} s, torque feedforward: {v(doc.get('feedforward'))}, robot mass "

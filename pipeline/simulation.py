@@ -128,6 +128,7 @@ class Reference:
     point_force: np.ndarray        # (P, 3) [N] planned point forces at t = 0 (initial bush deflection)
     phase_start: np.ndarray        # (K+1,) [s]
     phase_contacts: list = field(default_factory=list)   # K lists of contact names
+    point_forces: np.ndarray | None = None   # (n, P, 3) [N] planned point forces on the grid (the admittance's)
 
     @property
     def n(self) -> int:
@@ -230,7 +231,7 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
         base_velocity=base_v0, q=_interp(tg, t, q[:, ff.q_index]), v=vj, tau=_interp(tg, t, tau[:, order]),
         joint_names=expected, surfaces=surfaces, force=_interp(tg, t, surf_force), active=surf_active[prev],
         point_names=point_names, point_force=forces[0], phase_start=np.asarray(raw["phase_start"], dtype=float),
-        phase_contacts=phase_contacts)
+        phase_contacts=phase_contacts, point_forces=_interp(tg, t, forces))
 
 
 def _quat_to_matrix(wxyz: np.ndarray) -> np.ndarray:
@@ -418,6 +419,10 @@ class Recording:
     wall_time: float               # [s] rollout time
     completed: bool                # ran to the end (not stopped after a fall or a divergence)
     stop_reason: str = ""
+    controller: str = "pd"         # pipeline.admittance.CONTROLLERS key
+    # (n, ns, 3) the admittance's offsets per surface: normal dz [m], tilts about the surface x, y [rad]; None
+    # for the joint PD replay
+    offsets: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -425,12 +430,14 @@ class Recording:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays for ``atomic_write_npz`` (names as in the docstring of the fields)."""
-        return {"t": self.t, "qpos": self.qpos, "base_xyz": self.base_xyz, "base_quat": self.base_quat,
+        extra = {} if self.offsets is None else {"offsets": self.offsets}
+        return {**extra, "t": self.t, "qpos": self.qpos, "base_xyz": self.base_xyz, "base_quat": self.base_quat,
                 "joint_q": self.joint_q, "joint_v": self.joint_v, "tau": self.tau, "bush": self.bush,
                 "surfaces": np.array(self.surfaces), "wrench": self.wrench, "normal_force": self.normal_force,
                 "surface_xyz": self.surface_xyz, "bodies": np.array(self.bodies),
                 "body_normal_force": self.body_normal_force, "penetration": self.penetration,
                 "meta": np.array(json.dumps({"ankles": self.ankles, "feedforward": self.feedforward,
+                                             "controller": self.controller,
                                              "completed": self.completed, "stop_reason": self.stop_reason,
                                              "body_envs": self.body_envs, "wall_time_s": self.wall_time}))}
 
@@ -441,8 +448,15 @@ _BAD = {"mjWARN_BADQPOS": "positions", "mjWARN_BADQVEL": "velocities", "mjWARN_B
 
 def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds: Bounds = Bounds(),
              presettle: float = PRESETTLE, progress: Callable[[float, float, float], None] | None = None,
-             progress_every: float = 2.0, max_speed: float = 1e3) -> Recording:
+             progress_every: float = 2.0, max_speed: float = 1e3, controller: str = "pd", scenario=None,
+             gains=None) -> Recording:
     """Track ``ref`` under joint PD from its first state; returns the :class:`Recording`.
+
+    ``controller``: ``"pd"`` (the default, the paper's open-loop replay) or ``"admittance"``: the contact-force
+    admittance of :mod:`pipeline.admittance` adds offsets to the PD references of the limbs in contact, from the
+    measured vs planned contact wrenches; it needs the plan's ``scenario``; ``gains`` an
+    :class:`~pipeline.admittance.AdmittanceGains` (None: the published defaults). An unknown name is a
+    :class:`~pipeline.errors.McsipError`.
 
     The robot starts at :func:`initial_state`; if the plan starts at rest (speeds < 1e-3), it first stands
     for ``presettle`` [s] tracking the first sample (as the robot stands under its PD before the motion is
@@ -457,10 +471,13 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     """
     import mujoco
 
+    from pipeline.admittance import AdmittanceGains, make_controller
     from robots.mjcf import pd_control
 
     if abs(model.opt.timestep - ref.dt) > 1e-12:
         raise ValueError(f"reference step {ref.dt} s differs from the model's {model.opt.timestep} s")
+    ctl = make_controller(controller, model, index, ref, scenario=scenario,
+                          gains=AdmittanceGains() if gains is None else gains)
     d = mujoco.MjData(model)
     d.qpos[:], d.qvel[:] = initial_state(model, index, ref, feedforward=feedforward)
     kp = model.actuator_gainprm[:, 0].copy()
@@ -470,6 +487,8 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     if presettle > 0 and np.abs(ref.v[0]).max() < 1e-3 and np.abs(ref.base_velocity).max() < 1e-3:
         d.ctrl[:] = ctrl[0]
         for k in range(int(round(presettle / dt))):
+            if ctl is not None:      # the stabilizer is on while the robot stands before the motion
+                d.ctrl[:] = ctrl[0] + ctl.offsets(d, 0)
             mujoco.mj_step(model, d)
             if d.time < (k + 0.5) * dt:   # MuJoCo reset the data: it found a bad state
                 raise SimulationDiverged(
@@ -487,13 +506,18 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     ar3 = np.arange(3)
     bad = [getattr(mujoco.mjtWarning, w) for w in _BAD]     # indices in d.warning
     fall_at, stop_reason, diverged = None, "", None
+    offsets = None if ctl is None else np.zeros((n, len(index.surfaces), 3))
     t_wall = time.perf_counter()
     next_report = progress_every
     k_end = n
     for k in range(n):
         qpos[k] = d.qpos
         qvel[k] = d.qvel
-        d.ctrl[:] = ctrl[k]
+        if ctl is None:
+            d.ctrl[:] = ctrl[k]
+        else:
+            d.ctrl[:] = ctrl[k] + ctl.offsets(d, k)
+            offsets[k, :, 0], offsets[k, :, 1:] = ctl.dz, ctl.theta
         mujoco.mj_step(model, d)
         tau[k] = d.actuator_force
         sites[k] = d.site_xpos[index.surface_site]
@@ -533,6 +557,8 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     rec = _assemble(model, index, ref, k_end, qpos, qvel, tau, sites,
                     (con_step, con_geom, con_frame, con_f, con_pos, con_dist), feedforward, wall,
                     completed=k_end == n, stop_reason=diverged or stop_reason)
+    rec.controller = controller
+    rec.offsets = None if offsets is None else offsets[:k_end].copy()
     if diverged:
         raise SimulationDiverged(f"simulation diverged: {diverged}; kept {k_end} samples ({k_end * dt:.3f} s)", rec)
     return rec
@@ -848,7 +874,7 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
     final = final_contacts(ref, rec, bounds)
     seated, ended = end_verdicts(final, completed=rec.completed, fell=fall_time is not None)
     return {
-        "ankles": rec.ankles, "feedforward": rec.feedforward,
+        "ankles": rec.ankles, "feedforward": rec.feedforward, "controller": rec.controller,
         "fell": fall_time is not None, "fall_time_s": fall_time,
         "seated": seated, "ended_in_planned_contacts": ended, "final_contacts": final,
         "completed": rec.completed, "stop_reason": rec.stop_reason, "simulated_s": round(float(rec.t[-1]), 4),

@@ -2,14 +2,16 @@
 
 Stage 4 (issue 8). Reads ``trajectory.npz`` (the optimize stage's, or ``--plan-dir``), runs the plan open-loop
 as on HRP-2 in Lengagne et al. 2013, Section 6.3 (joint PD on the planned positions and velocities, no torque
-feedforward unless ``--feedforward``, free floating base from the plan's first state), once with the flexible
+feedforward unless ``--feedforward``, free floating base from the plan's first state; ``--controller admittance``
+adds the contact-force admittance of :mod:`pipeline.admittance`, and the verdicts name the controller), once with the flexible
 ankle bushes of FACTS.md and once with them welded (``--flexible-ankles`` / ``--rigid-ankles`` select one), and
 writes in ``runs/<scenario>/simulate/``:
 
 - ``flexible.npz``, ``rigid.npz``: the 1 kHz recordings (:class:`pipeline.simulation.Recording`: waist pose,
   joint positions and velocities, actuator torques, bush deflections, the contact wrench on each robot
   contact surface, unplanned contact forces of the collision bodies, penetration, MuJoCo qpos);
-- ``simulate.json``: settings; ``fidelity``: the verdict of the flexible-ankle replay (the default one: joint PD,
+- ``simulate.json``: settings (``controller``: the replay controller, ``--controller``, with its gains);
+  ``fidelity``: the verdict of the flexible-ankle replay (the default one: joint PD,
   flexible ankles, as on the robot) on the four criteria of :mod:`pipeline.fidelity` (foot force RMS, no
   unplanned load, contacts carry load, no foot hop), pass / fail per criterion with the measured figures, and
   whether it gates; per run the same verdict (``runs.<ankles>.fidelity``: the rigid one is reported, never
@@ -43,6 +45,7 @@ import numpy as np
 
 from pipeline import GRAVITY
 from pipeline.errors import McsipError, SimulationError
+from pipeline.admittance import CONTROLLERS
 from stages.common import bounded, option, trajectory_path
 
 HELP = ("simulate the optimized plan in MuJoCo (joint PD tracking, flexible and rigid ankles); exits 5 if the "
@@ -67,6 +70,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     which.add_argument("--flexible-ankles", action="store_true",
                        help="only the run with the flexible ankle bushes (without either flag: both runs)")
     parser.add_argument("--feedforward", action="store_true", help="add the planned joint torques to the PD law")
+    parser.add_argument("--controller", choices=tuple(CONTROLLERS), default="pd",
+                        help="replay controller: pd (joint PD only, as in the paper; default) or admittance (joint PD "
+                             "+ contact-force admittance on the limbs in contact, pipeline/admittance.py)")
     parser.add_argument("--plan-dir", default=None,
                         help="directory holding the trajectory.npz to simulate, or the file itself "
                              "(None: the optimize stage's output)")
@@ -82,6 +88,7 @@ def run(ctx) -> dict:
     from pipeline.mjscene import default_gl_backend
 
     default_gl_backend()     # before MuJoCo is imported: the videos render offscreen
+    from pipeline.admittance import AdmittanceGains, check_controller
     from pipeline.artifacts import atomic_write_json, atomic_write_npz
     from pipeline.errors import FidelityError
     from pipeline.fidelity import GATE, failure_summary, fidelity_verdict
@@ -97,6 +104,9 @@ def run(ctx) -> dict:
     runs = (("rigid",) if option(ctx, "rigid_ankles", False) else
             ("flexible",) if option(ctx, "flexible_ankles", False) else ANKLES)
     feedforward = bool(option(ctx, "feedforward", False))
+    controller = check_controller(option(ctx, "controller", "pd"))
+    gains = AdmittanceGains() if controller == "admittance" else None
+    controller_name = CONTROLLERS[controller] + (" + planned torque feed-forward" if feedforward else "")
     scenario, out = ctx.scenario, Path(ctx.out_dir)
     spec = robot_spec(scenario.robot)
     source = trajectory_path(ctx)
@@ -115,22 +125,22 @@ def run(ctx) -> dict:
                       f"{st['t_end']:.2f} s, but its pad is {st['max_gap_mm'] / 1e3:.3f} m from the nearest "
                       f"environment body ({st['nearest']}) at {st['t_worst']:.2f} s: the simulated robot cannot "
                       f"lean on it", flush=True)
-        print(f"[simulate] {ankles} ankles{' + feedforward' if feedforward else ''}: {ref.t[-1]:.2f} s "
+        print(f"[simulate] {ankles} ankles, {controller_name}: {ref.t[-1]:.2f} s "
               f"({ref.duration:.2f} s plan + {hold:g} s hold)", flush=True)
 
         def progress(t, T, wall, _a=ankles):
             print(f"[simulate]   {_a}: {t:.1f} / {T:.1f} s ({t / max(wall, 1e-9):.0f}x real time)", flush=True)
 
         try:
-            rec = simulate(model, index, ref, feedforward=feedforward, bounds=bounds, progress=progress)
+            rec = simulate(model, index, ref, feedforward=feedforward, bounds=bounds, progress=progress,
+                           controller=controller, scenario=scenario, gains=gains)
         except SimulationDiverged as exc:
             kept = atomic_write_npz(out / f"{ankles}.npz", **exc.recording.arrays())
             raise SimulationError(f"{ankles} ankles: {exc}; recording in {kept}") from None
         atomic_write_npz(out / f"{ankles}.npz", **rec.arrays())
         results[ankles] = evaluate(ref, rec, total_mass=total_mass, torque_limit=torque_limit, bounds=bounds)
-        controller = "joint PD + planned torque feed-forward" if feedforward else "joint PD"
         results[ankles]["fidelity"] = fidelity_verdict(ref, rec, scenario, spec, weight=total_mass * GRAVITY,
-                                                       controller=controller)
+                                                       controller=controller_name)
         recordings[ankles] = (model, rec)
         m = results[ankles]
         balance = f"FELL at {m['fall_time_s']:.2f} s" if m["fell"] else "stayed up"
@@ -160,6 +170,8 @@ def run(ctx) -> dict:
         "hold_s": hold,
         "timestep_s": TIMESTEP,
         "feedforward": feedforward,
+        "controller": {"name": controller, "description": controller_name,
+                       "gains": None if gains is None else gains.as_dict()},
         "contact": dict(contact.as_dict(),
                         friction={name: b.friction for name, b in scenario.environment.items()},
                         # MuJoCo takes mu per geom: a contact's own mu, if it differs from its body's, is not used

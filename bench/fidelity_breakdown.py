@@ -1,0 +1,195 @@
+"""Why a replay fails its fidelity verdict: the criteria of :mod:`pipeline.fidelity` broken down per phase and contact.
+
+``python -m bench.fidelity_breakdown RUNS_DIR/SCENARIO [--run flexible|rigid|NAME]`` reads the scenario's
+``optimize/trajectory.npz`` and ``simulate/<run>.npz`` (the recordings of ``mcsip simulate``) and prints, as JSON:
+
+- ``feet``: per phase and foot, the RMS of the simulated - planned vertical force [N], split into the part due to
+  the *total* vertical force (``total``: the body's dynamics: every foot's share of (sum simulated - sum planned),
+  in the planned proportions) and the part due to the *distribution* between the contacts (``distribution``:
+  simulated - planned share of the simulated total). Under position tracking the distribution is set by the
+  limbs' and the ankle bushes' stiffness, not by the plan; the total by the body's motion;
+- ``unplanned``: the stretches where a surface carries > 5 % m g outside its planned contacts (start, length, peak),
+  with the surface's height above the height it had at its last planned contact and the bush compression;
+- ``unloaded``: the stretches where a planned contact carries <= 1 % m g while its planned load is > 5 % m g, with
+  the surface's height error (simulated - planned frame height [mm]) and the waist's height error then;
+- ``peaks``: each contact's simulated peak load, its time and the planned load then.
+
+Pure post-processing: it runs no simulation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def _runs(mask):
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    e = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return list(zip(e[::2].tolist(), e[1::2].tolist()))
+
+
+def _planned_surface_xyz(model, index, ref):
+    """(n, ns, 3) surface frame origins at the planned states (bushes undeflected, no sag) [m]."""
+    import mujoco
+
+    d = mujoco.MjData(model)
+    r = index.root_qpos
+    out = np.empty((ref.n, len(index.surfaces), 3))
+    for k in range(ref.n):
+        qpos = model.qpos0.copy()
+        qpos[r:r + 3] = ref.base_xyz[k]
+        x, y, z, w = ref.base_quat[k]
+        qpos[r + 3:r + 7] = [w, x, y, z]
+        qpos[index.joint_qpos] = ref.q[k]
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(model, d)
+        out[k] = d.site_xpos[index.surface_site]
+    return out
+
+
+def breakdown(scenario_dir: Path, run: str = "flexible") -> dict:
+    from pipeline import GRAVITY
+    from pipeline.fidelity import feet_of, planned_contacts
+    from pipeline.mjscene import build_scene
+    from pipeline.scenario import load_scenario
+    from pipeline.simulation import load_reference
+    from robots import robot_spec
+    from robots.mjcf import TIMESTEP
+
+    scenario_dir = Path(scenario_dir)
+    scenario = load_scenario(scenario_dir.name)
+    spec = robot_spec(scenario.robot)
+    rec = np.load(scenario_dir / "simulate" / f"{run}.npz")
+    meta = json.loads(str(rec["meta"]))
+    hold = float(rec["t"][-1])
+    ref = load_reference(scenario_dir / "optimize" / "trajectory.npz", spec, dt=TIMESTEP, hold=hold,
+                         scenario=scenario)
+    model, index = build_scene(scenario, rigid_ankles=meta["ankles"] == "rigid")
+    W = float(model.body_subtreemass[model.body("BODY").id]) * GRAVITY
+    n = rec["t"].size
+    t = ref.t[:n]
+    surfaces = tuple(str(s) for s in rec["surfaces"])
+    contact = planned_contacts(scenario, ref.phase_start, t, surfaces)
+    names = list(scenario.contacts)
+    f_plan = ref.force[:n]
+    load_plan = np.zeros((n, len(surfaces)))
+    for j, name in enumerate(names):
+        sel = contact == j
+        load_plan[sel] = f_plan[sel] @ scenario.contacts[name].target.rotation()[:, 2]
+    load_sim = rec["normal_force"][:n]
+    fz_sim, fz_plan = rec["wrench"][:n, :, 2], f_plan[:, :, 2]
+    in_plan = t <= ref.duration + 1e-9
+    feet = [f for f in feet_of(spec) if f in surfaces]
+    K = scenario.num_phases
+    phase = np.clip(np.searchsorted(ref.phase_start, t, side="right") - 1, 0, K - 1)
+
+    out: dict = {"scenario": scenario.name, "run": run, "weight_N": round(W, 1),
+                 "plan_s": round(ref.duration, 3), "phase_start": [round(float(x), 3) for x in ref.phase_start]}
+    # 1. foot force error per phase: total (dynamics) vs distribution
+    S_sim, S_plan = fz_sim.sum(axis=1), fz_plan.sum(axis=1)
+    rows = []
+    for k in range(K):
+        sel = (phase == k) & in_plan
+        if not sel.any():
+            continue
+        row = {"phase": k, "contacts": list(scenario.phases[k].contacts),
+               "t": [round(float(t[sel][0]), 3), round(float(t[sel][-1]), 3)],
+               "total_fz_rms_error_N": round(float(np.sqrt(np.mean((S_sim - S_plan)[sel] ** 2))), 1)}
+        for f in feet:
+            i = surfaces.index(f)
+            share = np.where(S_plan > 1.0, fz_plan[:, i] / np.maximum(S_plan, 1.0), 0.0)
+            e = fz_sim[:, i] - fz_plan[:, i]
+            e_tot = share * (S_sim - S_plan)
+            row[f] = {"rms_N": round(float(np.sqrt(np.mean(e[sel] ** 2))), 1),
+                      "mean_N": round(float(np.mean(e[sel])), 1),
+                      "total_rms_N": round(float(np.sqrt(np.mean(e_tot[sel] ** 2))), 1),
+                      "distribution_rms_N": round(float(np.sqrt(np.mean((e - e_tot)[sel] ** 2))), 1),
+                      "planned_mean_N": round(float(np.mean(fz_plan[sel, i])), 1)}
+        rows.append(row)
+    whole = {}
+    for f in feet:
+        i = surfaces.index(f)
+        share = np.where(S_plan > 1.0, fz_plan[:, i] / np.maximum(S_plan, 1.0), 0.0)
+        e = (fz_sim[:, i] - fz_plan[:, i])[in_plan]
+        e_tot = (share * (S_sim - S_plan))[in_plan]
+        whole[f] = {"rms_pct": round(float(100 * np.sqrt(np.mean(e ** 2)) / W), 1),
+                    "total_rms_pct": round(float(100 * np.sqrt(np.mean(e_tot ** 2)) / W), 1),
+                    "distribution_rms_pct": round(float(100 * np.sqrt(np.mean((e - e_tot) ** 2)) / W), 1)}
+    out["feet"] = {"whole_plan": whole, "phases": rows}
+
+    # geometry: planned vs simulated surface heights
+    xyz_plan = _planned_surface_xyz(model, index, ref)[:n]
+    xyz_sim = rec["surface_xyz"][:n]
+    base_dz = rec["base_xyz"][:n, 2] - ref.base_xyz[:n, 2]
+    bush = rec["bush"][:n]
+    # 2. unplanned loads on the surfaces
+    un = []
+    for i, s in enumerate(surfaces):
+        for a, b in _runs((contact[:, i] < 0) & (load_sim[:, i] > 0.05 * W)):
+            if b - a < 5:
+                continue
+            before = np.flatnonzero(contact[:a, i] >= 0)
+            item = {"surface": s, "t": round(float(t[a]), 3), "duration_s": round((b - a) * ref.dt, 3),
+                    "peak_N": round(float(load_sim[a:b, i].max()), 1),
+                    "planned_lift_mm": round(1e3 * float(xyz_plan[a:b, i, 2].max() - xyz_plan[before[-1], i, 2]), 2)
+                    if before.size else None}
+            if s in feet and bush.shape[1]:
+                c = 0 if s.startswith("r") else 3
+                item["bush_compression_mm_at_start"] = round(1e3 * float(bush[a, c]), 2)
+            un.append(item)
+    out["unplanned"] = un
+    # 3. planned contacts that lose load
+    lost = []
+    for j, name in enumerate(names):
+        i = surfaces.index(scenario.contacts[name].surface)
+        need = (contact[:, i] == j) & (load_plan[:, i] > 0.05 * W)
+        if not need.any():
+            continue
+        gone = need & (load_sim[:, i] <= 0.01 * W)
+        st = _runs(gone)
+        dz = 1e3 * (xyz_sim[:, i, 2] - xyz_plan[:, i, 2])
+        lost.append({"contact": name, "surface": scenario.contacts[name].surface,
+                     "planned_loaded_s": round(need.sum() * ref.dt, 3), "unloaded_s": round(gone.sum() * ref.dt, 3),
+                     "stretches": len(st), "planned_load_mean_N": round(float(load_plan[need, i].mean()), 1),
+                     "simulated_load_mean_N": round(float(load_sim[need, i].mean()), 1),
+                     "surface_dz_mm_while_loaded": round(float(np.mean(dz[need & ~gone])), 2) if (need & ~gone).any()
+                     else None,
+                     "surface_dz_mm_while_unloaded": round(float(np.mean(dz[gone])), 2) if gone.any() else None,
+                     "waist_dz_mm_while_unloaded": round(1e3 * float(np.mean(base_dz[gone])), 2) if gone.any()
+                     else None,
+                     "longest": max(([round(float(t[a]), 3), round((b - a) * ref.dt, 3)] for a, b in st),
+                                    key=lambda x: x[1], default=None)})
+    out["unloaded"] = lost
+    # 4. peaks
+    peaks = []
+    for i, s in enumerate(surfaces):
+        if load_sim[:, i].max() < 0.05 * W:
+            continue
+        k = int(np.argmax(load_sim[:, i]))
+        nxt = np.flatnonzero(contact[k:, i] >= 0)
+        peaks.append({"surface": s, "t": round(float(t[k]), 3), "peak_N": round(float(load_sim[k, i]), 1),
+                      "peak_weight": round(float(load_sim[k, i] / W), 2),
+                      "planned_load_then_N": round(float(load_plan[k, i]), 1),
+                      "planned_in_contact_then": bool(contact[k, i] >= 0),
+                      "planned_contact_in_s": None if not nxt.size else round(float(nxt[0] * ref.dt), 3),
+                      "surface_dz_mm_then": round(1e3 * float(xyz_sim[k, i, 2] - xyz_plan[k, i, 2]), 2)})
+    out["peaks"] = peaks
+    out["waist_dz_mm"] = {"mean": round(1e3 * float(base_dz.mean()), 2), "min": round(1e3 * float(base_dz.min()), 2)}
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.fidelity_breakdown", description=__doc__.splitlines()[0])
+    p.add_argument("scenario_dir", help="RUNS_DIR/SCENARIO of a `mcsip run ... --until simulate`")
+    p.add_argument("--run", default="flexible", help="recording simulate/<run>.npz (default: flexible)")
+    a = p.parse_args(argv)
+    print(json.dumps(breakdown(Path(a.scenario_dir), a.run), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,135 @@
+"""The replay's contact-force admittance (pipeline/admittance.py, ``mcsip simulate --controller admittance``).
+
+Plans from bench/simulate.py: the lateral CoM sway in double support (both feet planted, the planned weight split
+moving from foot to foot), shortened to keep the tests fast. Tolerances in % of the robot's weight m g.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.simulate import sway_plan, write_trajectory
+from cli_harness import assert_clean_error, run_cli
+from pipeline import GRAVITY
+from pipeline.admittance import ZERO_GAINS, AdmittanceGains, _limb_dofs
+from pipeline.errors import McsipError
+from pipeline.fidelity import fidelity_verdict
+from pipeline.mjscene import build_scene
+from pipeline.robot import load_robot
+from pipeline.scenario import load_scenario
+from pipeline.simulation import load_reference, simulate
+
+
+@pytest.fixture(scope="module")
+def sway(tmp_path_factory):
+    """(robot, scenario, model, index, reference) of a 2 s sway, held 0.2 s, flexible ankles."""
+    robot = load_robot("hrp2")
+    plan, sc = sway_plan(robot, load_scenario("shift_weight"), amplitude=0.03, duration=2.0)
+    path = write_trajectory(plan, sc, robot, tmp_path_factory.mktemp("sway") / "trajectory.npz")
+    model, index = build_scene(sc)
+    ref = load_reference(path, robot.spec, dt=model.opt.timestep, hold=0.2, scenario=sc)
+    return robot, sc, model, index, ref, path
+
+
+_RUNS: dict = {}
+
+
+def _run(sway, controller, gains=None):
+    robot, sc, model, index, ref, _ = sway
+    key = (controller, gains)
+    if key not in _RUNS:
+        rec = simulate(model, index, ref, controller=controller, scenario=sc, gains=gains)
+        v = fidelity_verdict(ref, rec, sc, robot.spec, weight=robot.total_mass * GRAVITY, controller=controller)
+        _RUNS[key] = (rec, v)
+    return _RUNS[key]
+
+
+def _feet_rms(verdict) -> dict:
+    return {f: r["rms_error_weight_pct"] for f, r in verdict["criteria"]["foot_force_rms"]["feet"].items()}
+
+
+def test_zero_gains_reproduce_the_pd_replay_exactly(sway):
+    """No feedback and no bush compensation: every recorded array equals the joint PD replay's, bit for bit."""
+    pd, _ = _run(sway, "pd")
+    zero, _ = _run(sway, "admittance", ZERO_GAINS)
+    assert zero.controller == "admittance" and pd.controller == "pd" and pd.offsets is None
+    assert not zero.offsets.any()
+    for key in ("qpos", "tau", "wrench", "normal_force", "joint_v", "penetration"):
+        assert np.array_equal(getattr(pd, key), getattr(zero, key)), key
+
+
+def test_admittance_reduces_the_foot_force_error(sway):
+    """The default admittance brings each foot's vertical force RMS error well below the joint PD replay's; the
+    same law with the admittance's sign reversed (positive feedback) makes it worse: the comparison can fail."""
+    _, v_pd = _run(sway, "pd")
+    _, v_adm = _run(sway, "admittance", AdmittanceGains())
+    _, v_bad = _run(sway, "admittance", AdmittanceGains(force=-1e-4, bush_compensation=False))
+    pd, adm, bad = _feet_rms(v_pd), _feet_rms(v_adm), _feet_rms(v_bad)
+    assert v_adm["pass"] and v_adm["controller"] == "admittance"
+    for f in pd:
+        assert adm[f] < 0.5 * pd[f], (f, pd, adm)
+        assert bad[f] > pd[f], (f, pd, bad)
+
+
+def test_offsets_stay_bounded_and_only_the_limbs_in_contact_move(sway):
+    """The normal offsets stay within +-max_offset; the arms (not in contact) and the seat (on the waist, no
+    limb) get none; the legs' dofs are the six leg joints, the arms' the six arm joints up to the chest."""
+    _, sc, model, index, ref, _ = sway
+    rec, _ = _run(sway, "admittance", AdmittanceGains())
+    g = AdmittanceGains()
+    assert np.abs(rec.offsets[:, :, 0]).max() <= g.max_offset + 1e-12
+    i = {s: index.surfaces.index(s) for s in ("r_sole", "l_sole", "r_wrist", "seat")}
+    assert np.abs(rec.offsets[:, i["r_sole"], 0]).max() > 1e-4
+    assert not rec.offsets[:, i["r_wrist"]].any() and not rec.offsets[:, i["seat"]].any()
+    name_of = {int(model.jnt_dofadr[j]): model.joint(j).name for j in range(model.njnt)}
+    assert [name_of[a] for a in _limb_dofs(model, index, i["l_sole"])] == [f"LLEG_JOINT{k}" for k in range(6)]
+    assert [name_of[a] for a in _limb_dofs(model, index, i["r_wrist"])] == [f"RARM_JOINT{k}" for k in range(6)]
+    assert _limb_dofs(model, index, i["seat"]).size == 0
+
+
+def test_unknown_controller_and_missing_scenario_are_errors(sway):
+    robot, sc, model, index, ref, _ = sway
+    with pytest.raises(McsipError, match="unknown replay controller 'stiff'.*pd, admittance"):
+        simulate(model, index, ref, controller="stiff", scenario=sc)
+    with pytest.raises(McsipError, match="needs the plan's scenario"):
+        simulate(model, index, ref, controller="admittance")
+
+
+@pytest.mark.parametrize("value", ["stiff", "PD", ""])
+def test_bad_controller_option_is_one_line(value, tmp_path):
+    """`mcsip simulate --controller X` with X not a controller: one line naming the option, the value and the
+    valid ones, before any work."""
+    result = run_cli(["simulate", "shift_weight", "--controller", value, "--runs-dir", tmp_path / "runs"])
+    assert_clean_error(result, "--controller", repr(value), "pd", "admittance")
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def test_stage_names_the_controller_in_the_verdict_and_settings(sway, tmp_path):
+    """`mcsip simulate --controller admittance`: simulate.json names the controller and its gains, the fidelity
+    verdict names it, the recording holds the offsets."""
+    import stages.simulate as stage
+    from pipeline.runner import StageContext, default_options
+
+    _, sc, _, _, _, path = sway
+    opts = default_options(stage)
+    for k, v in dict(plan_dir=str(path), hold=0.0, flexible_ankles=True, no_video=True,
+                     controller="admittance").items():
+        setattr(opts, k, v)
+    out = tmp_path / "runs" / sc.name / "simulate"
+    out.mkdir(parents=True)
+    ctx = StageContext(scenario=sc, scenario_path=Path(sc.source), runs_dir=tmp_path / "runs", out_dir=out,
+                       options=opts)
+    stage.run(ctx)
+    doc = json.loads((out / "simulate.json").read_text())
+    assert doc["controller"]["name"] == "admittance"
+    assert doc["controller"]["gains"] == AdmittanceGains().as_dict()
+    assert doc["fidelity"]["controller"] == "joint PD + contact-force admittance" and doc["fidelity"]["pass"]
+    assert doc["runs"]["flexible"]["controller"] == "admittance"
+    with np.load(out / "flexible.npz") as z:
+        assert z["offsets"].shape == (z["t"].size, 5, 3)
+        assert json.loads(str(z["meta"]))["controller"] == "admittance"
