@@ -35,8 +35,7 @@ surface, its frame axes x_s, y_s:
 - bush compensation (feed-forward, flexible ankles only): a foot behind an ankle bush of stiffness k (z slide,
   roll and pitch hinges of the sole plate, the robot's parameter file) sinks f*_s / k and tilts tau*_s / k_ang
   under its planned load, which lowers the body (m g / 2k in double support, m g / k on one foot: 7 and 14 mm for
-  HRP-2) and so presses
-  a swing foot or a wrist into what it should leave or merely touch. The planned deflection is added to the
+  HRP-2) and so presses a swing foot or a wrist into what it should leave or merely touch. The planned deflection is added to the
   offsets (dz_s - f*_s / k, theta_s - tau*_s / k_ang), as a stabilizer that knows its robot's flexibility does;
 - joint offsets: the surface's displacement (n_s dz_s; and R_s (theta_x, theta_y, 0) for a planar surface:
   6 components with its tangential translation and normal rotation held at zero; a point surface: its 3

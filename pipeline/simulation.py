@@ -5,6 +5,9 @@ PD law (``tau = kp (q_ref - q) + kv (v_ref - v)``, the gains of the robot's para
 feedforward unless asked (``feedforward=True`` adds the planned torques), without any balance feedback; the
 floating base is free and starts at the plan's first state.
 
+``simulate(..., controller="admittance")`` adds the contact-force admittance of :mod:`pipeline.admittance` (the
+force feedback of HRP-2-class stabilizers) to the PD references; the default ``"pd"`` is the paper's setting.
+
 Pieces (pure functions except :func:`simulate`):
 
 - :func:`load_reference`: the optimizer's ``trajectory.npz`` (:func:`pipeline.plan.export_trajectory`) on the

@@ -48,7 +48,8 @@ from pipeline.errors import McsipError, SimulationError
 from pipeline.admittance import CONTROLLERS
 from stages.common import bounded, option, trajectory_path
 
-HELP = ("simulate the optimized plan in MuJoCo (joint PD tracking, flexible and rigid ankles); exits 5 if the "
+HELP = ("simulate the optimized plan in MuJoCo (joint PD tracking, optionally with contact-force admittance; "
+        "flexible and rigid ankles); exits 5 if the "
         "flexible-ankle replay does not execute the plan as planned")
 DEPENDS = ("optimize",)
 
