@@ -35,8 +35,9 @@ surface, its frame axes x_s, y_s:
 - bush compensation (feed-forward, flexible ankles only): a foot behind an ankle bush of stiffness k (z slide,
   roll and pitch hinges of the sole plate, the robot's parameter file) sinks f*_s / k and tilts tau*_s / k_ang
   under its planned load, which lowers the body (m g / 2k in double support, m g / k on one foot: 7 and 14 mm for
-  HRP-2) and so presses a swing foot or a wrist into what it should leave or merely touch. The planned deflection is added to the
-  offsets (dz_s - f*_s / k, theta_s - tau*_s / k_ang), as a stabilizer that knows its robot's flexibility does;
+  HRP-2) and so presses a swing foot or a wrist into what it should leave or merely touch. The planned
+  deflection is added to the offsets (dz_s - f*_s / k, theta_s - tau*_s / k_ang), as a stabilizer that knows its
+  robot's flexibility does;
 - joint offsets: the surface's displacement (n_s dz_s; and R_s (theta_x, theta_y, 0) for a planar surface:
   6 components with its tangential translation and normal rotation held at zero; a point surface: its 3
   translations) mapped to the limb's joints by damped least squares on the MuJoCo site Jacobian restricted to
@@ -71,7 +72,8 @@ class AdmittanceGains:
     its foot CoP admittance is 0.01 rad/(N.m.s), but ``cop`` is 0 by default: there, foot damping control tracks
     the ZMP that the DCM feedback asks for; tracking the *plan's* CoP without that balance layer is positive
     feedback on the body's lean (a body leaning forward moves the CoP forward, the foot rotates to bring it back,
-    the body leans further), measured in docs/decisions.md (2026-12-17, the replay's admittance). ``leak_time`` the inverse of its 1 Hz vertical-drift-control frequency, ``max_rate`` its
+    the body leans further), measured in docs/decisions.md (2026-12-17, the replay's admittance). ``leak_time``
+    is the inverse of its 1 Hz vertical-drift-control frequency, ``max_rate`` its
     bound on the foot damping control's angular velocity (``MAX_FDC_R*_VEL`` = 0.2 rad/s, applied here to the
     translation too, in m/s). The offset bounds are the travel of the ankle bush (robots/hrp2/params.yaml:
     +-20 mm, +-10 deg): a correction larger than the foot's own compliance is no longer a force correction.

@@ -3,13 +3,14 @@
 Stage 4 (issue 8). Reads ``trajectory.npz`` (the optimize stage's, or ``--plan-dir``), runs the plan open-loop
 as on HRP-2 in Lengagne et al. 2013, Section 6.3 (joint PD on the planned positions and velocities, no torque
 feedforward unless ``--feedforward``, free floating base from the plan's first state; ``--controller admittance``
-adds the contact-force admittance of :mod:`pipeline.admittance`, and the verdicts name the controller), once with the flexible
-ankle bushes of FACTS.md and once with them welded (``--flexible-ankles`` / ``--rigid-ankles`` select one), and
+adds the contact-force admittance of :mod:`pipeline.admittance`, and the verdicts name the controller), once with
+the flexible ankle bushes of FACTS.md and once with them welded (``--flexible-ankles`` / ``--rigid-ankles`` select one), and
 writes in ``runs/<scenario>/simulate/``:
 
 - ``flexible.npz``, ``rigid.npz``: the 1 kHz recordings (:class:`pipeline.simulation.Recording`: waist pose,
   joint positions and velocities, actuator torques, bush deflections, the contact wrench on each robot
-  contact surface, unplanned contact forces of the collision bodies, penetration, MuJoCo qpos);
+  contact surface, unplanned contact forces of the collision bodies, penetration, MuJoCo qpos; with
+  ``--controller admittance`` the controller's per-surface ``offsets``);
 - ``simulate.json``: settings (``controller``: the replay controller, ``--controller``, with its gains);
   ``fidelity``: the verdict of the flexible-ankle replay (the default one: joint PD,
   flexible ankles, as on the robot) on the four criteria of :mod:`pipeline.fidelity` (foot force RMS, no

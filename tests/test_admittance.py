@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from bench.simulate import sway_plan, write_trajectory
-from cli_harness import assert_clean_error, run_cli
 from pipeline import GRAVITY
 from pipeline.admittance import ZERO_GAINS, AdmittanceGains, _limb_dofs
 from pipeline.errors import McsipError
@@ -97,16 +96,6 @@ def test_unknown_controller_and_missing_scenario_are_errors(sway):
         simulate(model, index, ref, controller="stiff", scenario=sc)
     with pytest.raises(McsipError, match="needs the plan's scenario"):
         simulate(model, index, ref, controller="admittance")
-
-
-@pytest.mark.parametrize("value", ["stiff", "PD", ""])
-def test_bad_controller_option_is_one_line(value, tmp_path):
-    """`mcsip simulate --controller X` with X not a controller: one line naming the option, the value and the
-    valid ones, before any work."""
-    result = run_cli(["simulate", "shift_weight", "--controller", value, "--runs-dir", tmp_path / "runs"])
-    assert_clean_error(result, "--controller", repr(value), "pd", "admittance")
-    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
-    assert not (tmp_path / "runs").exists()
 
 
 def test_stage_names_the_controller_in_the_verdict_and_settings(sway, tmp_path):

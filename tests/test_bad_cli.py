@@ -195,3 +195,13 @@ def test_unknown_stage_for_until_is_one_line_naming_it(tmp_path):
     result = run_cli(["run", "shift_weight", "--until", "optimise", "--runs-dir", tmp_path / "runs"])
     assert_clean_error(result, "--until", "optimise", "optimize")
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("value", ["stiff", "PD", ""])
+def test_unknown_replay_controller_is_one_line_naming_the_valid_ones(value, tmp_path):
+    """`mcsip simulate --controller X` with X not a controller: one line naming the option, the value and the
+    valid ones, before any work."""
+    result = run_cli(["simulate", S, "--controller", value, "--runs-dir", tmp_path / "runs"])
+    assert_clean_error(result, "--controller", repr(value), "pd", "admittance")
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert not (tmp_path / "runs").exists()
