@@ -140,10 +140,9 @@ class Admittance:
     """The controller's state and step (module docstring) for one rollout of ``ref`` in ``model``.
 
     ``scenario`` gives the planned contacts' normals, ``spec`` (the robot's) the surface of each planned contact
-    point (``ref.point_forces``); ``weight`` = m g [N] (no control while the planned total
-    load is below 5 % of it, e.g. in flight). :meth:`offsets` is called once per step with the MuJoCo data
-    after the previous step and the sample index; it returns the (nu,) control offset to add to the PD
-    control.
+    point (``ref.point_forces``); ``weight`` = m g [N] (the planned loads are not rescaled to the measured total
+    while their sum is below 5 % of it). :meth:`offsets` is called once per step with the MuJoCo data after the
+    previous step and the sample index; it returns the (nu,) control offset to add to the PD control.
     """
 
     def __init__(self, model, index, ref, scenario, spec, *, weight: float, gains: AdmittanceGains = AdmittanceGains()):
@@ -155,8 +154,8 @@ class Admittance:
         self.weight = float(weight)
         ns = len(index.surfaces)
         surfaces = tuple(index.surfaces)
-        if tuple(ref.surfaces) != surfaces:
-            raise ValueError("reference and scene surfaces differ")
+        if tuple(ref.surfaces) != surfaces or ref.point_forces is None:
+            raise ValueError("the reference must come from load_reference for this scene's robot")
         # normals (n, ns, 3): the planned contact's target z; outside contacts the nearest planned one's (else z)
         contact = planned_contacts(scenario, ref.phase_start, ref.t, surfaces)         # (n, ns)
         names = list(scenario.contacts)
@@ -199,8 +198,6 @@ class Admittance:
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
         self._slot = index.geom_slot
-        self.history = []        # per step (dz (ns,), theta (ns, 2)) when record=True
-        self.record = False
 
     # ------------------------------------------------------------------------------------------------ sensing
     def measured(self, d) -> tuple[np.ndarray, np.ndarray]:
@@ -216,7 +213,7 @@ class Admittance:
         s1, s2 = self._slot[g[:, 0]], self._slot[g[:, 1]]
         robot_is_1 = s1 >= 0
         slot = np.where(robot_is_1, s1, s2)
-        keep = (slot >= 0) & (slot < ns)
+        keep = (slot >= 0) & (slot < ns) & (con.efc_address >= 0)
         if not keep.any():
             return F, M
         adr = con.efc_address[keep]
@@ -253,8 +250,6 @@ class Admittance:
         out = np.zeros(nu)
         if (g.force == 0.0 and g.cop == 0.0 and not self.compensated.any() and not self.dz.any()
                 and not self.theta.any()):
-            if self.record:
-                self.history.append((self.dz.copy(), self.theta.copy()))
             return out
         k = min(k, self.ref.n - 1)
         n = self.normal[k]                                                    # (ns, 3)
@@ -283,8 +278,6 @@ class Admittance:
         rate_t[~self.controlled] = 0.0
         self.dz = np.clip(self.dz + dt * rate_z, -g.max_offset, g.max_offset)
         self.theta = np.clip(self.theta + dt * rate_t, -g.max_tilt, g.max_tilt)
-        if self.record:
-            self.history.append((self.dz.copy(), self.theta.copy()))
         # bush compensation: the deflection the planned load will cause, pre-applied (z toward the environment)
         ff_z, ff_t = np.zeros(len(self.dz)), np.zeros_like(self.theta)
         if self.compensated.any():
