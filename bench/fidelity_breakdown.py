@@ -1,6 +1,6 @@
 """Why a replay fails its fidelity verdict: the criteria of :mod:`pipeline.fidelity` broken down per phase and contact.
 
-``python -m bench.fidelity_breakdown RUNS_DIR/SCENARIO [--run flexible|rigid|NAME]`` reads the scenario's
+``python -m bench.fidelity_breakdown RUNS_DIR/SCENARIO [--run flexible|rigid|NAME] [--scenario REF]`` reads the scenario's
 ``optimize/trajectory.npz`` and ``simulate/<run>.npz`` (the recordings of ``mcsip simulate``) and prints, as JSON:
 
 - ``feet``: per phase and foot, the RMS of the simulated - planned vertical force [N], split into the part due to
@@ -51,7 +51,7 @@ def _planned_surface_xyz(model, index, ref):
     return out
 
 
-def breakdown(scenario_dir: Path, run: str = "flexible") -> dict:
+def breakdown(scenario_dir: Path, run: str = "flexible", scenario_ref: str | None = None) -> dict:
     from pipeline import GRAVITY
     from pipeline.fidelity import feet_of, planned_contacts
     from pipeline.mjscene import build_scene
@@ -61,7 +61,7 @@ def breakdown(scenario_dir: Path, run: str = "flexible") -> dict:
     from robots.mjcf import TIMESTEP
 
     scenario_dir = Path(scenario_dir)
-    scenario = load_scenario(scenario_dir.name)
+    scenario = load_scenario(scenario_ref or scenario_dir.name)
     spec = robot_spec(scenario.robot)
     rec = np.load(scenario_dir / "simulate" / f"{run}.npz")
     meta = json.loads(str(rec["meta"]))
@@ -186,8 +186,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.fidelity_breakdown", description=__doc__.splitlines()[0])
     p.add_argument("scenario_dir", help="RUNS_DIR/SCENARIO of a `mcsip run ... --until simulate`")
     p.add_argument("--run", default="flexible", help="recording simulate/<run>.npz (default: flexible)")
+    p.add_argument("--scenario", default=None, help="scenario name or YAML path (default: the directory's name)")
     a = p.parse_args(argv)
-    print(json.dumps(breakdown(Path(a.scenario_dir), a.run), indent=1))
+    print(json.dumps(breakdown(Path(a.scenario_dir), a.run, a.scenario), indent=1))
     return 0
 
 
