@@ -1,7 +1,8 @@
 """The replay's contact-force admittance (pipeline/admittance.py, ``mcsip simulate --controller admittance``).
 
 Plans from bench/simulate.py: the lateral CoM sway in double support (both feet planted, the planned weight split
-moving from foot to foot), shortened to keep the tests fast. Tolerances in % of the robot's weight m g.
+moving from foot to foot), shortened to keep the tests fast, and the quasi-static shift_weight step (the right foot
+lifted and put back, knees bent). Tolerances in % of the robot's weight m g.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.simulate import sway_plan, write_trajectory
+from bench.simulate import sway_plan, weight_shift_plan, write_trajectory
 from pipeline import GRAVITY
 from pipeline.admittance import ZERO_GAINS, AdmittanceGains, _limb_dofs
 from pipeline.errors import McsipError
@@ -72,6 +73,26 @@ def test_admittance_reduces_the_foot_force_error(sway):
     for f in pd:
         assert adm[f] < 0.5 * pd[f], (f, pd, adm)
         assert bad[f] > pd[f], (f, pd, bad)
+
+
+def test_admittance_keeps_the_step_up_where_joint_pd_falls(tmp_path):
+    """The quasi-static step with flexible ankles: under joint PD the robot falls in single support (the stance
+    bush's sag tips it over); with the admittance (the bush compensation, the force feedback) it completes the
+    plan, no foot hop, each foot within 5 % m g RMS of its planned vertical force."""
+    robot = load_robot("hrp2")
+    sc = load_scenario("shift_weight")
+    path = write_trajectory(weight_shift_plan(robot, sc), sc, robot, tmp_path / "trajectory.npz")
+    model, index = build_scene(sc)
+    ref = load_reference(path, robot.spec, dt=model.opt.timestep, hold=0.2, scenario=sc)
+    W = robot.total_mass * GRAVITY
+    verdicts = {}
+    for controller in ("pd", "admittance"):
+        rec = simulate(model, index, ref, controller=controller, scenario=sc)
+        verdicts[controller] = fidelity_verdict(ref, rec, sc, robot.spec, weight=W, controller=controller)
+    assert not verdicts["pd"]["covered"]["pass"]                       # the PD replay stopped after a fall
+    adm = verdicts["admittance"]
+    assert adm["covered"]["pass"] and adm["criteria"]["no_foot_hop"]["pass"]
+    assert max(_feet_rms(adm).values()) < 5.0, _feet_rms(adm)
 
 
 def test_offsets_stay_bounded_and_only_the_limbs_in_contact_move(sway):
