@@ -119,9 +119,16 @@ def _ik_plan(robot, scenario, durations, com_offset, right_lift, *, intervals: i
 
 
 def _fit_plan(robot, scenario, durations, t, Q, *, intervals: int, beta, meta):
-    """The Plan whose spline (``intervals`` per phase, at rest at both ends) fits the samples Q (n, nv) at t."""
+    """The Plan whose spline (``intervals`` per phase, at rest at both ends) fits the samples Q (n, nv) at t.
+
+    ``beta``: per phase (nc_k, 2), the paper's beta (W^-1 ~ 1 / beta). For a scenario with continuous load transfer
+    (:func:`pipeline.plan.plan_share` "gamma") they become the weights gamma = 1 / beta, with gamma = 0 where a
+    contact is created or released (:func:`pipeline.plan.initial_shares`), so the plan's forces are continuous."""
     from pipeline.bspline import SplineLayout
-    from pipeline.plan import Plan
+    from pipeline.plan import Plan, initial_shares, plan_share
+
+    if plan_share(scenario) == "gamma":
+        beta = [np.where(z == 0.0, 0.0, 1.0 / np.asarray(b, dtype=float)) for b, z in zip(beta, initial_shares(scenario))]
 
     layout = SplineLayout(np.array(durations, dtype=float), intervals)
     B = layout.evaluate(np.eye(layout.n_ctrl), np.minimum(t, layout.total_time), order=0)[0]   # (n, n_ctrl)

@@ -115,11 +115,8 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
     from pipeline.scenario import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
-    import dataclasses
 
-    sc = load_scenario("shift_weight")
-    sc = dataclasses.replace(sc, sip=dataclasses.replace(sc.sip, load_transfer="continuous",   # their rows too
-                                                         contact_velocity_limit=(1e-3, 1e-3)))
+    sc = load_scenario("shift_weight")           # the defaults: continuous load transfer, contact velocity rows
     robot = load_robot(sc.robot)
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
     prob = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
