@@ -70,12 +70,10 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   beta, with gamma = 0 (a fixed variable) at a contact's creation and release (a contact created at a boundary
   starts with no load and picks it up over its phase; one about to be released hands its load over during its
   last phase), one row per contact held across a boundary b: gamma at phase b - 1's end - gamma at phase b's
-  start = 0 (linear, two nonzeros, no curvature), and a gauge at every boundary (the motion's start and end
-  included): gamma = 1 for one contact held across it, the one with the most points (``_gauges``). The forces are
-  invariant only to one common scaling of every gamma, so one gauge would do; one per boundary keeps the weights'
-  scale, and with it the forces per unit weight below, from drifting along the motion (at gamma ~ 0.01 everywhere
-  they are ~100 times the forces: the friction rows' curvature 10^4 times). It restricts the distribution as the
-  paper's per-phase gauge does (a ratio, linear over the phase, to the gauge contact). The friction rows are then on
+  start = 0 (linear, two nonzeros, no curvature), and one gauge for the whole motion: the forces are invariant to
+  one common scaling of every gamma (and only to that: scaling one boundary's weights alone changes the ratios
+  inside the phases on both sides), so the first contact's gamma at the start is 1; a gauge at every boundary
+  would restrict the distribution (docs/decisions.md: it also solved worse). The friction rows are then on
   the forces per unit weight Ft = F / gamma, which stay defined and in the cone at gamma = 0 (a contact picks up
   its load along a direction inside its cone, its centre of pressure inside the support: ``min_normal_force``
   per unit weight). Why by construction and not by rows on the force jumps: rows bound the jumps only within a
@@ -301,8 +299,8 @@ class SipProblem:
                 # is homogeneous of degree 0 in beta): fix the gauge with the first contact's beta = 1
                 lb[beta_idx[k][0]] = ub[beta_idx[k][0]] = 1.0
         if self.share == "gamma":
-            # gamma = 0 where a contact is created or released (no load there), and a gauge at every phase
-            # boundary (see the module docstring): gamma = 1 for one contact held across it
+            # gamma = 0 where a contact is created or released (no load there), and one gauge for the motion
+            # (see the module docstring): the first contact's gamma at the start = 1
             for name, first, last in share_boundaries(sc):
                 if first > 0:
                     i = beta_idx[first][sc.phases[first].contacts.index(name), 0]
@@ -310,9 +308,7 @@ class SipProblem:
                 if last < K - 1:
                     i = beta_idx[last][sc.phases[last].contacts.index(name), 1]
                     lb[i] = ub[i] = 0.0
-            for b, ci in enumerate(self._gauges()):
-                i = beta_idx[b][ci, 0] if b < K else beta_idx[K - 1][ci, 1]
-                lb[i] = ub[i] = 1.0
+            lb[beta_idx[0][0, 0]] = ub[beta_idx[0][0, 0]] = 1.0           # the gauge
         lo, hi = sc.duration_bounds
         lb[dur_idx], ub[dur_idx] = lo, hi
         for p in sc.phases:
@@ -466,20 +462,6 @@ class SipProblem:
                 else:
                     out.append(bound)
         return np.array(out, dtype=float)
-
-    def _gauges(self) -> list[int]:
-        """Share "gamma": per phase boundary b = 0..K (the motion's start and end included), the index of the
-        contact whose gamma is fixed at 1 there, in phase b's contacts (phase K - 1's for b = K): of the contacts
-        held across b, the one with the most points (a foot before a wrist; the first in phase order among
-        equals)."""
-        sc, K = self.scenario, self.K
-        out = []
-        for b in range(K + 1):
-            names = sc.phases[min(b, K - 1)].contacts
-            held = [c for c in names if (b == 0 or b == K or c in sc.phases[b - 1].contacts)]
-            best = max(held, key=lambda c: (len(sc.contacts[c].points), -names.index(c)))
-            out.append(names.index(best))
-        return out
 
     def _share_links(self) -> list[tuple[int, str, int, int]]:
         """The load_transfer rows (share "gamma"): per phase boundary b and contact held across it, (b, contact, x
