@@ -24,8 +24,11 @@ contact c's share weight, from the kernel's inputs p by :attr:`DynamicsKernel.sh
 (:func:`pipeline.contact.share_weights`): ``"beta"``, the paper's ``gamma = 1 / beta`` with beta > 0; ``"gamma"``,
 ``gamma = p`` >= 0, where ``gamma_c = 0`` gives contact c exactly no load while the others carry the wrench (Psi
 stays invertible if they can). ``Ft`` (the force per unit weight) stays defined there: with share ``"gamma"``
-the friction rows are on ``Ft``, the force the contact takes as its weight grows from zero (same cone, the
-minimum normal force per unit weight), so a contact created with no load is not a degenerate cone.
+the friction rows are on ``Gamma Ft`` (``Gamma = sum_c gamma_c``, the phase's total weight at that instant), the
+force the contact would take with the whole weight, along the direction it takes its load up with: the same
+cone as F (homogeneous), and the minimum normal force becomes ``F_n >= f_min gamma_c / Gamma`` (f_min times the
+contact's share), so a contact created with no load is not a degenerate cone, and the rows do not depend on the
+weights' common scale (with ``Ft`` alone they would: the weights would drift down to relax them).
 
 Derivatives (no finite differences, no AD):
 
@@ -102,8 +105,8 @@ class SampleEval(NamedTuple):
 
     ``torque``: joint torques, SoT order [N.m], m = 30. ``force``: contact forces, world frame, rows
     ``<contact>.<point>.f<x|y|z>`` [N], m = 3 np. ``friction``: friction constraints (<= 0), see
-    :mod:`pipeline.contact`, on ``friction_force``: ``force`` itself (share "beta") or the force per unit weight
-    ``Ft = F / gamma`` (share "gamma", see the module docstring). ``contact``: kinematic residuals (= 0).
+    :mod:`pipeline.contact`, on ``friction_force``: ``force`` itself (share "beta") or ``Gamma F / gamma_c``
+    (share "gamma", see the module docstring). ``contact``: kinematic residuals (= 0).
     ``forces``: ``force.value`` as (n, np, 3) [N]. ``base_residual``: ``D[:6] - J2^T F`` (n, 6), zero to
     round-off.
     """
@@ -410,9 +413,13 @@ class DynamicsKernel:
         dtau -= np.swapaxes(Jp_flat[:, :, vi], 1, 2) @ dF             # (n, 30, ncol), dD[vi] from _pinocchio
         dtau[:, :, :nv] += T_act
 
-        # ---- friction, on F (share "beta") or on Ft (share "gamma": defined at zero load, see the module docstring)
+        # ---- friction, on F (share "beta") or on Gamma Ft (share "gamma": defined at zero load, see the module
+        # docstring), Gamma = sum_c gamma_c: d(Gamma Ft) = Gamma dFt + Ft dGamma, dGamma / dgamma_c = 1
         if self.share == "gamma":
-            Ff, dFf = Ft_flat.reshape(n, npt, 3), dFt
+            Gam = gam.sum(axis=1)                                     # (n,)
+            dFf = Gam[:, None, None] * dFt
+            dFf[:, :, 3 * nv :] += Ft_flat[:, :, None] * dgam[:, None, :]
+            Ff = (Gam[:, None] * Ft_flat).reshape(n, npt, 3)
         else:
             Ff, dFf = F, dF
         g, dg_dF = friction_values(self.contacts, Ff)                 # (n, np, k), (n, np, k, 3)

@@ -8,7 +8,7 @@ This module gives, per sample, the exact Hessian in z of a *linear* functional o
     l(z) = mu_tau . tau(z) + nu . Ff(z) + mu_res . residual(z),
 
 ``Ff`` the forces the friction rows are on (the kernel's ``friction_force``: the contact forces F with share
-"beta", the forces per unit weight Ft = F / gamma with share "gamma", :mod:`pipeline.dynamics`; the last nc entries
+"beta", Gamma F / gamma_c with share "gamma", :mod:`pipeline.dynamics`; the last nc entries
 of z are the share coefficients of :attr:`~pipeline.dynamics.DynamicsKernel.share`). The quadratic functions of
 them (the friction rows, quadratic in Ff; the cost |tau|^2) are reduced to it by the chain rule in
 :mod:`pipeline.sip`: Hess phi(Ff(z)) = J_Ff^T (Hess phi) J_Ff + Hess (grad phi . Ff), with the first derivatives
@@ -190,7 +190,8 @@ class SampleHessian:
         lam = _spd_solve(Psi, w)
         Ft = [ca.DM(contacts.weight_inv[pc[k]]) @ Gs[k].T @ lam for k in range(npt)]   # per unit weight
         F = [gam[int(pc[k])] * Ft[k] for k in range(npt)]
-        Ff = Ft if kernel.share == "gamma" else F                      # what the friction rows are on
+        Gam = ca.sum1(gam)
+        Ff = [Gam * f for f in Ft] if kernel.share == "gamma" else F   # what the friction rows are on
         # ---- torques: D - sum_k J_k^T F_k, J_k^T F_k = S_a . [F_k; p_k x F_k] over the supports of its body
         ext = [0] * nv
         for k in range(npt):

@@ -74,9 +74,10 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   one common scaling of every gamma (and only to that: scaling one boundary's weights alone changes the ratios
   inside the phases on both sides), so the first contact's gamma at the start is 1; a gauge at every boundary
   would restrict the distribution (docs/decisions.md: it also solved worse). The friction rows are then on
-  the forces per unit weight Ft = F / gamma, which stay defined and in the cone at gamma = 0 (a contact picks up
-  its load along a direction inside its cone, its centre of pressure inside the support: ``min_normal_force``
-  per unit weight). Why by construction and not by rows on the force jumps: rows bound the jumps only within a
+  Gamma F / gamma_c (Gamma = sum of the phase's gammas), which stays defined and in the cone at gamma_c = 0 (a
+  contact picks up its load along a direction inside its cone, its centre of pressure inside the support; the
+  minimum normal force is ``min_normal_force`` times the contact's share gamma_c / Gamma) and does not depend on
+  the weights' common scale (:mod:`pipeline.dynamics`). Why by construction and not by rows on the force jumps: rows bound the jumps only within a
   tolerance, at the price of coupled two-sided bands on nonlinear functions of every beta on both sides (the
   paper's beta reaches zero load only at beta = infinity), which IPOPT did not solve (docs/decisions.md); the
   weights make the continuity exact and linear. ``free``: the paper's formulation, beta per phase, the forces may

@@ -262,8 +262,9 @@ def test_sample_jacobians_match_finite_differences(robot, rng, friction_form):
 
 def test_gamma_share_matches_beta_share_and_its_jacobians_finite_differences(robot, rng):
     """share "gamma" (W^-1 = gamma W0^-1) gives the forces of share "beta" with beta = 1 / gamma; its Jacobians,
-    the gamma columns and the friction force Ft = F / gamma included, equal central differences, down to a
-    contact at gamma = 1e-4; at gamma = 0 that contact carries exactly nothing and its friction rows are Ft's."""
+    the gamma columns and the friction force Gamma F / gamma_c included, equal central differences, down to a
+    contact at gamma = 1e-4; the friction rows do not change when every gamma is scaled; at gamma = 0 that contact
+    carries exactly nothing and its friction rows stay defined."""
     kernel, q, v, a = kernel_at(rng, robot)
     gk = DynamicsKernel(robot, kernel.contacts, share="gamma")
     gam = np.array([1.3, 0.7, 1e-4])
@@ -282,9 +283,12 @@ def test_gamma_share_matches_beta_share_and_its_jacobians_finite_differences(rob
     Jfd = central_difference(f, np.concatenate((q, v, a, gam)), eps=1e-7)
     J = np.concatenate([ev_g.force.jac[0], ev_g.torque.jac[0], ev_g.friction.jac[0], ev_g.friction_force.jac[0]])
     assert_jacobian_close(J, Jfd, 1e-5, 1e-7, name="gamma share")
-    Ft = ev_g.friction_force.value[0].reshape(-1, 3)
-    np.testing.assert_allclose(ev_g.forces[0], np.repeat(gam[kernel.contacts.point_contact], 1)[:, None] * Ft,
+    Ff = ev_g.friction_force.value[0].reshape(-1, 3)                  # Gamma F / gamma_c, Gamma = sum gamma
+    np.testing.assert_allclose(ev_g.forces[0], gam[kernel.contacts.point_contact][:, None] * Ff / gam.sum(),
                                rtol=1e-12, atol=1e-12)
+    scaled = gk.evaluate(q, v, a, 7.0 * gam)                           # the rows do not depend on the common scale
+    np.testing.assert_allclose(scaled.friction.value, ev_g.friction.value, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(scaled.forces, ev_g.forces, rtol=1e-9, atol=1e-9)
     zero = gk.evaluate(q, v, a, np.array([1.3, 0.7, 0.0]))
     wrist = kernel.contacts.point_contact == 2
     assert np.all(zero.forces[0][wrist] == 0.0)
