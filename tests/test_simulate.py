@@ -39,6 +39,12 @@ def shift():
     return load_scenario("shift_weight")
 
 
+def _free_load(sc):
+    import dataclasses
+
+    return dataclasses.replace(sc, sip=dataclasses.replace(sc.sip, load_transfer="free"))
+
+
 @pytest.fixture(scope="module")
 def plans(robot, shift, tmp_path_factory):
     """name -> (trajectory.npz path, scenario of the plan)."""
@@ -49,8 +55,10 @@ def plans(robot, shift, tmp_path_factory):
         "step": (weight_shift_plan(robot, shift), shift),
         # the right foot lifted with the CoM left between the feet: the robot must fall
         "no_shift": (weight_shift_plan(robot, shift, shift=0.0, durations=(0.6, 1.5, 0.6)), shift),
-        # sit_on_chair's first two phases: the left wrist put on the table (planned creation at 2.5 s)
-        "reach": reach_plan(robot, load_scenario("sit_on_chair")),
+        # sit_on_chair's first two phases: the left wrist put on the table (planned creation at 2.5 s) with the
+        # paper's beta per phase, so that the wrist carries a constant share from its creation on (the replay's
+        # force tracking under a planned load, not a load that ramps up from zero)
+        "reach": reach_plan(robot, _free_load(load_scenario("sit_on_chair"))),
     }
     return {name: (write_trajectory(plan, sc, robot, out / name / "trajectory.npz"), sc)
             for name, (plan, sc) in built.items()}

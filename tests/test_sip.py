@@ -109,10 +109,14 @@ def test_shift_weight_solves(shift_weight):
     assert res.max_violation <= 1e-5
     assert max(prob.family_violations(res.x).values()) <= 1e-5
     assert res.f < prob.objective(x0)
-    # between the nodes the constraints stay close to their polynomials (scaled units; sit_on_chair: 2e-5)
+    # between the nodes the constraints stay close to their polynomials (scaled units). The friction rows are on
+    # Gamma F / gamma_c (continuous load transfer): near a contact's creation that is the direction its load will
+    # be taken up along, which varies faster than a loaded contact's force, hence their looser bound; the real
+    # force's cone margin, which is gamma_c / Gamma times smaller there, is the audit's to check
     rem = prob.approximation_remainder(res.x)
     assert set(rem) == {"torque", "friction", "contact"}
-    assert all(0.0 < r["max"] < 1e-2 for r in rem.values()), rem
+    assert all(0.0 < rem[f]["max"] < 1e-2 for f in ("torque", "contact")), rem
+    assert 0.0 < rem["friction"]["max"] < 1e-1, rem
 
 
 def test_region_rows_match_finite_differences_and_hold_the_wrists_on_the_table():
