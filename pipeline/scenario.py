@@ -758,9 +758,9 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
     if sip.load_transfer == "continuous":
         for b in range(1, len(phases)):
             if not set(phases[b - 1].contacts) & set(phases[b].contacts):
-                top["phases"].fail(f"phases {b} and {b + 1} hold no contact in common: with sip.load_transfer continuous "
-                           f"(the default) the load cannot move from one set to the other; hold a contact across "
-                           f"the boundary or set sip.load_transfer: free")
+                top["phases"].fail(f"phases {b} and {b + 1} hold no contact in common: with sip.load_transfer "
+                                   f"continuous (the default) the load cannot move from one set to the other; hold "
+                                   f"a contact across the boundary or set sip.load_transfer: free")
     cost = _parse_cost(top.get("cost"))
 
     return Scenario(

@@ -35,7 +35,8 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
     0.5 mm: 14.2, 1 mm: 12.1, all feasible. This is the default; ``"equality"`` stays available
     (``mcsip optimize --contact equality``);
 
-  the contact velocity (the scenario's ``contact_velocity_limit``, tolerance form): the position band alone lets a surface
+  the contact velocity (the scenario's ``contact_velocity_limit``, tolerance form): the position band alone lets a
+  surface
   move inside it, a touchdown then arrives at speed (an impact the rigid-contact plan does not model) and a held
   foot may sink or slide within the band. So every held component also has a rate row, ``<contact>.d<comp>``:
   ``R_t^T pdot`` [m/s] and ``R_t^T omega`` [rad/s] of the surface frame (:mod:`pipeline.contact`), polynomials in
@@ -63,25 +64,24 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   :data:`pipeline.region.REGION_MARGIN` from the edges (:mod:`pipeline.region`): the surface frame's in-plane
   coordinates at the start of the contact's first phase; the contact rows then hold it there;
 - ``load_transfer`` (``sip.load_transfer: continuous``): the planned forces do not jump at a phase boundary, by
-  construction. The forces are F = W^-1 G^T Psi^-1 w (App. A) with W^-1 = gamma_c W0^-1; q, v, a are continuous
-  (C2 spline), so the forces are continuous wherever every contact's weight gamma_c is, and a contact that
-  appears or disappears at a boundary has gamma_c = 0 there. So with this setting the share coefficients are
-  the weights gamma themselves (share "gamma", :mod:`pipeline.dynamics`), linear over each phase like the paper's
-  beta, with gamma = 0 (a fixed variable) at a contact's creation and release (a contact created at a boundary
-  starts with no load and picks it up over its phase; one about to be released hands its load over during its
-  last phase), one row per contact held across a boundary b: gamma at phase b - 1's end - gamma at phase b's
-  start = 0 (linear, two nonzeros, no curvature), and one gauge for the whole motion: the forces are invariant to
-  one common scaling of every gamma (and only to that: scaling one boundary's weights alone changes the ratios
-  inside the phases on both sides), so the first contact's gamma at the start is 1; a gauge at every boundary
-  would restrict the distribution (docs/decisions.md: it also solved worse). The friction rows are then on
-  Gamma F / gamma_c (Gamma = sum of the phase's gammas), which stays defined and in the cone at gamma_c = 0 (a
-  contact picks up its load along a direction inside its cone, its centre of pressure inside the support; the
-  minimum normal force is ``min_normal_force`` times the contact's share gamma_c / Gamma) and does not depend on
-  the weights' common scale (:mod:`pipeline.dynamics`). Why by construction and not by rows on the force jumps: rows bound the jumps only within a
-  tolerance, at the price of coupled two-sided bands on nonlinear functions of every beta on both sides (the
-  paper's beta reaches zero load only at beta = infinity), which IPOPT did not solve (docs/decisions.md); the
-  weights make the continuity exact and linear. ``free``: the paper's formulation, beta per phase, the forces may
-  jump at a boundary;
+  construction. The forces are F = W^-1 G^T Psi^-1 w (App. A) with W^-1 = gamma_c W0^-1; q, v, a are continuous (C2
+  spline), so the forces are continuous wherever every contact's weight gamma_c is, and a contact that appears or
+  disappears at a boundary has gamma_c = 0 there. So with this setting the share coefficients are the weights gamma
+  themselves (share "gamma", :mod:`pipeline.dynamics`), linear over each phase like the paper's beta, with gamma = 0
+  (a fixed variable) at a contact's creation and release (a contact created at a boundary starts with no load and
+  picks it up over its phase; one about to be released hands its load over during its last phase), one row per
+  contact held across a boundary b: gamma at phase b - 1's end - gamma at phase b's start = 0 (linear, two nonzeros,
+  no curvature), and one gauge for the whole motion: the forces are invariant to one common scaling of every gamma
+  (and only to that: scaling one boundary's weights alone changes the ratios inside the phases on both sides), so
+  the first contact's gamma at the start is 1; a gauge at every boundary would restrict the distribution
+  (docs/decisions.md: it also solved worse). The friction rows are then on Gamma F / gamma_c (Gamma = sum of the
+  phase's gammas), which stays defined and in the cone at gamma_c = 0 (a contact picks up its load along a direction
+  inside its cone, its centre of pressure inside the support; the minimum normal force is ``min_normal_force`` times
+  the contact's share gamma_c / Gamma) and does not depend on the weights' common scale (:mod:`pipeline.dynamics`).
+  Why by construction and not by rows on the force jumps: rows bound the jumps only within a tolerance, at the price
+  of coupled two-sided bands on nonlinear functions of every beta on both sides (the paper's beta reaches zero load
+  only at beta = infinity), which IPOPT did not solve (docs/decisions.md); the weights make the continuity exact and
+  linear. ``free``: the paper's formulation, beta per phase, the forces may jump at a boundary;
 - ``rest``: zero velocity and acceleration at the end (the last three control points equal).
 Joint position limits are bounds on the control points (convex hull, App. B.2).
 
