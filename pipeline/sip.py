@@ -36,8 +36,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
     (``mcsip optimize --contact equality``);
 
   the contact velocity (the scenario's ``contact_velocity_limit``, tolerance form): the position band alone lets a
-  surface
-  move inside it, a touchdown then arrives at speed (an impact the rigid-contact plan does not model) and a held
+  surface move inside it, a touchdown then arrives at speed (an impact the rigid-contact plan does not model) and a held
   foot may sink or slide within the band. So every held component also has a rate row, ``<contact>.d<comp>``:
   ``R_t^T pdot`` [m/s] and ``R_t^T omega`` [rad/s] of the surface frame (:mod:`pipeline.contact`), polynomials in
   time like the residuals, whose Bernstein coefficients lie within the limit (linear for x, y, z, angular for the
