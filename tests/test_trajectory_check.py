@@ -28,7 +28,9 @@ def test_continuous_plan_passes_and_a_free_beta_jump_fails(setup):
     assert smooth["pass"], smooth
     assert smooth["worst_speed_m_s"] < 0.5 * SPEED_BOUND and smooth["worst_jump_fraction_of_weight"] < 0.01
     free = dataclasses.replace(sc, sip=dataclasses.replace(sc.sip, load_transfer="free"))
-    jump = check(str(write_trajectory(weight_shift_plan(robot, free), free, robot, out / "b.npz")), urdf)
+    # the paper's beta, the right foot keeping its share until its release (beta 1 throughout): its load drops
+    jump = check(str(write_trajectory(weight_shift_plan(robot, free, unload_beta=1.0), free, robot, out / "b.npz")),
+                 urdf)
     assert not jump["pass"] and jump["worst_jump_fraction_of_weight"] > JUMP_BOUND
 
 
