@@ -33,7 +33,7 @@ Families and margins (margin >= 0: satisfied; a constraint is *violated* where m
 ============================  =========================================================  =====
 family                        margin of each named constraint                            unit
 ============================  =========================================================  =====
-``joint_position`` (joint)    ``min(q - lower, upper - q)``                              rad
+``joint_position`` (joint)    ``min(q - lower, upper - q)`` (scenario's joint_bounds)    rad
 ``joint_velocity`` (joint)    ``1 - |dq/dt| / velocity_limit``                           -
 ``torque`` (joint)            ``1 - |tau| / torque_limit``                               -
 ``friction`` (point.normal)   ``Fn`` (unilateral contact)                                N
@@ -76,7 +76,8 @@ Collision pairs. A robot-environment pair is not checked in the phases where tha
 body (:meth:`pipeline.scenario.Scenario.robot_environment_pairs`). In the phase before a touch-down or after a
 lift-off of such a pair (a swing foot and the floor) its distance is ~0 at the boundary by construction, so
 within ``transition_window`` of that boundary (default: one SIP interval, ``T_k / intervals_per_phase``, the
-optimizer's "transition" intervals) the required margin is 0: no penetration, instead of the scenario margin.
+optimizer's "transition" intervals) the required margin is 0: no penetration, instead of the pair's margin
+(its own, ``[a, b, margin]`` in the scenario, or ``collision.margin``).
 
 Distance prefilter (``exact_distances=False``, the default). The signed distance to a convex set is
 1-Lipschitz, so for a capsule (segment of length L, radius r) cut into ``k`` equal pieces of length ``l = L/k``:
@@ -469,6 +470,8 @@ def required_margins(scenario, samples: Samples, phase_start, durations, interva
                      transition_window: float | None = None) -> np.ndarray:
     """Margin each pair must keep at each sample [m], shape (n, n_pairs); NaN where the pair is not checked.
 
+    ``pairs``: the (a, b) body pairs, robot-environment then self; each needs its margin
+    (:meth:`pipeline.scenario.CollisionSettings.pair_margin`: its own or ``collision.margin``).
     A robot-environment pair checked in phase k but not in k-1 (lift-off) or k+1 (touch-down) needs only 0
     within ``transition_window`` [s] (default one spline interval of phase k) of that boundary.
     """
@@ -479,7 +482,8 @@ def required_margins(scenario, samples: Samples, phase_start, durations, interva
         env_k = set(scenario.robot_environment_pairs(k))
         checked[k, :n_env] = [p in env_k for p in pairs[:n_env]]
         checked[k, n_env:] = True
-    req = np.where(checked[samples.phase], scenario.collision.margin, np.nan)     # (n, n_pairs)
+    pair_margin = np.array([scenario.collision.pair_margin(a, b) for a, b in pairs], dtype=float)   # (n_pairs,)
+    req = np.where(checked[samples.phase], pair_margin, np.nan)                  # (n, n_pairs)
     for k in range(K):
         w = durations[k] / intervals_per_phase if transition_window is None else float(transition_window)
         in_k = samples.phase == k
@@ -584,9 +588,10 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
 
     jn = tuple(robot.joint_names)
     qa, va = S.q[:, robot.q_index], S.v[:, robot.v_index]
+    q_lower, q_upper = scenario.joint_limits(robot)                   # the robot's, tightened by joint_bounds
     drift_pos, drift_rot = _contact_drift(scenario, S, dyn["surface_R"], dyn["surface_p"])
     out = {
-        "joint_position": series("joint_position", jn, np.minimum(qa - robot.lower, robot.upper - qa)),
+        "joint_position": series("joint_position", jn, np.minimum(qa - q_lower, q_upper - qa)),
         "joint_velocity": series("joint_velocity", jn, 1.0 - np.abs(va) / robot.velocity_limit),
         "torque": series("torque", jn, 1.0 - np.abs(dyn["tau"]) / robot.torque_limit),
         "friction": series("friction", dyn["friction_names"], dyn["friction"]),

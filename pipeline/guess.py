@@ -101,7 +101,7 @@ def contact_consistent_ctrl(robot, scenario, layout: SplineLayout, postures: np.
     free = np.ones(robot.nv, dtype=bool)
     free[[robot.v_index[robot.joint_index(j)] for j in scenario.constant_joints]] = False
     lower, upper = np.full(robot.nv, -np.inf), np.full(robot.nv, np.inf)
-    lower[robot.v_index], upper[robot.v_index] = robot.lower, robot.upper
+    lower[robot.v_index], upper[robot.v_index] = scenario.joint_limits(robot)   # tightened by joint_bounds
 
     def samples(offset):
         tau = (np.arange(samples_per_interval) + offset) / samples_per_interval

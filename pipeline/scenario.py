@@ -56,6 +56,21 @@ Physical executability:
   an impact); the audit's ``force_jump`` family checks it. With ``continuous`` every two consecutive phases must
   hold a contact in common (the load has to go through it).
 
+- Per-pair collision margins: a collision pair may carry its own margin, ``[a, b, margin]`` (``margin`` [m] >= 0;
+  a pair ``[a, b]`` keeps ``collision.margin``): e.g. ``[r_foot, floor, 0.03]`` keeps a swing foot 3 cm above the
+  floor, more than the ankle bush's compression and the body's sag under the load (the bush's ``m g / k``,
+  ``/work/shared/hrp2/FACTS.md``), which the rigid-body plan does not see. Every consumer uses the pair's margin
+  (:meth:`CollisionSettings.pair_margin`): the optimizer's ``collision`` and ``collision_knot`` rows (each
+  ground-split end-sphere row takes its capsule pair's margin; the transition intervals keep their own bound),
+  the import stage's stance postures, the audit's required margin. ``sip.activation_distance`` must exceed the
+  largest margin.
+- ``joint_bounds: {JOINT: [lower, upper]}`` (top level, optional; [rad], ``null`` keeps the robot's limit): the
+  scenario's bounds of a joint, tightening the robot's limits (they must lie within them, lower < upper, and
+  hold the initial posture): e.g. ``{RLEG_JOINT3: [0.2, null]}`` keeps the right knee bent 0.2 rad or more, off
+  the straight leg, a singular posture where no joint offset of a controller can lengthen or shorten the leg.
+  The optimizer's control points, the stance postures and the initial guess keep within them
+  (:meth:`Scenario.joint_limits`), and the audit's ``joint_position`` family checks them.
+
 Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
 (:func:`pipeline.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
 outward normal of (roll and pitch fixed: the face's plane, every point), a point contact's pad (radius) touching
@@ -286,11 +301,31 @@ class CollisionSettings:
     robot_environment: tuple[tuple[str, str], ...] = ()
     # (robot collision body, robot collision body) pairs, never adjacent ones (robot_info.adjacent_pairs).
     self_pairs: tuple[tuple[str, str], ...] = ()
+    # Pairs with their own margin [m] (a pair's third element in the file), as ((a, b), margin); the other
+    # pairs keep ``margin``. Keyed by the pair, so a copy with a subset of the pairs keeps their margins.
+    pair_margins: tuple[tuple[tuple[str, str], float], ...] = ()
 
     @property
     def num_pairs(self) -> int:
         """Number of pairs of both kinds."""
         return len(self.robot_environment) + len(self.self_pairs)
+
+    def pair_margin(self, a: str, b: str) -> float:
+        """Margin [m] of the pair (a, b): its own if it has one, else ``margin`` (in either order: robot and
+        environment bodies have distinct names, and a self pair is unordered)."""
+        for pair, value in self.pair_margins:
+            if frozenset(pair) == frozenset((a, b)):
+                return value
+        return self.margin
+
+    def margins(self) -> np.ndarray:
+        """Margin [m] of every pair, shape (num_pairs,), robot-environment pairs then self pairs."""
+        return np.array([self.pair_margin(a, b) for a, b in self.robot_environment + self.self_pairs], dtype=float)
+
+    @property
+    def max_margin(self) -> float:
+        """Largest margin of any pair and ``margin`` [m] (``sip.activation_distance`` must exceed it)."""
+        return max([self.margin] + [value for _, value in self.pair_margins])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -349,6 +384,9 @@ class Scenario:
     cost: CostWeights
     # Joints held at their initial value over the whole motion, in the robot's joint order.
     constant_joints: tuple[str, ...] = ()
+    # Joint -> (lower, upper) [rad]: the scenario's bounds of a joint, within the robot's limits (a null of the file
+    # is the robot's limit), in the robot's joint order; see :meth:`joint_limits`.
+    joint_bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
     # (min, max) bounds of every phase duration [s].
     duration_bounds: tuple[float, float] = (0.2, 5.0)
     # (linear [m/s], angular [rad/s]) bound of the rate of every fixed and constant component of an active
@@ -414,6 +452,15 @@ class Scenario:
         in_contact = {(b, c.env) for c in self.phase_contacts(k) for b in self.contact_bodies(c.name)}
         return tuple(p for p in self.collision.robot_environment if p not in in_contact)
 
+    def joint_limits(self, robot) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) [rad], each shape (len(robot.joint_names),): the robot's joint limits (``robot.lower``,
+        ``robot.upper`` of a :class:`pipeline.robot.RobotModel`) tightened by :attr:`joint_bounds`."""
+        lower, upper = np.array(robot.lower, dtype=float), np.array(robot.upper, dtype=float)
+        for joint, (lo, hi) in self.joint_bounds.items():
+            i = robot.joint_index(joint)
+            lower[i], upper[i] = max(lower[i], lo), min(upper[i], hi)
+        return lower, upper
+
     def body(self, name: str) -> EnvironmentBody:
         """Environment body by name."""
         try:
@@ -449,6 +496,7 @@ class Scenario:
         lines.append(
             f"collision: margin {col.margin:g} m, {col.num_pairs} pairs "
             f"({len(col.robot_environment)} robot-environment, {len(col.self_pairs)} self)"
+            + "".join(f", [{a}, {b}] {m:g} m" for (a, b), m in col.pair_margins)
         )
         s = self.sip
         lines.append(
@@ -457,6 +505,9 @@ class Scenario:
         )
         lines.append(f"cost: a = {self.cost.torque:g}, b = {self.cost.jerk:g}, c = {self.cost.duration:g}")
         lines.append(f"constant joints: {', '.join(self.constant_joints) if self.constant_joints else 'none'}")
+        if self.joint_bounds:
+            lines.append("joint bounds: " + ", ".join(f"{j} [{lo:.4g}, {hi:.4g}] rad"
+                                                      for j, (lo, hi) in self.joint_bounds.items()))
         from pipeline.problem_size import estimate_problem_size, memory_limit
 
         limit, how = memory_limit()
@@ -684,6 +735,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
             "constant_joints",
             "duration_bounds",
             "contact_velocity_limit",
+            "joint_bounds",
         ),
     )
     name = top["name"].string()
@@ -747,6 +799,8 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
                 f"expected {' or '.join(NAMED_POSTURES)} or a mapping joint -> angle [rad] overriding it; {node._got()}"
             )
 
+    joint_bounds = _parse_joint_bounds(top["joint_bounds"], robot, initial) if "joint_bounds" in top else {}
+
     constant_joints: tuple[str, ...] = ()
     if "constant_joints" in top:
         given = set(top["constant_joints"].name_list("joint", joint_names))
@@ -754,7 +808,11 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
 
     surface_bodies = _surface_bodies(robot, info)
     collision = _parse_collision(top.get("collision"), info, environment)
-    sip = _parse_sip(top.get("sip"), margin=collision.margin, root=root)
+    margin_name = "collision.margin"
+    if collision.max_margin > collision.margin:
+        (a, b), _ = max(collision.pair_margins, key=lambda pm: pm[1])
+        margin_name = f"the margin of collision pair [{a}, {b}]"
+    sip = _parse_sip(top.get("sip"), margin=collision.max_margin, root=root, margin_name=margin_name)
     if sip.load_transfer == "continuous":
         for b in range(1, len(phases)):
             if not set(phases[b - 1].contacts) & set(phases[b].contacts):
@@ -775,11 +833,35 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         sip=sip,
         cost=cost,
         constant_joints=constant_joints,
+        joint_bounds=joint_bounds,
         duration_bounds=duration_bounds,
         contact_velocity_limit=contact_velocity_limit,
         source=source,
         surface_bodies=surface_bodies,
     )
+
+
+def _parse_joint_bounds(node: _Node, robot: str, initial: dict[str, float]) -> dict[str, tuple[float, float]]:
+    """``joint_bounds``: joint -> [lower, upper] [rad] (null: the robot's limit), within the robot's limits, lower <
+    upper, holding the initial posture; returned resolved (nulls replaced), in the robot's joint order."""
+    from robots import robot_spec
+
+    spec = robot_spec(robot)
+    names = tuple(initial)
+    out: dict[str, tuple[float, float]] = {}
+    for joint, jn in node.mapping(optional=names).items():
+        lo_node, hi_node = jn.items(length=2, what="bounds [lower, upper] [rad] (null: the robot's limit)")
+        limit = spec.joint(joint)
+        lo = limit.lower if lo_node.value is None else lo_node.number(unit="rad")
+        hi = limit.upper if hi_node.value is None else hi_node.number(unit="rad")
+        if not limit.lower <= lo < hi <= limit.upper:
+            jn.fail(f"expected lower < upper within the robot's limits [{limit.lower:.4g}, {limit.upper:.4g}] rad "
+                    f"of {joint} (null: the robot's limit); got {_show(jn.value)}")
+        if not lo <= initial[joint] <= hi:
+            jn.fail(f"the initial posture has {joint} = {initial[joint]:.4g} rad, outside these bounds "
+                    f"[{lo:.4g}, {hi:.4g}] rad; widen them or set initial_posture")
+        out[joint] = (lo, hi)
+    return {j: out[j] for j in names if j in out}
 
 
 def _surface_bodies(robot: str, info) -> dict[str, tuple[str, ...]]:
@@ -996,9 +1078,15 @@ def _parse_phases(node: _Node, contacts: dict[str, Contact], bounds: tuple[float
 
 def _parse_pairs(node: _Node, *, first_kind: str, first_valid, second_kind: str, second_valid, unordered: bool):
     pairs: list[tuple[str, str]] = []
+    margins: list[tuple[tuple[str, str], float]] = []
     keys: dict = {}
     for pn in node.items(what=f"[{first_kind}, {second_kind}] pairs"):
-        a_node, b_node = pn.items(length=2, what=f"names [{first_kind}, {second_kind}]")
+        if isinstance(pn.value, list) and len(pn.value) == 3:       # [a, b, margin]: the pair's own margin
+            a_node, b_node, m_node = pn.items(length=3)
+            margins.append(((a_node.string(), b_node.string()), m_node.number(unit="m", nonnegative=True)))
+        else:
+            a_node, b_node = pn.items(length=2, what=f"names [{first_kind}, {second_kind}] (or [{first_kind}, "
+                                                     f"{second_kind}, margin [m]])")
         a, b = a_node.string(), b_node.string()
         if a not in first_valid:
             a_node.fail(_unknown(first_kind, a, first_valid))
@@ -1011,7 +1099,7 @@ def _parse_pairs(node: _Node, *, first_kind: str, first_valid, second_kind: str,
             pn.fail(f"duplicate pair [{a}, {b}] (already at {keys[key]})")
         keys[key] = pn.path
         pairs.append((a, b))
-    return tuple(pairs)
+    return tuple(pairs), tuple(margins)
 
 
 def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings:
@@ -1021,6 +1109,8 @@ def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings
     margin = f["margin"].number(unit="m", nonnegative=True) if "margin" in f else 0.01
     robot_env: tuple = ()
     self_pairs: tuple = ()
+    env_margins: tuple = ()
+    self_margins: tuple = ()
     if "pairs" in f:
         p = f["pairs"].mapping(optional=("robot_environment", "self"))
         given = {k: len(p[k].value) for k in ("robot_environment", "self") if k in p and isinstance(p[k].value, list)}
@@ -1029,12 +1119,12 @@ def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings
                             f"{MAX_COLLISION_PAIRS} in all (sit_on_chair has 70)")
         bodies = tuple(info.collision_bodies)
         if "robot_environment" in p:
-            robot_env = _parse_pairs(
+            robot_env, env_margins = _parse_pairs(
                 p["robot_environment"], first_kind="robot collision body", first_valid=bodies,
                 second_kind="environment body", second_valid=tuple(environment), unordered=False,
             )
         if "self" in p:
-            self_pairs = _parse_pairs(
+            self_pairs, self_margins = _parse_pairs(
                 p["self"], first_kind="robot collision body", first_valid=bodies,
                 second_kind="robot collision body", second_valid=bodies, unordered=True,
             )
@@ -1046,7 +1136,8 @@ def _parse_collision(node: _Node | None, info, environment) -> CollisionSettings
                         f"(they overlap by construction); adjacent pairs: "
                         + ", ".join(sorted("-".join(sorted(x)) for x in adjacent))
                     )
-    return CollisionSettings(margin=margin, robot_environment=robot_env, self_pairs=self_pairs)
+    return CollisionSettings(margin=margin, robot_environment=robot_env, self_pairs=self_pairs,
+                             pair_margins=env_margins + self_margins)
 
 
 def _bounded(f: dict[str, _Node], key: str, default: int, lo: int, hi: int, typical: str) -> int:
@@ -1059,10 +1150,12 @@ def _bounded(f: dict[str, _Node], key: str, default: int, lo: int, hi: int, typi
     return value
 
 
-def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings:
+def _parse_sip(node: _Node | None, *, margin: float, root: _Node,
+               margin_name: str = "collision.margin") -> SipSettings:
+    """``margin``: the largest margin of any pair [m], ``margin_name`` the field that sets it (for the message)."""
     if node is None:
         if SipSettings().activation_distance <= margin:
-            root.fail(f"collision.margin {margin:g} m must be below the default sip.activation_distance "
+            root.fail(f"{margin_name} {margin:g} m must be below the default sip.activation_distance "
                       f"{SipSettings().activation_distance:g} m; set sip.activation_distance")
         return SipSettings()
     f = node.mapping(
@@ -1079,7 +1172,7 @@ def _parse_sip(node: _Node | None, *, margin: float, root: _Node) -> SipSettings
         activation = f["activation_distance"].number(unit="m", positive=True)
     if activation <= margin:
         (f.get("activation_distance") or node).fail(
-            f"activation_distance {activation:g} m must exceed collision.margin {margin:g} m"
+            f"activation_distance {activation:g} m must exceed {margin_name} {margin:g} m"
         )
     intervals = _bounded(f, "intervals_per_phase", d.intervals_per_phase, 1, MAX_INTERVALS_PER_PHASE,
                          "the paper: 6")

@@ -46,7 +46,8 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   v-derivatives of the frame velocity), their curvature the CasADi mirror's (its velocity residual block);
 - ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
 - ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
-  search, :mod:`pipeline.collision`) >= margin, saturated smoothly to a constant near ``activation_distance``
+  search, :mod:`pipeline.collision`) >= the pair's margin (:meth:`pipeline.scenario.CollisionSettings.pair_margin`;
+  an end-sphere row takes its capsule pair's), saturated smoothly to a constant near ``activation_distance``
   beyond which entries are not refined (:meth:`SipProblem._saturate`: no jump when an entry switches); a body
   against the floor is one row per end sphere of its capsules (``split_ground``: the same constraint, without
   the kink of a level foot); at lift-off and touch-down intervals of a pair whose body touches that environment
@@ -259,7 +260,7 @@ class SipProblem:
         self.kernels = phase_kernels(sc, robot, friction_form=options.friction_form,
                                      fixed_rates=self.velocity_limit is not None)
         A = sc.sip.activation_distance
-        self.col_blend = min(SATURATION_BLEND, 0.5 * (A - sc.collision.margin))
+        self.col_blend = min(SATURATION_BLEND, 0.5 * (A - sc.collision.max_margin))
         self.col_constant = A - 0.5 * self.col_blend                     # value of the entries beyond A
         self.collision = CollisionModel(robot, sc, split_ground=True, activation_distance=A + ACTIVATION_BAND)
         self.mg = robot.total_mass * GRAVITY
@@ -283,10 +284,11 @@ class SipProblem:
         self.P_fixed = initial.ctrl.copy()
         lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
         joint_of_v = {int(v): j for j, v in enumerate(robot.v_index)}
+        q_lower, q_upper = sc.joint_limits(robot)                          # the robot's, tightened by joint_bounds
         for i, dof in enumerate(free):
             if dof in joint_of_v:
-                lb[ctrl_idx[:, i]] = robot.lower[joint_of_v[dof]]
-                ub[ctrl_idx[:, i]] = robot.upper[joint_of_v[dof]]
+                lb[ctrl_idx[:, i]] = q_lower[joint_of_v[dof]]
+                ub[ctrl_idx[:, i]] = q_upper[joint_of_v[dof]]
             elif dof in (4, 5):                                            # base pitch, roll: away from gimbal lock
                 lb[ctrl_idx[:, i]], ub[ctrl_idx[:, i]] = -1.2, 1.2
         for c in range(3):                                                 # start posture at rest
@@ -380,9 +382,10 @@ class SipProblem:
         self.col_transition = mins0.transition[keep_col].copy()
         ncol = self.col_interval.size
         self.col_first = self.m_rows
-        margin = sc.collision.margin
+        pair_margin = sc.collision.margins()[self.collision.parent]           # (n_pairs,) [m] each pair's margin
         if ncol:
-            self._rows_lb.append(np.where(self.col_transition, TRANSITION_BOUND, margin) * COLLISION_SCALE)
+            self._rows_lb.append(np.where(self.col_transition, TRANSITION_BOUND, pair_margin[self.col_pair])
+                                 * COLLISION_SCALE)
             self._rows_ub.append(np.full(ncol, np.inf))
             self._row_info.append(("collision", -1, tuple(self.collision.names), None, self.m_rows))
             self.m_rows += ncol
@@ -398,7 +401,7 @@ class SipProblem:
         self.knot_pair = np.array([k[2] for k in knots], dtype=int)
         self.knot_first = self.m_rows
         if knots:
-            self._rows_lb.append(np.full(len(knots), (margin + (KNOT_CLEARANCE if sip else 0.0)) * COLLISION_SCALE))
+            self._rows_lb.append((pair_margin[self.knot_pair] + (KNOT_CLEARANCE if sip else 0.0)) * COLLISION_SCALE)
             self._rows_ub.append(np.full(len(knots), np.inf))
             self._row_info.append(("collision_knot" if sip else "collision", -1, tuple(self.collision.names), None,
                                    self.m_rows))

@@ -14,9 +14,10 @@ Each posture solves, with IPOPT (:mod:`pipeline.ipopt`), warm-started from the p
                                         value the first stance holding the contact chose (eq. 3.2)
          Fn_i >= f_min,  |Ft_i| <= s mu Fn_i   static forces of the optimizer's distribution (Appendix A,
                                         beta = 1) inside a tightened friction cone (s < 1) at every point
-         d_pair >= margin               collision pairs checked in both adjacent phases
+         d_pair >= margin_pair          collision pairs checked in both adjacent phases (each pair's margin)
          |a (p - c)| <= h - margin      a partially defined contact lands inside its surface (pipeline.region)
-         joint limits (bounds), constant joints at their initial value.
+         joint limits (bounds: the robot's, tightened by the scenario's joint_bounds), constant joints at their
+         initial value.
 
 The first boundary's posture is the scenario's initial posture projected onto its contacts.
 """
@@ -79,8 +80,10 @@ class StanceProblem:
     """The NLP of one boundary (see the module docstring), in :class:`pipeline.ipopt.NlpProblem` form."""
 
     def __init__(self, robot, kin: PhaseContacts, bal: PhaseContacts, collision, pair_mask: np.ndarray,
-                 margin: float, q_prev: np.ndarray, q_initial: np.ndarray, free: np.ndarray,
-                 settings: StanceSettings, regions=()):
+                 margin, q_prev: np.ndarray, q_initial: np.ndarray, free: np.ndarray,
+                 settings: StanceSettings, regions=(), joint_limits=None):
+        """``margin`` [m]: one for every pair, or each pair's, shape (collision.n_pairs,); ``joint_limits``:
+        (lower, upper) [rad] of the joints, shape (len(robot.joint_names),) each (None: the robot's limits)."""
         self.robot, self.settings = robot, settings
         self.kin_kernel = DynamicsKernel(robot, kin)
         self.bal_kernel = DynamicsKernel(robot, bal)
@@ -98,8 +101,9 @@ class StanceProblem:
         self.m = self.n_res + 2 * self.n_pts + self.n_pairs + 2 * len(self.regions)
         self.normals = bal.env_rotation[bal.point_contact][:, :, 2]      # (np, 3)
         self.mu = bal.friction[bal.point_contact]                         # (np,)
-        lo = robot.lower + LIMIT_MARGIN
-        hi = robot.upper - LIMIT_MARGIN
+        lower, upper = (robot.lower, robot.upper) if joint_limits is None else joint_limits
+        lo = lower + LIMIT_MARGIN
+        hi = upper - LIMIT_MARGIN
         x_lb, x_ub = np.full(nv, -np.inf), np.full(nv, np.inf)
         x_lb[robot.v_index], x_ub[robot.v_index] = lo, hi
         x_lb[:6] = [-np.inf] * 3 + [-np.pi, -1.2, -1.2]
@@ -107,7 +111,8 @@ class StanceProblem:
         self.x_lb, self.x_ub = x_lb[free], x_ub[free]
         reg = np.concatenate([r.half - REGION_MARGIN for r in self.regions]) if self.regions else np.zeros(0)
         self.g_lb = np.concatenate([np.zeros(self.n_res), np.zeros(2 * self.n_pts),
-                                    np.full(self.n_pairs, margin + settings.distance_slack), -reg])
+                                    np.broadcast_to(margin, pair_mask.shape)[pair_mask] + settings.distance_slack,
+                                    -reg])
         self.g_ub = np.concatenate([np.zeros(self.n_res), np.full(2 * self.n_pts, np.inf),
                                     np.full(self.n_pairs, np.inf), reg])
         w = np.ones(nv)
@@ -213,6 +218,9 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
     free = ~constant
     decided: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     regions = contact_regions(scenario)
+    margins = (scenario.collision.margins()[collision.parent] if collision is not None
+               else scenario.collision.margin)                          # [m] each pair's margin
+    joint_limits = scenario.joint_limits(robot)
     out: list[Stance] = []
     for b in range(K + 1):
         phases = [k for k in (b - 1, b) if 0 <= k < K]
@@ -221,8 +229,9 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
         kin = PhaseContacts(tuple(held_contact(robot, scenario.contacts[c], decided) for c in kin_names))
         bal = PhaseContacts(tuple(ContactModel.from_scenario(robot, scenario.contacts[c]) for c in bal_names))
         mask = np.all(collision.checked[phases], axis=0) if collision is not None else np.zeros(0, dtype=bool)
-        problem = StanceProblem(robot, kin, bal, collision, mask, scenario.collision.margin, q_prev, q_initial, free,
-                                settings, regions=[regions[c] for c in kin_names if c in regions])
+        problem = StanceProblem(robot, kin, bal, collision, mask, margins, q_prev, q_initial, free,
+                                settings, regions=[regions[c] for c in kin_names if c in regions],
+                                joint_limits=joint_limits)
         res = solve(problem, q_prev[free], options={"max_iter": 500, "tol": 1e-9})
         if res.stopped_by == "interrupt":
             raise Interrupted(f"interrupted while solving the stance posture at boundary {b} of {K}; nothing "

@@ -212,6 +212,9 @@ def write_plots(result, scenario, robot, out_dir: Path, *, title: str) -> list[P
             bd = np.where(~result.distance_exact[:, p], d, np.nan)
             line, = ax.plot(t, ex, lw=1.1, label=result.pair_names[p].removeprefix("collision/"))
             ax.plot(t, bd, lw=0.6, ls=":", color=line.get_color())
+            own = np.nanmax(result.required_margin[:, p])                 # the pair's margin where it applies
+            if np.isfinite(own) and own != scenario.collision.margin:      # a pair with its own margin
+                ax.axhline(own, color=line.get_color(), ls="--", lw=0.8)
             if np.isfinite(ex).any():
                 lo = min(lo, float(np.nanmin(ex)))
         ax.axhline(scenario.collision.margin, color="k", ls="--", lw=1, label="margin")
