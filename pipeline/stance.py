@@ -218,8 +218,8 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
     free = ~constant
     decided: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     regions = contact_regions(scenario)
-    margins = (scenario.collision.margins()[collision.parent] if collision is not None
-               else scenario.collision.margin)                          # [m] each pair's margin
+    pair_margins = (scenario.collision.margins()[collision.parent] if collision is not None
+                    else scenario.collision.margin)                     # [m] each pair's margin
     joint_limits = scenario.joint_limits(robot)
     out: list[Stance] = []
     for b in range(K + 1):
@@ -229,7 +229,7 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
         kin = PhaseContacts(tuple(held_contact(robot, scenario.contacts[c], decided) for c in kin_names))
         bal = PhaseContacts(tuple(ContactModel.from_scenario(robot, scenario.contacts[c]) for c in bal_names))
         mask = np.all(collision.checked[phases], axis=0) if collision is not None else np.zeros(0, dtype=bool)
-        problem = StanceProblem(robot, kin, bal, collision, mask, margins, q_prev, q_initial, free,
+        problem = StanceProblem(robot, kin, bal, collision, mask, pair_margins, q_prev, q_initial, free,
                                 settings, regions=[regions[c] for c in kin_names if c in regions],
                                 joint_limits=joint_limits)
         res = solve(problem, q_prev[free], options={"max_iter": 500, "tol": 1e-9})
