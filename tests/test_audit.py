@@ -260,6 +260,65 @@ def test_swing_foot_floor_pair_needs_no_margin_near_lift_off_and_touch_down(robo
     assert np.all(req[:, 1:] == sc.collision.margin)   # self pairs: always
 
 
+def test_a_pairs_own_margin_is_its_required_margin(robot):
+    """With [r_foot, floor, 0.03] the swing foot must keep 0.03 m between its lift-off and touch-down
+    windows (still 0 within them), the self pairs collision.margin."""
+    plain = load_scenario("shift_weight")
+    col = dataclasses.replace(plain.collision, pair_margins=((("r_foot", "floor"), 0.03),))
+    sc = dataclasses.replace(plain, collision=col)
+    plan = random_plan(robot, sc)
+    S = dense_samples(plan, 30.0)
+    req = required_margins(sc, S, plan.phase_start, plan.durations, plan.intervals_per_phase,
+                           tuple(sc.collision.robot_environment) + tuple(sc.collision.self_pairs))
+    h = plan.durations[1] / plan.intervals_per_phase
+    swing = S.phase == 1
+    near = swing & ((S.t <= plan.phase_start[1] + h) | (S.t >= plan.phase_start[2] - h))
+    assert (swing & ~near).any() and np.all(req[swing & ~near, 0] == 0.03) and np.all(req[near, 0] == 0.0)
+    assert sc.collision.margin == 0.01 and np.all(req[:, 1:] == 0.01)
+
+
+def test_plan_violating_only_a_pairs_larger_margin_fails_on_that_pair(robot, stand):
+    """The clean arm swing keeps every pair beyond collision.margin; giving its closest pair a margin 5 mm above
+    that pair's closest approach fails the collision family there, by 5 mm, and nothing else; 5 mm below passes."""
+    plan = arm_plan(robot, stand)
+    clean = audit_plan(plan, stand, robot, rate=RATE, exact_distances=True)
+    assert clean.passed
+    closest = np.array([np.nanmin(d) if np.isfinite(d).any() else np.inf for d in clean.distance.T])   # [m]
+    p = int(np.nanargmin(closest))
+    name = clean.pair_names[p]
+    pair = (stand.collision.robot_environment + stand.collision.self_pairs)[p]
+    assert closest[p] > stand.collision.margin + 0.005
+
+    def with_margin(value):
+        col = dataclasses.replace(stand.collision, pair_margins=((pair, float(value)),))
+        return dataclasses.replace(stand, collision=col)
+
+    tight = with_margin(closest[p] + 0.005)
+    res = audit_plan(plan, tight, robot, rate=RATE)
+    f = res.families["collision"]
+    assert not f.passed and f.worst_constraint == name
+    assert f.worst_margin == pytest.approx(-0.005, abs=1e-6)
+    assert [c.name for c in f.constraints if c.worst_margin is not None and c.worst_margin < 0] == [name]
+    assert res.failing().keys() == {"collision"}
+    assert np.nanmax(res.required_margin[:, p]) == pytest.approx(closest[p] + 0.005)
+    assert audit_plan(plan, with_margin(closest[p] - 0.005), robot, rate=RATE).passed
+
+
+def test_joint_bounds_tighten_the_joint_position_family(robot, stand):
+    """The arm swing takes RARM_JOINT0 0.6 rad below half-sitting, within the robot's limits (the clean plan
+    passes); a scenario bound 0.5 rad below half-sitting fails joint_position on that joint by 0.1 rad."""
+    plan = arm_plan(robot, stand)
+    j = robot.joint_index("RARM_JOINT0")
+    start = robot.half_sitting()[robot.q_index[j]]
+    sc = dataclasses.replace(stand, joint_bounds={"RARM_JOINT0": (start - 0.5, float(robot.upper[j]))})
+    res = audit_plan(plan, sc, robot, rate=RATE)
+    f = res.families["joint_position"]
+    assert not f.passed and f.worst_constraint == "RARM_JOINT0"
+    assert f.worst_margin == pytest.approx(-0.1, abs=1e-9)
+    assert res.failing().keys() == {"joint_position"}
+    assert audit_plan(plan, stand, robot, rate=RATE).families["joint_position"].passed
+
+
 def test_distance_prefilter_is_conservative_and_changes_no_result(robot):
     """sit_on_chair, a random plan: every lower bound is below fcl's distance where the bodies are apart, the
     skipped entries are farther than margin + slack, and the prefilter gives the exact audit's verdicts, times

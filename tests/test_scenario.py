@@ -205,6 +205,34 @@ def test_initial_posture_override_and_constant_joint_order():
     assert load_scenario("shift_weight").initial_posture == {j: float(v) for j, v in hs.items()}
 
 
+def test_pair_margins_and_joint_bounds_are_read_with_their_defaults():
+    """A pair's third element is its margin [m], the others keep collision.margin (a self pair in either order);
+    joint_bounds tighten the robot's limits (null: the robot's), the other joints keep theirs."""
+    from pipeline.robot import load_robot
+
+    data = _raw("shift_weight")
+    data["collision"]["pairs"]["robot_environment"] = [["r_foot", "floor", 0.03]]
+    data["collision"]["pairs"]["self"][0] = ["r_foot", "l_foot", 0.02]
+    data["joint_bounds"] = {"RLEG_JOINT3": [0.2, None], "LLEG_JOINT2": [-1.0, 0.5]}
+    sc = scenario_from_data(data)
+    col = sc.collision
+    assert col.robot_environment == (("r_foot", "floor"),) and col.self_pairs[0] == ("r_foot", "l_foot")
+    assert col.pair_margin("r_foot", "floor") == 0.03 and col.pair_margin("l_foot", "r_foot") == 0.02
+    assert col.pair_margin("r_shank", "l_shank") == col.margin == 0.01
+    np.testing.assert_array_equal(col.margins(), [0.03, 0.02, 0.01, 0.01, 0.01])
+    assert col.max_margin == 0.03
+    robot = load_robot("hrp2")
+    lower, upper = sc.joint_limits(robot)
+    knee, hip = robot.joint_index("RLEG_JOINT3"), robot.joint_index("LLEG_JOINT2")
+    assert sc.joint_bounds == {"LLEG_JOINT2": (-1.0, 0.5), "RLEG_JOINT3": (0.2, float(robot.upper[knee]))}
+    assert (lower[knee], upper[knee], lower[hip], upper[hip]) == (0.2, robot.upper[knee], -1.0, 0.5)
+    others = np.setdiff1d(np.arange(len(robot.joint_names)), [knee, hip])
+    assert np.array_equal(lower[others], robot.lower[others]) and np.array_equal(upper[others], robot.upper[others])
+    plain = load_scenario("shift_weight")
+    assert plain.joint_bounds == {} and plain.collision.pair_margins == ()
+    assert np.array_equal(plain.joint_limits(robot)[0], robot.lower)
+
+
 def test_wrong_types_anywhere_raise_scenario_error_only():
     """Replacing any value of a valid file by a wrong-typed one gives a ScenarioError, never another exception."""
     base = _raw("sit_on_chair")
@@ -359,6 +387,30 @@ EDITED_CASES = [
      ["duration_bounds", "0 < min < max"]),
     ("activation_below_margin", "shift_weight", _set("sip.activation_distance", 0.005),
      ["sip.activation_distance", "0.005 m must exceed collision.margin 0.01 m"]),
+    ("negative_pair_margin", "shift_weight", _set("collision.pairs.robot_environment.0", ["r_foot", "floor", -0.01]),
+     ["collision.pairs.robot_environment[0][2]", "expected a number >= 0 [m]", "-0.01"]),
+    ("pair_margin_not_a_number", "shift_weight", _set("collision.pairs.self.0", ["r_foot", "l_foot", "wide"]),
+     ["collision.pairs.self[0][2]", "expected a number [m]", "'wide'"]),
+    ("pair_of_four_items", "shift_weight", _set("collision.pairs.self.0", ["r_foot", "l_foot", 0.02, 0.03]),
+     ["collision.pairs.self[0]", "expected a list of 2 names", "or [robot collision body, robot collision body, "
+      "margin [m]]"]),
+    ("pair_margin_above_activation", "shift_weight",
+     _set("collision.pairs.robot_environment.0", ["r_foot", "floor", 0.06]),
+     ["sip.activation_distance", "0.05 m must exceed the margin of collision pair [r_foot, floor] 0.06 m"]),
+    ("joint_bounds_unknown_joint", "shift_weight", _set("joint_bounds", {"KNEE": [0.2, None]}),
+     ["joint_bounds.KNEE", "unknown key", "RLEG_JOINT3"]),
+    ("joint_bounds_outside_the_robot_limits", "shift_weight", _set("joint_bounds", {"RLEG_JOINT3": [-0.5, None]}),
+     ["joint_bounds.RLEG_JOINT3", "within the robot's limits [-0.03491, 2.618] rad", "[-0.5, None]"]),
+    ("joint_bounds_reversed", "shift_weight", _set("joint_bounds", {"RLEG_JOINT3": [1.0, 0.5]}),
+     ["joint_bounds.RLEG_JOINT3", "expected lower < upper", "[1.0, 0.5]"]),
+    ("joint_bounds_exclude_the_initial_posture", "shift_weight", _set("joint_bounds", {"LLEG_JOINT3": [1.0, None]}),
+     ["joint_bounds.LLEG_JOINT3", "initial posture has LLEG_JOINT3 = 0.8727 rad", "[1, 2.618] rad"]),
+    ("joint_bounds_one_value", "shift_weight", _set("joint_bounds", {"RLEG_JOINT3": [0.2]}),
+     ["joint_bounds.RLEG_JOINT3", "expected a list of 2 bounds [lower, upper] [rad]", "[0.2]"]),
+    ("joint_bounds_not_a_number", "shift_weight", _set("joint_bounds", {"RLEG_JOINT3": ["low", None]}),
+     ["joint_bounds.RLEG_JOINT3[0]", "expected a number [rad]", "'low'"]),
+    ("joint_bounds_not_a_mapping", "shift_weight", _set("joint_bounds", [0.2, None]),
+     ["joint_bounds", "expected a mapping"]),
     ("bad_fixed_duration_type", "shift_weight", _set("phases.0.fixed_duration", "yes"),
      ["phases[0].fixed_duration", "expected true or false"]),
     ("fixed_duration_without_duration", "shift_weight", _set("phases.0.fixed_duration", True),
