@@ -503,6 +503,9 @@ class Scenario:
             f"sip: {s.intervals_per_phase} intervals/phase, n = {s.poly_order}, Ne = {s.equality_order}, "
             f"{s.collision_samples} collision samples/interval, activation {s.activation_distance:g} m"
         )
+        lin, ang = self.contact_velocity_limit
+        lines.append(f"physical: load transfer {s.load_transfer}, held contact surfaces slower than {1000 * lin:g} mm/s "
+                     f"and {1000 * ang:g} mrad/s")
         lines.append(f"cost: a = {self.cost.torque:g}, b = {self.cost.jerk:g}, c = {self.cost.duration:g}")
         lines.append(f"constant joints: {', '.join(self.constant_joints) if self.constant_joints else 'none'}")
         if self.joint_bounds:
