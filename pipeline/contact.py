@@ -59,7 +59,7 @@ SHARES = ("beta", "gamma")
 #: The share parametrization of each ``sip.load_transfer`` (:mod:`pipeline.scenario`): ``free`` is the paper's
 #: beta linear over each phase; ``continuous`` has gamma piecewise linear over the motion, zero where a contact
 #: is created or released (:mod:`pipeline.sip`).
-SHARE_OF_LOAD_TRANSFER = {"free": "beta", "continuous": "gamma"}
+SHARE_OF_LOAD_TRANSFER = {"free": "beta", "continuous": "gamma", "linear": "gamma"}
 
 
 def share_weights(p: np.ndarray, share: str) -> tuple[np.ndarray, np.ndarray]:

@@ -175,9 +175,25 @@ def share_boundaries(scenario) -> list[tuple[str, int, int]]:
 def initial_shares(scenario) -> list[np.ndarray]:
     """The import guess's share coefficients, per phase (nc_k, 2): beta = 1 (share "beta"); gamma = 1, but 0 at a
     contact's creation (a phase start other than the motion's) and release (a phase end other than the
-    motion's), so that the guess already satisfies the continuous load transfer (share "gamma")."""
+    motion's), so that the guess already satisfies the continuous load transfer (share "gamma"); with
+    ``sip.load_transfer: linear`` the weights at each boundary split one total evenly over the contacts held across
+    it (the rows of every phase's total hold too)."""
     K = scenario.num_phases
     out = [np.ones((len(p.contacts), 2)) for p in scenario.phases]
+    if scenario.sip.load_transfer == "linear":
+        # the same total weight at every phase boundary, split evenly over the contacts held across it (the
+        # first contact's gamma at the start = 1: the total is the number of the first phase's contacts)
+        total = float(len(scenario.phases[0].contacts))
+        for b in range(K + 1):
+            names = scenario.phases[min(b, K - 1)].contacts
+            held = [c for c in names if b in (0, K) or c in scenario.phases[b - 1].contacts]
+            for k, end in ((b - 1, 1), (b, 0)):
+                if 0 <= k < K:
+                    for i, c in enumerate(scenario.phases[k].contacts):
+                        out[k][i, end] = total / len(held) if c in held and (b in (0, K) or c in
+                                                                            scenario.phases[b - 1].contacts
+                                                                            and c in scenario.phases[min(b, K - 1)].contacts) else 0.0
+        return out
     if plan_share(scenario) == "gamma":
         for name, first, last in share_boundaries(scenario):
             if first > 0:

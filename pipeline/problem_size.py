@@ -29,8 +29,9 @@ interval but a phase's first is the previous one's last and is left out), L m if
   run's last end), 4 s_p + K nonzeros each; the grid has no interval minima, and these knot rows are its
   ``collision`` rows;
 - ``region``: 2 rows of 4 nf + K nonzeros per partially defined contact on a box (:mod:`pipeline.region`);
-- ``load_transfer`` (``sip.load_transfer: continuous``): per phase boundary b (1..K-1), one row per contact held
-  across it (its weight on both sides), 2 nonzeros each;
+- ``load_transfer`` (``sip.load_transfer: continuous`` or ``linear``): per phase boundary b (1..K-1), one row per
+  contact held across it (its weight on both sides), 2 nonzeros each; ``linear`` adds one row per phase (its
+  weights' sum at both ends), 2 nc_k nonzeros;
 - ``rest``: 2 nf rows of 2 nonzeros.
 
 These counts are exact (``tests/test_bad_sizes_geometry.py`` compares them with the SipProblem), and so is the
@@ -342,11 +343,14 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
         if not ("x" in c.fixed and "y" in c.fixed) and scenario.body(c.env).shape == "box":
             rows["region"] += 2
             nnz["region"] += 2 * (4 * nf + K)
-    if sip.load_transfer == "continuous":
+    if sip.load_transfer != "free":
         for b in range(1, K):
             held = set(scenario.phases[b - 1].contacts) & set(scenario.phases[b].contacts)
             rows["load_transfer"] += len(held)
             nnz["load_transfer"] += 2 * len(held)
+    if sip.load_transfer == "linear":
+        rows["load_transfer"] += K
+        nnz["load_transfer"] += sum(2 * len(p.contacts) for p in scenario.phases)
     rows["rest"] = 2 * nf
     nnz["rest"] = 4 * nf
     rows = {f: v for f, v in rows.items() if v or f in ("velocity", "collision", "rest")}

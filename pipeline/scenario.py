@@ -54,7 +54,9 @@ Physical executability:
   boundary. ``continuous`` is the default because a robot cannot switch a load between two contacts in no time:
   a load that jumps at a boundary is a step in the ground reaction its controller cannot follow (at a touchdown,
   an impact); the audit's ``force_jump`` family checks it. With ``continuous`` every two consecutive phases must
-  hold a contact in common (the load has to go through it).
+  hold a contact in common (the load has to go through it). ``linear``: ``continuous`` with every contact's share
+  of the load linear in time over each phase (the weights' sum constant, :mod:`pipeline.sip`): ``continuous``
+  alone does not bound how fast a share moves inside a phase.
 
 - Per-pair collision margins: a collision pair may carry its own margin, ``[a, b, margin]`` (``margin`` [m] >= 0;
   a pair ``[a, b]`` keeps ``collision.margin``): e.g. ``[r_foot, floor, 0.03]`` keeps a swing foot 3 cm above the
@@ -123,7 +125,7 @@ MAX_PHASES = 100
 MAX_INTERVALS_PER_PHASE = 50
 MAX_POLY_ORDER = 12
 #: Values of ``sip.load_transfer`` (see the module docstring).
-LOAD_TRANSFERS = ("continuous", "free")
+LOAD_TRANSFERS = ("continuous", "linear", "free")
 MAX_COLLISION_SAMPLES = 50
 MAX_ENVIRONMENT_BODIES = 100
 MAX_COLLISION_PAIRS = 500
@@ -816,7 +818,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         (a, b), _ = max(collision.pair_margins, key=lambda pm: pm[1])
         margin_name = f"the margin of collision pair [{a}, {b}]"
     sip = _parse_sip(top.get("sip"), margin=collision.max_margin, root=root, margin_name=margin_name)
-    if sip.load_transfer == "continuous":
+    if sip.load_transfer != "free":
         for b in range(1, len(phases)):
             if not set(phases[b - 1].contacts) & set(phases[b].contacts):
                 top["phases"].fail(f"phases {b} and {b + 1} hold no contact in common: with sip.load_transfer "

@@ -81,7 +81,11 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   Why by construction and not by rows on the force jumps: rows bound the jumps only within a tolerance, at the price
   of coupled two-sided bands on nonlinear functions of every beta on both sides (the paper's beta reaches zero load
   only at beta = infinity), which IPOPT did not solve (docs/decisions.md); the weights make the continuity exact and
-  linear. ``free``: the paper's formulation, beta per phase, the forces may jump at a boundary;
+  linear. ``linear``: the same, plus one row per phase, its gammas' sum at the start = at the end (so
+  the total weight Gamma is the same over the whole motion and every contact's share gamma_c / Gamma is linear in
+  time: a released foot's share falls to zero evenly over its last phase; with ``continuous`` a share can stay
+  near 1 until the last percent of the phase when the other weights are small, a near-jump the continuity does
+  not forbid). ``free``: the paper's formulation, beta per phase, the forces may jump at a boundary;
 - ``rest``: zero velocity and acceleration at the end (the last three control points equal).
 Joint position limits are bounds on the control points (convex hull, App. B.2).
 
@@ -422,12 +426,14 @@ class SipProblem:
         # load_transfer (share "gamma"): each contact's weight continuous across the phase boundaries
         self.lt_first = self.m_rows
         self.load_transfer = self._share_links() if self.share == "gamma" else []
-        if self.load_transfer:
-            nlt = len(self.load_transfer)
+        # sip.load_transfer linear: the phase's total weight the same at both ends (shares linear in time)
+        self.share_sums = ([self.vars.beta[k] for k in range(K)] if sc.sip.load_transfer == "linear" else [])
+        if self.load_transfer or self.share_sums:
+            nlt = len(self.load_transfer) + len(self.share_sums)
             self._rows_lb.append(np.zeros(nlt))
             self._rows_ub.append(np.zeros(nlt))
-            self._row_info.append(("load_transfer", -1, tuple(f"{c}@{b}" for b, c, _, _ in self.load_transfer),
-                                   None, self.m_rows))
+            self._row_info.append(("load_transfer", -1, tuple(f"{c}@{b}" for b, c, _, _ in self.load_transfer)
+                                   + tuple(f"total@phase{k}" for k in range(len(self.share_sums))), None, self.m_rows))
             self.m_rows += nlt
         # rest at the end: P[-1] = P[-2] = P[-3] for every free DoF
         self.rest_first = self.m_rows
@@ -567,6 +573,9 @@ class SipProblem:
         if self.load_transfer:
             rows.append(np.repeat(self.lt_first + np.arange(len(self.load_transfer)), 2))
             cols.append(np.array([(i, j) for _, _, i, j in self.load_transfer]).ravel())
+        for k, b in enumerate(self.share_sums):
+            rows.append(np.full(b.size, self.lt_first + len(self.load_transfer) + k))
+            cols.append(np.concatenate([b[:, 0], b[:, 1]]))
         rr = self.rest_first + np.arange(2 * nf)
         rows.append(np.repeat(rr, 2))
         a = np.concatenate([V.ctrl[-1], V.ctrl[-2]])
@@ -1167,6 +1176,9 @@ class SipProblem:
             ij = np.array([(i, j) for _, _, i, j in self.load_transfer])
             g[self.lt_first: self.lt_first + len(ij)] = x[ij[:, 0]] - x[ij[:, 1]]
             jac_parts.append(np.tile([1.0, -1.0], len(ij)))
+        for k, b in enumerate(self.share_sums):
+            g[self.lt_first + len(self.load_transfer) + k] = x[b[:, 0]].sum() - x[b[:, 1]].sum()
+            jac_parts.append(np.concatenate([np.ones(len(b)), -np.ones(len(b))]))
         # rest
         nf = free.size
         g[self.rest_first: self.rest_first + nf] = P[-1, free] - P[-2, free]
@@ -1351,6 +1363,9 @@ class SipProblem:
             j = int(self.col_interval[off])
             info.update(name=self.collision.names[int(self.col_pair[off])], interval=j,
                         phase=j // self.intervals_per_phase, transition=bool(self.col_transition[off]))
+        elif fam == "load_transfer" and off >= len(self.load_transfer):
+            k = off - len(self.load_transfer)
+            info.update(name=f"load_transfer/{labels[off]}", phase=k, interval=k * self.intervals_per_phase)
         elif fam == "load_transfer":
             b = self.load_transfer[off][0]
             info.update(name=f"load_transfer/{labels[off]}", phase=b, boundary=b,

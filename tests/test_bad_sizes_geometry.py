@@ -203,8 +203,10 @@ def _family_nonzeros(prob) -> dict:
     ("shift_weight", {"contact_form": "equality", "sip": {"load_transfer": "free"}}),
     ("sit_on_chair", {}),
     ("sit_on_chair", {"sip": {"load_transfer": "free"}}),
+    ("sit_on_chair", {"sip": {"load_transfer": "linear"}}),
 ], ids=["shift_weight", "shift_weight-equality", "shift_weight-grid", "shift_weight-pyramid",
-        "shift_weight-free-load", "shift_weight-equality-free-load", "sit_on_chair", "sit_on_chair-free-load"])
+        "shift_weight-free-load", "shift_weight-equality-free-load", "sit_on_chair", "sit_on_chair-free-load",
+        "sit_on_chair-linear-load"])
 def test_estimate_counts_are_exactly_the_sip_problems(name, options):
     """Variables, rows and Jacobian nonzeros per family and the Hessian pattern's nonzeros, from the scenario and
     the parameter file alone, equal the built SipProblem's (sit_on_chair: regions, cylinders, 70 pairs)."""

@@ -194,6 +194,39 @@ def test_continuous_load_transfer_makes_the_forces_continuous_at_the_boundaries(
     assert np.abs(fp["LF0"] - fn["LF0"]).max() > 0.01 * prob.mg
 
 
+def test_linear_load_transfer_keeps_the_total_weight_and_the_shares_linear(shift):
+    """``sip.load_transfer: linear``: one more row per phase (its gammas' sum at the start minus at the end, = 0,
+    exact Jacobian), which the import guess holds; with them the total weight is the same all along the motion, so
+    every contact's share gamma_c / Gamma is linear in time over each phase; a planted break (one end weight
+    doubled) is reported by its phase's row."""
+    from pipeline.guess import initial_plan
+    from pipeline.sip import SipProblem
+
+    sc, robot, _, base = shift
+    lin = _with_sip(sc, load_transfer="linear")
+    plan = initial_plan(robot, lin, progress=lambda s: None).plan
+    prob = SipProblem(lin, robot, plan)
+    n_links = len(base.load_transfer)
+    assert prob.family_sizes()["load_transfer"] == n_links + prob.K
+    rows = prob.lt_first + n_links + np.arange(prob.K)
+    x = prob.pack(plan)
+    g = prob.constraints(x)
+    np.testing.assert_allclose(g[rows], 0.0, atol=1e-12)
+    rng = np.random.default_rng(9)
+    assert _fd_check(prob, x + 1e-3 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub), rows, rng) < 1e-9
+    totals = [b.sum(axis=0) for b in plan.beta]                       # (start, end) per phase
+    np.testing.assert_allclose(np.ravel(totals), totals[0][0])
+    tau = np.linspace(0.0, 1.0, 7)
+    for k in range(prob.K):
+        w = plan.beta_at(k, tau)                                      # (7, nc) gamma over the phase
+        share = w / w.sum(axis=1, keepdims=True)
+        np.testing.assert_allclose(np.diff(share, 2, axis=0), 0.0, atol=1e-12)   # linear in time
+    y = x.copy()
+    y[prob.vars.beta[1][0, 1]] *= 2.0
+    gy = prob.constraints(y)
+    assert gy[rows[1]] != 0.0 and prob.describe_row(int(rows[1]))["name"] == "load_transfer/total@phase1"
+
+
 def test_free_load_transfer_has_no_rows(shift):
     """``sip.load_transfer: free`` (the paper's free beta per phase): no load_transfer rows."""
     from pipeline.sip import SipProblem
@@ -207,7 +240,7 @@ def test_free_load_transfer_has_no_rows(shift):
 
 @pytest.mark.parametrize("text, names", [
     ("contact_velocity_limit: [0.001, 0.001]", ["sip.contact_velocity_limit", "unknown key", "load_transfer"]),
-    ("load_transfer: smooth", ["sip.load_transfer", "continuous", "free"]),
+    ("load_transfer: smooth", ["sip.load_transfer", "continuous", "linear", "free"]),
     ("load_transfer: 3", ["sip.load_transfer", "string"]),
 ])
 def test_bad_sip_settings_are_one_line_errors(tmp_path, text, names):
