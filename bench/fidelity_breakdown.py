@@ -36,16 +36,12 @@ def _planned_surface_xyz(model, index, ref):
     """(n, ns, 3) surface frame origins at the planned states (bushes undeflected, no sag) [m]."""
     import mujoco
 
+    from pipeline.simulation import planned_qpos
+
     d = mujoco.MjData(model)
-    r = index.root_qpos
     out = np.empty((ref.n, len(index.surfaces), 3))
     for k in range(ref.n):
-        qpos = model.qpos0.copy()
-        qpos[r:r + 3] = ref.base_xyz[k]
-        x, y, z, w = ref.base_quat[k]
-        qpos[r + 3:r + 7] = [w, x, y, z]
-        qpos[index.joint_qpos] = ref.q[k]
-        d.qpos[:] = qpos
+        d.qpos[:] = planned_qpos(model, index, ref, k)
         mujoco.mj_kinematics(model, d)
         out[k] = d.site_xpos[index.surface_site]
     return out

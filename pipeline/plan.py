@@ -185,14 +185,13 @@ def initial_shares(scenario) -> list[np.ndarray]:
         # first contact's gamma at the start = 1: the total is the number of the first phase's contacts)
         total = float(len(scenario.phases[0].contacts))
         for b in range(K + 1):
-            names = scenario.phases[min(b, K - 1)].contacts
-            held = [c for c in names if b in (0, K) or c in scenario.phases[b - 1].contacts]
-            for k, end in ((b - 1, 1), (b, 0)):
-                if 0 <= k < K:
-                    for i, c in enumerate(scenario.phases[k].contacts):
-                        out[k][i, end] = total / len(held) if c in held and (b in (0, K) or c in
-                                                                            scenario.phases[b - 1].contacts
-                                                                            and c in scenario.phases[min(b, K - 1)].contacts) else 0.0
+            before = scenario.phases[b - 1].contacts if b > 0 else None
+            after = scenario.phases[b].contacts if b < K else None
+            held = [c for c in (after if after is not None else before) if before is None or after is None
+                    or c in before]                                   # loaded at boundary b
+            for k, end, names in ((b - 1, 1, before), (b, 0, after)):
+                if names is not None:
+                    out[k][:, end] = [total / len(held) if c in held else 0.0 for c in names]
         return out
     if plan_share(scenario) == "gamma":
         for name, first, last in share_boundaries(scenario):

@@ -342,6 +342,17 @@ def initial_state(model, index, ref: Reference, *, feedforward: bool = False) ->
     return qpos, qvel
 
 
+def planned_qpos(model, index, ref: Reference, k: int) -> np.ndarray:
+    """MuJoCo ``qpos`` of the planned state at reference sample k (base pose and joints; bushes undeflected)."""
+    qpos = model.qpos0.copy()
+    r = index.root_qpos
+    qpos[r:r + 3] = ref.base_xyz[k]
+    x, y, z, w = ref.base_quat[k]
+    qpos[r + 3:r + 7] = [w, x, y, z]                  # trajectory xyzw -> MuJoCo wxyz
+    qpos[index.joint_qpos] = ref.q[k]
+    return qpos
+
+
 def plan_contact_gaps(model, index, ref: Reference, *, bounds: Bounds = Bounds(), every: float = 0.01) -> dict:
     """Whether the plan's contacts can physically be made: pad-to-environment distances at the planned states.
 
@@ -362,7 +373,6 @@ def plan_contact_gaps(model, index, ref: Reference, *, bounds: Bounds = Bounds()
 
     d = mujoco.MjData(model)
     env = np.array(sorted(index.env_geoms), dtype=int)
-    r = index.root_qpos
     n_plan = min(ref.n, int(round(ref.duration / ref.dt)) + 1)
     step = max(1, int(round(every / ref.dt)))
     distmax = 1.0                                   # [m] mj_geomDistance returns this when farther
@@ -374,12 +384,7 @@ def plan_contact_gaps(model, index, ref: Reference, *, bounds: Bounds = Bounds()
             gaps = np.empty(len(ks))
             nearest = []
             for j, k in enumerate(ks):
-                qpos = model.qpos0.copy()
-                qpos[r:r + 3] = ref.base_xyz[k]
-                x, y, z, w = ref.base_quat[k]
-                qpos[r + 3:r + 7] = [w, x, y, z]
-                qpos[index.joint_qpos] = ref.q[k]
-                d.qpos[:] = qpos
+                d.qpos[:] = planned_qpos(model, index, ref, k)
                 mujoco.mj_kinematics(model, d)
                 dist = np.array([mujoco.mj_geomDistance(model, d, pad, int(g), distmax, None) for g in env])
                 gaps[j] = dist.min()
