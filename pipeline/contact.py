@@ -32,6 +32,11 @@ With ``PhaseContacts(fixed_rates=True)`` the fixed components get these rate row
 the position rows): the velocity of the surface in every held component, which the SIP bounds so that a contact
 surface does not move (:mod:`pipeline.sip`); near the held pose, where |log3| <= 5e-4 rad, ``R_t^T omega`` is the
 derivative of ``log3(R_t^T R)`` to within that angle (relative).
+With ``PhaseContacts(hold_constants=True)`` a constant component is *held* instead: it gets the position row of a
+fixed one, ``<name>.<comp>``, the same residual against the target, which the SIP bounds around a value of its own
+(one variable per contact life and component, :mod:`pipeline.sip`), and a rate row only with ``fixed_rates``, as a
+fixed component. The same "found by the optimizer, constant while touching" (kappa = 0), stated as a position: its
+drift is bounded directly, not as the integral of a rate.
 """
 
 from __future__ import annotations
@@ -163,15 +168,23 @@ class ContactModel:
     def n_points(self) -> int:
         return len(self.points)
 
-    def residual_names(self, fixed_rates: bool = False) -> list[str]:
-        """Names of this contact's residual rows: ``<name>.<comp>`` (fixed), ``<name>.d<comp>`` (constant, and with
-        ``fixed_rates`` also fixed: :meth:`rate_mask`)."""
-        return ([f"{self.name}.{c}" for c, b in zip(POSE_COMPONENTS, self.fixed) if b]
-                + [f"{self.name}.d{c}" for c, b in zip(POSE_COMPONENTS, self.rate_mask(fixed_rates)) if b])
+    def residual_names(self, fixed_rates: bool = False, hold_constants: bool = False) -> list[str]:
+        """Names of this contact's residual rows: ``<name>.<comp>`` (:meth:`position_mask`), then ``<name>.d<comp>``
+        (:meth:`rate_mask`)."""
+        return ([f"{self.name}.{c}" for c, b in zip(POSE_COMPONENTS, self.position_mask(hold_constants)) if b]
+                + [f"{self.name}.d{c}" for c, b in zip(POSE_COMPONENTS, self.rate_mask(fixed_rates, hold_constants))
+                   if b])
 
-    def rate_mask(self, fixed_rates: bool = False) -> np.ndarray:
-        """(6,) bool: the components with a rate row, the constant ones (and the fixed ones with ``fixed_rates``)."""
-        return self.constant | self.fixed if fixed_rates else self.constant
+    def position_mask(self, hold_constants: bool = False) -> np.ndarray:
+        """(6,) bool: the components with a position row, the fixed ones (and the constant ones, held)."""
+        return self.fixed | self.constant if hold_constants else self.fixed.copy()
+
+    def rate_mask(self, fixed_rates: bool = False, hold_constants: bool = False) -> np.ndarray:
+        """(6,) bool: the components with a rate row: with ``fixed_rates`` the fixed and the constant ones; without,
+        the constant ones unless they are held (their position row replaces the rate row)."""
+        if fixed_rates:
+            return self.constant | self.fixed
+        return np.zeros(6, dtype=bool) if hold_constants else self.constant.copy()
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,8 +192,8 @@ class PhaseContacts:
     """The active contacts of one phase and the constant arrays the kernel stacks them with.
 
     ``contacts``: the phase's :class:`ContactModel` list (order = order of the beta values);
-    ``friction_form``: one of :data:`FRICTION_FORMS`; ``fixed_rates``: rate rows for the fixed components too
-    (see the module docstring). Raises :class:`InfeasibleError` if the contacts
+    ``friction_form``: one of :data:`FRICTION_FORMS`; ``fixed_rates``: rate rows for the fixed components too;
+    ``hold_constants``: position rows for the constant components (see the module docstring). Raises :class:`InfeasibleError` if the contacts
     cannot carry an arbitrary wrench (fewer than 3 contact points; collinear points are caught when
     ``Psi`` turns out singular).
     """
@@ -188,6 +201,7 @@ class PhaseContacts:
     contacts: tuple[ContactModel, ...]
     friction_form: str = "cone"
     fixed_rates: bool = False
+    hold_constants: bool = False
     # Derived, stacked over all contact points (np) or contacts (nc):
     point_contact: np.ndarray = field(init=False)    # (np,) contact index of each point
     point_ids: np.ndarray = field(init=False)        # (np,) Pinocchio frame ids of the points
@@ -222,9 +236,10 @@ class PhaseContacts:
         set_("friction", np.array([c.friction for c in cs], dtype=float))
         set_("target_rotation_T", np.array([c.target_rotation.T for c in cs]).reshape(-1, 3, 3))
         set_("target_position", np.array([c.target_position for c in cs]).reshape(-1, 3))
-        # Rows per contact: its fixed components, then its rate components (POSE_COMPONENTS order each).
+        # Rows per contact: its position components, then its rate components (POSE_COMPONENTS order each).
         cand = [(k, blk, i) for k, c in enumerate(cs)
-                for kind, mask in ((0, c.fixed), (2, c.rate_mask(self.fixed_rates)))
+                for kind, mask in ((0, c.position_mask(self.hold_constants)),
+                                   (2, c.rate_mask(self.fixed_rates, self.hold_constants)))
                 for blk, i in ((kind + j // 3, j % 3) for j in range(6) if mask[j])]
         blocks = []
         for blk in range(4):
@@ -259,7 +274,21 @@ class PhaseContacts:
 
     def residual_names(self) -> list[str]:
         """Rows of the contact family (see :meth:`ContactModel.residual_names`)."""
-        return [n for c in self.contacts for n in c.residual_names(self.fixed_rates)]
+        return [n for c in self.contacts for n in c.residual_names(self.fixed_rates, self.hold_constants)]
+
+    def held_rows(self) -> list[tuple[int, int, int]]:
+        """The position rows of held constant components, as (row in :meth:`residual_names`, contact index,
+        component index in :data:`POSE_COMPONENTS`), in row order: the rows the SIP bounds around a variable of
+        its own (empty without ``hold_constants``)."""
+        out, r = [], 0
+        for k, c in enumerate(self.contacts):
+            for j in range(6):
+                if c.position_mask(self.hold_constants)[j]:
+                    if c.constant[j]:
+                        out.append((r, k, j))
+                    r += 1
+            r += int(c.rate_mask(self.fixed_rates, self.hold_constants).sum())
+        return out
 
 
 # ------------------------------------------------------------------ friction

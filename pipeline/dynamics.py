@@ -267,7 +267,8 @@ class DynamicsKernel:
         self._t_loc = np.array([f.placement.translation for f in frames])       # (nF, 3)
         self._R_loc = np.array([f.placement.rotation for f in frames[self.n_points:]])  # (nc, 3, 3)
         self._mask = np.array([_support_mask(self.model, j) for j in parents])   # (nF, nv)
-        self._need_rates = bool(any(c.rate_mask(contacts.fixed_rates).any() for c in contacts.contacts))
+        self._need_rates = bool(any(c.rate_mask(contacts.fixed_rates, contacts.hold_constants).any()
+                                    for c in contacts.contacts))
         pc = contacts.point_contact
         self._pc = pc
         self._Winv = contacts.weight_inv[pc]                      # (np, 3, 3) W0^-1: W^-1 = gamma W0^-1

@@ -13,7 +13,12 @@ Plan contents (all SI):
   (Appendix A; linear in time over the phase), contacts in the scenario's phase order. What they are depends on
   the scenario's ``sip.load_transfer`` (:func:`plan_share`): the paper's beta (``free``) or the weight
   gamma = 1 / beta (``continuous``: zero where a contact is created or released, the same value on both sides of
-  a boundary for a contact held across it).
+  a boundary for a contact held across it);
+- ``holds`` (optional, (n_h,)): the values the held constant components keep while their contact lasts
+  (:func:`held_components` gives their order: per contact life, its constant components; [m] for x, y, z, [rad]
+  for roll, pitch, yaw, in the residual's coordinates ``R_t^T (p - p_t)``, ``log3(R_t^T R)``), the optimizer's
+  variables; ``None`` in a plan that does not fix them (the import guess): :func:`hold_values` gives the values at
+  each life's start.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ class Plan:
     dof_names: tuple[str, ...]        # (nv,) Pinocchio v order of the ZYX-root model
     beta: list[np.ndarray]            # K arrays (nc_k, 2)
     meta: dict = field(default_factory=dict)   # free-form provenance (stage, status, ...)
+    holds: np.ndarray | None = None   # (n_h,) held constant components (module docstring), or None
 
     @property
     def num_phases(self) -> int:
@@ -75,8 +81,9 @@ class Plan:
         beta = np.concatenate(self.beta) if counts.sum() else np.zeros((0, 2))
         meta = dict(self.meta, scenario=self.scenario, robot=self.robot, dof_names=list(self.dof_names),
                     intervals_per_phase=int(self.intervals_per_phase))
+        extra = {} if self.holds is None else {"holds": np.asarray(self.holds, dtype=float)}
         return atomic_write_npz(Path(path), durations=self.durations, ctrl=self.ctrl, beta=beta, beta_counts=counts,
-                                meta=np.array(json.dumps(meta)))
+                                meta=np.array(json.dumps(meta)), **extra)
 
     @classmethod
     def load(cls, path: Path, *, producer: str | None = None) -> "Plan":
@@ -107,11 +114,15 @@ class Plan:
             problem = f"control points of shape {ctrl.shape}, not ({K * m + 3}, {len(dof_names)})"
         elif counts.shape != (K,) or np.any(counts < 0) or z["beta"].shape != (int(counts.sum()), 2):
             problem = f"beta of shape {z['beta'].shape} for the per-phase counts {counts.tolist()}"
+        elif "holds" in z and (z["holds"].ndim != 1 or not np.issubdtype(z["holds"].dtype, np.number)
+                               or not np.all(np.isfinite(z["holds"]))):
+            problem = f"holds that are not a vector of finite numbers (shape {z['holds'].shape})"
         if problem is not None:
             raise broken_artifact("plan", path, f"is inconsistent ({problem})", producer=producer)
         beta = np.split(z["beta"], np.cumsum(counts)[:-1])
         return cls(scenario=scenario, robot=robot, durations=durations.astype(float), intervals_per_phase=m,
-                   ctrl=ctrl.astype(float), dof_names=dof_names, beta=[b.astype(float) for b in beta], meta=meta)
+                   ctrl=ctrl.astype(float), dof_names=dof_names, beta=[b.astype(float) for b in beta], meta=meta,
+                   holds=z["holds"].astype(float) if "holds" in z else None)
 
     def check_fits(self, scenario, *, path: Path, producer: str) -> None:
         """:class:`ArtifactError` unless this plan (read from ``path``) has the phases, contacts and SIP intervals
@@ -132,19 +143,59 @@ class Plan:
                             f"rerun `{producer}`")
 
 
-def phase_kernels(scenario, robot, *, friction_form: str = "cone", fixed_rates: bool = False):
+def phase_kernels(scenario, robot, *, friction_form: str = "cone", fixed_rates: bool = False,
+                  hold_constants: bool = False):
     """One :class:`~pipeline.dynamics.DynamicsKernel` per phase, with the scenario's contacts (``fixed_rates``: rate
-    rows for their fixed components too, :class:`~pipeline.contact.PhaseContacts`) and the share parametrization
-    of its ``sip.load_transfer`` (:func:`plan_share`)."""
+    rows for their fixed components too, ``hold_constants``: position rows for their constant ones,
+    :class:`~pipeline.contact.PhaseContacts`) and the share parametrization of its ``sip.load_transfer``
+    (:func:`plan_share`)."""
     from pipeline.contact import ContactModel, PhaseContacts
     from pipeline.dynamics import DynamicsKernel
 
     kernels = []
     for k in range(scenario.num_phases):
         contacts = PhaseContacts(tuple(ContactModel.from_scenario(robot, c) for c in scenario.phase_contacts(k)),
-                                 friction_form=friction_form, fixed_rates=fixed_rates)
+                                 friction_form=friction_form, fixed_rates=fixed_rates,
+                                 hold_constants=hold_constants)
         kernels.append(DynamicsKernel(robot, contacts, share=plan_share(scenario)))
     return kernels
+
+
+def held_components(scenario) -> list[tuple[str, int, int, tuple[int, ...]]]:
+    """The held constant components of a scenario, in the order of a plan's ``holds``: per contact life with
+    constant components (:func:`share_boundaries` order), (contact name, first phase, last phase, the components'
+    indices in :data:`pipeline.contact.POSE_COMPONENTS` order)."""
+    from pipeline.contact import POSE_COMPONENTS
+
+    out = []
+    for name, first, last in share_boundaries(scenario):
+        comps = tuple(i for i, c in enumerate(POSE_COMPONENTS) if c in scenario.contacts[name].constant)
+        if comps:
+            out.append((name, first, last, comps))
+    return out
+
+
+def hold_values(plan: "Plan", scenario, robot) -> np.ndarray:
+    """(n_h,) the held constant components of ``plan`` at the start of each contact life (:func:`held_components`):
+    ``R_t^T (p - p_t)`` [m] and ``log3(R_t^T R)`` [rad] of the contact's surface frame at the life's first phase
+    start, with the ZYX-root ``robot``. Uses ``plan.holds`` where it has the right size."""
+    import pinocchio as pin
+
+    held = held_components(scenario)
+    n = sum(len(c) for *_, c in held)
+    if plan.holds is not None and np.size(plan.holds) == n:
+        return np.asarray(plan.holds, dtype=float).copy()
+    data = robot.model.createData()
+    out = []
+    for name, first, _, comps in held:
+        q = plan.sample(np.array([plan.phase_start[first]]), order=0)[0, 0]
+        pin.framesForwardKinematics(robot.model, data, q)
+        M = data.oMf[robot.frame_id(scenario.contacts[name].surface)]
+        target = scenario.contacts[name].target
+        Rt = target.rotation()
+        e = np.concatenate([Rt.T @ (M.translation - target.translation()), pin.log3(Rt.T @ M.rotation)])
+        out.extend(e[list(comps)])
+    return np.array(out, dtype=float)
 
 
 def plan_share(scenario) -> str:

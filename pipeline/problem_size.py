@@ -11,16 +11,20 @@ Counts (the formulas follow ``SipProblem.__init__`` and ``_build_structure``). K
 J = K m intervals, n = ``sip.poly_order`` (n + 1 Lobatto nodes), Ne = ``sip.equality_order``; the robot has nj
 actuated joints and nv = nj + 6 DoFs (ZYX root), nf = nv - (constant joints) of them free, nvel = nf - 6 of them
 actuated. Phase k has nc_k contacts, np_k contact points, r_k contact residual rows (one per fixed or constant
-component, plus one per fixed component in the tolerance form: its rate, bounded by ``contact_velocity_limit``) and t_k = |{k-1, k, k+1} ∩ [0, K)| local durations. ``kept(L, q)`` is the number of rows of a family
+component; in the tolerance form two, its position and its rate, bounded by ``contact_tol`` and
+``contact_velocity_limit``, a constant component held about a variable of its own) and
+t_k = |{k-1, k, k+1} ∩ [0, K)| local durations. ``kept(L, q)`` is the number of rows of a family
 with L labels and q coefficients per interval: L (q + (m - 1)(q - 1)) if q > 1 (the first coefficient of every
 interval but a phase's first is the previous one's last and is left out), L m if q = 1.
 
-- variables N = (J + 3) nf + sum_k 2 nc_k + K (control points, beta at both ends of each phase, durations);
+- variables N = (J + 3) nf + sum_k 2 nc_k + K + H_c (control points, beta at both ends of each phase, durations,
+  and in the tolerance form H_c hold variables: one per constant component of each contact life);
 - ``torque``: sum_k kept(nj, q) rows, q = n + 1 (``grid``: 2, both ends of each interval), each with
   C_k = 4 nf + 2 nc_k + t_k nonzeros;
 - ``friction``: sum_k kept(f np_k, q) rows (f = 2 for the cone, 4 for the pyramid), C_k nonzeros each;
 - ``contact``: per contact c of phase k, kept(r_c, q_c) rows, q_c = n + 1 (tolerance form), Ne + 1 (equality
-  form) or 2 (grid), each with 4 s_c + t_k nonzeros, s_c = the free DoFs that move its surface frame;
+  form) or 2 (grid), each with 4 s_c + t_k nonzeros, s_c = the free DoFs that move its surface frame, one more
+  for a held constant component's position row (its variable);
 - ``velocity``: (J + 2) nvel rows of 2 + K nonzeros;
 - ``collision`` (``sip``): sum_k m P_k rows, P_k = the pairs checked in phase k, a robot-environment pair against a ground
   (:meth:`pipeline.scenario.EnvironmentBody.is_ground`) counting once per end sphere of the robot body's
@@ -246,6 +250,8 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
                           friction_form: str = "cone", hessian: str = "exact") -> ProblemSize:
     """Sizes of the SIP of ``scenario`` for these options (the defaults of ``mcsip optimize``); see the module
     docstring for the formulas. Touches no array of the problem's size."""
+    from pipeline.plan import share_boundaries
+
     rc = _robot_counts(scenario.robot)
     sip = scenario.sip
     K, m, n, Ne = scenario.num_phases, sip.intervals_per_phase, sip.poly_order, sip.equality_order
@@ -272,12 +278,14 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
     rates = contact_form == "tolerance"
 
     def residuals(c) -> int:                            # contact rows per interval coefficient of contact c
-        return len(c.fixed) + len(c.constant) + (len(c.fixed) if rates else 0)
+        return (len(c.fixed) + len(c.constant)) * (2 if rates else 1)
+
+    holds = sum(len(scenario.contacts[name].constant) for name, _, _ in share_boundaries(scenario)) if rates else 0
     nnz = dict(rows)
     blocks = kernel = 0
     block_entries = 0                                   # Hessian blocks: sum_k m C_k (C_k + 1) / 2
     node_hessians = 0                                   # sum_k B_k nz_k^2
-    variables = (J + 3) * nf + K
+    variables = (J + 3) * nf + K + holds
     sets = set()
     largest_phase_rows = 0                              # max_k a_k (3 nv + nc_k) for the trajectory export
     for k in range(K):
@@ -297,6 +305,8 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
             r = _kept(residuals(c), q_contact, m)
             rows["contact"] += r
             nnz["contact"] += r * (4 * free_support(rc.link_support[link_of_surface(c.surface)]) + t)
+            if rates:                                   # the held rows' hold variable
+                nnz["contact"] += _kept(len(c.constant), q_contact, m)
         blocks += m * res * q_contact * C
         block_entries += m * C * (C + 1) // 2
         samples = m * nq
@@ -367,6 +377,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
         lo, hi = max(lk - 1, 0), min(lk + 1, K - 1)
         h += ((hi + 1) * m + 3 - lo * m) * nf
     h += sum(max(K - d, 0) for d in range(3))
+    h += holds                                          # the diagonal of the hold variables (linear rows: zero)
 
     memory = dict.fromkeys(MEMORY_ITEMS, 0)
     memory["base"] = _BASE_BYTES

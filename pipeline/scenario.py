@@ -20,7 +20,8 @@ Conventions (Lengagne et al. 2013, Section 3):
   ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)``.
 - A contact vector has the six components ``x, y, z, roll, pitch, yaw`` (:data:`POSE_COMPONENTS`). Each
   component of a contact is *fixed* at its target (kappa = 1 in eq. 3.2), *constant* (kappa = 0: unknown, found by
-  the optimizer, but constant while the contact holds) or, only for the rotations of point contacts, *free*.
+  the optimizer, but constant while the contact holds: the planner holds it within the same tolerance as a fixed
+  one, about a value it chooses, ``Plan.holds``) or, only for the rotations of point contacts, *free*.
 - Phases are numbered from 0. Phase boundary ``k`` (0 <= k <= num_phases) is the instant between phase ``k - 1``
   and phase ``k``; boundary 0 is the start and boundary ``num_phases`` the end of the motion.
 
@@ -42,7 +43,6 @@ Physical executability:
   (Bernstein coefficients, as the other continuous constraints; :class:`pipeline.sip.SipProblem`), touchdowns
   included: the spline is C2, so a contact's first interval starting at rest in its components means the
   previous phase ends there at rest, and a touchdown is not an impact the rigid-contact plan does not model. The
-  constant components keep their tighter bound (``SipOptions.contact_rate_tol``) if it is below this one. The
   audit's ``contact_velocity`` family checks the true rate at 1 kHz against it, with the polynomial's
   approximation error allowed on top (:class:`pipeline.audit.AuditTolerances`), as it does for the position
   tolerance.

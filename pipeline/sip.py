@@ -35,12 +35,19 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
     0.5 mm: 14.2, 1 mm: 12.1, all feasible. This is the default; ``"equality"`` stays available
     (``mcsip optimize --contact equality``);
 
+  a constant component (kappa = 0: "found by the optimizer, constant while touching") is, in the tolerance form,
+  *held*: a position row like a fixed component's, ``R_t^T (p - p_t)`` or ``log3(R_t^T R)`` minus a variable
+  ``h`` of its own (one per contact life and component, ``Plan.holds``), within ±``contact_tol``, plus its rate
+  row. Why not only its rate (the paper's form, kept by the equality form): a drift is then the integral of the
+  rate over the whole contact, so bounding it to the audit's 1 mm over seconds of contact needs a rate bound far
+  below the contact velocity limit, a needle-thin feasible set; held, both bounds are the fixed components';
+
   the contact velocity (the scenario's ``contact_velocity_limit``, tolerance form): the position band alone lets a
   surface move inside it, a touchdown then arrives at speed (an impact the rigid-contact plan does not model) and a held
   foot may sink or slide within the band. So every held component also has a rate row, ``<contact>.d<comp>``:
   ``R_t^T pdot`` [m/s] and ``R_t^T omega`` [rad/s] of the surface frame (:mod:`pipeline.contact`), polynomials in
   time like the residuals, whose Bernstein coefficients lie within the limit (linear for x, y, z, angular for the
-  rotations; a constant component keeps ``contact_rate_tol`` if smaller). Rows scaled as the residuals (cm/s).
+  rotations). Rows scaled as the residuals (cm/s).
   The first coefficient of a contact's first interval is the velocity at its start, which the C2 spline shares
   with the end of the previous phase: the swing arrives at rest. Their Jacobians are the kernel's (the q- and
   v-derivatives of the frame velocity), their curvature the CasADi mirror's (its velocity residual block);
@@ -130,7 +137,7 @@ import numpy as np
 from pipeline import GRAVITY
 from pipeline.bspline import SplineLayout
 from pipeline.interval_bounds import interval_polynomial
-from pipeline.plan import Plan, phase_kernels, plan_share, share_boundaries
+from pipeline.plan import Plan, held_components, hold_values, phase_kernels, plan_share, share_boundaries
 from pipeline.region import REGION_MARGIN, contact_regions
 
 DISCRETIZATIONS = ("sip", "grid")
@@ -167,9 +174,6 @@ class SipOptions:
     contact_form: str = "tolerance"      # "equality": monomial coefficients 0..Ne = 0 (§5.2.3); "tolerance":
                                          # Bernstein coefficients within ±contact_tol (see the module docstring)
     contact_tol: float = 5e-4            # [m, rad] drift bound of the "tolerance" form (half the audit's 1 mm)
-    contact_rate_tol: float = 1.25e-4    # [m/s, rad/s] the same for the constant components (velocity rows): their
-                                         # position drifts by the integral, <= 0.5 mm over 4 s of contact (with
-                                         # 5e-4 m/s an exact-Hessian plan drifted a wrist 1.04 mm: audit FAIL)
     cone_margin: float = 4.0             # [N^2] friction cone rows |Ft|^2 - mu^2 Fn^2 <= -cone_margin: a margin
                                          # ~cone_margin / (2 mu Fn) [N] for the remainder between the nodes (at 0 an
                                          # exact-Hessian plan's seat cone was 0.006 N outside for 1 ms: audit FAIL)
@@ -201,6 +205,7 @@ class VariableLayout(NamedTuple):
     ctrl: np.ndarray             # (n_ctrl, nf) index in x of P[c, free_dofs[i]]
     beta: list                   # per phase, (nc_k, 2) indices in x
     durations: np.ndarray        # (K,) indices in x
+    holds: np.ndarray            # (n_h,) indices in x of the held constant components (pipeline.plan.held_components)
     n: int
 
 
@@ -261,8 +266,11 @@ class SipProblem:
         # rate rows for the fixed components (the contact velocity bound); not in the equality form, whose
         # vanishing monomial coefficients 0..Ne already hold the residual's rate at zero
         self.velocity_limit = sc.contact_velocity_limit if options.contact_form == "tolerance" else None
+        # the tolerance form holds a constant component as a fixed one around a variable of its own (its value
+        # while the contact lasts); the equality form keeps the paper's vanishing rate (monomial coefficients)
+        self.hold_constants = options.contact_form == "tolerance"
         self.kernels = phase_kernels(sc, robot, friction_form=options.friction_form,
-                                     fixed_rates=self.velocity_limit is not None)
+                                     fixed_rates=self.velocity_limit is not None, hold_constants=self.hold_constants)
         A = sc.sip.activation_distance
         self.col_blend = min(SATURATION_BLEND, 0.5 * (A - sc.collision.max_margin))
         self.col_constant = A - 0.5 * self.col_blend                     # value of the entries beyond A
@@ -283,7 +291,19 @@ class SipProblem:
             n += 2 * nc
         dur_idx = n + np.arange(K)
         n += K
-        self.vars = VariableLayout(free, ctrl_idx, beta_idx, dur_idx, n)
+        # held constant components: one variable per contact life and component; hold_of[(phase, contact, comp)]
+        self.held = held_components(sc) if self.hold_constants else []
+        n_hold = sum(len(comps) for *_, comps in self.held)
+        hold_idx = n + np.arange(n_hold)
+        self.hold_of: dict[tuple[int, str, int], int] = {}
+        i = 0
+        for name, first, last, comps in self.held:
+            for comp in comps:
+                for k in range(first, last + 1):
+                    self.hold_of[(k, name, comp)] = int(hold_idx[i])
+                i += 1
+        n += n_hold
+        self.vars = VariableLayout(free, ctrl_idx, beta_idx, dur_idx, hold_idx, n)
         self.n = n
         self.P_fixed = initial.ctrl.copy()
         lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
@@ -339,6 +359,7 @@ class SipProblem:
                 fric_ub[1::2] = -options.cone_margin / (robot.total_mass * GRAVITY) ** 2
             tols = self._contact_tolerances(kern)        # as ctol scaled (the same arithmetic as before the rates)
             ctol_rows = np.where(tols == options.contact_tol, ctol, ctol * tols / options.contact_tol)
+            hcols, H = self._hold_columns(k)                          # (nh,), (r, nh)
             for fam, labels, lo_, hi_, ncoef in (
                 ("torque", kern.torque_rows, -np.ones(30), np.ones(30), self.map_ineq.shape[0]),
                 ("friction", kern.friction_rows, None, fric_ub, self.map_ineq.shape[0]),
@@ -352,9 +373,10 @@ class SipProblem:
                     keep[1:, np.arange(R) % ncoef == 0] = False   # = the last one of interval j - 1 (C2 spline)
                 rows = np.full((m, R), -1)
                 rows[keep] = self.m_rows + np.arange(int(keep.sum()))
-                cols = np.array([np.concatenate([ctrl_idx[j:j + 4].ravel(), bcols, tcols]) for j in js])
+                extra = hcols if fam == "contact" else np.zeros(0, dtype=int)
+                cols = np.array([np.concatenate([ctrl_idx[j:j + 4].ravel(), bcols, tcols, extra]) for j in js])
                 C = cols.shape[1]
-                pattern = (self._contact_mask(kern, free, ncoef, bcols.size, tcols.size) if fam == "contact"
+                pattern = (self._contact_mask(kern, free, ncoef, bcols.size, tcols.size, H) if fam == "contact"
                            else np.ones((R, C), dtype=bool))
                 entries = keep[:, :, None] & pattern[None]
                 self.blocks[(fam, k)] = _Block(rows, cols, keep, entries, np.argwhere(keep))
@@ -452,25 +474,32 @@ class SipProblem:
 
     def _contact_tolerances(self, kern) -> np.ndarray:
         """(r,) the ``contact`` rows' bounds of phase kernel ``kern`` before scaling: ``contact_tol`` [m, rad] for a
-        fixed component's residual; for a rate row [m/s, rad/s] ``contact_velocity_limit`` (linear or angular) of a
-        fixed component and ``contact_rate_tol`` of a constant one (or the velocity limit if it is smaller)."""
+        position row (a fixed component, or a held constant one about its variable); for a rate row [m/s, rad/s]
+        ``contact_velocity_limit`` (linear or angular), 0 in the equality form (no rate limit: its rows are
+        equalities)."""
         from pipeline.contact import POSE_COMPONENTS
 
-        opt, lim = self.options, self.velocity_limit
+        lim = self.velocity_limit
         out = []
-        for c in kern.contacts.contacts:
-            for label in c.residual_names(kern.contacts.fixed_rates):
-                comp = label.rsplit(".", 1)[1]
-                if not comp.startswith("d"):
-                    out.append(opt.contact_tol)
-                    continue
-                i = POSE_COMPONENTS.index(comp[1:])
-                bound = None if lim is None else lim[int(i >= 3)]
-                if c.constant[i]:
-                    out.append(opt.contact_rate_tol if bound is None else min(opt.contact_rate_tol, bound))
-                else:
-                    out.append(bound)
+        for label in kern.contact_rows:
+            comp = label.rsplit(".", 1)[1]
+            if not comp.startswith("d"):
+                out.append(self.options.contact_tol)
+            else:
+                out.append(0.0 if lim is None else lim[int(POSE_COMPONENTS.index(comp[1:]) >= 3)])
         return np.array(out, dtype=float)
+
+    def _hold_columns(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """The hold variables of phase k's contact rows: their x indices (nh,) and the (r, nh) 0/1 matrix of which
+        position row (of :attr:`DynamicsKernel.contact_rows`) is about which (a held row's value is its residual
+        minus its variable)."""
+        kern = self.kernels[k]
+        held = kern.contacts.held_rows()
+        cols = sorted({self.hold_of[(k, kern.contacts.contacts[ci].name, comp)] for _, ci, comp in held})
+        H = np.zeros((len(kern.contact_rows), len(cols)))
+        for r, ci, comp in held:
+            H[r, cols.index(self.hold_of[(k, kern.contacts.contacts[ci].name, comp)])] = 1.0
+        return np.array(cols, dtype=int), H
 
     def _share_links(self) -> list[tuple[int, str, int, int]]:
         """The load_transfer rows (share "gamma"): per phase boundary b and contact held across it, (b, contact, x
@@ -492,6 +521,8 @@ class SipProblem:
         for k in range(self.K):
             x[self.vars.beta[k]] = plan.beta[k]
         x[self.vars.durations] = plan.durations
+        if self.held:
+            x[self.vars.holds] = hold_values(plan, self.scenario, self.robot)
         return x
 
     def unpack(self, x: np.ndarray) -> Plan:
@@ -500,7 +531,8 @@ class SipProblem:
         P[:, self.vars.free_dofs] = x[self.vars.ctrl]
         return Plan(scenario=self.scenario.name, robot=self.scenario.robot, durations=x[self.vars.durations].copy(),
                     intervals_per_phase=self.intervals_per_phase, ctrl=P, dof_names=self.initial.dof_names,
-                    beta=[x[b].copy() for b in self.vars.beta], meta={})
+                    beta=[x[b].copy() for b in self.vars.beta], meta={},
+                    holds=x[self.vars.holds].copy() if self.held else None)
 
     # -------------------------------------------------------------------- structure
     def _support_dofs(self, joints) -> np.ndarray:
@@ -513,17 +545,20 @@ class SipProblem:
             sup |= _support_mask(model, int(j)).astype(bool)
         return sup[self.vars.free_dofs]
 
-    def _contact_mask(self, kern, free, ncoef: int, nb: int, nt: int) -> np.ndarray:
+    def _contact_mask(self, kern, free, ncoef: int, nb: int, nt: int, H: np.ndarray) -> np.ndarray:
         """(R, C) pattern of a phase's contact block: a contact's residual rows depend only on the DoFs that
-        support its surface frame (base + one leg, base + chest + one arm, ...) and on the durations (not on
-        beta). Same NLP, fewer structural nonzeros (see the module docstring)."""
+        support its surface frame (base + one leg, base + chest + one arm, ...), on the durations (not on beta)
+        and, a held row, on its hold variable (``H``, :meth:`_hold_columns`). Same NLP, fewer structural nonzeros
+        (see the module docstring)."""
         model = self.robot.model
         parts = []
         for c in kern.contacts.contacts:
             sup = self._support_dofs([model.frames[self.robot.frame_id(c.frame)].parentJoint])
             row = np.concatenate([np.tile(sup, 4), np.zeros(nb, dtype=bool), np.ones(nt, dtype=bool)])
-            parts.append(np.broadcast_to(row, (len(c.residual_names(kern.contacts.fixed_rates)) * ncoef, row.size)))
-        return np.concatenate(parts, axis=0)
+            nr = len(c.residual_names(kern.contacts.fixed_rates, kern.contacts.hold_constants))
+            parts.append(np.broadcast_to(row, (nr, row.size)))
+        rows = np.concatenate([np.concatenate(parts, axis=0), H > 0], axis=1)      # (r, C) per residual row
+        return np.repeat(rows, ncoef, axis=0)
 
     def _collision_mask(self, pairs=None) -> np.ndarray:
         """(n_entries, 4 nf + K) pattern of the collision rows of ``pairs`` (default: the entries'): the DoFs
@@ -1112,9 +1147,18 @@ class SipProblem:
                 db = fa.d_beta.reshape(m, nq, r, -1) * scale[:, None]
                 dt = fa.d_T[..., tlocal].reshape(m, nq, r, -1) * scale[:, None]
                 coef = np.einsum("ci,mir->mrc", M, val)                   # (m, r, ncoef)
+                parts = [np.einsum("ci,mirx->mrcx", M, d) for d in (dc, db, dt)]
+                if fam == "contact" and self.held:
+                    # a held row: residual - its variable, in every coefficient (Bernstein and monomial maps of a
+                    # constant: the constant in every Bernstein coefficient, in the 0th monomial one)
+                    hcols, H = self._hold_columns(k)
+                    c0 = M.sum(axis=1)                                     # (ncoef,) the map of a constant 1
+                    coef -= (scale * (H @ x[hcols]))[None, :, None] * c0[None, None, :]
+                    parts.append(np.broadcast_to(-(scale[:, None] * H)[None, :, None, :] * c0[None, None, :, None],
+                                                 (m, r, M.shape[0], hcols.size)))
                 blk = self.blocks[(fam, k)]
                 g[blk.rows[blk.keep]] = coef.reshape(m, -1)[blk.keep]
-                J = np.concatenate([np.einsum("ci,mirx->mrcx", M, d) for d in (dc, db, dt)], axis=3)
+                J = np.concatenate(parts, axis=3)
                 jac_parts.append(J.reshape(blk.entries.shape)[blk.entries])
             # cost
             w = self.w_quad

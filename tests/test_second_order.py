@@ -14,7 +14,7 @@ def sitting():
 
     sc = load_scenario("sit_on_chair")
     robot = load_robot(sc.robot)
-    return sc, robot, phase_kernels(sc, robot, fixed_rates=True)     # the SIP's rows: rates of fixed components too
+    return sc, robot, phase_kernels(sc, robot, fixed_rates=True, hold_constants=True)   # the SIP's rows
 
 
 def _sample(robot, kernel, rng):

@@ -119,20 +119,102 @@ def test_shift_weight_solves(shift_weight):
     assert 0.0 < rem["friction"]["max"] < 1e-1, rem
 
 
-def test_region_rows_match_finite_differences_and_hold_the_wrists_on_the_table():
-    """sit_on_chair's wrists are only "somewhere on the table top": the region rows (pipeline.region) are the
-    in-plane coordinates of the wrist pads where they touch down; their Jacobian (control points, durations)
-    matches central differences, and the initial plan satisfies them (the stances put the pads on the table)."""
+@pytest.fixture(scope="module")
+def sit_on_chair():
     from pipeline.guess import initial_plan
-    from pipeline.region import REGION_MARGIN
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario
-    from pipeline.sip import COLLISION_SCALE, SipProblem
+    from pipeline.sip import SipProblem
 
     sc = load_scenario("sit_on_chair")
     robot = load_robot(sc.robot)
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
-    prob = SipProblem(sc, robot, plan)
+    return sc, robot, plan, SipProblem(sc, robot, plan)
+
+
+def test_held_constant_components_rows_and_their_variables(sit_on_chair):
+    """sit_on_chair's wrists have constant x, y (kappa = 0): in the tolerance form each is held, a position row
+    ``e(t) - h`` with one variable h per contact life and component. The import plan's holds are the values at the
+    touchdown (first coefficient of the life's first interval = 0); the rows' Jacobian in h (-1, scaled) and in
+    the control points and durations matches central differences; a hold moved by 1 mm violates its rows (a
+    planted drift is caught); the holds survive unpack/pack and a plan file."""
+    from pipeline.plan import held_components
+    from pipeline.sip import CONTACT_SCALE
+
+    sc, robot, plan, prob = sit_on_chair
+    held = held_components(sc)
+    assert [(n, comps) for n, _, _, comps in held] == [("LW", (0, 1)), ("RW", (0, 1))]
+    assert prob.vars.holds.size == 4 and plan.holds is None
+    x = prob.pack(plan)
+    g = prob.constraints(x)
+    rows = {}                                        # hold variable -> its rows
+    for i in range(prob.m):
+        d = prob.describe_row(i)
+        if d["family"] == "contact" and d["name"].rsplit(".", 1)[1] in ("x", "y") and "W." in d["name"]:
+            comp = "xy".index(d["name"][-1])
+            name = d["name"].split("/")[1].split(".")[0]
+            rows.setdefault(prob.hold_of[(d["phase"], name, comp)], []).append((i, d))
+    assert sorted(rows) == sorted(prob.vars.holds.tolist())
+    for h, rs in rows.items():
+        first = min(rs, key=lambda r: (r[1]["interval"], r[1]["coefficient"]))
+        assert first[1]["coefficient"] == 0 and abs(g[first[0]]) < 1e-9       # the value at touchdown
+    r, c = prob.jacobian_structure()
+    J = sp.coo_matrix((prob.jacobian_values(x), (r, c)), shape=(prob.m, prob.n)).tocsc()
+    hold_rows = np.array(sorted(i for rs in rows.values() for i, _ in rs))
+    for h in prob.vars.holds:
+        col = J[:, h].toarray().ravel()
+        expect = np.zeros(prob.m)
+        expect[[i for i, _ in rows[h]]] = -CONTACT_SCALE
+        assert np.allclose(col, expect, rtol=1e-12, atol=0.0)
+    rng = np.random.default_rng(3)
+    y = x + 1e-3 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub)
+    V = prob.vars
+    arm_v = {int(robot.v_index[j]) for j, n in enumerate(robot.joint_names) if "ARM" in n}
+    arm = [i for i, dof in enumerate(V.free_dofs) if int(dof) in arm_v]
+    cols = np.unique(np.concatenate([V.holds, V.durations, rng.choice(V.ctrl[:, arm].ravel(), 20, replace=False)]))
+    cols = cols[(prob.x_lb < prob.x_ub)[cols]]
+
+    def g_of(sub):
+        z = y.copy()
+        z[cols] = sub
+        return prob.constraints(z)[hold_rows].copy()
+
+    Jy = sp.coo_matrix((prob.jacobian_values(y), (r, c)), shape=(prob.m, prob.n)).tocsr()[hold_rows][:, cols]
+    eps = np.where(np.isin(cols, V.durations), 1e-5, 1e-6)
+    Jfd = central_difference(g_of, y[cols], eps=eps)
+    for i in range(hold_rows.size):
+        assert_jacobian_close(Jy[i].toarray().ravel(), Jfd[i], rtol=1e-5, atol=5e-7,
+                              name=f"held row {prob.describe_row(int(hold_rows[i]))}")
+    # a planted drift: the wrist held 1 mm away from where it is
+    z = x.copy()
+    z[V.holds[0]] += 1e-3
+    gz = prob.constraints(z)
+    own = [i for i, _ in rows[int(V.holds[0])]]
+    assert np.max(np.maximum(gz[own] - prob.g_ub[own], prob.g_lb[own] - gz[own])) > 0.4e-3 * CONTACT_SCALE
+    back = prob.unpack(z)
+    assert np.array_equal(prob.pack(back)[V.holds], z[V.holds])
+
+
+def test_plan_files_keep_their_holds(sit_on_chair, tmp_path):
+    """``Plan.holds`` is saved and read back; a plan without it reads as None (the import guess)."""
+    from pipeline.plan import Plan
+
+    sc, robot, plan, prob = sit_on_chair
+    p = prob.unpack(prob.pack(plan))
+    p.holds[0] += 0.01
+    back = Plan.load(p.save(tmp_path / "plan.npz"))
+    assert np.array_equal(back.holds, p.holds)
+    assert Plan.load(plan.save(tmp_path / "guess.npz")).holds is None
+
+
+def test_region_rows_match_finite_differences_and_hold_the_wrists_on_the_table(sit_on_chair):
+    """sit_on_chair's wrists are only "somewhere on the table top": the region rows (pipeline.region) are the
+    in-plane coordinates of the wrist pads where they touch down; their Jacobian (control points, durations)
+    matches central differences, and the initial plan satisfies them (the stances put the pads on the table)."""
+    from pipeline.region import REGION_MARGIN
+    from pipeline.sip import COLLISION_SCALE
+
+    sc, robot, plan, prob = sit_on_chair
     assert [r.contact for r, _, _ in prob.regions] == ["LW", "RW"]
     x = prob.pack(plan)
     g = prob.constraints(x)
