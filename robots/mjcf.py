@@ -87,8 +87,8 @@ def mjcf_string(spec: RobotSpec, *, rigid_ankles: bool = False, armature: float 
         counts[cap.body] = k + 1
         attrs = dict(name=f"{cap.body}_{k}", type="capsule", fromto=_fmt(tuple(cap.p_from) + tuple(cap.p_to)),
                      size=f"{cap.radius:.10g}")
-        if cap.body.endswith("_foot"):
-            attrs.update(contype="0", conaffinity="0", group="1")   # the sole box makes the foot's contacts
+        if cap.body.endswith("_foot") or cap.pad is not None:
+            attrs.update(contype="0", conaffinity="0", group="1")   # the pad (the sole box) makes the contacts
         ET.SubElement(bodies[cap.link], "geom", **attrs)
     for s in spec.surfaces:
         body = bodies[s.link]

@@ -94,6 +94,8 @@ class CapsuleSpec:
     p_from: tuple[float, float, float]  # [m], link frame
     p_to: tuple[float, float, float]    # [m], link frame
     radius: float                     # [m]
+    pad: str | None = None            # the contact surface whose pad this capsule stands for in the planner's
+                                      # collision model (MuJoCo has the pad itself: the capsule makes no contact)
 
     @property
     def length(self) -> float:
@@ -256,7 +258,7 @@ def load_spec(path: Path) -> RobotSpec:
     for c in raw["collision"]:
         cap = c["capsule"]
         cs = CapsuleSpec(c["body"], c["link"], tuple(float(v) for v in cap["from"]),
-                         tuple(float(v) for v in cap["to"]), float(cap["radius"]))
+                         tuple(float(v) for v in cap["to"]), float(cap["radius"]), c.get("pad"))
         capsules.append(cs)
         if cs.body.startswith("r_"):
             capsules.append(CapsuleSpec(_mirror_name(cs.body), _mirror_name(cs.link), _my(cs.p_from),

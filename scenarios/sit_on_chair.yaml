@@ -248,9 +248,11 @@ sip:
   equality_order: 2                 # Ne, order for the equality (contact) constraints (0..poly_order)
   collision_samples: 5              # coarse samples per interval before the golden-section search (2..50)
   activation_distance: 0.05         # [m] pairs farther than this are not constraints
-  load_transfer: continuous         # forces continuous in time: a new contact picks its load up over its first
-                                    # phase, a released one hands it over during its last (free: the paper's beta
-                                    # per phase, forces may jump at a boundary; pipeline/scenario.py)
+  load_transfer: linear             # forces continuous in time, every contact's share of the load linear over
+                                    # each phase: a new contact picks its load up over its first phase, a released
+                                    # one hands it over during its last, at a steady rate (continuous alone let the
+                                    # seat take 82 % of m g in a few ms inside its phase; free: the paper's beta per
+                                    # phase, forces may jump at a boundary; pipeline/scenario.py)
 
 cost:                               # eq. 6.1: a int sum tau^2 dt + b int sum jerk^2 dt + c T (paper values)
   torque: 1.0e-2                    # a

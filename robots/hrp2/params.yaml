@@ -153,6 +153,10 @@ frames:
 # Named bodies are what scenarios refer to; one body may have several primitives.
 collision:
   - {body: waist, link: BODY, capsule: {from: [-0.02, -0.10, 0.02], to: [-0.02, 0.10, 0.02], radius: 0.115}}
+  # the seat pad under the waist housing (surface seat, 2 cm below the capsule above): its centre line, front to
+  # back, bottom at the seat surface; without it the planner let the pad into the chair while its waist capsule
+  # was still clear
+  - {body: waist, link: BODY, capsule: {from: [-0.09, 0.0, -0.095], to: [0.01, 0.0, -0.095], radius: 0.02}, pad: seat}
   - {body: torso, link: CHEST_LINK1, capsule: {from: [-0.02, -0.09, 0.08], to: [-0.02, 0.09, 0.08], radius: 0.14}}
   - {body: torso, link: CHEST_LINK1, capsule: {from: [-0.02, -0.11, 0.24], to: [-0.02, 0.11, 0.24], radius: 0.13}}
   - {body: head, link: HEAD_LINK1, capsule: {from: [0.01, 0.0, 0.06], to: [0.01, 0.0, 0.11], radius: 0.0925}}  # top of head at 1.539 m K04
