@@ -250,9 +250,9 @@ sip:
   activation_distance: 0.05         # [m] pairs farther than this are not constraints
   load_transfer: linear             # forces continuous in time, every contact's share of the load linear over
                                     # each phase: a new contact picks its load up over its first phase, a released
-                                    # one hands it over during its last, at a steady rate (continuous alone let the
-                                    # seat take 82 % of m g in a few ms inside its phase; free: the paper's beta per
-                                    # phase, forces may jump at a boundary; pipeline/scenario.py)
+                                    # one hands it over during its last, at a steady rate (continuous alone does not
+                                    # bound how fast a share moves inside a phase; free: the paper's beta per phase,
+                                    # forces may jump at a boundary; pipeline/scenario.py)
 
 cost:                               # eq. 6.1: a int sum tau^2 dt + b int sum jerk^2 dt + c T (paper values)
   torque: 1.0e-2                    # a
