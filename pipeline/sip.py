@@ -361,7 +361,8 @@ class SipProblem:
             ctol_rows = np.where(tols == options.contact_tol, ctol, ctol * tols / options.contact_tol)
             hcols, H = self._hold_columns(k)                          # (nh,), (r, nh)
             for fam, labels, lo_, hi_, ncoef in (
-                ("torque", kern.torque_rows, -np.ones(30), np.ones(30), self.map_ineq.shape[0]),
+                ("torque", kern.torque_rows, -np.ones(len(kern.torque_rows)), np.ones(len(kern.torque_rows)),
+                 self.map_ineq.shape[0]),
                 ("friction", kern.friction_rows, None, fric_ub, self.map_ineq.shape[0]),
                 ("contact", kern.contact_rows, -ctol_rows, ctol_rows, self.map_contact.shape[0]),
             ):
@@ -922,7 +923,8 @@ class SipProblem:
             se = ev.sample
             n, npt = m * nq, kern.n_points
             mus = {}
-            for fam, width in (("torque", 30), ("friction", len(kern.friction_rows)), ("contact", len(kern.contact_rows))):
+            for fam, width in (("torque", len(kern.torque_rows)), ("friction", len(kern.friction_rows)),
+                               ("contact", len(kern.contact_rows))):
                 if (fam, k) not in self.blocks or width == 0:
                     mus[fam] = np.zeros((n, width))
                     continue
@@ -1079,8 +1081,9 @@ class SipProblem:
             # jerk cost b h |jerk|^2, jerk = N3(T) P (constant over the interval): Gauss-Newton, plus the basis
             # curvature in the durations (mixed and second) weighted by the gradient 2 b h jerk
             jk = ev.jerk
-            Jj = np.zeros((30, C))
-            Jj[:, :4 * nf] = jk.d_ctrl[sl][0][..., free].reshape(30, -1)
+            nj = len(self.kernels[k].torque_rows)                            # actuated joints
+            Jj = np.zeros((nj, C))
+            Jj[:, :4 * nf] = jk.d_ctrl[sl][0][..., free].reshape(nj, -1)
             Jj[:, 4 * nf + 2 * nc:] = jk.d_T[sl][0][:, tl]
             H += (2.0 * sigma * b_w * h[k]) * (Jj.T @ Jj)
             gj = np.zeros(nv)

@@ -12,7 +12,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from pipeline.errors import ModelError, unknown_name_message
-from robots.params import RobotSpec, load_spec
+from robots.params import FootSpec, RobotSpec, load_spec
 
 ROBOTS_DIR = Path(__file__).resolve().parent
 
@@ -42,7 +42,7 @@ class SurfaceInfo:
 
 @dataclass(frozen=True)
 class RobotInfo:
-    """Names a scenario may refer to."""
+    """Names a scenario may refer to, and the parts generic code refers to by role."""
 
     name: str
     joint_names: tuple[str, ...]             # actuated joints, Stack-of-Tasks order
@@ -51,6 +51,14 @@ class RobotInfo:
     adjacent_pairs: frozenset[frozenset[str]]  # never checked for self-collision
     half_sitting: dict[str, float]           # joint -> [rad]
     frames: tuple[str, ...]                  # every named frame (surfaces, points, extra frames)
+    root_link: str = ""                      # the floating base link
+    feet: tuple[FootSpec, ...] = ()          # right, left: sole surface, ankle frame, knee joint
+    seat_surfaces: tuple[str, ...] = ()      # surfaces a seated robot rests on
+
+    @property
+    def knee_joints(self) -> tuple[str, ...]:
+        """The knee joints, right then left (the paper's Fig. 6 plots their torques)."""
+        return tuple(f.knee for f in self.feet)
 
 
 @lru_cache(maxsize=None)
@@ -62,7 +70,8 @@ def robot_info(name: str) -> RobotInfo:
     frames = tuple(dict.fromkeys([s.name for s in spec.surfaces] + [p.name for s in spec.surfaces for p in s.points]
                                  + [f.name for f in spec.frames]))
     return RobotInfo(name=spec.name, joint_names=spec.joint_names, surfaces=surfaces, collision_bodies=bodies,
-                     adjacent_pairs=spec.adjacent, half_sitting=dict(spec.half_sitting), frames=frames)
+                     adjacent_pairs=spec.adjacent, half_sitting=dict(spec.half_sitting), frames=frames,
+                     root_link=spec.root_link, feet=spec.feet, seat_surfaces=spec.seat_surfaces)
 
 
 def build_robot_files(name: str, out_dir: Path, *, rigid_ankles: bool = False) -> list[Path]:

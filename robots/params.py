@@ -86,6 +86,16 @@ class SurfaceSpec:
 
 
 @dataclass(frozen=True)
+class FootSpec:
+    """The parts of one leg that generic code refers to by role (``leg`` in the parameter file)."""
+
+    side: str                         # "r" or "l"
+    sole: str                         # the foot's contact surface
+    ankle: str                        # frame on the ankle axes
+    knee: str                         # the knee joint
+
+
+@dataclass(frozen=True)
 class CapsuleSpec:
     """A collision capsule between two points of a link frame."""
 
@@ -122,11 +132,48 @@ class RobotSpec:
     pd_kv: dict[str, float]           # joint -> [N.m.s/rad]
     total_mass_published: float       # [kg]
     height_published: float           # [m]
+    feet: tuple[FootSpec, ...] = ()   # right, left
+    seat_surfaces: tuple[str, ...] = ()  # surfaces a seated robot rests on
     source: Path = field(compare=False, default=Path())
 
     @property
     def joint_names(self) -> tuple[str, ...]:
         return tuple(j.name for j in self.joints)
+
+    @property
+    def knee_joints(self) -> tuple[str, ...]:
+        """The knee joints, right then left (the paper's Fig. 6 plots their torques)."""
+        return tuple(f.knee for f in self.feet)
+
+    @property
+    def leg_joints(self) -> tuple[str, ...]:
+        """The joints of both legs, Stack-of-Tasks order."""
+        return tuple(j.name for j in self.joints if j.chain == "leg")
+
+    def foot(self, side_or_sole: str) -> FootSpec:
+        """The foot of ``side_or_sole``: a side ("r", "l") or a sole surface name."""
+        for f in self.feet:
+            if side_or_sole in (f.side, f.sole):
+                return f
+        from pipeline.errors import unknown_name_message
+
+        raise ModelError(unknown_name_message("foot", side_or_sole, tuple(f.sole for f in self.feet)))
+
+    def joints_to(self, link: str) -> tuple[JointSpec, ...]:
+        """The joints from the root to ``link`` (the last one moves ``link``), root first."""
+        by_child = {j.child: j for j in self.joints}
+        by_child.update({b.child: None for b in self.bushes})     # the sole plates: passive, skipped
+        path: list[JointSpec] = []
+        while link != self.root_link:
+            if link not in by_child:
+                raise ModelError(f"robot {self.name}: no link {link!r}")
+            j = by_child[link]
+            if j is None:
+                link = next(b.parent for b in self.bushes if b.child == link)
+                continue
+            path.append(j)
+            link = j.parent
+        return tuple(reversed(path))
 
     @property
     def link_names(self) -> tuple[str, ...]:
@@ -228,12 +275,12 @@ def load_spec(path: Path) -> RobotSpec:
     b = raw["bush"]
     bush_inertial = _inertial(float(b["mass"]), b["com"], b["inertia"], f"{path}: bush")
     rng_ang = tuple(math.radians(float(v)) for v in b["range_angular_deg"])
-    bush_r = BushSpec(parent=b["parent"], child="RLEG_SOLE", xyz=tuple(float(v) for v in b["xyz"]),
+    bush_r = BushSpec(parent=b["parent"], child=b["link"], xyz=tuple(float(v) for v in b["xyz"]),
                       inertial=bush_inertial, stiffness_linear=float(b["stiffness_linear"]),
                       damping_linear=float(b["damping_linear"]), stiffness_angular=float(b["stiffness_angular"]),
                       damping_angular=float(b["damping_angular"]),
                       range_linear=tuple(float(v) for v in b["range_linear"]), range_angular=rng_ang, side="r")
-    bush_l = BushSpec(parent=_mirror_name(bush_r.parent), child="LLEG_SOLE", xyz=_my(bush_r.xyz),
+    bush_l = BushSpec(parent=_mirror_name(bush_r.parent), child=_mirror_name(bush_r.child), xyz=_my(bush_r.xyz),
                       inertial=_mirror_inertial(bush_inertial), stiffness_linear=bush_r.stiffness_linear,
                       damping_linear=bush_r.damping_linear, stiffness_angular=bush_r.stiffness_angular,
                       damping_angular=bush_r.damping_angular, range_linear=bush_r.range_linear,
@@ -286,6 +333,21 @@ def load_spec(path: Path) -> RobotSpec:
         kp[j.name] = float(g["kp"][j.index_in_chain])
         kv[j.name] = float(g["kv"][j.index_in_chain])
 
+    leg = raw["leg"]
+    feet = (FootSpec("r", leg["sole"], leg["ankle"], leg["knee"]),
+            FootSpec("l", _mirror_name(leg["sole"]), _mirror_name(leg["ankle"]), _mirror_name(leg["knee"])))
+    seats = tuple(str(s) for s in raw.get("seat_surfaces", ()))
+    surface_names = {s.name for s in surfaces}
+    for f in feet:
+        for key, name, kind, known in (("sole", f.sole, "contact surface", surface_names),
+                                       ("ankle", f.ankle, "frame", {fr.name for fr in frames}),
+                                       ("knee", f.knee, "joint", {j.name for j in joints})):
+            if name not in known:
+                raise ModelError(f"{path}: leg.{key}: {name!r} is not a {kind} of the robot")
+    for s in seats:
+        if s not in surface_names:
+            raise ModelError(f"{path}: seat_surfaces: {s!r} is not a contact surface of the robot")
+
     r = raw["root"]
     return RobotSpec(
         name=raw["name"], root_link=r["link"],
@@ -294,4 +356,4 @@ def load_spec(path: Path) -> RobotSpec:
         capsules=tuple(capsules), adjacent=frozenset(adjacent), half_sitting=half_sitting,
         half_sitting_waist_height=waist_height, pd_kp=kp, pd_kv=kv,
         total_mass_published=float(raw["total_mass_published"]), height_published=float(raw["height_published"]),
-        source=Path(path))
+        feet=feet, seat_surfaces=seats, source=Path(path))

@@ -29,6 +29,7 @@ root:
 # The sole plate under each ankle, behind the rubber bush (passive in the flexible MJCF, welded elsewhere).
 bush:
   parent: RLEG_LINK5               # mirrored for the left foot
+  link: RLEG_SOLE                  # the sole plate (mirrored: LLEG_SOLE)
   xyz: [0.0, 0.0, -0.085]          # estimated: bush 20 mm above the sole, under the ankle axis
   mass: 0.30                       # estimated: taken out of the 1.639 kg foot of S9 (plate + rubber)
   com: [0.015, -0.010, -0.010]     # estimated: plate centre
@@ -142,6 +143,14 @@ surfaces:
     kind: planar
     xyz: [-0.03, 0.0, -0.115]      # estimated: underside of the waist housing, which rests on the chair
     size: [0.16, 0.18]
+
+# The parts generic code refers to by role (the simulation's verdicts and plots, the benchmark plans), right
+# leg; the left one is its mirror image.
+leg:
+  sole: r_sole                     # the foot's contact surface (on the floor in half-sitting)
+  ankle: r_ankle                   # frame on the ankle axes
+  knee: RLEG_JOINT3                # the knee, whose torque the paper plots (Fig. 6)
+seat_surfaces: [seat]              # the surfaces a seated robot rests on (the simulation's `seated` verdict)
 
 # Extra named frames (not contact surfaces).
 frames:
