@@ -65,7 +65,7 @@ def breakdown(scenario_dir: Path, run: str = "flexible", scenario_ref: str | Non
     ref = load_reference(scenario_dir / "optimize" / "trajectory.npz", spec, dt=TIMESTEP, hold=hold,
                          scenario=scenario)
     model, index = build_scene(scenario, rigid_ankles=meta["ankles"] == "rigid")
-    W = float(model.body_subtreemass[model.body("BODY").id]) * GRAVITY
+    W = float(model.body_subtreemass[model.body(spec.root_link).id]) * GRAVITY
     n = rec["t"].size
     t = ref.t[:n]
     surfaces = tuple(str(s) for s in rec["surfaces"])

@@ -41,8 +41,10 @@ def _setup(seed: int = 0):
     q = robot.half_sitting()
     pin.framesForwardKinematics(robot.model, robot.data, q)
     contacts = []
-    for name, surface, fixed, constant in (("RF", "r_sole", None, ()), ("LF", "l_sole", None, ()),
-                                           ("RH", "r_wrist", ("z",), ("x", "y"))):
+    right, left = (f.sole for f in robot.spec.feet)
+    hand = next(s.name for s in robot.spec.surfaces if s.kind == "point")    # the first point surface
+    for name, surface, fixed, constant in (("RF", right, None, ()), ("LF", left, None, ()),
+                                           ("RH", hand, ("z",), ("x", "y"))):
         M = robot.data.oMf[robot.frame_id(surface)]
         kw = {} if fixed is None else {"fixed": fixed}
         contacts.append(ContactModel.create(robot, name, surface, target_position=M.translation,

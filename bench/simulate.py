@@ -20,6 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+#: Joints of the arm that :func:`reach_plan`'s IK moves, from the shoulder: the shoulder's three and the elbow.
+REACH_ARM_JOINTS = 4
+
 
 def first_stance(scenario, duration: float):
     """``scenario`` reduced to one phase of ``duration`` [s] holding the contacts of its first phase."""
@@ -35,7 +38,7 @@ def initial_configuration(robot, scenario) -> np.ndarray:
 
     q = robot.configuration(scenario.initial_posture)
     pin.framesForwardKinematics(robot.model, robot.data, q)
-    q[2] = -robot.data.oMf[robot.frame_id("r_sole")].translation[2]
+    q[2] = -robot.data.oMf[robot.frame_id(robot.spec.feet[0].sole)].translation[2]
     return q
 
 
@@ -91,29 +94,32 @@ def _solve_ik(robot, q, soles, com_xy, base_z, free, *, iters: int = 30, tol: fl
     return q
 
 
-def _ik_plan(robot, scenario, durations, com_offset, right_lift, *, intervals: int, rate: float, beta, meta):
-    """Plan of a scenario whose first phase holds both feet, the left one (the stance) throughout: IK at ``rate``
-    [Hz] for the CoM xy = the initial posture's + ``com_offset(t)`` [m] (2,), the first right-foot contact's
-    target raised by ``right_lift(t)`` [m], the initial waist height and orientation; control points
+def _ik_plan(robot, scenario, durations, com_offset, swing_lift, *, stance: str, intervals: int, rate: float,
+             beta, meta):
+    """Plan of a scenario whose first phase holds both feet, the one of sole ``stance`` throughout: IK at ``rate``
+    [Hz] for the CoM xy = the initial posture's + ``com_offset(t)`` [m] (2,), the other foot's first contact
+    target raised by ``swing_lift(t)`` [m], the initial waist height and orientation; control points
     least-squares fitted on ``intervals`` intervals per phase, at rest at both ends."""
     import pinocchio as pin
 
-    left = next(scenario.contacts[c] for c in scenario.phases[0].contacts if scenario.contacts[c].surface == "l_sole")
-    right = next(scenario.contacts[c] for c in scenario.phases[0].contacts if scenario.contacts[c].surface == "r_sole")
+    swing = next(f.sole for f in robot.spec.feet if f.sole != stance)
+    first = [scenario.contacts[c] for c in scenario.phases[0].contacts]
+    held = next(c for c in first if c.surface == stance)
+    lifted = next(c for c in first if c.surface == swing)
     q0 = initial_configuration(robot, scenario)
     pin.centerOfMass(robot.model, robot.data, q0)
     com0 = robot.data.com[0][:2].copy()
     T = float(np.sum(durations))
     t = np.arange(0.0, T + 0.5 / rate, 1.0 / rate)
-    legs = [robot.v_index[robot.joint_index(n)] for n in robot.joint_names if "LEG" in n]
+    legs = [robot.v_index[robot.joint_index(n)] for n in robot.spec.leg_joints]
     free = np.r_[0:6, legs]
-    fl, fr = robot.frame_id(left.surface), robot.frame_id(right.surface)
-    M_l = pin.SE3(left.target.rotation(), left.target.translation())
+    f_held, f_lifted = robot.frame_id(held.surface), robot.frame_id(lifted.surface)
+    M_held = pin.SE3(held.target.rotation(), held.target.translation())
     Q = np.empty((t.size, robot.nv))                                         # (n, nv)
     q = q0.copy()
     for i, ti in enumerate(t):
-        M_r = pin.SE3(right.target.rotation(), right.target.translation() + [0.0, 0.0, right_lift(ti)])
-        q = _solve_ik(robot, q, [(fl, M_l), (fr, M_r)], com0 + com_offset(ti), q0[2], free)
+        M_lifted = pin.SE3(lifted.target.rotation(), lifted.target.translation() + [0.0, 0.0, swing_lift(ti)])
+        q = _solve_ik(robot, q, [(f_held, M_held), (f_lifted, M_lifted)], com0 + com_offset(ti), q0[2], free)
         Q[i] = q
     return _fit_plan(robot, scenario, durations, t, Q, intervals=intervals, beta=beta, meta=meta)
 
@@ -151,8 +157,9 @@ def sway_plan(robot, scenario, *, amplitude: float = 0.03, duration: float = 3.0
     def com(t):
         return np.array([0.0, amplitude * (_min_jerk(2 * t / duration) - _min_jerk(2 * t / duration - 1))])
 
-    plan = _ik_plan(robot, sc, [duration], com, lambda t: 0.0, intervals=intervals, rate=rate,
-                    beta=[np.ones((len(sc.phases[0].contacts), 2))], meta={"motion": "sway"})
+    plan = _ik_plan(robot, sc, [duration], com, lambda t: 0.0, stance=robot.spec.foot("l").sole,
+                    intervals=intervals, rate=rate, beta=[np.ones((len(sc.phases[0].contacts), 2))],
+                    meta={"motion": "sway"})
     return plan, sc
 
 
@@ -168,12 +175,13 @@ def weight_shift_plan(robot, scenario, *, durations=(2.0, 1.2, 2.0), shift: floa
     import pinocchio as pin
 
     names = [tuple(p.contacts) for p in scenario.phases]
-    if len(names) != 3 or len(names[1]) != 1 or scenario.contacts[names[1][0]].surface != "l_sole":
+    stance = scenario.contacts[names[1][0]].surface if len(names) == 3 and len(names[1]) == 1 else None
+    if stance != robot.spec.foot("l").sole:
         raise ValueError(f"weight_shift_plan needs shift_weight's 3 phases (both feet, left, both), got {names}")
     if shift is None:
         q0 = robot.half_sitting()
         pin.framesForwardKinematics(robot.model, robot.data, q0)
-        ankle = robot.data.oMf[robot.frame_id("l_ankle")].translation[1]
+        ankle = robot.data.oMf[robot.frame_id(robot.spec.foot(stance).ankle)].translation[1]
         shift = float(ankle - pin.centerOfMass(robot.model, robot.data, q0)[1])
     T0, T1, T2 = durations
 
@@ -188,8 +196,8 @@ def weight_shift_plan(robot, scenario, *, durations=(2.0, 1.2, 2.0), shift: floa
     order = [[c == names[1][0] for c in p] for p in (names[0], names[2])]     # which row is the stance foot
     beta = [np.array([[1.0, 1.0] if st else [1.0, b] for st in order[0]]), np.ones((1, 2)),
             np.array([[1.0, 1.0] if st else [b, 1.0] for st in order[1]])]
-    return _ik_plan(robot, scenario, durations, com, lift_of, intervals=intervals, rate=rate, beta=beta,
-                    meta={"motion": "weight_shift", "shift_m": shift, "lift_m": lift})
+    return _ik_plan(robot, scenario, durations, com, lift_of, stance=stance, intervals=intervals, rate=rate,
+                    beta=beta, meta={"motion": "weight_shift", "shift_m": shift, "lift_m": lift})
 
 
 def reach_plan(robot, scenario, *, durations=(2.5, 1.5), clearance: float = 0.06, intervals: int = 12,
@@ -198,19 +206,25 @@ def reach_plan(robot, scenario, *, durations=(2.5, 1.5), clearance: float = 0.06
     contact target, moves over it, then down onto the table top (three min-jerk segments); it stays there in
     phase 1.
 
-    Only the left arm's shoulder and elbow joints move (IK on the wrist pad centre); beta 1 for the feet, 5
-    for the wrist. Returns ``(plan, scenario reduced to its first two phases)``."""
+    Only the shoulder and elbow joints of the wrist's arm (its first :data:`REACH_ARM_JOINTS`) move (IK on the
+    wrist pad centre); beta 1 for the feet, 5 for the wrist. Returns ``(plan, scenario reduced to its first two
+    phases)``."""
     import pinocchio as pin
 
     sc = dataclasses.replace(scenario, phases=tuple(dataclasses.replace(p, duration=d)
                                                     for p, d in zip(scenario.phases[:2], durations)))
     created = [c for c in sc.phases[1].contacts if c not in sc.phases[0].contacts]
-    if len(created) != 1 or sc.contacts[created[0]].surface != "l_wrist":
-        raise ValueError(f"reach_plan needs a second phase adding an l_wrist contact, got {sc.phases[1].contacts}")
+    surfaces = {s.name: s for s in robot.spec.surfaces}
+    wrist = surfaces.get(sc.contacts[created[0]].surface) if len(created) == 1 else None
+    arm = ([j for j in robot.spec.joints_to(wrist.link) if j.chain == "arm"]
+           if wrist is not None and wrist.kind == "point" else [])
+    if not arm:
+        raise ValueError(f"reach_plan needs a second phase adding a wrist contact (a point surface on an arm), "
+                         f"got {sc.phases[1].contacts}")
     target = sc.contacts[created[0]].target.translation()
     q = initial_configuration(robot, sc)
-    fid = robot.frame_id("l_wrist")
-    free = np.array([robot.v_index[robot.joint_index(f"LARM_JOINT{i}")] for i in range(4)])
+    fid = robot.frame_id(wrist.name)
+    free = np.array([robot.v_index[robot.joint_index(j.name)] for j in arm[:REACH_ARM_JOINTS]])
     pin.framesForwardKinematics(robot.model, robot.data, q)
     p0 = robot.data.oMf[fid].translation.copy()
     above = target + [0.0, 0.0, clearance]

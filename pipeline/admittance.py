@@ -317,5 +317,6 @@ def make_controller(name: str, model, index, ref, *, scenario=None, gains: Admit
         return None
     if scenario is None:
         raise McsipError("the admittance controller needs the plan's scenario (its contacts' normals)")
-    weight = float(model.body_subtreemass[model.body("BODY").id]) * GRAVITY
-    return Admittance(model, index, ref, scenario, robot_spec(scenario.robot), weight=weight, gains=gains)
+    spec = robot_spec(scenario.robot)
+    weight = float(model.body_subtreemass[model.body(spec.root_link).id]) * GRAVITY
+    return Admittance(model, index, ref, scenario, spec, weight=weight, gains=gains)

@@ -126,7 +126,8 @@ def compose_scene(scenario, *, rigid_ankles: bool = False, contact: ContactSetti
     if not 0.0 < timestep <= 1e-3:
         raise ValueError(f"timestep must be in (0, 0.001] s, got {timestep!r}")
     mjcf = _import_mjcf()
-    scene = mjcf.from_xml_string(mjcf_string(robot_spec(scenario.robot), rigid_ankles=rigid_ankles))
+    spec = robot_spec(scenario.robot)
+    scene = mjcf.from_xml_string(mjcf_string(spec, rigid_ankles=rigid_ankles))
     scene.model = "scene"
     scene.option.timestep = timestep
     scene.option.cone = contact.cone
@@ -138,7 +139,7 @@ def compose_scene(scenario, *, rigid_ankles: bool = False, contact: ContactSetti
     # no shadows nor reflections: they triple the render time of the software (llvmpipe) EGL renderer
     scene.worldbody.add("light", name="sun", pos=[0.5, -1.0, 4.0], dir=[-0.1, 0.25, -1.0], directional=True,
                         castshadow=False, diffuse=[0.5, 0.5, 0.5])
-    scene.worldbody.add("camera", name="side", mode="targetbody", target=scene.find("body", "BODY"),
+    scene.worldbody.add("camera", name="side", mode="targetbody", target=scene.find("body", spec.root_link),
                         pos=[0.5, -3.0, 1.3], fovy=45)
     scene.attach(environment_model(scenario, contact))
     return scene
@@ -158,6 +159,7 @@ class SceneIndex:
     bodies: tuple[str, ...]           # robot collision bodies (capsule names), for unplanned contacts
     geom_slot: np.ndarray             # (ngeom,) robot geom -> slot (surfaces then bodies), -1 otherwise
     env_geoms: dict[int, str] = field(default_factory=dict)   # geom id -> environment body name
+    bush_body: dict[str, int] = field(default_factory=dict)   # side "r"/"l" -> sole plate body id; empty if rigid
     root_qpos: int = 0                # qpos address of the free joint
     root_dof: int = 0                 # qvel address of the free joint
 
@@ -177,6 +179,7 @@ def scene_index(model, spec, *, rigid_ankles: bool) -> SceneIndex:
     jid = [model.joint(n).id for n in names]
     bush = {} if rigid_ankles else {
         s: np.array([model.jnt_qposadr[model.joint(n).id] for n in bush_joint_names(s)]) for s in ("r", "l")}
+    plates = {} if rigid_ankles else {b.side: int(model.body(b.child).id) for b in spec.bushes}
     surfaces = tuple(s.name for s in spec.surfaces)
     bodies = tuple(dict.fromkeys(c.body for c in spec.capsules))
     slot = np.full(model.ngeom, -1, dtype=int)
@@ -197,7 +200,7 @@ def scene_index(model, spec, *, rigid_ankles: bool) -> SceneIndex:
         bush_qpos=bush, surfaces=surfaces,
         surface_site=np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, s) for s in surfaces]),
         surface_body=np.array([model.geom_bodyid[model.geom(f"{s}_pad").id] for s in surfaces]),
-        bodies=bodies, geom_slot=slot, env_geoms=env, root_qpos=int(model.jnt_qposadr[root]),
+        bodies=bodies, geom_slot=slot, env_geoms=env, bush_body=plates, root_qpos=int(model.jnt_qposadr[root]),
         root_dof=int(model.jnt_dofadr[root]))
 
 

@@ -120,7 +120,7 @@ class RobotModel:
         """Half-sitting configuration with the soles flat on the floor (z = 0) [S4]."""
         q = self.configuration(self.spec.half_sitting)
         pin.framesForwardKinematics(self.model, self.data, q)
-        sole_z = self.data.oMf[self.frame_id("r_sole")].translation[2]
+        sole_z = self.data.oMf[self.frame_id(self.spec.feet[0].sole)].translation[2]
         q[2] = -sole_z
         return q
 

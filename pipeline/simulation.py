@@ -51,13 +51,6 @@ CONTACT_SINK = 1e-4
 #: Time the robot stands at the plan's first state before the recorded run starts [s] (see :func:`simulate`).
 PRESETTLE = 0.5
 
-#: Knee joints, whose torques the paper plots (Fig. 6), right then left.
-KNEES = ("RLEG_JOINT3", "LLEG_JOINT3")
-
-#: Robot contact surfaces a seated robot rests on (HRP-2: the ``seat`` under the waist, robots/hrp2/params.yaml).
-#: A plan whose final phase has a contact on one of them is judged by the ``seated`` verdict of :func:`evaluate`.
-SEAT_SURFACES = ("seat",)
-
 
 class SimulationDiverged(SimulationError):
     """The rollout produced non-finite or absurd values; ``recording`` holds what was recorded before."""
@@ -132,6 +125,11 @@ class Reference:
     phase_start: np.ndarray        # (K+1,) [s]
     phase_contacts: list = field(default_factory=list)   # K lists of contact names
     point_forces: np.ndarray | None = None   # (n, P, 3) [N] planned point forces on the grid (the admittance's)
+    # the robot's parts the metrics name (robots.params.RobotSpec): knees right then left (Fig. 6), the legs'
+    # joints (SoT order), the surfaces a seated robot rests on (the ``seated`` verdict of :func:`evaluate`)
+    knee_joints: tuple[str, ...] = ()
+    leg_joints: tuple[str, ...] = ()
+    seat_surfaces: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:
@@ -234,7 +232,8 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
         base_velocity=base_v0, q=_interp(tg, t, q[:, ff.q_index]), v=vj, tau=_interp(tg, t, tau[:, order]),
         joint_names=expected, surfaces=surfaces, force=_interp(tg, t, surf_force), active=surf_active[prev],
         point_names=point_names, point_force=forces[0], phase_start=np.asarray(raw["phase_start"], dtype=float),
-        phase_contacts=phase_contacts, point_forces=_interp(tg, t, forces))
+        phase_contacts=phase_contacts, point_forces=_interp(tg, t, forces), knee_joints=spec.knee_joints,
+        leg_joints=spec.leg_joints, seat_surfaces=spec.seat_surfaces)
 
 
 def _quat_to_matrix(wxyz: np.ndarray) -> np.ndarray:
@@ -321,7 +320,7 @@ def initial_state(model, index, ref: Reference, *, feedforward: bool = False) ->
     mujoco.mj_kinematics(model, d)
     sinks = []
     for side, adr in index.bush_qpos.items():
-        plate = model.body(f"{'RLEG' if side == 'r' else 'LLEG'}_SOLE").id
+        plate = index.bush_body[side]
         o, R = d.xpos[plate], d.xmat[plate].reshape(3, 3)
         F, M = np.zeros(3), np.zeros(3)
         for sid, f in zip(sites, forces):
@@ -755,7 +754,7 @@ def final_contacts(ref: Reference, rec: Recording, bounds: Bounds = Bounds()) ->
     ``bounds.end_window`` [s] of the recording; ``released``: the others, each with the time its last contact
     ended (None: never touched), e.g. the paper's left hand leaving the table at the end; ``extra``: surfaces
     in contact over that window though not planned at the end; ``seat_planned``: the final phase has a
-    contact on a :data:`SEAT_SURFACES` surface.
+    contact on a seat surface of the robot (``ref.seat_surfaces``).
     """
     n, dt = rec.n, ref.dt
     ms = max(1, int(round(bounds.debounce / dt)))
@@ -774,15 +773,17 @@ def final_contacts(ref: Reference, rec: Recording, bounds: Bounds = Bounds()) ->
         elif on:
             extra.append(s)
     return {"planned": planned, "held": held, "released": released, "extra": extra,
-            "seat_planned": any(s in SEAT_SURFACES for s in planned), "window_s": bounds.end_window}
+            "seat_planned": any(s in ref.seat_surfaces for s in planned), "window_s": bounds.end_window}
 
 
-def end_verdicts(final: dict, *, completed: bool, fell: bool) -> tuple[bool | None, bool]:
+def end_verdicts(final: dict, *, completed: bool, fell: bool,
+                 seat_surfaces: tuple[str, ...]) -> tuple[bool | None, bool]:
     """``(seated, ended_in_planned_contacts)`` of a run from its :func:`final_contacts` (see :func:`evaluate`):
     both need the run completed without a fall; ``seated`` (None without a planned seat contact) needs every
-    planned :data:`SEAT_SURFACES` contact held, ``ended_in_planned_contacts`` every planned final contact."""
+    planned contact on one of the robot's ``seat_surfaces`` held, ``ended_in_planned_contacts`` every planned
+    final contact."""
     upright = bool(completed) and not fell
-    seated = (upright and all(s in final["held"] for s in final["planned"] if s in SEAT_SURFACES)
+    seated = (upright and all(s in final["held"] for s in final["planned"] if s in seat_surfaces)
               if final["seat_planned"] else None)
     return seated, upright and not final["released"]
 
@@ -812,7 +813,7 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
     Verdicts on the end of the run (:func:`final_contacts` in ``final_contacts``):
     ``ended_in_planned_contacts``: the run completed without a fall and every contact of the plan's final
     phase is held over the last ``bounds.end_window``; ``seated`` (None if the final phase has no contact on a
-    :data:`SEAT_SURFACES` surface): the run completed without a fall and the seat contact is held at the end.
+    seat surface, ``ref.seat_surfaces``): the run completed without a fall and the seat contact is held at the end.
     ``seated`` does not require the other final contacts: the paper's robot sat although its left hand had
     left the table (``final_contacts.released`` says which contacts were lost, and when).
     """
@@ -833,7 +834,7 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
         "joint_rms_rad": round(float(_rms(qerr[sel])), 6),
         "joint_max_rad": round(float(jmax.max()), 6),
         "joint_max_name": ref.joint_names[int(np.argmax(jmax))],
-        "leg_rms_rad": round(float(_rms(qerr[sel][:, [i for i, j in enumerate(ref.joint_names) if "LEG" in j]])), 6),
+        "leg_rms_rad": round(float(_rms(qerr[sel][:, [ref.joint_names.index(j) for j in ref.leg_joints]])), 6),
         "base_position_rms_m": round(float(_rms(perr[sel])), 5),
         "base_position_max_m": round(float(perr[sel].max()), 5),
         "base_orientation_rms_deg": round(float(_rms(tilt[sel])), 4),
@@ -860,7 +861,7 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
 
     terr = rec.tau - ref.tau[:n]
     knee = {}
-    for j in KNEES:
+    for j in ref.knee_joints:
         c = ref.joint_names.index(j)
         knee[j] = {"rms_error_Nm": round(float(_rms(terr[sel, c])), 3),
                    "max_error_Nm": round(float(np.abs(terr[sel, c]).max()), 3),
@@ -880,7 +881,8 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
                               "duration_s": round(float(on.sum() * ref.dt), 4),
                               "max_force_N": round(float(fn.max()), 2)})
     final = final_contacts(ref, rec, bounds)
-    seated, ended = end_verdicts(final, completed=rec.completed, fell=fall_time is not None)
+    seated, ended = end_verdicts(final, completed=rec.completed, fell=fall_time is not None,
+                                 seat_surfaces=ref.seat_surfaces)
     return {
         "ankles": rec.ankles, "feedforward": rec.feedforward, "controller": rec.controller,
         "fell": fall_time is not None, "fall_time_s": fall_time,
@@ -939,7 +941,7 @@ def compare_runs(flexible: dict, rigid: dict) -> list[str]:
     for s in sorted(set(flexible["contact_forces"]) & set(rigid["contact_forces"])):
         out.append(f"{s} vertical force RMS error: flexible {flexible['contact_forces'][s]['fz_rms_error_N']:.1f} N, "
                    f"rigid {rigid['contact_forces'][s]['fz_rms_error_N']:.1f} N")
-    for j in KNEES:
+    for j in flexible["knee_torque"]:                                   # the robot's knees, right then left
         out.append(f"{j} torque RMS error: flexible {flexible['knee_torque'][j]['rms_error_Nm']:.1f} N.m, "
                    f"rigid {rigid['knee_torque'][j]['rms_error_Nm']:.1f} N.m")
     out.append(f"joint tracking RMS: flexible {1e3 * flexible['tracking']['joint_rms_rad']:.2f} mrad, "

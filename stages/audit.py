@@ -39,10 +39,6 @@ PLAN_SOURCES = {
 #: Highest --rate [Hz]: the audit evaluates every constraint at every sample (10 kHz: 0.1 ms apart).
 MAX_RATE = 10_000.0
 
-#: Knee joints of the robots (Fig. 6), left then right.
-KNEES = {"hrp2": ("LLEG_JOINT3", "RLEG_JOINT3")}
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plan", choices=("sip", "import"), default="sip",
                         help="which plan: the SIP optimum or the imported initial plan (the grid baseline: "
@@ -245,7 +241,7 @@ def write_plots(result, scenario, robot, out_dir: Path, *, title: str) -> list[P
     _save(fig, paths[-1])
 
     # knee torques (Fig. 6)
-    knees = [j for j in KNEES.get(robot.spec.name, ()) if j in result.joint_names]
+    knees = [j for j in reversed(robot.spec.knee_joints) if j in result.joint_names]    # left, right
     fig = Figure(figsize=(10, 2.8 * max(1, len(knees))))
     for i, jname in enumerate(knees):
         ax = fig.add_subplot(len(knees), 1, i + 1)

@@ -60,7 +60,6 @@ def plan_motion(path: Path, ref, ff, *, rate: float):
     """The planned motion (:class:`pipeline.recording.Motion`): series on the reference grid ``ref`` (the plan
     held after its end), 3-D part from ``trajectory.npz`` at ``rate`` [Hz] with one arrow per active point."""
     from pipeline.recording import Motion, point_positions, sample_indices
-    from pipeline.simulation import KNEES
 
     z = read_npz(path, ("t", "q", "contact_forces", "contact_active", "contact_points"), what="trajectory")
     t, q = z["t"], z["q"]                                              # (N,), (N, nq)
@@ -71,7 +70,7 @@ def plan_motion(path: Path, ref, ff, *, rate: float):
     origins = [pos[i][active[k]] for i, k in enumerate(idx)]
     arrows = [forces[k][active[k]] for k in idx]
     return Motion(name="plan", t=ref.t, fz={s: ref.force[:, i, 2] for i, s in enumerate(ref.surfaces)},
-                  knee_tau={j: ref.tau[:, ref.joint_names.index(j)] for j in KNEES},
+                  knee_tau={j: ref.tau[:, ref.joint_names.index(j)] for j in ref.knee_joints},
                   t3=t[idx], q3=q[idx], bush3=None, arrow_origins=origins, arrow_forces=arrows)
 
 
@@ -79,7 +78,6 @@ def sim_motion(name: str, path: Path, ff, spec, *, rate: float, contact_force: f
     """A simulated run (``flexible.npz`` / ``rigid.npz``, written by the command ``producer``) as a
     :class:`pipeline.recording.Motion`; an arrow per surface whose normal force exceeds ``contact_force`` [N]."""
     from pipeline.recording import Motion, sample_indices
-    from pipeline.simulation import KNEES
 
     keys = ("t", "base_xyz", "base_quat", "joint_q", "tau", "wrench", "normal_force", "surface_xyz", "surfaces")
     d = read_npz(path, keys, what="simulation recording", producer=producer)
@@ -90,7 +88,7 @@ def sim_motion(name: str, path: Path, ff, spec, *, rate: float, contact_force: f
     bush = d.get("bush")
     bush3 = bush[idx] if bush is not None and bush.ndim == 2 and bush.shape[1] == 6 else None
     return Motion(name=name, t=t, fz={s: d["wrench"][:, i, 2] for i, s in enumerate(surfaces)},
-                  knee_tau={j: d["tau"][:, spec.joint_names.index(j)] for j in KNEES},
+                  knee_tau={j: d["tau"][:, spec.joint_names.index(j)] for j in spec.knee_joints},
                   t3=t[idx], q3=_freeflyer_q(ff, d["base_xyz"][idx], d["base_quat"][idx], d["joint_q"][idx]),
                   bush3=bush3, arrow_origins=[d["surface_xyz"][k][on[i]] for i, k in enumerate(idx)],
                   arrow_forces=[d["wrench"][k, on[i], :3] for i, k in enumerate(idx)])

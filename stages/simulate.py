@@ -119,7 +119,7 @@ def run(ctx) -> dict:
     results, recordings, placement = {}, {}, None
     for ankles in runs:
         model, index = build_scene(scenario, rigid_ankles=ankles == "rigid", contact=contact, timestep=TIMESTEP)
-        total_mass = float(model.body_subtreemass[model.body("BODY").id])   # the robot only (not the environment)
+        total_mass = float(model.body_subtreemass[model.body(spec.root_link).id])   # the robot only, no environment
         if placement is None:    # a property of the plan: the same in both scenes (bushes undeflected)
             placement = plan_contact_gaps(model, index, ref, bounds=bounds)
             for st in placement["unreachable"]:
@@ -164,7 +164,7 @@ def run(ctx) -> dict:
         for ankles, (model, rec) in recordings.items():
             video = render_video(model, rec, out / f"video_{ankles}")
             artifacts[f"video_{ankles}"] = video.name if isinstance(video, Path) else video
-    artifacts["plot"] = plot_forces(out / "forces.png", ref, {a: r for a, (_, r) in recordings.items()}).name
+    artifacts["plot"] = plot_forces(out / "forces.png", ref, {a: r for a, (_, r) in recordings.items()}, spec).name
     doc = {
         "scenario": scenario.name,
         "trajectory": str(source),
@@ -292,20 +292,19 @@ def render_video(model, rec, stem: Path, *, size=VIDEO_SIZE, fps: float = VIDEO_
     return path
 
 
-def plot_forces(path: Path, ref, recordings: dict) -> Path:
-    """Planned vs simulated vertical force of each foot (Fig. 5) and knee torques (Fig. 6), to a PNG."""
+def plot_forces(path: Path, ref, recordings: dict, spec) -> Path:
+    """Planned vs simulated vertical force of each foot (Fig. 5) and knee torques (Fig. 6), to a PNG: a
+    column per foot of the robot ``spec`` (:class:`robots.params.RobotSpec`), left then right."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from pipeline.simulation import KNEES
 
     fig = Figure(figsize=(11, 7), layout="constrained")
     canvas = FigureCanvasAgg(fig)
     axes = fig.subplots(2, 2, sharex=True)
     colors = {"flexible": "tab:blue", "rigid": "tab:orange"}
-    feet = (("l_sole", "left foot"), ("r_sole", "right foot"))
-    knees = ((KNEES[1], "left knee"), (KNEES[0], "right knee"))
-    for col, ((surface, foot), (knee, knee_name)) in enumerate(zip(feet, knees)):
+    side_name = {"l": "left", "r": "right"}
+    for col, leg in enumerate(reversed(spec.feet)):                   # left, right
+        surface, knee, side = leg.sole, leg.knee, side_name[leg.side]
         i = ref.surfaces.index(surface)
         j = ref.joint_names.index(knee)
         ax_f, ax_t = axes[0, col], axes[1, col]
@@ -314,8 +313,8 @@ def plot_forces(path: Path, ref, recordings: dict) -> Path:
         for ankles, rec in recordings.items():
             ax_f.plot(rec.t, rec.wrench[:, i, 2], color=colors.get(ankles), lw=0.9, label=f"simulated, {ankles}")
             ax_t.plot(rec.t, rec.tau[:, j], color=colors.get(ankles), lw=0.9, label=f"simulated, {ankles}")
-        ax_f.set_title(f"{foot}: vertical contact force (cf. Fig. 5)")
-        ax_t.set_title(f"{knee_name} ({knee}) torque (cf. Fig. 6)")
+        ax_f.set_title(f"{side} foot: vertical contact force (cf. Fig. 5)")
+        ax_t.set_title(f"{side} knee ({knee}) torque (cf. Fig. 6)")
         ax_f.set_ylabel("force [N]")
         ax_t.set_ylabel("torque [N.m]")
         ax_t.set_xlabel("time [s]")

@@ -20,10 +20,12 @@ from pipeline.errors import ArtifactError, McsipError, SimulationError
 from pipeline.mjscene import ENV_PREFIX, build_scene, compose_scene
 from pipeline.robot import load_robot
 from pipeline.scenario import load_scenario
+from robots import robot_info
 from pipeline.simulation import (Bounds, SimulationDiverged, compare_events, contact_intervals, end_verdicts,
                                  evaluate, final_contacts, load_reference, plan_contact_gaps, simulate)
 
 WEIGHT = None  # set by the robot fixture
+SEATS = robot_info("hrp2").seat_surfaces
 
 
 @pytest.fixture(scope="module")
@@ -313,7 +315,7 @@ def _seated_synthetic(dt=0.001, T=2.0):
     fn[t < 1.02, 3] = 0.0
     fn[t >= 1.5, 2] = 0.0
     fn[t < T - 0.1, 0] = 0.0
-    ref = SimpleNamespace(dt=dt, active=planned)
+    ref = SimpleNamespace(dt=dt, active=planned, seat_surfaces=SEATS)
     rec = SimpleNamespace(t=t, n=n, surfaces=surfaces, normal_force=fn)
     return ref, rec
 
@@ -334,14 +336,16 @@ def test_seated_needs_the_seat_held_and_no_fall_but_not_the_hand():
     after a fall or a stopped run or with the seat lost; None without a planned seat contact."""
     ref, rec = _seated_synthetic()
     f = final_contacts(ref, rec, Bounds())
-    assert end_verdicts(f, completed=True, fell=False) == (True, False)
-    assert end_verdicts(f, completed=True, fell=True) == (False, False)
-    assert end_verdicts(f, completed=False, fell=False) == (False, False)
+    assert end_verdicts(f, completed=True, fell=False, seat_surfaces=SEATS) == (True, False)
+    assert end_verdicts(f, completed=True, fell=True, seat_surfaces=SEATS) == (False, False)
+    assert end_verdicts(f, completed=False, fell=False, seat_surfaces=SEATS) == (False, False)
     rec.normal_force[-100:, 3] = 0.0                          # the waist leaves the seat 0.1 s before the end
-    assert end_verdicts(final_contacts(ref, rec, Bounds()), completed=True, fell=False) == (False, False)
+    assert end_verdicts(final_contacts(ref, rec, Bounds()), completed=True, fell=False,
+                        seat_surfaces=SEATS) == (False, False)
     ref.active[:, 3] = False
     rec.normal_force[:] = 150.0
-    assert end_verdicts(final_contacts(ref, rec, Bounds()), completed=True, fell=False) == (None, True)
+    assert end_verdicts(final_contacts(ref, rec, Bounds()), completed=True, fell=False,
+                        seat_surfaces=SEATS) == (None, True)
 
 
 def test_plan_contacts_off_the_environment_are_unreachable(robot, plans):
