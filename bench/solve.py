@@ -1,5 +1,5 @@
 """Benchmark of the optimize stage's solve: the semi-infinite program of a scenario (default ``sit_on_chair``),
-IPOPT with the stage's settings (:func:`stages.optimize.solve_sip`: exact Hessian after an L-BFGS warm-up, unless
+IPOPT with the stage's settings (:func:`pipeline.solve.solve_sip`: exact Hessian after an L-BFGS warm-up, unless
 ``hessian="lbfgs"``), from the import stage's initial plan (built here the same way).
 
 :func:`bench_solve` returns the problem size, the cost of one NLP evaluation (values, gradient, Jacobian), the
@@ -35,7 +35,7 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
     from pipeline.robot import load_robot
     from pipeline.scenario import load_scenario
     from pipeline.sip import SipOptions, SipProblem
-    from stages.optimize import solve_sip
+    from pipeline.solve import solve_sip
 
     sc = load_scenario(scenario)
     robot = load_robot(sc.robot)
@@ -50,7 +50,7 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
     t_build = time.perf_counter() - t0
     x0 = problem.pack(plan)
     t0 = time.perf_counter()
-    problem._key = None
+    problem.invalidate_cache()
     problem.constraints(x0)
     t_eval = time.perf_counter() - t0                   # one kernel pass: f, grad f, g and jac g together
     if log_file is None:

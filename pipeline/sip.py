@@ -1461,3 +1461,8 @@ class SipProblem:
         for (fam, first), (_, nxt) in zip(bounds[:-1], bounds[1:]):
             out[fam] = out.get(fam, 0) + (nxt - first)
         return out
+
+    def invalidate_cache(self) -> None:
+        """Forget the cached evaluation, so that the next value or derivative at any x runs the kernels again
+        (a benchmark timing one full evaluation)."""
+        self._key = None

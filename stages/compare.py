@@ -1,7 +1,9 @@
 """Compare the plan with its simulations: a Rerun recording, a plot, and the run's report.md.
 
-Stage 5 (issue 9). Reads the plan's ``trajectory.npz`` (the optimize stage's, or ``--plan-dir``) and the
-simulate stage's ``flexible.npz`` / ``rigid.npz`` (and ``simulate.json``), and writes:
+Stage 5 (issue 9). Reads only artifacts: the plan's ``trajectory.npz`` (the optimize stage's, or ``--plan-dir``:
+the 3-D part of the planned motion), the simulate stage's ``reference.npz`` (the planned series the replays
+tracked, on the simulation grid) and ``flexible.npz`` / ``rigid.npz``, and the stages' JSON files for report.md;
+it writes:
 
 - ``runs/<scenario>/compare/plan_vs_sim.rrd``: the planned and the simulated motions side by side
   (:mod:`pipeline.recording`: collision capsules, environment, contact force arrows at ``--rate`` Hz; planned
@@ -56,9 +58,37 @@ def _freeflyer_q(ff, base_xyz: np.ndarray, base_quat: np.ndarray, joints: np.nda
     return Q
 
 
-def plan_motion(path: Path, ref, ff, *, rate: float):
-    """The planned motion (:class:`pipeline.recording.Motion`): series on the reference grid ``ref`` (the plan
-    held after its end), 3-D part from ``trajectory.npz`` at ``rate`` [Hz] with one arrow per active point."""
+#: Arrays of the simulate stage's ``reference.npz`` that compare reads (see ``stages/simulate.py``).
+REFERENCE_KEYS = ("t", "force", "tau", "surfaces", "joint_names", "phase_start", "meta")
+
+
+def read_reference(path: Path, *, producer: str | None = None) -> dict:
+    """The simulate stage's ``reference.npz`` (written by the command ``producer``): its arrays, ``surfaces`` and
+    ``joint_names`` as tuples of str and ``meta`` as a dict; an :class:`~pipeline.errors.ArtifactError` names
+    what is wrong with it."""
+    import json
+
+    from pipeline.artifacts import broken_artifact
+
+    d = read_npz(path, REFERENCE_KEYS, what="simulation reference", producer=producer)
+    try:
+        meta = json.loads(str(d["meta"]))
+        contact_force = float(meta["contact_force_N"])
+    except (ValueError, KeyError, TypeError):
+        raise broken_artifact("simulation reference", path, "has no readable meta (contact_force_N)",
+                              producer=producer) from None
+    n, ns, nj = d["t"].size, d["surfaces"].size, d["joint_names"].size
+    if d["force"].shape != (n, ns, 3) or d["tau"].shape != (n, nj):
+        raise broken_artifact("simulation reference", path, f"force {d['force'].shape} / tau {d['tau'].shape} do "
+                              f"not match {n} samples, {ns} surfaces and {nj} joints", producer=producer)
+    return dict(d, surfaces=tuple(str(s) for s in d["surfaces"]),
+                joint_names=tuple(str(j) for j in d["joint_names"]), meta=meta, contact_force=contact_force)
+
+
+def plan_motion(path: Path, ref: dict, ff, *, rate: float, knee_joints: tuple[str, ...]):
+    """The planned motion (:class:`pipeline.recording.Motion`): series from the simulation's reference ``ref``
+    (:func:`read_reference`: the plan on the simulation grid, held after its end; the torques of
+    ``knee_joints``), 3-D part from ``trajectory.npz`` at ``rate`` [Hz] with one arrow per active point."""
     from pipeline.recording import Motion, point_positions, sample_indices
 
     z = read_npz(path, ("t", "q", "contact_forces", "contact_active", "contact_points"), what="trajectory")
@@ -69,8 +99,8 @@ def plan_motion(path: Path, ref, ff, *, rate: float):
     pos = point_positions(ff, q[idx], points)                          # (m, P, 3)
     origins = [pos[i][active[k]] for i, k in enumerate(idx)]
     arrows = [forces[k][active[k]] for k in idx]
-    return Motion(name="plan", t=ref.t, fz={s: ref.force[:, i, 2] for i, s in enumerate(ref.surfaces)},
-                  knee_tau={j: ref.tau[:, ref.joint_names.index(j)] for j in ref.knee_joints},
+    return Motion(name="plan", t=ref["t"], fz={s: ref["force"][:, i, 2] for i, s in enumerate(ref["surfaces"])},
+                  knee_tau={j: ref["tau"][:, ref["joint_names"].index(j)] for j in knee_joints},
                   t3=t[idx], q3=q[idx], bush3=None, arrow_origins=origins, arrow_forces=arrows)
 
 
@@ -107,9 +137,7 @@ def _write_report(ctx) -> Path:
 def run(ctx) -> dict:
     from pipeline.recording import plot_series, write_recording
     from pipeline.robot import freeflyer_model
-    from pipeline.simulation import Bounds, load_reference
     from robots import robot_spec
-    from robots.mjcf import TIMESTEP
 
     scenario, out = ctx.scenario, Path(ctx.out_dir)
     sim_dir = ctx.input_dir("simulate")
@@ -122,19 +150,13 @@ def run(ctx) -> dict:
     for rel in (a for a in ARTIFACTS if a.endswith(".json")):      # the report's inputs, checked before any work
         if (base / rel).exists():
             read_json(base / rel, what="stage summary", producer=stage_command(ctx, Path(rel).parts[0]))
-    sim_json = sim_dir / "simulate.json"
-    sim_doc = {}
-    if sim_json.exists():
-        sim_doc = read_json(sim_json, what="simulation summary", producer=stage_command(ctx, "simulate"))
-    contact_force = float(sim_doc.get("bounds", {}).get("contact_force", Bounds().contact_force))
+    ref = read_reference(sim_dir / "reference.npz", producer=stage_command(ctx, "simulate"))
     rate = float(option(ctx, "rate", 50.0))
     spec = robot_spec(scenario.robot)
     ff = freeflyer_model(scenario.robot)
     source = trajectory_path(ctx)
-    ref = load_reference(source, spec, dt=float(sim_doc.get("timestep_s", TIMESTEP)),
-                         hold=float(sim_doc.get("hold_s", 0.0)), scenario=scenario)
-    motions = [plan_motion(source, ref, ff, rate=rate)]
-    motions += [sim_motion(a, sim_dir / f"{a}.npz", ff, spec, rate=rate, contact_force=contact_force,
+    motions = [plan_motion(source, ref, ff, rate=rate, knee_joints=spec.knee_joints)]
+    motions += [sim_motion(a, sim_dir / f"{a}.npz", ff, spec, rate=rate, contact_force=ref["contact_force"],
                            producer=stage_command(ctx, "simulate")) for a in runs]
 
     out.mkdir(parents=True, exist_ok=True)
@@ -144,7 +166,7 @@ def run(ctx) -> dict:
         artifacts["recording"] = rrd.name
         print(f"[compare] wrote {rrd} ({rrd.stat().st_size / 1e6:.1f} MB); view it with `rerun {rrd}`")
     png = plot_series(out / "plan_vs_sim.png", motions, title=f"{scenario.name}: planned vs simulated",
-                      phase_start=ref.phase_start)
+                      phase_start=ref["phase_start"])
     artifacts["plot"] = png.name
     print(f"[compare] wrote {png}")
     report = _write_report(ctx)

@@ -29,10 +29,7 @@ from __future__ import annotations
 
 import os
 import shutil
-import time
 from pathlib import Path
-
-import numpy as np
 
 from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text
 from pipeline.errors import ArtifactError, Interrupted, NotConverged, SolverError
@@ -61,7 +58,8 @@ def add_arguments(parser) -> None:
                              "L-BFGS only; gauss-newton: a Gauss-Newton model of the cost (constraint curvature "
                              "ignored)")
     parser.add_argument("--warmup-iter", type=nonnegative_int, default=60,
-                        help="with --hessian exact: L-BFGS iterations first, from the import plan (see solve_sip)")
+                        help="with --hessian exact: L-BFGS iterations first, from the import plan "
+                             "(see pipeline.solve.solve_sip)")
     parser.add_argument("--friction", choices=("pyramid", "cone"), default="cone",
                         help="friction rows: linear 4-face pyramid inscribed in the cone, or the smooth quadratic "
                              "cone (degenerate where a contact unloads)")
@@ -75,164 +73,6 @@ def add_arguments(parser) -> None:
                         help="IPOPT optimality tolerance (scaled problem)")
     parser.add_argument("--constr-viol-tol", type=positive_float(), default=1e-5,
                         help="IPOPT constraint violation tolerance (scaled rows, see summary.json)")
-
-
-def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: float = 1e-5,
-                  hessian: str = "lbfgs", barrier: str = "monotone") -> dict:
-    """IPOPT settings of the SIP (also used by ``bench/solve.py`` and the tests), for an L-BFGS solve or, with
-    ``hessian="exact"``, the exact-Hessian stage of :func:`solve_sip`; ``barrier`` (exact only): "monotone", or
-    "adaptive" (IPOPT's quality-function update and acceptable complementarity 1e-3, :func:`solve_sip`'s retry).
-
-    Exact Hessian: ``Solve_Succeeded`` at ``tol`` (sit_on_chair: see :func:`solve_sip`). The barrier parameter
-    decreases monotonically (Fiacco-McCormick, from the warm start's ``mu_init``), each barrier problem solved to
-    ``barrier_tol_factor`` 100 times mu (IPOPT's default 10). Why, measured on sit_on_chair from two L-BFGS end
-    points (scripted, exact stage only): IPOPT's adaptive update (quality function) took 116 and more than 225
-    iterations (the second still wandering at objective 60.7 with violations of 0.1-0.9 after steps cut by the
-    fraction-to-the-boundary rule, mu swinging between 1e-11 and 1e-5); monotone with the default factor 10: 115
-    iterations (Solve_Succeeded) from the first, and from the second a stall in the barrier problem at mu = 3.2e-5
-    (its scaled dual infeasibility flat at 6e-4, above the factor-10 tolerance 3.2e-4, for 130 iterations:
-    objective 62.44); monotone with factor 100: Solve_Succeeded after 135 iterations (objective 61.75) from the
-    second, 158 (61.33) from the first. The second is the stage's own start: ``make run`` from a fresh clone and
-    ``mcsip bench solve`` ended at the script's point (objective 61.7457) after 60 + 132 iterations, 491 and 501
-    s. Acceptable level, a safety net: 10 consecutive iterates with IPOPT's overall scaled NLP error <= 1,
-    complementarity <= 1e-6 (a converged barrier problem at a larger mu is not a solution), violation <= 10
-    ``constr_viol_tol`` and a relative objective change <= 1e-4;
-    :func:`solve_sip` then returns the best *feasible* iterate of the run (violation <= ``constr_viol_tol``). Before
-    the collision rows had their exact curvature (the witnesses' sliding and the normal's turning, the interval
-    minimum's argmin motion), sit_on_chair approached the optimum only linearly (a Hessian regularization of
-    0.03-0.3 at every iteration, the violation alternating between 5e-5 and 2e-3) and stopped on this level or on
-    the time budget; with it, IPOPT's regularization vanishes near the optimum and the solve ends at ``tol``.
-
-    L-BFGS history 6: each iteration's low-rank update costs backsolves, and on ``shift_weight`` 6 is both cheaper
-    (0.34 vs 0.52 s per iteration) and no worse than 30.
-
-    Acceptable termination (IPOPT's ``Solved_To_Acceptable_Level``) is a *stall test on a feasible point*:
-    ``acceptable_iter`` consecutive iterates with constraint violation <= ``constr_viol_tol`` (unscaled),
-    complementarity <= 1e-3 and a relative objective change <= 1e-3; the dual infeasibility is not part of it
-    (``acceptable_tol`` 1e20, ``acceptable_dual_inf_tol`` IPOPT's default 1e10). Why: with the L-BFGS Hessian the
-    dual infeasibility does not go below ~1e0-1e2 on these problems (it is dominated by the model error times the
-    step, largest on the phase durations), while the iterates settle on a feasible point whose objective no
-    longer changes; ``tol`` still ends the solve as ``Solve_Succeeded`` when first-order optimality is reached.
-
-    Tried on ``shift_weight`` (3 intervals per phase, 400 iterations, final objective; L-BFGS with these settings:
-    13.08) and not adopted: L-BFGS history 20 (12.84, 18 % slower per iteration), variable scaling by the
-    Gauss-Newton diagonal (13.22), ``mu_strategy`` monotone from ``mu_init`` 1e-3 (13.08, mu never decreases),
-    limited-memory SR1 updates (a false stall at 21.6); an exact-Hessian mode with the cost's Gauss-Newton model plus
-    per-interval partitioned quasi-Newton models of the constraint curvature (SR1: IPOPT regularizes by 1e3 and
-    stalls at 29.2; Powell-damped BFGS: 27.4 after 300 iterations); the Gauss-Newton model alone from a feasible
-    sit_on_chair point (it leaves the feasible set, 0.37 scaled). None converges to IPOPT's tolerance: the slow
-    tail comes from the curvature of the rows that a quasi-Newton model of the Lagrangian does not capture. The
-    exact Hessian (``SipOptions(hessian="exact")``, :func:`solve_sip`) does: shift_weight, Solve_Succeeded after
-    55 iterations in 29 s, objective 12.26, where L-BFGS is at 12.94 after 400 iterations (102 s), unconverged.
-
-    MUMPS ordering AMD (``mumps_pivot_order`` 0 instead of 7, automatic choice): on ``sit_on_chair`` (2365 variables,
-    36190 rows, 3.38 M Jacobian nonzeros), 8 iterations from the import plan, the same iterates: 2.0 vs 3.9 s per
-    iteration wall (time inside IPOPT, evaluations excluded, 1.0 vs 2.85 s; the augmented-system solves 6.7 vs 21.5 s
-    in all), reproduced 4 times (2.0-2.1 s); with the former 4.22 M-nonzero pattern 2.6 vs 4.2 s. Over 15
-    iterations, this and the sparser pattern together: 38 vs 72 s (IPOPT without evaluations 15.5 vs 48.6 s).
-    AMF (2) 4.1 s, SCOTCH (3), PORD (4), METIS (5), QAMD (6), ``mumps_permuting_scaling`` 0, ``mumps_scaling`` 0 / 8,
-    ``mumps_mem_percent`` 100, ``linear_system_scaling`` slack-based, ``nlp_scaling_method`` none: 4.1-5.0 s with
-    the automatic ordering, no clear gain (run-to-run noise ~15 %); with AMD, ``mumps_scaling`` 0: 1.9 s (kept off).
-    """
-    common = {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol, "mumps_pivot_order": 0}
-    if hessian == "exact":
-        mu = ({"mu_strategy": "monotone", "barrier_tol_factor": 100.0, "acceptable_compl_inf_tol": 1e-6}
-              if barrier == "monotone" else {"mu_strategy": "adaptive", "acceptable_compl_inf_tol": 1e-3})
-        return common | mu | {"acceptable_tol": 1.0, "acceptable_iter": 10,
-                              "acceptable_constr_viol_tol": 10 * constr_viol_tol, "acceptable_obj_change_tol": 1e-4}
-    return common | {"mu_strategy": "adaptive", "limited_memory_max_history": 6,
-                     "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10,
-                     "acceptable_constr_viol_tol": constr_viol_tol, "acceptable_compl_inf_tol": 1e-3,
-                     "acceptable_obj_change_tol": 1e-3, "acceptable_iter": 5}
-
-
-#: IPOPT statuses of the exact-Hessian run after which :func:`solve_sip` does not retry with the adaptive barrier
-#: update: success, the caller's limits, and a failed evaluation (which the retry would meet again). The time
-#: budget and Ctrl-C are the result's ``stopped_by``.
-NO_RETRY_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded",
-                     "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded", "Invalid_Number_Detected")
-
-
-def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max_iter: int = 1000, tol: float = 1e-4,
-              constr_viol_tol: float = 1e-5, time_budget: float | None = None, progress=None, log_file=None,
-              notice=None):
-    """Solve the SIP with IPOPT: an L-BFGS solve, or (``hessian="exact"``) two IPOPT runs.
-
-    Why two: from the import plan (infeasible, far from the optimum) the Lagrangian's Hessian is strongly
-    indefinite and IPOPT's inertia correction adds up to 1e3 I, so Newton's steps are tiny and the barrier parameter
-    climbs (sit_on_chair from the import plan, exact Hessian throughout: mu 10^2.8 and objective 533 after 20
-    iterations; with mu capped at 0.1, 451 after 50); L-BFGS
-    is positive definite by construction and brings the iterate near the feasible set cheaply (sit_on_chair: 60
-    iterations, objective 283, 5e-2 infeasible). The exact-Hessian run then starts warm from that iterate and its
-    multipliers (``warm_start_init_point``, mu_init 1e-3, the monotone barrier update: see :func:`ipopt_options`)
-    and converges to IPOPT's tolerance. Should that run fail otherwise than on a limit (:data:`NO_RETRY_STATUSES`),
-    it is run once more from the L-BFGS iterate with IPOPT's adaptive barrier update (``notice(message)`` says
-    so): shift_weight (2 intervals per phase) ends in local infeasibility after a long step at mu = 1e-3 in
-    monotone mode, then solves adaptively (163 iterations in all). The iteration count moves by tens of percent
-    with small changes of the arithmetic, even with the in-process history (the adaptive update: 159 to 288
-    iterations on sit_on_chair over sessions 4 and 5). Tried and not kept (adaptive update): 30 warm-up
-    iterations (acceptable level after 182, 782 s); capping the barrier parameter at the warm start's (``mu_max``
-    1e-3; the adaptive update had climbed back to 4e-3): 251 iterations, 778 s.
-
-    ``progress(record)`` sees one iteration numbering over all runs; ``time_budget`` [s] covers them all;
-    ``log_file``: IPOPT's log (every run, appended). Returns the last :class:`pipeline.ipopt.IpoptResult` with
-    ``iterations`` and ``wall_time_s`` summed over the runs.
-    """
-    from pipeline.ipopt import solve
-
-    t0 = time.perf_counter()
-    offset = {"iter": 0}
-
-    def prog(rec):
-        if progress is not None:
-            progress(dict(rec, iter=rec["iter"] + offset["iter"], elapsed_s=time.perf_counter() - t0))
-
-    def opts(h, n, barrier="monotone"):
-        o = ipopt_options(max_iter=n, tol=tol, constr_viol_tol=constr_viol_tol, hessian=h, barrier=barrier)
-        if log_file is not None:
-            o.update({"output_file": str(log_file), "file_print_level": 5, "file_append": "yes"})
-        return o
-
-    def exact_from_warmup(done, barrier):
-        # the exact-Hessian run, warm from the L-BFGS iterate and its multipliers, after ``done`` iterations
-        offset["iter"] = done + 1
-        o = opts("exact", max(max_iter - done, 1), barrier)
-        o.update({"warm_start_init_point": "yes", "mu_init": 1e-3, "warm_start_bound_push": 1e-6,
-                  "warm_start_mult_bound_push": 1e-6})
-        return solve(problem, first.x, options=o, time_budget=remaining(), progress=prog,
-                     feasibility_tol=constr_viol_tol, lam_g0=first.lam_g, lam_x0=first.lam_x)
-
-    def remaining():
-        return None if time_budget is None else max(time_budget - (time.perf_counter() - t0), 1.0)
-
-    if hessian != "exact" or warmup_iter <= 0:
-        return solve(problem, x0, options=opts("lbfgs" if hessian != "exact" else "exact", max_iter),
-                     time_budget=remaining(), progress=prog, feasibility_tol=constr_viol_tol)
-    first = solve(problem, x0, options=opts("lbfgs", min(warmup_iter, max_iter)), time_budget=remaining(),
-                  progress=prog, feasibility_tol=constr_viol_tol, use_problem_hessian=False)
-    if first.stopped_by is not None or first.iterations >= max_iter:   # stopped, or max_iter spent on the warm-up
-        return first
-    second = exact_from_warmup(first.iterations, "monotone")
-    if not second.success and second.stopped_by is None and second.status not in NO_RETRY_STATUSES:
-        # the monotone barrier update failed (shift_weight: local infeasibility after a long step at mu = 1e-3):
-        # once more from the warm-up's end point, with IPOPT's adaptive update
-        if notice is not None:
-            notice(f"exact-Hessian run ended with {second.status} after {second.iterations} iterations; "
-                   "again from the L-BFGS iterate with the adaptive barrier update")
-        retry = exact_from_warmup(first.iterations + second.iterations, "adaptive")
-        retry.iterations += second.iterations
-        retry.history = second.history + retry.history
-        second = retry
-    if second.status == "Solved_To_Acceptable_Level" and not second.success and second.best_violation <= constr_viol_tol:
-        xb = second.best_x                                   # the best feasible iterate (see ipopt_options)
-        gb = problem.constraints(xb)
-        second.x, second.f, second.g = xb, problem.objective(xb), gb
-        second.max_violation = second.best_violation
-        second.success = True
-    second.iterations += first.iterations
-    second.wall_time_s = time.perf_counter() - t0
-    second.history = first.history + second.history
-    return second
 
 
 #: The files of a plan, written together: ``out/`` holds the kept plan's, ``out/attempt/`` the running attempt's.
@@ -274,13 +114,14 @@ def run(ctx) -> dict:
 
 
 def optimize(ctx, discretization: str, out: Path) -> dict:
-    """Build the NLP of ``discretization`` ("sip" or "grid", :class:`pipeline.sip.SipOptions`) from the import
-    plan, solve it (:func:`solve_sip`) and write the artifacts: in ``out/attempt/`` while solving, then moved to
-    ``out/`` unless that would replace a converged plan by a worse attempt (see the module docstring)."""
+    """Solve the NLP of ``discretization`` ("sip" or "grid", :class:`pipeline.sip.SipOptions`) from the import
+    plan (:class:`pipeline.solve.PlanSolver`) and write the artifacts: in ``out/attempt/`` while solving, then
+    moved to ``out/`` unless that would replace a converged plan by a worse attempt (see the module docstring)."""
     from pipeline.plan import Plan, export_trajectory
     from pipeline.problem_size import check_problem_size
     from pipeline.robot import load_robot
-    from pipeline.sip import SipOptions, SipProblem
+    from pipeline.sip import SipOptions
+    from pipeline.solve import PlanSolver, SolveSettings
 
     sc, opts = ctx.scenario, ctx.options
     check_problem_size(sc, discretization=discretization, contact_form=opts.contact,
@@ -302,53 +143,26 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
         resumed.check_fits(sc, path=ckpt_in, producer=made_by)
     kept = None if getattr(opts, "force", False) else converged_plan(out)
     robot = load_robot(sc.robot)
-    t_build = time.perf_counter()
-    problem = SipProblem(sc, robot, initial, SipOptions(discretization=discretization, friction_form=opts.friction,
-                                                    hessian=opts.hessian, contact_form=opts.contact,
-                                                    contact_tol=opts.contact_tol))
-    x0 = problem.pack(initial)
+    solver = PlanSolver(sc, robot, initial, SipOptions(discretization=discretization, friction_form=opts.friction,
+                                                       hessian=opts.hessian, contact_form=opts.contact,
+                                                       contact_tol=opts.contact_tol), start=resumed)
     if resumed is not None:
-        x0 = problem.pack(resumed)
         print(f"[optimize] resuming from {ckpt_in}")
-    rows, _ = problem.jacobian_structure()
-    n_free = int(np.sum(problem.x_lb < problem.x_ub))
-    sizes = problem.family_sizes()
-    print(f"[optimize] {discretization}: {problem.n} variables ({n_free} free), {problem.m} constraints "
-          f"({', '.join(f'{k} {v}' for k, v in sizes.items())}), {rows.size} Jacobian nonzeros; built in "
-          f"{time.perf_counter() - t_build:.1f} s", flush=True)
+    print(f"[optimize] {solver.describe()}", flush=True)
 
     shutil.rmtree(attempt, ignore_errors=True)      # an older unpromoted attempt (its checkpoint is read above)
     attempt.mkdir(parents=True)
     ckpt = attempt / "checkpoint.npz"
-    log_lines: list[str] = []
-    state = {"last_print": 0.0, "best_saved": -1}
-
-    def progress(rec):
-        line = (f"iter {rec['iter']:4d}  f {rec['f']:12.5e}  max violation {rec['violation']:9.2e}  "
-                f"{rec['elapsed_s']:7.1f} s")
-        log_lines.append(line)
-        now = time.perf_counter()
-        if now - state["last_print"] > 1.0 or rec["iter"] < 3:
-            print(f"[optimize] {line}", flush=True)
-            state["last_print"] = now
-        if rec["iter"] % 10 == 0 and rec["iter"] != state["best_saved"]:
-            state["best_saved"] = rec["iter"]
-            problem.unpack(rec["best_x"]).save(ckpt)
-
-    t0 = time.perf_counter()
-    result = solve_sip(problem, x0, hessian=opts.hessian, warmup_iter=opts.warmup_iter, max_iter=opts.max_iter,
-                       tol=opts.tol, constr_viol_tol=opts.constr_viol_tol, time_budget=opts.time_budget,
-                       progress=progress, log_file=attempt / "ipopt.log",
-                       notice=lambda m: print(f"[optimize] {m}", flush=True))
-    wall = time.perf_counter() - t0
-    x = result.x if result.success else result.best_x
-    plan = problem.unpack(x)
-    plan.meta.update(stage="optimize", discretization=discretization, status=result.status,
-                     success=bool(result.success))
+    outcome = solver.solve(SolveSettings(hessian=opts.hessian, warmup_iter=opts.warmup_iter, max_iter=opts.max_iter,
+                                         tol=opts.tol, constr_viol_tol=opts.constr_viol_tol,
+                                         time_budget=opts.time_budget),
+                           echo=lambda line: print(f"[optimize] {line}", flush=True),
+                           checkpoint=lambda p: p.save(ckpt), log_file=attempt / "ipopt.log")
+    result, plan, wall = outcome.result, outcome.plan, outcome.wall_time_s
     plan.save(ckpt)
-    atomic_write_text(attempt / "progress.log", "\n".join(log_lines) + "\n")
+    atomic_write_text(attempt / "progress.log", "\n".join(outcome.log_lines) + "\n")
     if result.stopped_by == "interrupt":
-        viol = problem.family_violations(x)
+        viol = outcome.violations()
         raise Interrupted(f"interrupted after {result.iterations} iterations; best iterate (max violation "
                           f"{max(viol.values(), default=0.0):.1e}) kept in {ckpt}"
                           + (f", the converged plan in {out / 'plan.npz'} untouched" if kept else "")
@@ -356,21 +170,11 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
     plan.save(attempt / "plan.npz")
     traj = export_trajectory(plan, sc, robot, rate=1000.0)
     atomic_write_npz(attempt / "trajectory.npz", **traj)
-    viol = problem.family_violations(x)
-    rem = problem.approximation_remainder(x)
+    summary = outcome.summary(sc.name)
+    rem = summary["approximation_remainder"]
     if rem:
         print("[optimize] approximation remainder |g - p| between the nodes (scaled rows): " + ", ".join(
             f"{fam} {r['max']:.1e} ({r['row']}, interval {r['interval']})" for fam, r in rem.items()), flush=True)
-    summary = {
-        "scenario": sc.name, "discretization": discretization, "status": result.status,
-        "success": bool(result.success), "stopped_by": result.stopped_by, "iterations": result.iterations,
-        "wall_time_s": round(wall, 2), "n_variables": problem.n, "n_free_variables": n_free,
-        "n_constraints": problem.m, "constraints_by_family": sizes, "jacobian_nonzeros": int(rows.size),
-        "objective": problem.cost_terms(x), "max_violation_by_family": viol,
-        "max_violation": float(max(viol.values())), "approximation_remainder": rem,
-        "durations_s": plan.durations.tolist(),
-        "worst_constraints": problem.violations(x, top=8),
-    }
     keep_old = kept is not None and not result.success
     if keep_old:
         summary["not_kept"] = (f"this attempt did not replace the converged plan {out / 'plan.npz'} "

@@ -11,6 +11,8 @@ writes in ``runs/<scenario>/simulate/``:
   joint positions and velocities, actuator torques, bush deflections, the contact wrench on each robot
   contact surface, unplanned contact forces of the collision bodies, penetration, MuJoCo qpos; with
   ``--controller admittance`` the controller's per-surface ``offsets``);
+- ``reference.npz``: the planned series the replays tracked, on the simulation grid (:func:`_reference_arrays`),
+  written first;
 - ``simulate.json``: settings (``controller``: the replay controller, ``--controller``, with its gains);
   ``fidelity``: the verdict of the flexible-ankle replay (the default one: joint PD,
   flexible ankles, as on the robot) on the four criteria of :mod:`pipeline.fidelity` (foot force RMS, no
@@ -114,6 +116,8 @@ def run(ctx) -> dict:
     source = trajectory_path(ctx)
     ref = load_reference(source, spec, dt=TIMESTEP, hold=hold, scenario=scenario)
     bounds, contact = Bounds(), ContactSettings()
+    # before the runs: a diverged run's recording has its reference next to it
+    atomic_write_npz(out / "reference.npz", **_reference_arrays(ref, hold=hold, bounds=bounds))
     torque_limit = np.array([spec.joint(j).torque for j in spec.joint_names])
 
     results, recordings, placement = {}, {}, None
@@ -159,7 +163,7 @@ def run(ctx) -> dict:
         print(f"[simulate]   {ankles}: fidelity {'PASS' if fid['pass'] else 'FAIL'}"
               + ("" if fid["pass"] else f": {failure_summary(fid)}"), flush=True)
 
-    artifacts = {ankles: f"{ankles}.npz" for ankles in runs}
+    artifacts = {"reference": "reference.npz"} | {ankles: f"{ankles}.npz" for ankles in runs}
     if not option(ctx, "no_video", False):
         for ankles, (model, rec) in recordings.items():
             video = render_video(model, rec, out / f"video_{ankles}")
@@ -200,6 +204,23 @@ def run(ctx) -> dict:
         print(f"[simulate] WARNING (fidelity gate off): {msg}", flush=True)
     return {"runs": {a: _summary(m) for a, m in results.items()}, "differences": doc.get("differences", []),
             "fidelity": {"run": fid["run"], "pass": fid["pass"], "failing": fid["failing"], "gated": fid["gated"]}}
+
+
+def _reference_arrays(ref, *, hold: float, bounds) -> dict[str, np.ndarray]:
+    """``reference.npz``: the planned series the replays tracked (:class:`pipeline.simulation.Reference`), for the
+    readers of the simulation's artifacts (the compare stage): ``t`` (n,) [s] every timestep, the final state held
+    after ``duration`` [s]; ``force`` (n, ns, 3) [N] planned force on the robot per surface (world), ``active``
+    (n, ns) a contact of the surface planned; ``tau`` (n, nj) [N.m] planned joint torques; ``surfaces`` (ns,),
+    ``joint_names`` (nj,) robot (SoT) order; ``phase_start`` (K+1,) [s]; ``meta`` (JSON): the trajectory read
+    (``trajectory``), ``timestep_s``, ``hold_s`` and ``contact_force_N``, the normal force above which the
+    evaluation counts a surface in contact."""
+    import json
+
+    meta = {"trajectory": str(ref.source), "timestep_s": ref.dt, "hold_s": hold,
+            "contact_force_N": bounds.contact_force}
+    return {"t": ref.t, "duration": np.array(ref.duration), "force": ref.force, "active": ref.active,
+            "tau": ref.tau, "surfaces": np.array(ref.surfaces), "joint_names": np.array(ref.joint_names),
+            "phase_start": ref.phase_start, "meta": np.array(json.dumps(meta))}
 
 
 def _fidelity_section(results: dict, *, gated: bool) -> dict:

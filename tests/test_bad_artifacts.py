@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from cli_harness import assert_clean_error, run_cli
+from robots import robot_info
 
 S = "shift_weight"
 
@@ -52,6 +53,11 @@ def pristine(tmp_path_factory) -> Path:
                 "normal_force": np.zeros((n, 2)), "surface_xyz": np.zeros((n, 2, 3)),
                 "surfaces": np.array(["l_sole", "r_sole"])}
     np.savez_compressed(base / "simulate" / "flexible.npz", **stand_in)
+    joints = robot_info("hrp2").joint_names
+    reference = {"t": t, "force": np.zeros((n, 2, 3)), "tau": np.zeros((n, len(joints))),
+                 "surfaces": np.array(["l_sole", "r_sole"]), "joint_names": np.array(joints),
+                 "phase_start": np.array([0.0, t[-1]]), "meta": np.array(json.dumps({"contact_force_N": 5.0}))}
+    np.savez_compressed(base / "simulate" / "reference.npz", **reference)
     return runs
 
 
@@ -145,6 +151,7 @@ CASES = [
       for c in (truncated, text, random_bytes, empty, missing("q"), pickled)],
     ("import/trajectory.npz", truncated, ["simulate", S, "--plan-dir", "{base}/import", *SIM], f"mcsip import {S}"),
     *[("optimize/trajectory.npz", c, ["compare", S, *CMP], f"mcsip optimize {S}") for c in (truncated, text)],
+    *[("simulate/reference.npz", c, ["compare", S, *CMP], f"mcsip simulate {S}") for c in (truncated, text)],
     *[("simulate/flexible.npz", c, ["compare", S, *CMP], f"mcsip simulate {S}")
       for c in (truncated, text, random_bytes, missing("wrench"))],
     *[("optimize/summary.json", c, ["compare", S, *CMP], f"mcsip optimize {S}")

@@ -257,7 +257,7 @@ def test_estimate_bounds_the_peak_memory_of_a_short_exact_hessian_solve(tmp_path
     script.write_text(
         "import sys\nsys.path.insert(0, sys.argv[1])\n"
         "from test_bad_sizes_geometry import _dummy_problem\n"
-        "from pipeline.ipopt import solve\nfrom stages.optimize import ipopt_options\n"
+        "from pipeline.ipopt import solve\nfrom pipeline.solve import ipopt_options\n"
         "sc, prob = _dummy_problem('shift_weight', hessian='exact')\n"
         "solve(prob, prob.pack(prob.initial), options=ipopt_options(max_iter=3, hessian='exact'))\n")
     proc = subprocess.Popen([sys.executable, str(script), str(REPO_ROOT / "tests")], cwd=REPO_ROOT,

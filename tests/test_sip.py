@@ -85,7 +85,7 @@ def _family_ranges(prob):
 def test_shift_weight_solves(shift_weight):
     """IPOPT, with the optimize stage's settings (exact Hessian after the L-BFGS warm-up), solves ``shift_weight``
     (2 intervals per phase to keep the test short) to success from the import plan (``Solve_Succeeded``, or the
-    exact-Hessian stage's acceptable level, see ``stages.optimize.ipopt_options``): a feasible point (every row
+    exact-Hessian stage's acceptable level, see ``pipeline.solve.ipopt_options``): a feasible point (every row
     within 1e-5, scaled) with a lower cost than the initial plan's."""
     import yaml
 
@@ -94,7 +94,7 @@ def test_shift_weight_solves(shift_weight):
     from pipeline.ipopt import SUCCESS_STATUSES
     from pipeline.scenario import scenario_from_data
     from pipeline.sip import SipOptions, SipProblem
-    from stages.optimize import solve_sip
+    from pipeline.solve import solve_sip
 
     _, robot, _ = shift_weight
     path = REPO_ROOT / "scenarios" / "shift_weight.yaml"

@@ -1,0 +1,262 @@
+"""Solving the SIP: IPOPT's settings, the two-run solve (L-BFGS warm-up, then the exact Hessian), and a plan solve
+from a scenario's initial plan with the figures the optimize stages write.
+
+- :func:`ipopt_options`: the IPOPT options of one run;
+- :func:`solve_sip`: a :class:`pipeline.sip.SipProblem` (any :class:`pipeline.ipopt.NlpProblem` with the SIP's
+  ``constraints`` / ``objective``) from ``x0`` to an :class:`pipeline.ipopt.IpoptResult`;
+- :class:`PlanSolver`: builds the problem of a scenario from its initial plan (or a checkpoint), solves it by
+  :func:`solve_sip` with per-iteration progress lines and periodic checkpoints, and returns a
+  :class:`SolveOutcome` (the plan, the result, the ``summary.json`` figures). It writes no file: the caller
+  (``stages/optimize.py``) owns the artifacts.
+
+The measurements behind the settings, and the settings tried and not kept: ``docs/decisions.md``, "Solver
+settings: measurements behind the defaults".
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from pipeline.ipopt import IpoptResult, solve
+from pipeline.plan import Plan
+from pipeline.sip import SipOptions, SipProblem
+
+#: Iterations between two checkpoints of the best iterate (:meth:`PlanSolver.solve`).
+CHECKPOINT_EVERY = 10
+
+
+def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: float = 1e-5,
+                  hessian: str = "lbfgs", barrier: str = "monotone") -> dict:
+    """IPOPT options of one run of the SIP: an L-BFGS run or, with ``hessian="exact"``, the exact-Hessian run of
+    :func:`solve_sip`; ``barrier`` (exact only): ``"monotone"`` or ``"adaptive"`` (:func:`solve_sip`'s retry).
+
+    Every run: ``max_iter``; ``tol``, IPOPT's optimality tolerance (scaled problem); ``constr_viol_tol``, its
+    constraint violation tolerance (the scaled rows: torque / limit, force / (m g), residuals in cm, distances in
+    dm); the MUMPS AMD ordering (``mumps_pivot_order`` 0), faster on these augmented systems than the automatic
+    choice.
+
+    Exact Hessian, ``"monotone"``: the barrier parameter decreases monotonically (Fiacco-McCormick, from the warm
+    start's ``mu_init``), each barrier problem solved to ``barrier_tol_factor`` 100 times mu (with IPOPT's
+    default 10 a barrier problem can stall with its dual infeasibility just above that tolerance).
+    ``"adaptive"``: IPOPT's quality-function update, acceptable complementarity 1e-3. The acceptable level is a
+    safety net: 10 consecutive iterates with IPOPT's overall scaled NLP error <= 1, complementarity <= 1e-6
+    (monotone: a converged barrier problem at a larger mu is not a solution), violation <= 10
+    ``constr_viol_tol`` and a relative objective change <= 1e-4; :func:`solve_sip` then returns the best
+    *feasible* iterate of the run (violation <= ``constr_viol_tol``).
+
+    L-BFGS: history 6 (each iteration's low-rank update costs backsolves; a longer history is slower per
+    iteration and no better). Acceptable termination (``Solved_To_Acceptable_Level``) is a *stall test on a
+    feasible point*: 5 consecutive iterates with constraint violation <= ``constr_viol_tol`` (unscaled),
+    complementarity <= 1e-3 and a relative objective change <= 1e-3; the dual infeasibility is not part of it
+    (``acceptable_tol`` 1e20, ``acceptable_dual_inf_tol`` 1e10, IPOPT's default), because with the L-BFGS
+    Hessian it is dominated by the model error times the step (largest on the phase durations) and stays far
+    above ``tol`` while the iterates settle on a feasible point whose objective no longer changes; ``tol`` still
+    ends the solve as ``Solve_Succeeded`` when first-order optimality is reached.
+    """
+    common = {"max_iter": max_iter, "tol": tol, "constr_viol_tol": constr_viol_tol, "mumps_pivot_order": 0}
+    if hessian == "exact":
+        mu = ({"mu_strategy": "monotone", "barrier_tol_factor": 100.0, "acceptable_compl_inf_tol": 1e-6}
+              if barrier == "monotone" else {"mu_strategy": "adaptive", "acceptable_compl_inf_tol": 1e-3})
+        return common | mu | {"acceptable_tol": 1.0, "acceptable_iter": 10,
+                              "acceptable_constr_viol_tol": 10 * constr_viol_tol, "acceptable_obj_change_tol": 1e-4}
+    return common | {"mu_strategy": "adaptive", "limited_memory_max_history": 6,
+                     "acceptable_tol": 1e20, "acceptable_dual_inf_tol": 1e10,
+                     "acceptable_constr_viol_tol": constr_viol_tol, "acceptable_compl_inf_tol": 1e-3,
+                     "acceptable_obj_change_tol": 1e-3, "acceptable_iter": 5}
+
+
+#: IPOPT statuses of the exact-Hessian run after which :func:`solve_sip` does not retry with the adaptive barrier
+#: update: success, the caller's limits, and a failed evaluation (which the retry would meet again). The time
+#: budget and Ctrl-C are the result's ``stopped_by``.
+NO_RETRY_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_Iterations_Exceeded",
+                     "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded", "Invalid_Number_Detected")
+
+
+def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max_iter: int = 1000, tol: float = 1e-4,
+              constr_viol_tol: float = 1e-5, time_budget: float | None = None, progress=None, log_file=None,
+              notice=None) -> IpoptResult:
+    """Solve the SIP with IPOPT from ``x0`` (n,): one run with ``hessian`` ("lbfgs", "gauss-newton", or "exact"
+    with ``warmup_iter`` 0), or (``hessian="exact"``) an L-BFGS warm-up of ``warmup_iter`` iterations followed by
+    an exact-Hessian run.
+
+    Why two runs: far from the optimum (the import plan is infeasible) the Lagrangian's Hessian is strongly
+    indefinite, IPOPT's inertia correction adds a large multiple of I, Newton's steps are tiny and the barrier
+    parameter climbs; L-BFGS is positive definite by construction and brings the iterate near the feasible set
+    cheaply. The exact-Hessian run then starts warm from that iterate and its multipliers
+    (``warm_start_init_point``, ``mu_init`` 1e-3, bound pushes 1e-6, the monotone barrier update of
+    :func:`ipopt_options`) and converges to IPOPT's tolerance, which a quasi-Newton model of the Lagrangian does
+    not reach (it misses the curvature of the rows). Should that run fail otherwise than on a limit
+    (:data:`NO_RETRY_STATUSES`), it is run once more from the L-BFGS iterate with IPOPT's adaptive barrier update
+    (``notice(message)`` says so). A run that ends on IPOPT's acceptable level returns its best feasible iterate
+    (violation <= ``constr_viol_tol``) as a success.
+
+    ``max_iter`` and ``time_budget`` [s] bound all runs together; ``progress(record)`` sees one iteration
+    numbering over all runs (the record of :func:`pipeline.ipopt.solve` with ``iter`` offset and ``elapsed_s``
+    [s] since the start); ``log_file``: IPOPT's log (every run, appended). Returns the last run's
+    :class:`pipeline.ipopt.IpoptResult` with ``iterations``, ``wall_time_s`` and ``history`` over all runs.
+    """
+    t0 = time.perf_counter()
+    offset = {"iter": 0}
+
+    def prog(rec):
+        if progress is not None:
+            progress(dict(rec, iter=rec["iter"] + offset["iter"], elapsed_s=time.perf_counter() - t0))
+
+    def opts(h, n, barrier="monotone"):
+        o = ipopt_options(max_iter=n, tol=tol, constr_viol_tol=constr_viol_tol, hessian=h, barrier=barrier)
+        if log_file is not None:
+            o.update({"output_file": str(log_file), "file_print_level": 5, "file_append": "yes"})
+        return o
+
+    def exact_from_warmup(done, barrier):
+        # the exact-Hessian run, warm from the L-BFGS iterate and its multipliers, after ``done`` iterations
+        offset["iter"] = done + 1
+        o = opts("exact", max(max_iter - done, 1), barrier)
+        o.update({"warm_start_init_point": "yes", "mu_init": 1e-3, "warm_start_bound_push": 1e-6,
+                  "warm_start_mult_bound_push": 1e-6})
+        return solve(problem, first.x, options=o, time_budget=remaining(), progress=prog,
+                     feasibility_tol=constr_viol_tol, lam_g0=first.lam_g, lam_x0=first.lam_x)
+
+    def remaining():
+        return None if time_budget is None else max(time_budget - (time.perf_counter() - t0), 1.0)
+
+    if hessian != "exact" or warmup_iter <= 0:
+        return solve(problem, x0, options=opts("lbfgs" if hessian != "exact" else "exact", max_iter),
+                     time_budget=remaining(), progress=prog, feasibility_tol=constr_viol_tol)
+    first = solve(problem, x0, options=opts("lbfgs", min(warmup_iter, max_iter)), time_budget=remaining(),
+                  progress=prog, feasibility_tol=constr_viol_tol, use_problem_hessian=False)
+    if first.stopped_by is not None or first.iterations >= max_iter:   # stopped, or max_iter spent on the warm-up
+        return first
+    second = exact_from_warmup(first.iterations, "monotone")
+    if not second.success and second.stopped_by is None and second.status not in NO_RETRY_STATUSES:
+        # the monotone barrier update failed: once more from the warm-up's end point, with IPOPT's adaptive update
+        if notice is not None:
+            notice(f"exact-Hessian run ended with {second.status} after {second.iterations} iterations; "
+                   "again from the L-BFGS iterate with the adaptive barrier update")
+        retry = exact_from_warmup(first.iterations + second.iterations, "adaptive")
+        retry.iterations += second.iterations
+        retry.history = second.history + retry.history
+        second = retry
+    if second.status == "Solved_To_Acceptable_Level" and not second.success and second.best_violation <= constr_viol_tol:
+        xb = second.best_x                                   # the best feasible iterate (see ipopt_options)
+        gb = problem.constraints(xb)
+        second.x, second.f, second.g = xb, problem.objective(xb), gb
+        second.max_violation = second.best_violation
+        second.success = True
+    second.iterations += first.iterations
+    second.wall_time_s = time.perf_counter() - t0
+    second.history = first.history + second.history
+    return second
+
+
+@dataclass(frozen=True)
+class SolveSettings:
+    """How :class:`PlanSolver` runs :func:`solve_sip` (the optimize stage's options of the same names)."""
+
+    hessian: str = "exact"                 # "exact" (after the L-BFGS warm-up), "lbfgs" or "gauss-newton"
+    warmup_iter: int = 60                  # L-BFGS iterations before the exact-Hessian run
+    max_iter: int = 1000                   # IPOPT iterations over all runs
+    tol: float = 1e-4                      # IPOPT optimality tolerance (scaled problem)
+    constr_viol_tol: float = 1e-5          # IPOPT constraint violation tolerance (scaled rows)
+    time_budget: float | None = None       # [s] wall time over all runs; None: no limit
+
+
+@dataclass
+class SolveOutcome:
+    """A finished (or stopped) solve: ``result`` from :func:`solve_sip`, ``x`` (n,) the returned point (the
+    result's ``x`` on success, else its best iterate), ``plan`` the plan at ``x`` (``meta``: stage,
+    discretization, status, success), ``wall_time_s`` [s] of the solve, ``log_lines`` one progress line per
+    iteration."""
+
+    problem: SipProblem
+    result: IpoptResult
+    x: np.ndarray
+    plan: Plan
+    wall_time_s: float
+    log_lines: list[str] = field(default_factory=list)
+
+    def violations(self) -> dict[str, float]:
+        """Max scaled violation per family at ``x`` (:meth:`pipeline.sip.SipProblem.family_violations`)."""
+        return self.problem.family_violations(self.x)
+
+    def summary(self, scenario: str) -> dict:
+        """The figures of ``summary.json`` (see ``stages/optimize.py``) for the scenario named ``scenario``."""
+        problem, result, x = self.problem, self.result, self.x
+        rows, _ = problem.jacobian_structure()
+        viol = problem.family_violations(x)
+        rem = problem.approximation_remainder(x)
+        return {
+            "scenario": scenario, "discretization": problem.options.discretization, "status": result.status,
+            "success": bool(result.success), "stopped_by": result.stopped_by, "iterations": result.iterations,
+            "wall_time_s": round(self.wall_time_s, 2), "n_variables": problem.n,
+            "n_free_variables": free_variables(problem), "n_constraints": problem.m,
+            "constraints_by_family": problem.family_sizes(), "jacobian_nonzeros": int(rows.size),
+            "objective": problem.cost_terms(x), "max_violation_by_family": viol,
+            "max_violation": float(max(viol.values())), "approximation_remainder": rem,
+            "durations_s": self.plan.durations.tolist(),
+            "worst_constraints": problem.violations(x, top=8),
+        }
+
+
+def free_variables(problem) -> int:
+    """Number of variables whose bounds differ (the others are fixed by them)."""
+    return int(np.sum(problem.x_lb < problem.x_ub))
+
+
+class PlanSolver:
+    """The SIP of ``scenario`` for ``robot`` (``options``: :class:`pipeline.sip.SipOptions`), built around the
+    initial plan ``initial`` and started from ``start`` (a checkpoint's plan; None: ``initial``)."""
+
+    def __init__(self, scenario, robot, initial: Plan, options: SipOptions, *, start: Plan | None = None):
+        t_build = time.perf_counter()
+        self.scenario = scenario
+        self.problem = SipProblem(scenario, robot, initial, options)
+        self.x0 = self.problem.pack(initial)
+        if start is not None:
+            self.x0 = self.problem.pack(start)
+        self.build_time_s = time.perf_counter() - t_build
+
+    def describe(self) -> str:
+        """One line: the problem's size (variables, free ones, rows per family, Jacobian nonzeros) and build time."""
+        problem = self.problem
+        rows, _ = problem.jacobian_structure()
+        sizes = problem.family_sizes()
+        return (f"{problem.options.discretization}: {problem.n} variables ({free_variables(problem)} free), "
+                f"{problem.m} constraints ({', '.join(f'{k} {v}' for k, v in sizes.items())}), {rows.size} "
+                f"Jacobian nonzeros; built in {self.build_time_s:.1f} s")
+
+    def solve(self, settings: SolveSettings, *, echo: Callable[[str], None] | None = None,
+              checkpoint: Callable[[Plan], None] | None = None, log_file: Path | None = None) -> SolveOutcome:
+        """Run :func:`solve_sip` with ``settings``. ``echo(line)``: progress lines (the first iterations, then at
+        most one a second) and the retry notice; ``checkpoint(plan)``: the best iterate so far, every
+        :data:`CHECKPOINT_EVERY` iterations; ``log_file``: IPOPT's log."""
+        problem = self.problem
+        log_lines: list[str] = []
+        state = {"last_print": 0.0, "best_saved": -1}
+
+        def progress(rec):
+            line = (f"iter {rec['iter']:4d}  f {rec['f']:12.5e}  max violation {rec['violation']:9.2e}  "
+                    f"{rec['elapsed_s']:7.1f} s")
+            log_lines.append(line)
+            now = time.perf_counter()
+            if echo is not None and (now - state["last_print"] > 1.0 or rec["iter"] < 3):
+                echo(line)
+                state["last_print"] = now
+            if checkpoint is not None and rec["iter"] % CHECKPOINT_EVERY == 0 and rec["iter"] != state["best_saved"]:
+                state["best_saved"] = rec["iter"]
+                checkpoint(problem.unpack(rec["best_x"]))
+
+        t0 = time.perf_counter()
+        result = solve_sip(problem, self.x0, hessian=settings.hessian, warmup_iter=settings.warmup_iter,
+                           max_iter=settings.max_iter, tol=settings.tol, constr_viol_tol=settings.constr_viol_tol,
+                           time_budget=settings.time_budget, progress=progress, log_file=log_file, notice=echo)
+        wall = time.perf_counter() - t0
+        x = result.x if result.success else result.best_x
+        plan = problem.unpack(x)
+        plan.meta.update(stage="optimize", discretization=problem.options.discretization, status=result.status,
+                         success=bool(result.success))
+        return SolveOutcome(problem=problem, result=result, x=x, plan=plan, wall_time_s=wall, log_lines=log_lines)
