@@ -263,7 +263,10 @@ cost:                               # eq. 6.1: a int sum tau^2 dt + b int sum je
 constant_joints: [HEAD_JOINT0, HEAD_JOINT1, RARM_JOINT4, RARM_JOINT5, RARM_JOINT6, LARM_JOINT4, LARM_JOINT5,
                   LARM_JOINT6]
 
-duration_bounds: [0.2, 5.0]         # [min, max] of every phase duration [s], max <= 60
+duration_bounds: [0.5, 5.0]         # [min, max] of every phase duration [s], max <= 60. At least 0.5 s: the
+                                    # cost's duration term pushed 7 of 13 phases to a 0.2 s bound, every load
+                                    # transfer and the seat's pickup in 0.2 s (the paper's authors slowed such
+                                    # first solutions down, Section 6.3; its 13 phases average 0.9 s)
 
 # While a contact holds, each of its fixed and constant components moves slower than this, touchdowns included
 # (1 mm/s, 1 mrad/s; the default if omitted): a surface still moving in contact is an impact or a slide that the
