@@ -292,8 +292,8 @@ class CollisionSettings:
 
     A robot-environment pair (body, env) is skipped in the phases where a contact of a surface carried by that
     robot body holds with that environment body: r_foot-floor while r_sole touches the floor, waist-chair_seat
-    while sitting (see :meth:`Scenario.robot_environment_pairs` and :attr:`Scenario.surface_bodies`). HRP-2's
-    wrist pads are on no collision body, so the hand-table pairs always hold. In the phase just before a contact
+    while sitting (see :meth:`Scenario.robot_environment_pairs` and :attr:`Scenario.surface_bodies`). The
+    hand-table pairs always hold (HRP-2's wrist pads have bodies of their own). In the phase just before a contact
     is created (or just after it is released) the pair is checked, and its distance tends to 0 at that boundary.
     """
 
@@ -873,7 +873,7 @@ def _surface_bodies(robot: str, info) -> dict[str, tuple[str, ...]]:
     """Robot surface -> the collision bodies that carry it: those with a primitive on the surface's link.
 
     Their pairs with the touched environment body are skipped while the contact holds. A surface on a link
-    without primitives (HRP-2's wrist pads) has none: every pair stays checked. ``SurfaceInfo.bodies`` takes
+    without primitives has none: every pair stays checked. ``SurfaceInfo.bodies`` takes
     precedence if the robot description provides it.
     """
     out: dict[str, tuple[str, ...]] = {}

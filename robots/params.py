@@ -309,7 +309,7 @@ def load_spec(path: Path) -> RobotSpec:
         capsules.append(cs)
         if cs.body.startswith("r_"):
             capsules.append(CapsuleSpec(_mirror_name(cs.body), _mirror_name(cs.link), _my(cs.p_from),
-                                        _my(cs.p_to), cs.radius))
+                                        _my(cs.p_to), cs.radius, None if cs.pad is None else _mirror_name(cs.pad)))
 
     adjacent: set[frozenset[str]] = set()
     for a, b2 in raw["adjacent"]:

@@ -8,7 +8,7 @@
 # The table and chair dimensions are not published in the paper: every dimension below is CHOSEN (ordinary
 # furniture sizes), as are the foot placements and the seat target. They were chosen with a throw-away static
 # IK on robots/hrp2/params.yaml so that every phase's contact set and every stance has a posture within the
-# joint limits, clear of all 70 pairs by the margin, with the CoM over the contact points: with the seat top at
+# joint limits, clear of all pairs by the margin, with the CoM over the contact points: with the seat top at
 # 0.42 m HRP-2 can only sit on the front of the seat (thigh capsules clear the seat edge), the feet 0.23 m in
 # front of the waist, so the chair's front edge is 0.35 m behind the start and each step is 0.10 m. The
 # import stage tunes the exact targets.
@@ -163,14 +163,17 @@ initial_posture:                    # joint -> angle [rad] overriding half-sitti
 collision:
   margin: 0.01                      # epsilon [m]: every distance stays >= margin
   pairs:                            # at most 500 in all
-    # 36 robot-environment pairs [robot body, environment body]. A pair is skipped in the phases where that
-    # body's surface touches that body (foot-floor while standing on it, waist-chair_seat when sitting); the
-    # wrist pads are on no collision body, so the hands and forearms are always kept out of the table.
+    # 38 robot-environment pairs [robot body, environment body]. A pair is skipped in the phases where that
+    # body's surface touches that body (foot-floor while standing on it, wrist pad-table while leaning on it,
+    # waist-chair_seat when sitting); the hands and forearms are always kept out of the table. The paper has
+    # 70 pairs in all; the two wrist pads are ours (robots/hrp2/params.yaml).
     robot_environment:
       - [r_foot, floor]             # swing feet above the floor
       - [l_foot, floor]
       - [r_hand, table_top]         # arms on and above the table
       - [l_hand, table_top]
+      - [r_wrist_pad, table_top]    # the wrist pads above the table until they touch it
+      - [l_wrist_pad, table_top]
       - [r_forearm, table_top]
       - [l_forearm, table_top]
       - [r_upper_arm, table_top]

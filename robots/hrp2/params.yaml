@@ -175,6 +175,9 @@ collision:
   - {body: r_upper_arm, link: RARM_LINK2, capsule: {from: [0.0, 0.0, -0.05], to: [0.0, 0.0, -0.20], radius: 0.055}}
   - {body: r_forearm, link: RARM_LINK3, capsule: {from: [0.0, 0.0, -0.04], to: [0.0, 0.0, -0.205], radius: 0.045}}
   - {body: r_hand, link: RARM_LINK6, capsule: {from: [0.0, 0.0, 0.0], to: [0.0, 0.0, -0.08], radius: 0.03}}
+  # the wrist pad (surface r_wrist: a sphere of radius 0.04 on the wrist axes): without it the planner let the pad
+  # clip the table's edge on its way to the table top, the hand and forearm capsules being clear
+  - {body: r_wrist_pad, link: RARM_LINK5, capsule: {from: [0.0, 0.0, 0.001], to: [0.0, 0.0, -0.001], radius: 0.04}, pad: r_wrist}
 
 # Pairs never checked for self-collision: links joined by a joint chain of length <= 1 between their bodies,
 # or overlapping by construction.
@@ -187,6 +190,8 @@ adjacent:
   - [torso, head]
   - [r_upper_arm, r_forearm]
   - [r_forearm, r_hand]
+  - [r_forearm, r_wrist_pad]
+  - [r_hand, r_wrist_pad]
 
 # Half-sitting posture [S4], degrees; unlisted joints are 0.
 half_sitting:
