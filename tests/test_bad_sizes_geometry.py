@@ -209,7 +209,7 @@ def _family_nonzeros(prob) -> dict:
         "sit_on_chair-linear-load"])
 def test_estimate_counts_are_exactly_the_sip_problems(name, options):
     """Variables, rows and Jacobian nonzeros per family and the Hessian pattern's nonzeros, from the scenario and
-    the parameter file alone, equal the built SipProblem's (sit_on_chair: regions, cylinders, 70 pairs)."""
+    the parameter file alone, equal the built SipProblem's (sit_on_chair: regions, cylinders, 72 pairs)."""
     from pipeline.problem_size import estimate_problem_size
 
     sc, prob = _dummy_problem(name, hessian="lbfgs", **options)

@@ -174,9 +174,9 @@ def fcl_distances(fd, robot, q):
 
 
 def test_coal_and_fcl_agree_on_every_pair(robot, scenario):
-    """At 20 random configurations the coal and python-fcl distances of all 70 pairs agree to 1e-6 m."""
+    """At 20 random configurations the coal and python-fcl distances of all 72 pairs agree to 1e-6 m."""
     cm, fd = CollisionModel(robot, scenario), FclDistance(robot.spec, scenario)
-    assert fd.names == cm.names and len(cm.names) == 70
+    assert fd.names == cm.names and len(cm.names) == 72
     D_coal, D_fcl = [], []
     for q in random_configurations(robot, 20, seed=11):
         D_coal.append(cm.pair_distances(q).value)

@@ -58,7 +58,12 @@ def test_initial_trajectory_passes_through_the_stances_at_rest_ends(imported):
     sc = load_scenario("sit_on_chair")
     assert [b.shape for b in plan.beta] == [(len(p.contacts), 2) for p in sc.phases]
     assert all(np.array_equal(b, w) for b, w in zip(plan.beta, initial_shares(sc)))   # gamma 1, 0 at transitions
-    assert all(np.all((b == 1.0) | (b == 0.0)) for b in plan.beta) and any(np.any(b == 0.0) for b in plan.beta)
+    assert sc.sip.load_transfer in ("continuous", "linear")
+    if sc.sip.load_transfer == "continuous":                     # 1 inside a contact life, 0 at its ends
+        assert all(np.all((b == 1.0) | (b == 0.0)) for b in plan.beta)
+    else:                                                        # linear shares: weights within [0, 1]
+        assert all(np.all((b >= 0.0) & (b <= 1.0)) for b in plan.beta)
+    assert any(np.any(b == 0.0) for b in plan.beta)
 
 
 @pytest.mark.parametrize("name", ["shift_weight", "sit_on_chair"])

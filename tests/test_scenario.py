@@ -138,14 +138,15 @@ def test_pose_rotation_is_rz_ry_rx():
 
 
 def test_sit_on_chair_matches_the_paper_sequence():
-    """13 phases in the paper's contact order, 70 pairs (36 + 34), head and wrist joints constant."""
+    """13 phases in the paper's contact order, the paper's 70 pairs (36 + 34) and the two wrist pads' with the
+    table, head and wrist joints constant."""
     sc = load_scenario("sit_on_chair")
     expected = [
         "LF0 RF0", "LF0 RF0 LW", "LF0 LW", "LF0 RF1 LW", "LF0 RF1 LW RW", "RF1 LW RW", "LF1 RF1 LW RW",
         "LF1 LW RW", "LF1 RF2 LW RW", "RF2 LW RW", "LF2 RF2 LW RW", "LF2 RF2 LW", "LF2 RF2 LW SEAT",
     ]
     assert [" ".join(p.contacts) for p in sc.phases] == expected
-    assert len(sc.collision.robot_environment) == 36 and len(sc.collision.self_pairs) == 34
+    assert len(sc.collision.robot_environment) == 38 and len(sc.collision.self_pairs) == 34
     assert sc.sip.intervals_per_phase == 6 and sc.sip.poly_order == 5
     assert (sc.cost.torque, sc.cost.jerk, sc.cost.duration) == (1e-2, 1e-5, 4.0)
     assert set(sc.constant_joints) == {"HEAD_JOINT0", "HEAD_JOINT1", "RARM_JOINT4", "RARM_JOINT5", "RARM_JOINT6",
@@ -368,7 +369,7 @@ EDITED_CASES = [
     ("duplicate_self_pair", "shift_weight", _append("collision.pairs.self", ["l_foot", "r_foot"]),
      ["collision.pairs.self[4]", "duplicate pair [l_foot, r_foot]", "collision.pairs.self[0]"]),
     ("duplicate_env_pair", "sit_on_chair", _append("collision.pairs.robot_environment", ["r_foot", "floor"]),
-     ["collision.pairs.robot_environment[36]", "duplicate pair"]),
+     ["collision.pairs.robot_environment[38]", "duplicate pair"]),
     ("self_pair_with_itself", "shift_weight", _append("collision.pairs.self", ["head", "head"]),
      ["collision.pairs.self[4]", "with itself"]),
     ("unknown_shape", "shift_weight", _set("environment.floor.shape", "sphere"),
