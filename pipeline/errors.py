@@ -12,19 +12,16 @@ Ctrl-C (:class:`Interrupted`).
 
 from __future__ import annotations
 
+# The root, ModelError and the message helper live in robots.errors, so that robots (below pipeline) raises
+# McsipErrors without importing pipeline; they are part of this module's API.
+from robots.errors import McsipError, ModelError, unknown_name_message
 
-class McsipError(Exception):
-    """Root of every error mcsip raises on purpose. ``exit_code`` is what the CLI returns."""
-
-    exit_code = 2
+__all__ = ["McsipError", "ScenarioError", "ModelError", "ArtifactError", "OutputError", "InfeasibleError",
+           "SolverError", "NotConverged", "Interrupted", "SimulationError", "FidelityError", "unknown_name_message"]
 
 
 class ScenarioError(McsipError):
     """A scenario file is missing, malformed or inconsistent with the robot."""
-
-
-class ModelError(McsipError):
-    """A robot model or its parameter file is invalid, or a name is unknown to it."""
 
 
 class ArtifactError(McsipError):
@@ -79,9 +76,3 @@ class FidelityError(McsipError):
         super().__init__(message)
         self.verdict = verdict or {}
 
-
-def unknown_name_message(kind: str, name: str, valid) -> str:
-    """Return "unknown <kind> 'name'; valid: a, b, c" with the valid names sorted."""
-    names = sorted(str(v) for v in valid)
-    shown = ", ".join(names) if len(names) <= 80 else ", ".join(names[:80]) + f", ... ({len(names)} in all)"
-    return f"unknown {kind} {name!r}; valid: {shown}"

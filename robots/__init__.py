@@ -10,11 +10,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from pipeline.errors import ModelError, unknown_name_message
-from robots.params import FootSpec, RobotSpec, load_spec
+from robots.errors import ModelError, unknown_name_message
+
+if TYPE_CHECKING:                      # robots.params (numpy, PyYAML) is imported when a robot is first read
+    from robots.params import FootSpec, RobotSpec
 
 ROBOTS_DIR = Path(__file__).resolve().parent
+
+#: Standard gravity [m/s^2], the value Pinocchio uses by default; the MJCF writes it and every module of
+#: ``pipeline`` takes it from here (as ``pipeline.GRAVITY``).
+GRAVITY = 9.81
 
 
 def robot_names() -> tuple[str, ...]:
@@ -27,6 +34,8 @@ def robot_spec(name: str) -> RobotSpec:
     """The parsed parameter file of robot ``name`` (cached)."""
     if name not in robot_names():
         raise ModelError(unknown_name_message("robot", name, robot_names()))
+    from robots.params import load_spec
+
     return load_spec(ROBOTS_DIR / name / "params.yaml")
 
 

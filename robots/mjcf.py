@@ -24,7 +24,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from pipeline import GRAVITY
+from robots import GRAVITY
 from robots.params import AXES, Inertial, RobotSpec
 
 TIMESTEP = 0.001       # [s]

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pipeline.errors import ModelError
+from robots.errors import ModelError
 
 AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
@@ -155,7 +155,7 @@ class RobotSpec:
         for f in self.feet:
             if side_or_sole in (f.side, f.sole):
                 return f
-        from pipeline.errors import unknown_name_message
+        from robots.errors import unknown_name_message
 
         raise ModelError(unknown_name_message("foot", side_or_sole, tuple(f.sole for f in self.feet)))
 
@@ -184,7 +184,7 @@ class RobotSpec:
         for j in self.joints:
             if j.name == name:
                 return j
-        from pipeline.errors import unknown_name_message
+        from robots.errors import unknown_name_message
 
         raise ModelError(unknown_name_message("joint", name, self.joint_names))
 
