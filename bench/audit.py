@@ -33,7 +33,7 @@ def bench_audit(rate: float = 1000.0, runs_dir: str = "runs") -> dict:
     """Audit wall time [s] on sit_on_chair at ``rate`` [Hz], its parts, and the all-pairs fcl variant."""
     from pipeline.audit import audit_plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     robot = load_robot("hrp2")
     scenario = load_scenario("sit_on_chair")

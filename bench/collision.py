@@ -31,7 +31,7 @@ def bench_collision(repeat: int = 15) -> dict:
     from pipeline.collision import CollisionModel
     from pipeline.fcl_distance import FclDistance
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     robot = load_robot("hrp2")
     scenario = load_scenario("sit_on_chair")

@@ -51,7 +51,7 @@ def breakdown(scenario_dir: Path, run: str = "flexible", scenario_ref: str | Non
     from pipeline import GRAVITY
     from pipeline.fidelity import feet_of, planned_contacts
     from pipeline.mjscene import build_scene
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.simulation import load_reference
     from robots import robot_spec
     from robots.mjcf import TIMESTEP

@@ -26,7 +26,7 @@ REACH_ARM_JOINTS = 4
 
 def first_stance(scenario, duration: float):
     """``scenario`` reduced to one phase of ``duration`` [s] holding the contacts of its first phase."""
-    from pipeline.scenario import Phase
+    from pipeline.scenario.schema import Phase
 
     phase = Phase(index=0, contacts=scenario.phases[0].contacts, duration=duration)
     return dataclasses.replace(scenario, phases=(phase,))
@@ -272,7 +272,7 @@ def bench_simulate() -> dict:
 
     from pipeline.mjscene import build_scene
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.simulation import load_reference, simulate
 
     robot = load_robot("hrp2")

@@ -21,7 +21,7 @@ def _initial_plan(scenario: str):
     from pipeline.guess import initial_plan
     from pipeline.perf import single_threaded_blas
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     single_threaded_blas()
     sc = load_scenario(scenario)
@@ -33,7 +33,7 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
     """``log_file``: IPOPT's log (default ``runs/bench/solve_<scenario>.ipopt.log``)."""
     from pipeline import REPO_ROOT
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
     from pipeline.solve import solve_sip
 

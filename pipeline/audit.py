@@ -40,7 +40,7 @@ family                        margin of each named constraint                   
 ``friction`` (point.cone)     ``mu Fn - |Ft|`` (Coulomb cone, eq. 3.4)                   N
 ``contact_position``          ``-|e|``, e = x, y, z of ``R_t^T (p - p_t)``               m
 ``contact_orientation``       ``-|e|``, e = components of ``log3(R_t^T R)``              rad
-``contact_region`` (c.u, c.v) ``h - |a (p - c)|``: inside the surface (pipeline.region)    m
+``contact_region`` (c.u, c.v) ``h - |a (p - c)|``: inside the surface (pipeline.scenario.region)    m
 ``collision`` (pair)          ``d - margin_required``                                    m
 ``contact_velocity``          ``1 - |de/dt| / limit``, e = each fixed and constant       -
 (contact.component)           component of the contact vector (as ``contact_*``)
@@ -73,7 +73,7 @@ own pass / fail in ``audit.json``, ``audit.md``, ``junit.xml``), but does not de
 with ``sip.load_transfer: free`` (the paper's formulation lets the forces jump, on purpose).
 
 Collision pairs. A robot-environment pair is not checked in the phases where that body touches that environment
-body (:meth:`pipeline.scenario.Scenario.robot_environment_pairs`). In the phase before a touch-down or after a
+body (:meth:`pipeline.scenario.schema.Scenario.robot_environment_pairs`). In the phase before a touch-down or after a
 lift-off of such a pair (a swing foot and the floor) its distance is ~0 at the boundary by construction, so
 within ``transition_window`` of that boundary (default: one SIP interval, ``T_k / intervals_per_phase``, the
 optimizer's "transition" intervals) the required margin is 0: no penetration, instead of the pair's margin
@@ -113,7 +113,7 @@ from pipeline import GRAVITY
 from pipeline.contact import share_weights
 from pipeline.errors import ArtifactError, InfeasibleError, McsipError
 from pipeline.plan import plan_share
-from pipeline.scenario import POSE_COMPONENTS
+from pipeline.scenario.schema import POSE_COMPONENTS
 
 #: Constraint families, in report order.
 FAMILIES = ("joint_position", "joint_velocity", "torque", "friction", "contact_position", "contact_orientation",
@@ -171,7 +171,7 @@ class Tolerances:
     contact_position: float = 1e-3
     # Contact drift of fixed and constant rotation components [rad].
     contact_orientation: float = 1e-2
-    # A partially defined contact's surface frame within its environment face (pipeline.region) [m].
+    # A partially defined contact's surface frame within its environment face (pipeline.scenario.region) [m].
     contact_region: float = 1e-4
     # Collision: d >= margin_required - this [m].
     collision: float = 1e-4
@@ -471,7 +471,7 @@ def required_margins(scenario, samples: Samples, phase_start, durations, interva
     """Margin each pair must keep at each sample [m], shape (n, n_pairs); NaN where the pair is not checked.
 
     ``pairs``: the (a, b) body pairs, robot-environment then self; each needs its margin
-    (:meth:`pipeline.scenario.CollisionSettings.pair_margin`: its own or ``collision.margin``).
+    (:meth:`pipeline.scenario.schema.CollisionSettings.pair_margin`: its own or ``collision.margin``).
     A robot-environment pair checked in phase k but not in k-1 (lift-off) or k+1 (touch-down) needs only 0
     within ``transition_window`` [s] (default one spline interval of phase k) of that boundary.
     """
@@ -804,8 +804,8 @@ def _skew(w: np.ndarray) -> np.ndarray:
 
 def _contact_region(scenario, S: Samples, surf_p):
     """Margins [m] of every partially defined contact's surface frame inside its environment face
-    (:func:`pipeline.region.contact_regions`) over the contact's span: (names ``<contact>.u``/``.v``, (n, m))."""
-    from pipeline.region import contact_regions
+    (:func:`pipeline.scenario.region.contact_regions`) over the contact's span: (names ``<contact>.u``/``.v``, (n, m))."""
+    from pipeline.scenario.region import contact_regions
 
     names, cols = [], []
     n = S.t.size

@@ -51,8 +51,8 @@ def _cmd_model(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from pipeline.problem_size import check_problem_size
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.problem_size import check_problem_size
+    from pipeline.scenario.schema import load_scenario
 
     scenario = load_scenario(args.scenario)
     check_problem_size(scenario)               # the optimizer's problem fits in memory (its default options)

@@ -212,8 +212,8 @@ def a_posteriori(x_refined, f_refined, x_sample, f_sample, interior, atol: float
 
 
 def is_ground(env) -> bool:
-    """True for a ground plane treated by ``split_ground``: :meth:`pipeline.scenario.EnvironmentBody.is_ground` (a
-    level box at least :data:`pipeline.scenario.GROUND_EXTENT` wide in x and y, a floor)."""
+    """True for a ground plane treated by ``split_ground``: :meth:`pipeline.scenario.schema.EnvironmentBody.is_ground` (a
+    level box at least :data:`pipeline.scenario.schema.GROUND_EXTENT` wide in x and y, a floor)."""
     return env.is_ground()
 
 
@@ -235,7 +235,7 @@ class CollisionModel:
     """Coal collision geometry of a robot in a scenario and the interval minima of the scenario's pairs.
 
     ``robot``: :class:`~pipeline.robot.RobotModel` (its Pinocchio model; this object keeps its own Data).
-    ``scenario``: :class:`~pipeline.scenario.Scenario` with the environment, the pairs, ``sip`` settings.
+    ``scenario``: :class:`~pipeline.scenario.schema.Scenario` with the environment, the pairs, ``sip`` settings.
     ``samples``, ``activation_distance`` [m]: override ``scenario.sip.collision_samples`` /
     ``activation_distance`` (e.g. ``activation_distance=np.inf`` refines every entry).
     ``tau_tolerance``: final golden-section bracket in normalized time (1e-3 of the interval: the value error
@@ -243,7 +243,7 @@ class CollisionModel:
     ``gjk_tolerance``, ``epa_tolerance``: coal's convergence thresholds; tighter than coal's 1e-6 default
     because capsule-cylinder distances converge linearly and the value error is of that order.
     ``split_ground``: a robot body against a *ground* (:func:`is_ground`: a level box at least
-    :data:`pipeline.scenario.GROUND_EXTENT` wide, the floor) becomes one pair per end sphere of its capsules, named
+    :data:`pipeline.scenario.schema.GROUND_EXTENT` wide, the floor) becomes one pair per end sphere of its capsules, named
     ``collision/<body>-<env>#<i>``. A capsule's distance to a plane is the smaller of its end spheres'
     distances, so these rows say exactly what the capsule row says; but a level foot (pitch 0, where a planned
     swing foot sits) is at the kink of that minimum, where IPOPT's iterates zigzag, while each sphere's distance

@@ -48,7 +48,7 @@ import numpy as np
 
 from pipeline.errors import InfeasibleError, ModelError, unknown_name_message
 
-#: The six components of a contact vector (same order as :data:`pipeline.scenario.POSE_COMPONENTS`).
+#: The six components of a contact vector (same order as :data:`pipeline.scenario.schema.POSE_COMPONENTS`).
 POSE_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 #: Friction constraint forms, see the module docstring.
@@ -61,7 +61,7 @@ DEFAULT_ALPHA = 1000.0
 #: ``"beta"``, the paper's beta > 0 with gamma = 1 / beta; ``"gamma"``, gamma itself >= 0 (zero: no load).
 SHARES = ("beta", "gamma")
 
-#: The share parametrization of each ``sip.load_transfer`` (:mod:`pipeline.scenario`): ``free`` is the paper's
+#: The share parametrization of each ``sip.load_transfer`` (:mod:`pipeline.scenario.schema`): ``free`` is the paper's
 #: beta linear over each phase; ``continuous`` has gamma piecewise linear over the motion, zero where a contact
 #: is created or released (:mod:`pipeline.sip`).
 SHARE_OF_LOAD_TRANSFER = {"free": "beta", "continuous": "gamma", "linear": "gamma"}
@@ -157,7 +157,7 @@ class ContactModel:
 
     @classmethod
     def from_scenario(cls, robot, contact) -> "ContactModel":
-        """From a :class:`pipeline.scenario.Contact`: name, surface, target, components, friction, alpha, points."""
+        """From a :class:`pipeline.scenario.schema.Contact`: name, surface, target, components, friction, alpha, points."""
         return cls.create(robot, contact.name, contact.surface, target_position=contact.target.translation(),
                           target_rotation=contact.target.rotation(), fixed=contact.fixed,
                           constant=contact.constant,

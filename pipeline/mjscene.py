@@ -2,7 +2,7 @@
 
 :func:`compose_scene` parses the robot document of :func:`robots.mjcf.mjcf_string` (it stays the root model, so
 its joint, actuator, site and keyframe names are unchanged), builds the environment as a second MJCF model
-(one static geom per :class:`~pipeline.scenario.EnvironmentBody`, a ground plane if the scenario has no
+(one static geom per :class:`~pipeline.scenario.schema.EnvironmentBody`, a ground plane if the scenario has no
 ``floor``) and attaches it: environment geoms are named ``environment/<body>``. :func:`build_scene` compiles
 it and returns the model with its name maps (:class:`SceneIndex`).
 

@@ -126,7 +126,7 @@ class Plan:
 
     def check_fits(self, scenario, *, path: Path, producer: str) -> None:
         """:class:`ArtifactError` unless this plan (read from ``path``) has the phases, contacts and SIP intervals
-        of ``scenario`` (:class:`pipeline.scenario.Scenario`): a plan made before the scenario's ``sip`` or
+        of ``scenario`` (:class:`pipeline.scenario.schema.Scenario`): a plan made before the scenario's ``sip`` or
         ``phases`` changed cannot start the optimizer; ``producer`` re-creates it."""
         counts = [len(b) for b in self.beta]
         expected = [len(scenario.phase_contacts(k)) for k in range(scenario.num_phases)]

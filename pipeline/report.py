@@ -423,7 +423,7 @@ def _timing_section(base: Path) -> list[str]:
         starts = None
     lo, contacts = None, ["-"] * len(durations)
     try:
-        from pipeline.scenario import load_scenario
+        from pipeline.scenario.schema import load_scenario
 
         sc = load_scenario(base.name)
         if sc.num_phases == len(durations):

@@ -45,7 +45,7 @@ GOES_ON = {NotConverged: "not_converged", FidelityError: "verdict_failed"}
 class StageContext:
     """What a stage gets: its scenario, where to read and write, its options."""
 
-    scenario: object          # pipeline.scenario.Scenario
+    scenario: object          # pipeline.scenario.schema.Scenario
     scenario_path: Path
     runs_dir: Path
     out_dir: Path             # this stage's directory
@@ -146,7 +146,7 @@ def _input_hash(module, name: str, scenario, scenario_path: Path, runs_dir: Path
 
 def run_single_stage(name: str, args: argparse.Namespace) -> int:
     """``mcsip <stage> SCENARIO [options]``: run one stage now (no up-to-date check)."""
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     import stages
 
     module = stages.stage_module(name)
@@ -212,7 +212,7 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False, unti
     """Run the pipeline on a scenario, through stage ``until`` if given; return the exit code.
 
     ``isolate``: each stage in a fresh process (see the module docstring); False runs them in this one."""
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from robots import build_robot_files
     import stages
 

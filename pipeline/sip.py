@@ -53,7 +53,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   v-derivatives of the frame velocity), their curvature the CasADi mirror's (its velocity residual block);
 - ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
 - ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
-  search, :mod:`pipeline.collision`) >= the pair's margin (:meth:`pipeline.scenario.CollisionSettings.pair_margin`;
+  search, :mod:`pipeline.collision`) >= the pair's margin (:meth:`pipeline.scenario.schema.CollisionSettings.pair_margin`;
   an end-sphere row takes its capsule pair's), saturated smoothly to a constant near ``activation_distance``
   beyond which entries are not refined (:meth:`SipProblem._saturate`: no jump when an entry switches); a body
   against the floor is one row per end sphere of its capsules (``split_ground``: the same constraint, without
@@ -68,7 +68,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   of their own asking 1 mm more, the interval row is inactive wherever its minimum is at an end (it then equals
   a knot row, which is >= margin + 1 mm) and active only for a true interior minimum, where it is smooth;
 - ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface,
-  :data:`pipeline.region.REGION_MARGIN` from the edges (:mod:`pipeline.region`): the surface frame's in-plane
+  :data:`pipeline.scenario.region.REGION_MARGIN` from the edges (:mod:`pipeline.scenario.region`): the surface frame's in-plane
   coordinates at the start of the contact's first phase; the contact rows then hold it there;
 - ``load_transfer`` (``sip.load_transfer: continuous``): the planned forces do not jump at a phase boundary, by
   construction. The forces are F = W^-1 G^T Psi^-1 w (App. A) with W^-1 = gamma_c W0^-1; q, v, a are continuous (C2
@@ -138,7 +138,7 @@ from pipeline import GRAVITY
 from pipeline.bspline import SplineLayout
 from pipeline.interval_bounds import interval_polynomial
 from pipeline.plan import Plan, held_components, hold_values, phase_kernels, plan_share, share_boundaries
-from pipeline.region import REGION_MARGIN, contact_regions
+from pipeline.scenario.region import REGION_MARGIN, contact_regions
 
 DISCRETIZATIONS = ("sip", "grid")
 CONTACT_FORMS = ("equality", "tolerance")
@@ -222,7 +222,7 @@ class _Block(NamedTuple):
 class SipProblem:
     """min f(x) s.t. g_lb <= g(x) <= g_ub, x_lb <= x <= x_ub (see the module docstring).
 
-    ``scenario``: a :class:`~pipeline.scenario.Scenario`; ``robot``: the ZYX-root
+    ``scenario``: a :class:`~pipeline.scenario.schema.Scenario`; ``robot``: the ZYX-root
     :class:`~pipeline.robot.RobotModel`; ``initial``: the :class:`~pipeline.plan.Plan` to start from (its first
     control points fix the start posture).
     """

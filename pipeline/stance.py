@@ -15,7 +15,7 @@ Each posture solves, with IPOPT (:mod:`pipeline.ipopt`), warm-started from the p
          Fn_i >= f_min,  |Ft_i| <= s mu Fn_i   static forces of the optimizer's distribution (Appendix A,
                                         beta = 1) inside a tightened friction cone (s < 1) at every point
          d_pair >= margin_pair          collision pairs checked in both adjacent phases (each pair's margin)
-         |a (p - c)| <= h - margin      a partially defined contact lands inside its surface (pipeline.region)
+         |a (p - c)| <= h - margin      a partially defined contact lands inside its surface (pipeline.scenario.region)
          joint limits (bounds: the robot's, tightened by the scenario's joint_bounds), constant joints at their
          initial value.
 
@@ -34,7 +34,7 @@ from pipeline.contact import ContactModel, PhaseContacts
 from pipeline.dynamics import DynamicsKernel
 from pipeline.errors import InfeasibleError, Interrupted
 from pipeline.ipopt import solve
-from pipeline.region import REGION_MARGIN, contact_regions
+from pipeline.scenario.region import REGION_MARGIN, contact_regions
 
 #: Joint-limit margin kept by stance postures [rad].
 LIMIT_MARGIN = np.radians(1.0)
@@ -95,7 +95,7 @@ class StanceProblem:
         self.n_res = len(self.kin_kernel.contact_rows)
         self.n_pts = bal.n_points
         self.n_pairs = int(pair_mask.sum())
-        self.regions = tuple(regions)                                      # pipeline.region.ContactRegion
+        self.regions = tuple(regions)                                      # pipeline.scenario.region.ContactRegion
         self._region_frames = [robot.frame_id(kin.contacts[[c.name for c in kin.contacts].index(r.contact)].frame)
                                for r in self.regions]
         self.m = self.n_res + 2 * self.n_pts + self.n_pairs + 2 * len(self.regions)

@@ -1,6 +1,6 @@
 # Shift the weight onto the left foot, lift the right foot and put it back: the small scenario of the fast
 # tests (3 phases, feet only, floor only). Units: m, rad, s. Frames: world z up, floor top at z = 0, the robot
-# starts at the origin facing +x. Field reference: pipeline/scenario.py and scenarios/sit_on_chair.yaml.
+# starts at the origin facing +x. Field reference: pipeline/scenario/schema.py and scenarios/sit_on_chair.yaml.
 
 name: shift_weight                  # scenario name
 description: >-                     # one paragraph, the first line is shown by `mcsip check`

@@ -3,7 +3,7 @@
 # contacts fully defined, wrist contacts partially defined ("anywhere on the table top").
 # Units: m, rad, s. World: z up, floor top at z = 0; the robot starts at the origin facing +x (table at +x,
 # chair at -x). Poses: xyz [m] of the primitive's centre (or of the contact surface frame), rpy [rad] with
-# R = Rz(yaw) Ry(pitch) Rx(roll). Field reference: pipeline/scenario.py.
+# R = Rz(yaw) Ry(pitch) Rx(roll). Field reference: pipeline/scenario/schema.py.
 #
 # The table and chair dimensions are not published in the paper: every dimension below is CHOSEN (ordinary
 # furniture sizes), as are the foot placements and the seat target. They were chosen with a throw-away static
@@ -244,7 +244,7 @@ collision:
       - [r_upper_arm, r_thigh]
 
 # The problem's size grows with phases x intervals x (poly_order + 1) x pairs: `mcsip check` prints the estimate
-# (variables, rows, Jacobian nonzeros, memory) and refuses more than 75 % of the memory (pipeline/problem_size.py).
+# (variables, rows, Jacobian nonzeros, memory) and refuses more than 75 % of the memory (pipeline/scenario/problem_size.py).
 sip:
   intervals_per_phase: 6            # time intervals per phase (paper: 6; 1..50)
   poly_order: 5                     # n, polynomial approximation order of the constraints (paper: 5; 1..12)
@@ -255,7 +255,7 @@ sip:
                                     # each phase: a new contact picks its load up over its first phase, a released
                                     # one hands it over during its last, at a steady rate (continuous alone does not
                                     # bound how fast a share moves inside a phase; free: the paper's beta per phase,
-                                    # forces may jump at a boundary; pipeline/scenario.py)
+                                    # forces may jump at a boundary; pipeline/scenario/schema.py)
 
 cost:                               # eq. 6.1: a int sum tau^2 dt + b int sum jerk^2 dt + c T (paper values)
   torque: 1.0e-2                    # a

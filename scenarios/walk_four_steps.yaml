@@ -1,5 +1,5 @@
 # HRP-2 walks four 0.1 m steps forward on flat ground; the contact sequence comes from a momentumopt contact
-# plan (scenarios/contact_plans/hrp2_walk_four_steps.yaml): see pipeline/momentumopt.py for the mapping.
+# plan (scenarios/contact_plans/hrp2_walk_four_steps.yaml): see pipeline/scenario/momentumopt.py for the mapping.
 name: walk_four_steps
 description: >-
   HRP-2 walks four steps forward (right, left, right, left), contact plan in the momentumopt format.

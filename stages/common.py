@@ -71,7 +71,7 @@ def stage_command(ctx, stage: str) -> str:
     """The command that (re)writes ``stage``'s artifacts for this run (the scenario as a name if it is the shipped
     one, else its path; ``--runs-dir`` unless the default): the advice of an ArtifactError."""
     from pipeline.artifacts import STAGE_COMMANDS
-    from pipeline.scenario import SCENARIOS_DIR
+    from pipeline.scenario.schema import SCENARIOS_DIR
 
     source, name = Path(ctx.scenario.source), ctx.scenario.name
     ref = name if source.resolve() == (SCENARIOS_DIR / f"{name}.yaml").resolve() else str(source)

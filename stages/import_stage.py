@@ -43,7 +43,7 @@ def add_arguments(parser) -> None:
 def run(ctx) -> dict:
     from pipeline.collision import CollisionModel
     from pipeline.guess import GuessSettings, initial_plan
-    from pipeline.problem_size import check_problem_size
+    from pipeline.scenario.problem_size import check_problem_size
     from pipeline.robot import load_robot
 
     t0 = time.perf_counter()

@@ -118,7 +118,7 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
     plan (:class:`pipeline.solve.PlanSolver`) and write the artifacts: in ``out/attempt/`` while solving, then
     moved to ``out/`` unless that would replace a converged plan by a worse attempt (see the module docstring)."""
     from pipeline.plan import Plan, export_trajectory
-    from pipeline.problem_size import check_problem_size
+    from pipeline.scenario.problem_size import check_problem_size
     from pipeline.robot import load_robot
     from pipeline.sip import SipOptions
     from pipeline.solve import PlanSolver, SolveSettings

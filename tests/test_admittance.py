@@ -20,7 +20,7 @@ from pipeline.errors import McsipError
 from pipeline.fidelity import fidelity_verdict
 from pipeline.mjscene import build_scene
 from pipeline.robot import load_robot
-from pipeline.scenario import load_scenario
+from pipeline.scenario.schema import load_scenario
 from pipeline.simulation import load_reference, simulate
 
 

@@ -17,7 +17,7 @@ from pipeline.bspline import SplineLayout, interpolate_waypoints
 from pipeline.plan import Plan
 from pipeline.reports import audit_report, junit_xml
 from pipeline.robot import load_robot
-from pipeline.scenario import EnvironmentBody, Pose, load_scenario
+from pipeline.scenario.schema import EnvironmentBody, Pose, load_scenario
 
 STAND_YAML = """\
 name: stand

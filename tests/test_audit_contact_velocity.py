@@ -18,7 +18,7 @@ from pipeline.audit import FAMILIES, GATING, audit_plan
 from pipeline.bspline import SplineLayout, interpolate_waypoints
 from pipeline.plan import Plan
 from pipeline.reports import audit_markdown, audit_report
-from pipeline.scenario import Phase, load_scenario
+from pipeline.scenario.schema import Phase, load_scenario
 from tests.test_audit import RATE, STAND_YAML, arm_plan, random_plan
 
 

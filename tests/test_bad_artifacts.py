@@ -186,7 +186,7 @@ def test_pristine_artifacts_are_valid_inputs(pristine):
     from pipeline.artifacts import read_json, read_npz
     from pipeline.plan import Plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.simulation import load_reference
 
     sc = load_scenario(S)

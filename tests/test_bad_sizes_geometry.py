@@ -1,5 +1,5 @@
 """Bad inputs of issue 16, families 2 (sizes that explode) and 6 (geometry ``mcsip check`` should see), and the
-problem-size estimate (:mod:`pipeline.problem_size`) against the real :class:`pipeline.sip.SipProblem`.
+problem-size estimate (:mod:`pipeline.scenario.problem_size`) against the real :class:`pipeline.sip.SipProblem`.
 
 Each bad case is a table row: a shipped scenario with a one-field patch (``path`` -> new value; a dotted path,
 list items by index) and the strings its one-line error must name (:func:`cli_harness.assert_clean_error`).
@@ -130,8 +130,8 @@ def _too_big(tmp_path) -> str:
 def test_import_refuses_a_schema_valid_problem_too_big_for_memory_before_allocating(tmp_path):
     """`mcsip import` of 100 phases x 50 intervals at order 12 (each within its bound) stops on the estimate, in a
     capped child process: one line with the sizes and the limit, under 1 GB and 10 s (nothing was allocated)."""
-    from pipeline.problem_size import estimate_problem_size, memory_limit
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.problem_size import estimate_problem_size, memory_limit
+    from pipeline.scenario.schema import load_scenario
 
     path = _too_big(tmp_path)
     size = estimate_problem_size(load_scenario(path))
@@ -151,8 +151,8 @@ def test_import_refuses_a_billion_intervals_in_a_capped_process(tmp_path):
 def test_check_and_optimize_refuse_above_the_memory_limit(tmp_path, monkeypatch):
     """With a 2 GiB limit, `mcsip check` and `mcsip optimize` refuse shift_weight at 30 intervals per phase, order
     10 (schema-valid), naming the sizes to reduce and the limit; the optimizer refuses before reading its input."""
-    import pipeline.problem_size as ps
-    from pipeline.scenario import load_scenario
+    import pipeline.scenario.problem_size as ps
+    from pipeline.scenario.schema import load_scenario
 
     monkeypatch.setattr(ps, "memory_limit", lambda: (2 << 30, "a test limit"))
     path = _patched(tmp_path, "shift_weight", {"sip.intervals_per_phase": 30, "sip.poly_order": 10})
@@ -172,7 +172,7 @@ def _dummy_problem(name: str, sip=None, **options):
 
     from pipeline.plan import Plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
     sc = load_scenario(name)
@@ -210,7 +210,7 @@ def _family_nonzeros(prob) -> dict:
 def test_estimate_counts_are_exactly_the_sip_problems(name, options):
     """Variables, rows and Jacobian nonzeros per family and the Hessian pattern's nonzeros, from the scenario and
     the parameter file alone, equal the built SipProblem's (sit_on_chair: regions, cylinders, 72 pairs)."""
-    from pipeline.problem_size import estimate_problem_size
+    from pipeline.scenario.problem_size import estimate_problem_size
 
     sc, prob = _dummy_problem(name, hessian="lbfgs", **options)
     options = {k: v for k, v in options.items() if k != "sip"}
@@ -228,7 +228,7 @@ def test_memory_items_bound_the_traced_allocations_of_build_and_evaluation():
     and its Hessian of the Lagrangian once (CasADi's own allocations are not traced: second_order)."""
     import tracemalloc
 
-    from pipeline.problem_size import estimate_problem_size
+    from pipeline.scenario.problem_size import estimate_problem_size
 
     tracemalloc.start()
     sc, prob = _dummy_problem("shift_weight", hessian="exact")
@@ -250,8 +250,8 @@ def test_estimate_bounds_the_peak_memory_of_a_short_exact_hessian_solve(tmp_path
     import subprocess
     import sys
 
-    from pipeline.problem_size import estimate_problem_size
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.problem_size import estimate_problem_size
+    from pipeline.scenario.schema import load_scenario
 
     script = tmp_path / "solve.py"
     script.write_text(
@@ -271,7 +271,7 @@ def test_estimate_bounds_the_peak_memory_of_a_short_exact_hessian_solve(tmp_path
 
 def test_export_chunk_is_the_one_the_estimate_assumes():
     from pipeline.plan import EXPORT_CHUNK
-    from pipeline.problem_size import EXPORT_CHUNK as ASSUMED
+    from pipeline.scenario.problem_size import EXPORT_CHUNK as ASSUMED
 
     assert EXPORT_CHUNK == ASSUMED
 
@@ -284,8 +284,8 @@ def test_export_chunk_is_the_one_the_estimate_assumes():
 ], ids=["touching", "inside", "off", "z_constant"])
 def test_point_contact_on_a_cylinder_side(shift, fixed, expected):
     """A wrist pad against a chair leg's side: the face is the side (radial normal), the pad's bottom must touch it."""
-    from pipeline.region import target_off_surface
-    from pipeline.scenario import Contact, EnvironmentBody, Pose
+    from pipeline.scenario.region import target_off_surface
+    from pipeline.scenario.schema import Contact, EnvironmentBody, Pose
     from robots import robot_spec
 
     leg = EnvironmentBody(name="leg", shape="cylinder", radius=0.015, length=0.38, pose=Pose(xyz=(-0.37, 0.2, 0.19)))
@@ -300,8 +300,8 @@ def test_point_contact_on_a_cylinder_side(shift, fixed, expected):
 
 def test_planar_contact_on_a_cylinder_cap_beyond_its_rim():
     """A sole on a 10 cm radius cylinder's top cap: on the cap's plane, but its corners beyond the rim."""
-    from pipeline.region import target_off_surface
-    from pipeline.scenario import POSE_COMPONENTS, Contact, EnvironmentBody, Pose
+    from pipeline.scenario.region import target_off_surface
+    from pipeline.scenario.schema import POSE_COMPONENTS, Contact, EnvironmentBody, Pose
     from robots import robot_spec
 
     drum = EnvironmentBody(name="drum", shape="cylinder", radius=0.1, length=0.4, pose=Pose(xyz=(1.0, 0.0, 0.2)))

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from pipeline import REPO_ROOT
-from pipeline.yaml_io import MAX_DEPTH, MAX_FILE_BYTES, MAX_NODES, YList, short_repr
+from pipeline.scenario.yaml_io import MAX_DEPTH, MAX_FILE_BYTES, MAX_NODES, YList, short_repr
 from cli_harness import assert_clean_error, run_cli, run_cli_subprocess
 
 CASES_DIR = Path(__file__).resolve().parent / "bad_inputs" / "yaml"
@@ -265,9 +265,10 @@ FALLBACK_SCRIPT = """
 import sys
 sys.modules["yaml._yaml"] = None                       # PyYAML without libyaml
 from pathlib import Path
-from pipeline import REPO_ROOT, yaml_io
+from pipeline import REPO_ROOT
+from pipeline.scenario import yaml_io
 from pipeline.errors import ScenarioError
-assert yaml_io._Parser.__module__ == "pipeline.yaml_io", yaml_io._Parser
+assert yaml_io._Parser.__module__ == "pipeline.scenario.yaml_io", yaml_io._Parser
 for path in [*REPO_ROOT.glob("scenarios/*.yaml"), *REPO_ROOT.glob("scenarios/contact_plans/*.yaml")]:
     assert isinstance(yaml_io.read_yaml(path, what="file"), dict), path
 tmp = Path(sys.argv[1])

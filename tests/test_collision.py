@@ -10,7 +10,7 @@ from pipeline.bspline import SplineLayout
 from pipeline.collision import CollisionModel, a_posteriori, golden_section
 from pipeline.fcl_distance import FclDistance
 from pipeline.robot import load_robot
-from pipeline.scenario import load_scenario
+from pipeline.scenario.schema import load_scenario
 
 
 @pytest.fixture(scope="module")

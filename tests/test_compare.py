@@ -24,7 +24,7 @@ from pipeline.plan import export_trajectory
 from pipeline.report import build_report, v
 from pipeline.robot import freeflyer_model, load_robot
 from pipeline.runner import StageContext
-from pipeline.scenario import load_scenario
+from pipeline.scenario.schema import load_scenario
 from test_plan import moving_plan  # tests/ is on sys.path (rootdir conftest, no __init__.py)
 
 SCENARIO = "shift_weight"

@@ -11,7 +11,7 @@ import scipy.sparse as sp
 def shift():
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
     sc = load_scenario("shift_weight")            # the defaults: continuous load transfer, 1 mm/s and 1 mrad/s
@@ -248,7 +248,7 @@ def test_bad_sip_settings_are_one_line_errors(tmp_path, text, names):
     naming the field and what is valid."""
     from pipeline import REPO_ROOT
     from pipeline.errors import ScenarioError
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     src = (REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text()
     path = tmp_path / "shift_weight.yaml"
@@ -264,7 +264,7 @@ def test_sip_settings_read_from_the_scenario(tmp_path):
     common are refused in one line."""
     from pipeline import REPO_ROOT
     from pipeline.errors import ScenarioError
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     assert load_scenario("shift_weight").sip.load_transfer == "continuous"
     src = (REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text()

@@ -13,7 +13,7 @@ import pytest
 from pipeline import GRAVITY
 from pipeline.errors import FidelityError
 from pipeline.fidelity import CRITERIA, failure_summary, feet_of, fidelity_verdict, planned_contacts
-from pipeline.scenario import load_scenario
+from pipeline.scenario.schema import load_scenario
 from robots import robot_spec
 
 SIT_YAML = """\

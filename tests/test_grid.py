@@ -22,7 +22,7 @@ from fd import assert_jacobian_close, central_difference
 def grid_problem():
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
     sc = load_scenario("shift_weight")

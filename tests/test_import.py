@@ -53,7 +53,7 @@ def test_initial_trajectory_passes_through_the_stances_at_rest_ends(imported):
     assert np.abs(q - Q).max() < 1e-9
     assert np.abs(v[[0, -1]]).max() < 1e-9 and np.abs(a[[0, -1]]).max() < 1e-9
     assert plan.ctrl.shape == (plan.num_phases * plan.intervals_per_phase + 3, robot.nv)
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     sc = load_scenario("sit_on_chair")
     assert [b.shape for b in plan.beta] == [(len(p.contacts), 2) for p in sc.phases]
@@ -72,7 +72,7 @@ def test_initial_trajectory_holds_each_phase_contacts(imported, name):
     (dense sampling, 20 samples per interval), where a plain joint-space interpolation drifts by centimetres."""
     from pipeline.dynamics import DynamicsKernel
     from pipeline.guess import held_contacts
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     sc = load_scenario(name)
     robot = load_robot(sc.robot)
@@ -94,8 +94,8 @@ def test_initial_trajectory_holds_each_phase_contacts(imported, name):
 def test_partially_defined_contacts_land_inside_their_surface(imported):
     """sit_on_chair's wrists are "anywhere on the table top" (x, y constant): each stance puts the pads on the
     table, REGION_MARGIN inside its edges (without the region rows a pad landed 18 cm in front of the table)."""
-    from pipeline.region import REGION_MARGIN, contact_regions
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.region import REGION_MARGIN, contact_regions
+    from pipeline.scenario.schema import load_scenario
 
     sc = load_scenario("sit_on_chair")
     robot = load_robot(sc.robot)
@@ -122,7 +122,7 @@ def test_scenario_duration_wins_and_others_come_from_toppra(imported):
 
 def test_constant_joints_stay_constant(imported):
     """Head and wrist joints keep their initial value in every stance."""
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     robot = load_robot()
     sc = load_scenario("sit_on_chair")
@@ -135,7 +135,7 @@ def test_constant_joints_stay_constant(imported):
 
 def test_stance_feet_are_flat_on_their_targets(imported):
     """The sole frames of the contacts holding at each stance coincide with their targets."""
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     robot = load_robot()
     sc = load_scenario("sit_on_chair")
@@ -169,8 +169,8 @@ def test_contact_region_needs_a_face_normal_to_the_target(tmp_path):
     """A partially defined contact whose target z axis is normal to no face of its environment box is a scenario
     error naming the contact, the body and what to change; `mcsip import` reports it on one line, exit 2."""
     from pipeline.errors import ScenarioError
-    from pipeline.region import contact_regions
-    from pipeline.scenario import scenario_from_data
+    from pipeline.scenario.region import contact_regions
+    from pipeline.scenario.schema import scenario_from_data
 
     path = REPO_ROOT / "scenarios" / "sit_on_chair.yaml"
     data = yaml.safe_load(path.read_text())

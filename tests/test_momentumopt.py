@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from pipeline import REPO_ROOT
-from pipeline.scenario import load_scenario
+from pipeline.scenario.schema import load_scenario
 
 PLAN = REPO_ROOT / "scenarios" / "contact_plans" / "hrp2_walk_four_steps.yaml"
 SCENARIO = REPO_ROOT / "scenarios" / "walk_four_steps.yaml"

@@ -7,7 +7,7 @@ import pytest
 from pipeline.bspline import SplineLayout, interpolate_waypoints
 from pipeline.plan import Plan, export_trajectory
 from pipeline.robot import freeflyer_model, load_robot
-from pipeline.scenario import load_scenario
+from pipeline.scenario.schema import load_scenario
 
 
 @pytest.fixture(scope="module")

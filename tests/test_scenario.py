@@ -14,7 +14,7 @@ import yaml
 
 from pipeline import REPO_ROOT
 from pipeline.errors import McsipError, ScenarioError
-from pipeline.scenario import (
+from pipeline.scenario.schema import (
     POSE_COMPONENTS,
     Pose,
     available_scenarios,

@@ -15,7 +15,7 @@ from pipeline import REPO_ROOT
 
 
 def _scenario(edit):
-    from pipeline.scenario import scenario_from_data
+    from pipeline.scenario.schema import scenario_from_data
 
     data = yaml.safe_load((REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text())
     edit(data)
@@ -38,7 +38,7 @@ def robot():
 @pytest.fixture(scope="module")
 def plain_plan(robot):
     from pipeline.guess import initial_plan
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     return initial_plan(robot, load_scenario("shift_weight"), progress=lambda s: None).plan
 
@@ -86,7 +86,7 @@ def test_stance_postures_keep_each_pairs_margin_and_the_joint_bounds(robot):
     samples within the bound."""
     from pipeline.collision import CollisionModel
     from pipeline.guess import initial_plan
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.stance import LIMIT_MARGIN
 
     def edit(data):

@@ -10,7 +10,7 @@ import scipy.sparse as sp
 def sitting():
     from pipeline.plan import phase_kernels
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     sc = load_scenario("sit_on_chair")
     robot = load_robot(sc.robot)
@@ -112,7 +112,7 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
     outside the declared pattern."""
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
 
@@ -174,7 +174,7 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
     differences of the exact Lagrangian gradient."""
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
     sc = load_scenario("shift_weight")
@@ -216,7 +216,7 @@ def sitting_problem():
     """sit_on_chair's SIP at its import plan, exact Hessian, golden section to 1e-10 (smooth refined minima)."""
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
     sc = load_scenario("sit_on_chair")
@@ -326,7 +326,7 @@ def test_unknown_hessian_option_is_a_clear_error():
     from pipeline.errors import McsipError
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.sip import HESSIANS, SipOptions, SipProblem
 
     sc = load_scenario("shift_weight")

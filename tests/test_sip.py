@@ -14,7 +14,7 @@ from fd import assert_jacobian_close, central_difference
 @pytest.fixture(scope="module")
 def shift_weight():
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
 
     sc = load_scenario("shift_weight")
     robot = load_robot(sc.robot)
@@ -92,7 +92,7 @@ def test_shift_weight_solves(shift_weight):
     from pipeline import REPO_ROOT
     from pipeline.guess import initial_plan
     from pipeline.ipopt import SUCCESS_STATUSES
-    from pipeline.scenario import scenario_from_data
+    from pipeline.scenario.schema import scenario_from_data
     from pipeline.sip import SipOptions, SipProblem
     from pipeline.solve import solve_sip
 
@@ -123,7 +123,7 @@ def test_shift_weight_solves(shift_weight):
 def sit_on_chair():
     from pipeline.guess import initial_plan
     from pipeline.robot import load_robot
-    from pipeline.scenario import load_scenario
+    from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipProblem
 
     sc = load_scenario("sit_on_chair")
@@ -208,10 +208,10 @@ def test_plan_files_keep_their_holds(sit_on_chair, tmp_path):
 
 
 def test_region_rows_match_finite_differences_and_hold_the_wrists_on_the_table(sit_on_chair):
-    """sit_on_chair's wrists are only "somewhere on the table top": the region rows (pipeline.region) are the
+    """sit_on_chair's wrists are only "somewhere on the table top": the region rows (pipeline.scenario.region) are the
     in-plane coordinates of the wrist pads where they touch down; their Jacobian (control points, durations)
     matches central differences, and the initial plan satisfies them (the stances put the pads on the table)."""
-    from pipeline.region import REGION_MARGIN
+    from pipeline.scenario.region import REGION_MARGIN
     from pipeline.sip import COLLISION_SCALE
 
     sc, robot, plan, prob = sit_on_chair

@@ -13,7 +13,7 @@ frame origin stands for the contact (for a point contact it is the point; a plan
 position would need its corners, none exists yet).
 
 The faces (:func:`find_face`) also check a scenario's *fixed* targets when it is loaded
-(:func:`target_off_surface`, run by :func:`pipeline.scenario.load_scenario`): a contact must touch its body's
+(:func:`target_off_surface`, run by :func:`pipeline.scenario.schema.load_scenario`): a contact must touch its body's
 surface, within :data:`SURFACE_TOLERANCE`, so a sole target 5 cm inside the floor slab or a wrist pad 3 cm above
 the table is refused by ``mcsip check`` instead of being planned. Only the fixed components are checked (a
 constant one is found by the optimizer, inside its region); :func:`separation_bound` bounds how far apart two
@@ -90,7 +90,7 @@ class Face(NamedTuple):
 
 
 def find_face(body, normal: np.ndarray, point: np.ndarray | None = None) -> tuple[Face | None, float]:
-    """The face of ``body`` (a :class:`~pipeline.scenario.EnvironmentBody`) whose outward normal is closest to the
+    """The face of ``body`` (a :class:`~pipeline.scenario.schema.EnvironmentBody`) whose outward normal is closest to the
     world direction ``normal`` (3,), and that cosine; ``None`` (and the best cosine) if it is below
     :data:`_FACE_ALIGNMENT`. A cylinder's side needs ``point`` (3,) [m], where its normal is radial."""
     n = np.asarray(normal, dtype=float)
@@ -126,7 +126,7 @@ def find_face(body, normal: np.ndarray, point: np.ndarray | None = None) -> tupl
 
 def target_off_surface(contact, body, surface) -> str | None:
     """Why the fixed components of ``contact``'s target put it off ``body``'s surface (None if they do not, or
-    cannot tell), for a :class:`~pipeline.scenario.Contact` on that :class:`~pipeline.scenario.EnvironmentBody`
+    cannot tell), for a :class:`~pipeline.scenario.schema.Contact` on that :class:`~pipeline.scenario.schema.EnvironmentBody`
     with the robot's ``surface`` (:class:`robots.params.SurfaceSpec`: contact points, pad radius).
 
     The face is the one whose outward normal is the target's z axis (:func:`find_face`). Checked points: a point

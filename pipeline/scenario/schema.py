@@ -6,8 +6,8 @@ wrong type, unknown robot surface or environment body, inconsistent phase sequen
 :class:`~pipeline.errors.ScenarioError` whose message names the file, the line, the field path
 (``phases[3].contacts[1]``), the bad value (an excerpt of at most 60 characters) and what would be valid.
 
-The file is read by :func:`pipeline.yaml_io.read_yaml`, as is a momentumopt contact plan it refers to
-(``contact_plan: {file: ...}``, see :mod:`pipeline.momentumopt`): UTF-8 text of at most 1 MiB
+The file is read by :func:`pipeline.scenario.yaml_io.read_yaml`, as is a momentumopt contact plan it refers to
+(``contact_plan: {file: ...}``, see :mod:`pipeline.scenario.momentumopt`): UTF-8 text of at most 1 MiB
 (``MAX_FILE_BYTES``), no aliases (``*name``), lists and mappings nested at most 20 deep (``MAX_DEPTH``), at most
 50,000 values (``MAX_NODES``), integers within +-2**63; a file outside these limits gets one error naming it
 (and the line and column). The scenario ``name`` is its directory under
@@ -30,7 +30,7 @@ phases of 6 intervals, order 5 and 70 collision pairs): at most 100 phases (:dat
 bodies, 500 collision pairs (contacts need no bound of their own: each is used in a phase, a phase holds at most one
 per robot surface); ``sip.intervals_per_phase`` 1..50, ``sip.poly_order`` 1..12, ``sip.equality_order``
 0..poly_order, ``sip.collision_samples`` 2..50; ``duration_bounds`` within (0, 60] s. Within them, the size of the
-optimizer's problem (variables, rows, Jacobian nonzeros, memory: :mod:`pipeline.problem_size`) must fit in 75 % of
+optimizer's problem (variables, rows, Jacobian nonzeros, memory: :mod:`pipeline.scenario.problem_size`) must fit in 75 % of
 the memory the process may use: ``mcsip check`` prints the estimate and refuses above it, as do the import and
 optimize stages before allocating anything.
 
@@ -74,11 +74,11 @@ Physical executability:
   (:meth:`Scenario.joint_limits`), and the audit's ``joint_position`` family checks them.
 
 Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
-(:func:`pipeline.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
+(:func:`pipeline.scenario.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
 outward normal of (roll and pitch fixed: the face's plane, every point), a point contact's pad (radius) touching
 it, the target inside the face's edges when x and y are fixed. Constant components are found by the optimizer and
 not checked. Contacts held together (one phase, or the stance between two) with fixed positions must be within the
-robot's reach of each other (:func:`pipeline.region.separation_bound`: the link lengths between the two surfaces,
+robot's reach of each other (:func:`pipeline.scenario.region.separation_bound`: the link lengths between the two surfaces,
 a bound no posture exceeds; a finer reach test would need the joint limits and is left to the import stage).
 
 """
@@ -97,7 +97,7 @@ import numpy as np
 
 from pipeline import REPO_ROOT
 from pipeline.errors import ScenarioError, unknown_name_message
-from pipeline.yaml_io import display_path, read_yaml, short_repr
+from pipeline.scenario.yaml_io import display_path, read_yaml, short_repr
 
 #: Directory of the shipped scenarios; a bare name ``foo`` means ``SCENARIOS_DIR / "foo.yaml"``.
 SCENARIOS_DIR = REPO_ROOT / "scenarios"
@@ -119,7 +119,7 @@ GROUND_EXTENT = 2.0
 
 #: Upper bounds of the counts that multiply the size of the problem, generous for real motions (the paper's sitting
 #: motion: 13 phases of 6 intervals, order 5, 70 collision pairs, phases of about 1 s); the memory estimate of
-#: their product (:mod:`pipeline.problem_size`) is checked on top of them. Polynomial orders above 12 lose
+#: their product (:mod:`pipeline.scenario.problem_size`) is checked on top of them. Polynomial orders above 12 lose
 #: digits in the Bernstein map (the Vandermonde matrix of the Lobatto nodes has condition ~ 10^(0.7 n)).
 MAX_PHASES = 100
 MAX_INTERVALS_PER_PHASE = 50
@@ -513,7 +513,7 @@ class Scenario:
         if self.joint_bounds:
             lines.append("joint bounds: " + ", ".join(f"{j} [{lo:.4g}, {hi:.4g}] rad"
                                                       for j, (lo, hi) in self.joint_bounds.items()))
-        from pipeline.problem_size import estimate_problem_size, memory_limit
+        from pipeline.scenario.problem_size import estimate_problem_size, memory_limit
 
         limit, how = memory_limit()
         lines.append(f"problem (mcsip optimize defaults): {estimate_problem_size(self).describe()} (limit "
@@ -709,7 +709,7 @@ def resolve_scenario_path(name_or_path: str | os.PathLike) -> Path:
 def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     """Load and validate a scenario: a bare name of ``scenarios/<name>.yaml`` or a path to a YAML file.
 
-    The file is read by :func:`pipeline.yaml_io.read_yaml`, within its limits (size, nesting, no aliases).
+    The file is read by :func:`pipeline.scenario.yaml_io.read_yaml`, within its limits (size, nesting, no aliases).
     Raises ScenarioError (one message, with file, line, field path, bad value and valid options) on any problem.
     """
     path = resolve_scenario_path(name_or_path)
@@ -718,7 +718,7 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     if data is None:
         raise ScenarioError(f"{where}: the scenario file is empty")
     if isinstance(data, dict) and "contact_plan" in data:
-        from pipeline.momentumopt import expand_contact_plan
+        from pipeline.scenario.momentumopt import expand_contact_plan
 
         data = expand_contact_plan(data, path, where)
     return scenario_from_data(data, where=where, source=path)
@@ -1006,7 +1006,7 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
         name=name, surface=surface, link=s_info.link, env=env, target=target, fixed=fixed, constant=constant,
         friction=friction, type=ctype, points=points, alpha=alpha,
     )
-    from pipeline.region import SURFACE_TOLERANCE, target_off_surface
+    from pipeline.scenario.region import SURFACE_TOLERANCE, target_off_surface
     from robots import robot_spec
 
     geometry = next(s for s in robot_spec(info.name).surfaces if s.name == surface)
@@ -1020,8 +1020,8 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
 def _check_reach(node: _Node, k: int, held: list[Contact], robot: str) -> None:
     """The contacts held together at the start of phase k (those of phases k - 1 and k: the stance there holds
     them all) whose positions are fixed must be within the robot's reach of each other
-    (:func:`pipeline.region.separation_bound`, a bound no posture exceeds)."""
-    from pipeline.region import SURFACE_TOLERANCE, separation_bound
+    (:func:`pipeline.scenario.region.separation_bound`, a bound no posture exceeds)."""
+    from pipeline.scenario.region import SURFACE_TOLERANCE, separation_bound
 
     placed = [c for c in held if {"x", "y", "z"} <= set(c.fixed)]
     for i, a in enumerate(placed):

@@ -16,7 +16,7 @@ instead of ``contacts`` and ``phases``. Each row becomes one contact named after
 (``rf0``, ``rf1``, ...; fully defined: the row's pose is the target of the surface frame); every time at which
 some contact starts or ends is a phase boundary, and each phase holds the rows covering it, with the
 plan's timing as given durations. Momentumopt's other sections (``eef_pose``, ``effvia_*``, planner
-settings) are not used. The plan file is read by :func:`pipeline.yaml_io.read_yaml`, within the limits of a
+settings) are not used. The plan file is read by :func:`pipeline.scenario.yaml_io.read_yaml`, within the limits of a
 scenario file (1 MiB, UTF-8 text, no aliases, bounded nesting); its errors name it, with line and column.
 """
 
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import ScenarioError
-from pipeline.yaml_io import display_path, read_yaml, short_repr
+from pipeline.scenario.yaml_io import display_path, read_yaml, short_repr
 
 KEYS = ("file", "format", "effectors", "env", "friction")
 FORMATS = ("momentumopt",)
@@ -52,7 +52,7 @@ def _rpy_from_quaternion(w: float, x: float, y: float, z: float) -> list[float]:
 def read_contact_plan(path: Path) -> dict[str, list[list[float]]]:
     """The ``contact_plan`` rows of a momentumopt file: effector -> rows (11 numbers each).
 
-    The file is read by :func:`pipeline.yaml_io.read_yaml`, with the limits of a scenario file.
+    The file is read by :func:`pipeline.scenario.yaml_io.read_yaml`, with the limits of a scenario file.
     """
     where = display_path(path)
     data = read_yaml(path, what="momentumopt contact plan", where=where)

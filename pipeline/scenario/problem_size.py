@@ -27,12 +27,12 @@ interval but a phase's first is the previous one's last and is left out), L m if
   for a held constant component's position row (its variable);
 - ``velocity``: (J + 2) nvel rows of 2 + K nonzeros;
 - ``collision`` (``sip``): sum_k m P_k rows, P_k = the pairs checked in phase k, a robot-environment pair against a ground
-  (:meth:`pipeline.scenario.EnvironmentBody.is_ground`) counting once per end sphere of the robot body's
+  (:meth:`pipeline.scenario.schema.EnvironmentBody.is_ground`) counting once per end sphere of the robot body's
   capsules; 4 s_p + K nonzeros each, s_p = the free DoFs that move either body of the pair;
 - ``collision_knot``: per pair, one row per non-transition entry plus one per run of consecutive such entries (the
   run's last end), 4 s_p + K nonzeros each; the grid has no interval minima, and these knot rows are its
   ``collision`` rows;
-- ``region``: 2 rows of 4 nf + K nonzeros per partially defined contact on a box (:mod:`pipeline.region`);
+- ``region``: 2 rows of 4 nf + K nonzeros per partially defined contact on a box (:mod:`pipeline.scenario.region`);
 - ``load_transfer`` (``sip.load_transfer: continuous`` or ``linear``): per phase boundary b (1..K-1), one row per
   contact held across it (its weight on both sides), 2 nonzeros each; ``linear`` adds one row per phase (its
   weights' sum at both ends), 2 nc_k nonzeros;
