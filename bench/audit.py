@@ -10,8 +10,8 @@ import numpy as np
 
 def _plan(robot, scenario, runs_dir: Path):
     """The SIP plan if the optimizer wrote one, else the imported plan, else a synthetic one; and its origin."""
-    from pipeline.bspline import SplineLayout
-    from pipeline.plan import Plan
+    from pipeline.trajectory.bspline import SplineLayout
+    from pipeline.trajectory.plan import Plan
 
     for stage in ("optimize", "import"):
         path = runs_dir / scenario.name / stage / "plan.npz"
@@ -32,7 +32,7 @@ def _plan(robot, scenario, runs_dir: Path):
 def bench_audit(rate: float = 1000.0, runs_dir: str = "runs") -> dict:
     """Audit wall time [s] on sit_on_chair at ``rate`` [Hz], its parts, and the all-pairs fcl variant."""
     from pipeline.audit import audit_plan
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
 
     robot = load_robot("hrp2")

@@ -27,10 +27,10 @@ def bench_collision(repeat: int = 15) -> dict:
     """Time one interval-minima evaluation with gradients (ms), its parts, and the fcl audit path (ms/config)."""
     import pinocchio as pin
 
-    from pipeline.bspline import SplineLayout
+    from pipeline.trajectory.bspline import SplineLayout
     from pipeline.collision import CollisionModel
     from pipeline.fcl_distance import FclDistance
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
 
     robot = load_robot("hrp2")

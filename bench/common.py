@@ -21,7 +21,7 @@ def best_time(fn, repeat: int = 5, number: int = 1) -> float:
 def smooth_motion(robot, scenario, layout, *, seed: int = 0, scale: float = 0.05) -> np.ndarray:
     """Control points (n_ctrl, nv) through half-sitting + N(0, scale) [rad] joint deviations (clipped to the
     limits) at the phase boundaries, at rest at both ends: a smooth motion for benchmarks and tests."""
-    from pipeline.bspline import interpolate_waypoints
+    from pipeline.trajectory.bspline import interpolate_waypoints
 
     rng = np.random.default_rng(seed)
     q0 = robot.half_sitting()

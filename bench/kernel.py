@@ -31,10 +31,10 @@ def _page_faults(fn) -> int:
 
 
 def _setup(seed: int = 0):
-    from pipeline.bspline import SplineLayout
-    from pipeline.contact import ContactModel, PhaseContacts
-    from pipeline.dynamics import DynamicsKernel
-    from pipeline.robot import load_robot
+    from pipeline.trajectory.bspline import SplineLayout
+    from pipeline.model.contact import ContactModel, PhaseContacts
+    from pipeline.model.dynamics import DynamicsKernel
+    from pipeline.model.robot import load_robot
 
     robot = load_robot("hrp2")
     rng = np.random.default_rng(seed)

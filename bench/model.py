@@ -18,7 +18,7 @@ def bench_model() -> dict:
     import mujoco
     import pinocchio as pin
 
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from robots import robot_spec
     from robots.mjcf import mjcf_string
     from robots.urdf import urdf_string

@@ -46,8 +46,8 @@ def standing_plan(robot, scenario, *, duration: float = 1.5):
     """A plan holding the scenario's initial posture for ``duration`` [s] on ``first_stance(scenario, duration)``.
 
     Returns ``(plan, scenario)`` (the one-phase scenario the plan belongs to)."""
-    from pipeline.bspline import SplineLayout, hold_constant
-    from pipeline.plan import Plan
+    from pipeline.trajectory.bspline import SplineLayout, hold_constant
+    from pipeline.trajectory.plan import Plan
 
     sc = first_stance(scenario, duration)
     layout = SplineLayout([duration], 3)
@@ -128,10 +128,10 @@ def _fit_plan(robot, scenario, durations, t, Q, *, intervals: int, beta, meta):
     """The Plan whose spline (``intervals`` per phase, at rest at both ends) fits the samples Q (n, nv) at t.
 
     ``beta``: per phase (nc_k, 2), the paper's beta (W^-1 ~ 1 / beta). For a scenario with continuous load transfer
-    (:func:`pipeline.plan.plan_share` "gamma") they become the weights gamma = 1 / beta, with gamma = 0 where a
-    contact is created or released (:func:`pipeline.plan.initial_shares`), so the plan's forces are continuous."""
-    from pipeline.bspline import SplineLayout
-    from pipeline.plan import Plan, initial_shares, plan_share
+    (:func:`pipeline.trajectory.plan.plan_share` "gamma") they become the weights gamma = 1 / beta, with gamma = 0 where a
+    contact is created or released (:func:`pipeline.trajectory.plan.initial_shares`), so the plan's forces are continuous."""
+    from pipeline.trajectory.bspline import SplineLayout
+    from pipeline.trajectory.plan import Plan, initial_shares, plan_share
 
     if plan_share(scenario) == "gamma":
         beta = [np.where(z == 0.0, 0.0, 1.0 / np.asarray(b, dtype=float)) for b, z in zip(beta, initial_shares(scenario))]
@@ -251,7 +251,7 @@ def reach_plan(robot, scenario, *, durations=(2.5, 1.5), clearance: float = 0.06
 def write_trajectory(plan, scenario, robot, path: Path) -> Path:
     """Export ``plan`` at 1 kHz to ``path`` (the optimizer's ``trajectory.npz`` format)."""
     from pipeline.artifacts import atomic_write_npz
-    from pipeline.plan import export_trajectory
+    from pipeline.trajectory.plan import export_trajectory
 
     return atomic_write_npz(Path(path), **export_trajectory(plan, scenario, robot))
 
@@ -271,7 +271,7 @@ def bench_simulate() -> dict:
     import mujoco
 
     from pipeline.mjscene import build_scene
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.simulation import load_reference, simulate
 

@@ -20,7 +20,7 @@ def _initial_plan(scenario: str):
     """The import stage's initial plan of ``scenario`` (run in a child process by :func:`bench_solve`)."""
     from pipeline.guess import initial_plan
     from pipeline.perf import single_threaded_blas
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
 
     single_threaded_blas()
@@ -32,7 +32,7 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
                 hessian: str = "exact", log_file=None) -> dict:
     """``log_file``: IPOPT's log (default ``runs/bench/solve_<scenario>.ipopt.log``)."""
     from pipeline import REPO_ROOT
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
     from pipeline.solve import solve_sip

@@ -3,7 +3,7 @@
 The paper's claim (Lengagne et al. 2013, Sections 5 and 6) is that a plan found by semi-infinite programming
 satisfies its constraints over the whole time span, not only where the optimizer sampled them. This module
 checks it without any of the optimizer's code or approximations (no polynomial bounds, no
-:mod:`pipeline.dynamics`, no coal): it evaluates the plan at ``rate`` Hz and returns, per constraint family and
+:mod:`pipeline.model.dynamics`, no coal): it evaluates the plan at ``rate`` Hz and returns, per constraint family and
 per named constraint, the worst margin, where it happens and how long the plan is in violation. Pure
 computation: the reports are :mod:`pipeline.reports`, the files and plots :mod:`stages.audit`.
 
@@ -110,9 +110,9 @@ import numpy as np
 import pinocchio as pin
 
 from pipeline import GRAVITY
-from pipeline.contact import share_weights
+from pipeline.model.contact import share_weights
 from pipeline.errors import ArtifactError, InfeasibleError, McsipError
-from pipeline.plan import plan_share
+from pipeline.trajectory.plan import plan_share
 from pipeline.scenario.schema import POSE_COMPONENTS
 
 #: Constraint families, in report order.
@@ -554,8 +554,8 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
                exact_distances: bool = False, distance_slack: float = 0.02,
                transition_window: float | None = None, force_jump_limit: float = FORCE_JUMP_LIMIT,
                gating: dict | None = None) -> AuditResult:
-    """Evaluate ``plan`` (:class:`pipeline.plan.Plan`) of ``scenario`` for ``robot`` (ZYX-root
-    :class:`~pipeline.robot.RobotModel`) at ``rate`` [Hz]; see the module docstring.
+    """Evaluate ``plan`` (:class:`pipeline.trajectory.plan.Plan`) of ``scenario`` for ``robot`` (ZYX-root
+    :class:`~pipeline.model.robot.RobotModel`) at ``rate`` [Hz]; see the module docstring.
 
     ``exact_distances``: python-fcl on every pair at every sample instead of the prefilter.
     ``distance_slack`` [m] > 0: with the prefilter, a pair whose distance bound exceeds its required margin by

@@ -32,7 +32,7 @@ Interval minimum (paper Section 5.3). For interval j and pair p, min over tau in
 
 Gradients (Danskin's theorem). At the argmin tau* with witness points p_a, p_b and unit normal n from body a
 to body b, d d / d q = n^T (J_b(p_b) - J_a(p_a)), J the point Jacobians (LOCAL_WORLD_ALIGNED joint Jacobians
-translated to the witness points; here v = dq/dt, see :mod:`pipeline.robot`). Chain rule: d value /
+translated to the witness points; here v = dq/dt, see :mod:`pipeline.model.robot`). Chain rule: d value /
 d P[j + c, i] = N_c(tau*) (dd/dq)_i for the 4 active control points, and d value / d T_k =
 (dd/dq) . dq/dT_k at fixed (j, tau*). The motion of tau* with the parameters does not contribute: at an
 interior minimum dd/dtau = 0, at an interval end tau* stays put (Danskin holds on the compact [0, 1]).
@@ -54,7 +54,7 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from pipeline.bspline import SplineLayout
+from pipeline.trajectory.bspline import SplineLayout
 from pipeline.errors import ModelError, ScenarioError, unknown_name_message
 
 #: Prefix of every collision constraint name, e.g. "collision/r_thigh-chair_seat".
@@ -234,7 +234,7 @@ def _segment_frame(p_from, p_to) -> pin.SE3:
 class CollisionModel:
     """Coal collision geometry of a robot in a scenario and the interval minima of the scenario's pairs.
 
-    ``robot``: :class:`~pipeline.robot.RobotModel` (its Pinocchio model; this object keeps its own Data).
+    ``robot``: :class:`~pipeline.model.robot.RobotModel` (its Pinocchio model; this object keeps its own Data).
     ``scenario``: :class:`~pipeline.scenario.schema.Scenario` with the environment, the pairs, ``sip`` settings.
     ``samples``, ``activation_distance`` [m]: override ``scenario.sip.collision_samples`` /
     ``activation_distance`` (e.g. ``activation_distance=np.inf`` refines every entry).

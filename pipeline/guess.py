@@ -1,6 +1,6 @@
 """The initial trajectory: stance postures joined by motions that hold each phase's contacts.
 
-Joining the boundary postures by a smooth joint-space interpolation (:func:`pipeline.bspline.interpolate_waypoints`)
+Joining the boundary postures by a smooth joint-space interpolation (:func:`pipeline.trajectory.bspline.interpolate_waypoints`)
 breaks every contact in between: on ``sit_on_chair`` a wrist drifts 8 cm off the table mid-phase, so IPOPT starts
 8 cm infeasible and spends ~120 iterations in its restoration phase before the optimization proper begins. Here,
 per phase:
@@ -12,7 +12,7 @@ per phase:
 2. samples of the reference inside the phase are projected onto the phase's contacts (:func:`project`: damped
    Gauss-Newton on the contact residuals, minimum-norm correction so the posture stays near the reference);
 3. the control points are refitted to the projected samples, still through the postures and at rest there
-   (:func:`pipeline.bspline.interpolate_waypoints` with ``data``).
+   (:func:`pipeline.trajectory.bspline.interpolate_waypoints` with ``data``).
 
 A contact is held at the pose of its surface frame in the first stance that has it: its fixed components are on
 target there, and its ``constant`` components (a wrist anywhere on the table) take the value that stance chose,
@@ -27,10 +27,10 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from pipeline.bspline import SplineLayout, interpolate_waypoints
-from pipeline.contact import PhaseContacts
-from pipeline.dynamics import DynamicsKernel
-from pipeline.plan import Plan, initial_shares
+from pipeline.trajectory.bspline import SplineLayout, interpolate_waypoints
+from pipeline.model.contact import PhaseContacts
+from pipeline.model.dynamics import DynamicsKernel
+from pipeline.trajectory.plan import Plan, initial_shares
 from pipeline.stance import held_contact
 
 
@@ -151,7 +151,7 @@ class GuessSettings:
 class InitialGuess(NamedTuple):
     plan: Plan
     stances: list                       # pipeline.stance.Stance, one per boundary
-    timing: object                      # pipeline.timing.PhaseTiming
+    timing: object                      # pipeline.trajectory.timing.PhaseTiming
     report: GuessReport
 
 
@@ -168,11 +168,11 @@ def velocity_and_acceleration_limits(robot, settings: GuessSettings) -> tuple[np
 
 def initial_plan(robot, scenario, settings: GuessSettings | None = None, *, progress=None) -> InitialGuess:
     """The import stage's plan: stance postures (:func:`pipeline.stance.solve_stances`), TOPP-RA durations
-    (:func:`pipeline.timing.initial_durations`; a duration given in the scenario wins), contact-consistent control
+    (:func:`pipeline.trajectory.timing.initial_durations`; a duration given in the scenario wins), contact-consistent control
     points (:func:`contact_consistent_ctrl`), beta = 1."""
     from pipeline.collision import CollisionModel
     from pipeline.stance import solve_stances
-    from pipeline.timing import initial_durations
+    from pipeline.trajectory.timing import initial_durations
 
     settings = settings or GuessSettings()
     sc = scenario

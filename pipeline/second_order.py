@@ -1,15 +1,15 @@
 """Second derivatives of the phase kernel: the Hessian of a weighted sum of its outputs at one sample.
 
 IPOPT's Newton step needs the Hessian of the Lagrangian. Its curvature comes from the sample-level functions of
-:class:`pipeline.dynamics.DynamicsKernel` (torques, contact forces, contact residuals) of ``z = (q, v, a, beta)``:
+:class:`pipeline.model.dynamics.DynamicsKernel` (torques, contact forces, contact residuals) of ``z = (q, v, a, beta)``:
 the spline layer above them is linear in the control points (the duration terms are added in :mod:`pipeline.sip`).
 This module gives, per sample, the exact Hessian in z of a *linear* functional of those outputs,
 
     l(z) = mu_tau . tau(z) + nu . Ff(z) + mu_res . residual(z),
 
 ``Ff`` the forces the friction rows are on (the kernel's ``friction_force``: the contact forces F with share
-"beta", Gamma F / gamma_c with share "gamma", :mod:`pipeline.dynamics`; the last nc entries
-of z are the share coefficients of :attr:`~pipeline.dynamics.DynamicsKernel.share`). The quadratic functions of
+"beta", Gamma F / gamma_c with share "gamma", :mod:`pipeline.model.dynamics`; the last nc entries
+of z are the share coefficients of :attr:`~pipeline.model.dynamics.DynamicsKernel.share`). The quadratic functions of
 them (the friction rows, quadratic in Ff; the cost |tau|^2) are reduced to it by the chain rule in
 :mod:`pipeline.sip`: Hess phi(Ff(z)) = J_Ff^T (Hess phi) J_Ff + Hess (grad phi . Ff), with the first derivatives
 from the kernel. (Differentiating them here instead triples the expression: 3.1 M instructions
@@ -18,7 +18,7 @@ against 1.07 M for this functional on a two-feet phase of HRP-2, 13.6 against 3.
 Why CasADi here and not Pinocchio: the PyPI Pinocchio has no ``pinocchio.casadi`` and its second-order
 algorithms cover the RNEA alone, not the contact-force distribution of Appendix A that every torque and friction
 row goes through. So the sample-level functions are written once more, in CasADi SX, from the same Pinocchio
-model (joint placements, axes, inertias, frames) and the same :class:`~pipeline.contact.PhaseContacts`, and CasADi
+model (joint placements, axes, inertias, frames) and the same :class:`~pipeline.model.contact.PhaseContacts`, and CasADi
 differentiates them twice. The values, Jacobians and therefore the NLP stay those of the Pinocchio kernel; this
 mirror only supplies curvature, and ``tests/test_second_order.py`` checks it against the kernel: values and
 first derivatives to round-off, Hessians against finite differences of the kernel's exact Jacobians.
@@ -126,7 +126,7 @@ def _vee_skew_part(R):
 class SampleHessian:
     """Per-sample Hessian of the phase kernel's weighted outputs (see the module docstring).
 
-    ``kernel``: the phase's :class:`~pipeline.dynamics.DynamicsKernel`. Per sample: ``z`` = (q, v, a, p),
+    ``kernel``: the phase's :class:`~pipeline.model.dynamics.DynamicsKernel`. Per sample: ``z`` = (q, v, a, p),
     (3 nv + nc,), p the share coefficients; weights ``mu_tau`` (30,) on the torques (SoT order), ``nu`` (3 np,) on
     the friction forces Ff (world frame; the kernel's ``friction_force``),
     ``mu_res`` on the contact residuals (the kernel's row orders). :attr:`values` (z -> tau, F, friction,

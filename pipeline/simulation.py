@@ -10,7 +10,7 @@ force feedback of HRP-2-class stabilizers) to the PD references; the default ``"
 
 Pieces (pure functions except :func:`simulate`):
 
-- :func:`load_reference`: the optimizer's ``trajectory.npz`` (:func:`pipeline.plan.export_trajectory`) on the
+- :func:`load_reference`: the optimizer's ``trajectory.npz`` (:func:`pipeline.trajectory.plan.export_trajectory`) on the
   simulation grid, checked against the robot; forces grouped per robot contact surface.
 - :func:`initial_state`: the plan's first state in MuJoCo coordinates at the equilibrium of the PD law and the
   springs: joints sagged under the planned torques, ankle bushes deflected under the planned contact forces
@@ -152,7 +152,7 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
     not a trajectory, does not match the robot ``spec`` (joint or contact-point names) or, with ``scenario``,
     refers to contacts the scenario does not define.
     """
-    from pipeline.robot import freeflyer_model
+    from pipeline.model.robot import freeflyer_model
 
     from pipeline.artifacts import producer_command, read_npz
 

@@ -45,7 +45,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   the contact velocity (the scenario's ``contact_velocity_limit``, tolerance form): the position band alone lets a
   surface move inside it, a touchdown then arrives at speed (an impact the rigid-contact plan does not model) and a held
   foot may sink or slide within the band. So every held component also has a rate row, ``<contact>.d<comp>``:
-  ``R_t^T pdot`` [m/s] and ``R_t^T omega`` [rad/s] of the surface frame (:mod:`pipeline.contact`), polynomials in
+  ``R_t^T pdot`` [m/s] and ``R_t^T omega`` [rad/s] of the surface frame (:mod:`pipeline.model.contact`), polynomials in
   time like the residuals, whose Bernstein coefficients lie within the limit (linear for x, y, z, angular for the
   rotations). Rows scaled as the residuals (cm/s).
   The first coefficient of a contact's first interval is the velocity at its start, which the C2 spline shares
@@ -74,7 +74,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   construction. The forces are F = W^-1 G^T Psi^-1 w (App. A) with W^-1 = gamma_c W0^-1; q, v, a are continuous (C2
   spline), so the forces are continuous wherever every contact's weight gamma_c is, and a contact that appears or
   disappears at a boundary has gamma_c = 0 there. So with this setting the share coefficients are the weights gamma
-  themselves (share "gamma", :mod:`pipeline.dynamics`), linear over each phase like the paper's beta, with gamma = 0
+  themselves (share "gamma", :mod:`pipeline.model.dynamics`), linear over each phase like the paper's beta, with gamma = 0
   (a fixed variable) at a contact's creation and release (a contact created at a boundary starts with no load and
   picks it up over its phase; one about to be released hands its load over during its last phase), one row per
   contact held across a boundary b: gamma at phase b - 1's end - gamma at phase b's start = 0 (linear, two nonzeros,
@@ -84,7 +84,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   (docs/decisions.md: it also solved worse). The friction rows are then on Gamma F / gamma_c (Gamma = sum of the
   phase's gammas), which stays defined and in the cone at gamma_c = 0 (a contact picks up its load along a direction
   inside its cone, its centre of pressure inside the support; the minimum normal force is ``min_normal_force`` times
-  the contact's share gamma_c / Gamma) and does not depend on the weights' common scale (:mod:`pipeline.dynamics`).
+  the contact's share gamma_c / Gamma) and does not depend on the weights' common scale (:mod:`pipeline.model.dynamics`).
   Why by construction and not by rows on the force jumps: rows bound the jumps only within a tolerance, at the price
   of coupled two-sided bands on nonlinear functions of every beta on both sides (the paper's beta reaches zero load
   only at beta = infinity), which IPOPT did not solve (docs/decisions.md); the weights make the continuity exact and
@@ -135,9 +135,9 @@ from typing import NamedTuple
 import numpy as np
 
 from pipeline import GRAVITY
-from pipeline.bspline import SplineLayout
+from pipeline.trajectory.bspline import SplineLayout
 from pipeline.interval_bounds import interval_polynomial
-from pipeline.plan import Plan, held_components, hold_values, phase_kernels, plan_share, share_boundaries
+from pipeline.trajectory.plan import Plan, held_components, hold_values, phase_kernels, plan_share, share_boundaries
 from pipeline.scenario.region import REGION_MARGIN, contact_regions
 
 DISCRETIZATIONS = ("sip", "grid")
@@ -205,7 +205,7 @@ class VariableLayout(NamedTuple):
     ctrl: np.ndarray             # (n_ctrl, nf) index in x of P[c, free_dofs[i]]
     beta: list                   # per phase, (nc_k, 2) indices in x
     durations: np.ndarray        # (K,) indices in x
-    holds: np.ndarray            # (n_h,) indices in x of the held constant components (pipeline.plan.held_components)
+    holds: np.ndarray            # (n_h,) indices in x of the held constant components (pipeline.trajectory.plan.held_components)
     n: int
 
 
@@ -223,7 +223,7 @@ class SipProblem:
     """min f(x) s.t. g_lb <= g(x) <= g_ub, x_lb <= x <= x_ub (see the module docstring).
 
     ``scenario``: a :class:`~pipeline.scenario.schema.Scenario`; ``robot``: the ZYX-root
-    :class:`~pipeline.robot.RobotModel`; ``initial``: the :class:`~pipeline.plan.Plan` to start from (its first
+    :class:`~pipeline.model.robot.RobotModel`; ``initial``: the :class:`~pipeline.trajectory.plan.Plan` to start from (its first
     control points fix the start posture).
     """
 
@@ -478,7 +478,7 @@ class SipProblem:
         position row (a fixed component, or a held constant one about its variable); for a rate row [m/s, rad/s]
         ``contact_velocity_limit`` (linear or angular), 0 in the equality form (no rate limit: its rows are
         equalities)."""
-        from pipeline.contact import POSE_COMPONENTS
+        from pipeline.model.contact import POSE_COMPONENTS
 
         lim = self.velocity_limit
         out = []
@@ -538,7 +538,7 @@ class SipProblem:
     # -------------------------------------------------------------------- structure
     def _support_dofs(self, joints) -> np.ndarray:
         """(nf,) bool: the free DoFs that move any of ``joints`` (Pinocchio joint ids; 0, the universe, has none)."""
-        from pipeline.dynamics import _support_mask
+        from pipeline.model.dynamics import _support_mask
 
         model = self.robot.model
         sup = np.zeros(model.nv, dtype=bool)
@@ -908,7 +908,7 @@ class SipProblem:
         - left out: the jerk cost's curvature beyond Gauss-Newton. The velocity, collision and region rows'
           curvature is added by :meth:`hessian_values` (:meth:`_velocity_hessian`, :meth:`_collision_hessian`).
         """
-        from pipeline.contact import friction_values
+        from pipeline.model.contact import friction_values
 
         self._evaluate(x)
         evs = self._cache_ev

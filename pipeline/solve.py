@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 from pipeline.ipopt import IpoptResult, solve
-from pipeline.plan import Plan
+from pipeline.trajectory.plan import Plan
 from pipeline.sip import SipOptions, SipProblem
 
 #: Iterations between two checkpoints of the best iterate (:meth:`PlanSolver.solve`).

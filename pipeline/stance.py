@@ -30,8 +30,8 @@ import numpy as np
 import pinocchio as pin
 
 from pipeline import GRAVITY
-from pipeline.contact import ContactModel, PhaseContacts
-from pipeline.dynamics import DynamicsKernel
+from pipeline.model.contact import ContactModel, PhaseContacts
+from pipeline.model.dynamics import DynamicsKernel
 from pipeline.errors import InfeasibleError, Interrupted
 from pipeline.ipopt import solve
 from pipeline.scenario.region import REGION_MARGIN, contact_regions

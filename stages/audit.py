@@ -69,7 +69,7 @@ def _out_dir(ctx, kind: str) -> Path:
 def audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
     """Audit the plan at ``path``, write its reports (and plots) in ``out_dir``; return the report dict."""
     from pipeline.audit import audit_plan
-    from pipeline.plan import Plan
+    from pipeline.trajectory.plan import Plan
     from pipeline.reports import audit_markdown, audit_report, junit_xml
 
     if not path.exists():
@@ -91,7 +91,7 @@ def audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
 def run(ctx) -> dict:
     from pipeline.audit import AuditFailed
     from pipeline.reports import failure_message
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
 
     defaults = argparse.ArgumentParser(add_help=False)
     add_arguments(defaults)

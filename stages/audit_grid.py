@@ -42,7 +42,7 @@ def violated_families(report: dict) -> tuple[list[str], list[str]]:
 
 
 def run(ctx) -> dict:
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from stages.audit import audit_one, plan_path, print_summary, audit_summary
 
     defaults = argparse.ArgumentParser(add_help=False)

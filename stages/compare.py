@@ -136,7 +136,7 @@ def _write_report(ctx) -> Path:
 
 def run(ctx) -> dict:
     from pipeline.recording import plot_series, write_recording
-    from pipeline.robot import freeflyer_model
+    from pipeline.model.robot import freeflyer_model
     from robots import robot_spec
 
     scenario, out = ctx.scenario, Path(ctx.out_dir)

@@ -4,11 +4,11 @@
 2. one quasi-static posture per phase boundary (:mod:`pipeline.stance`: contacts on target, static balance
    with the optimizer's force distribution inside tightened friction cones, joint limits, collision margin);
 3. initial phase durations by TOPP-RA between consecutive postures, times a safety factor (a duration given
-   in the scenario wins; :mod:`pipeline.timing`);
+   in the scenario wins; :mod:`pipeline.trajectory.timing`);
 4. control points of every DoF (base included) through the postures, at rest at each of them, holding each
    phase's contacts in between (:mod:`pipeline.guess`), and beta = 1 for every contact.
 
-Artifacts in ``runs/<scenario>/import/``: ``plan.npz`` (the initial :class:`~pipeline.plan.Plan`),
+Artifacts in ``runs/<scenario>/import/``: ``plan.npz`` (the initial :class:`~pipeline.trajectory.plan.Plan`),
 ``trajectory.npz`` (it, sampled at 1 kHz like the optimizer's, for ``mcsip simulate --plan-dir``),
 ``stances.npz`` (postures, durations), ``summary.json`` (per stance: ``contact_residual`` [m],
 ``friction_margin`` [N, >= 0 inside the cones], ``min_distance`` [m]), ``stances.png``.
@@ -44,7 +44,7 @@ def run(ctx) -> dict:
     from pipeline.collision import CollisionModel
     from pipeline.guess import GuessSettings, initial_plan
     from pipeline.scenario.problem_size import check_problem_size
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
 
     t0 = time.perf_counter()
     sc, opts = ctx.scenario, ctx.options
@@ -61,7 +61,7 @@ def run(ctx) -> dict:
     print(f"[import] initial trajectory holds the contacts to {guess.report.max_residual_fitted:.1e} (plain "
           f"interpolation: {guess.report.max_residual_reference:.1e}) [m, rad]", flush=True)
     plan.save(ctx.out_dir / "plan.npz")
-    from pipeline.plan import export_trajectory
+    from pipeline.trajectory.plan import export_trajectory
 
     atomic_write_npz(ctx.out_dir / "trajectory.npz", **export_trajectory(plan, sc, robot, rate=1000.0))
     Q_ff = np.array([robot.to_freeflyer(q) for q in Q])

@@ -4,10 +4,10 @@ Reads ``runs/<scenario>/import/plan.npz``; writes to ``runs/<scenario>/optimize/
 stage ``optimize-grid`` (:mod:`stages.optimize_grid`), writes the same files to ``optimize-grid/`` through
 :func:`optimize`):
 
-- ``plan.npz``: the optimal plan (control points, beta, durations; :class:`pipeline.plan.Plan`), or the best
+- ``plan.npz``: the optimal plan (control points, beta, durations; :class:`pipeline.trajectory.plan.Plan`), or the best
   iterate if IPOPT failed or was stopped; ``checkpoint.npz``: the best iterate, saved while solving
   (``--resume`` restarts from it);
-- ``trajectory.npz``: the plan sampled at 1 kHz (:func:`pipeline.plan.export_trajectory`);
+- ``trajectory.npz``: the plan sampled at 1 kHz (:func:`pipeline.trajectory.plan.export_trajectory`);
 - ``ipopt.log`` (IPOPT's own log) and ``progress.log`` (one line per iteration);
 - ``summary.json``: ``status``, ``success``, ``iterations``, ``wall_time_s``, ``n_variables``,
   ``n_constraints``, constraint rows per family, the cost terms of eq. 6.1, the max violation per family as the
@@ -85,7 +85,7 @@ def converged_plan(out) -> dict | None:
     """The status of the plan kept in ``out`` if it reached IPOPT success (``plan.npz``'s metadata), else None
     (no plan, an unreadable one, or a best iterate of a failed solve)."""
     from pipeline.errors import McsipError
-    from pipeline.plan import Plan
+    from pipeline.trajectory.plan import Plan
 
     path = Path(out) / "plan.npz"
     if not path.is_file():
@@ -117,9 +117,9 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
     """Solve the NLP of ``discretization`` ("sip" or "grid", :class:`pipeline.sip.SipOptions`) from the import
     plan (:class:`pipeline.solve.PlanSolver`) and write the artifacts: in ``out/attempt/`` while solving, then
     moved to ``out/`` unless that would replace a converged plan by a worse attempt (see the module docstring)."""
-    from pipeline.plan import Plan, export_trajectory
+    from pipeline.trajectory.plan import Plan, export_trajectory
     from pipeline.scenario.problem_size import check_problem_size
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.sip import SipOptions
     from pipeline.solve import PlanSolver, SolveSettings
 

@@ -19,7 +19,7 @@ from pipeline.admittance import ZERO_GAINS, AdmittanceGains, _limb_dofs
 from pipeline.errors import McsipError
 from pipeline.fidelity import fidelity_verdict
 from pipeline.mjscene import build_scene
-from pipeline.robot import load_robot
+from pipeline.model.robot import load_robot
 from pipeline.scenario.schema import load_scenario
 from pipeline.simulation import load_reference, simulate
 

@@ -13,10 +13,10 @@ import pinocchio as pin
 import pytest
 
 from pipeline.audit import FAMILIES, DistanceBounds, audit_plan, dense_samples, required_margins
-from pipeline.bspline import SplineLayout, interpolate_waypoints
-from pipeline.plan import Plan
+from pipeline.trajectory.bspline import SplineLayout, interpolate_waypoints
+from pipeline.trajectory.plan import Plan
 from pipeline.reports import audit_report, junit_xml
-from pipeline.robot import load_robot
+from pipeline.model.robot import load_robot
 from pipeline.scenario.schema import EnvironmentBody, Pose, load_scenario
 
 STAND_YAML = """\
@@ -213,7 +213,7 @@ def test_friction_violation_is_caught(robot, stand):
 # ------------------------------------------------------------------------------------------ the evaluation
 def test_torques_and_forces_agree_with_the_optimizer_kernel(robot):
     """The audit's Appendix A forces (centroidal wrench) and RNEA torques equal the kernel's to 1e-8."""
-    from pipeline.plan import phase_kernels
+    from pipeline.trajectory.plan import phase_kernels
 
     sc = load_scenario("shift_weight")
     plan = random_plan(robot, sc)

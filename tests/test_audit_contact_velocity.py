@@ -15,8 +15,8 @@ from scipy.interpolate import BSpline
 
 from pipeline import GRAVITY
 from pipeline.audit import FAMILIES, GATING, audit_plan
-from pipeline.bspline import SplineLayout, interpolate_waypoints
-from pipeline.plan import Plan
+from pipeline.trajectory.bspline import SplineLayout, interpolate_waypoints
+from pipeline.trajectory.plan import Plan
 from pipeline.reports import audit_markdown, audit_report
 from pipeline.scenario.schema import Phase, load_scenario
 from tests.test_audit import RATE, STAND_YAML, arm_plan, random_plan
@@ -24,7 +24,7 @@ from tests.test_audit import RATE, STAND_YAML, arm_plan, random_plan
 
 @pytest.fixture(scope="module")
 def robot():
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
 
     return load_robot("hrp2")
 

@@ -184,8 +184,8 @@ def test_broken_artifact_names_the_file_and_its_producer(artifact, corruption, a
 def test_pristine_artifacts_are_valid_inputs(pristine):
     """The fabricated artifacts read cleanly (so the cases above fail because of the corruption alone)."""
     from pipeline.artifacts import read_json, read_npz
-    from pipeline.plan import Plan
-    from pipeline.robot import load_robot
+    from pipeline.trajectory.plan import Plan
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.simulation import load_reference
 

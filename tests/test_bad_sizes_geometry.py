@@ -170,8 +170,8 @@ def _dummy_problem(name: str, sip=None, **options):
     and the scenario (``sip``: changes to its sip settings)."""
     import dataclasses
 
-    from pipeline.plan import Plan
-    from pipeline.robot import load_robot
+    from pipeline.trajectory.plan import Plan
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
@@ -270,7 +270,7 @@ def test_estimate_bounds_the_peak_memory_of_a_short_exact_hessian_solve(tmp_path
 
 
 def test_export_chunk_is_the_one_the_estimate_assumes():
-    from pipeline.plan import EXPORT_CHUNK
+    from pipeline.trajectory.plan import EXPORT_CHUNK
     from pipeline.scenario.problem_size import EXPORT_CHUNK as ASSUMED
 
     assert EXPORT_CHUNK == ASSUMED

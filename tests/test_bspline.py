@@ -1,4 +1,4 @@
-"""Tests of pipeline.bspline: the clamped cubic B-spline on phase-duration knots."""
+"""Tests of pipeline.trajectory.bspline: the clamped cubic B-spline on phase-duration knots."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 from scipy.interpolate import BSpline
 
 from fd import assert_jacobian_close, central_difference
-from pipeline.bspline import (
+from pipeline.trajectory.bspline import (
     SplineLayout,
     gauss_legendre,
     hold_constant,

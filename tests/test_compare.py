@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ArtifactError
-from pipeline.plan import export_trajectory
+from pipeline.trajectory.plan import export_trajectory
 from pipeline.report import build_report, v
-from pipeline.robot import freeflyer_model, load_robot
+from pipeline.model.robot import freeflyer_model, load_robot
 from pipeline.runner import StageContext
 from pipeline.scenario.schema import load_scenario
 from test_plan import moving_plan  # tests/ is on sys.path (rootdir conftest, no __init__.py)

@@ -1,4 +1,4 @@
-"""Tests of pipeline.contact: contact set, friction constraints, SO(3) helpers and kinematic residuals."""
+"""Tests of pipeline.model.contact: contact set, friction constraints, SO(3) helpers and kinematic residuals."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 from fd import assert_jacobian_close, central_difference
-from pipeline.contact import (
+from pipeline.model.contact import (
     POSE_COMPONENTS,
     ContactModel,
     PhaseContacts,
@@ -20,7 +20,7 @@ from pipeline.contact import (
     skew,
 )
 from pipeline.errors import InfeasibleError, ModelError
-from pipeline.robot import load_robot
+from pipeline.model.robot import load_robot
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ import scipy.sparse as sp
 @pytest.fixture(scope="module")
 def shift():
     from pipeline.guess import initial_plan
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 

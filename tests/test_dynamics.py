@@ -1,7 +1,7 @@
-"""Tests of pipeline.dynamics: contact forces (Appendix A), torques and every Jacobian of the kernel.
+"""Tests of pipeline.model.dynamics: contact forces (Appendix A), torques and every Jacobian of the kernel.
 
 Independent references: Pinocchio's RNEA and frame Jacobians on the composite-root model of
-pipeline.robot, MuJoCo's mj_inverse, statics, and central finite differences (tests/fd.py).
+pipeline.model.robot, MuJoCo's mj_inverse, statics, and central finite differences (tests/fd.py).
 """
 
 from __future__ import annotations
@@ -13,11 +13,11 @@ import pytest
 
 from fd import assert_jacobian_close, central_difference
 from pipeline import GRAVITY
-from pipeline.bspline import SplineLayout
-from pipeline.contact import POSE_COMPONENTS, ContactModel, PhaseContacts
-from pipeline.dynamics import DynamicsKernel, euler_rate_matrix, euler_rate_matrix_inverse
+from pipeline.trajectory.bspline import SplineLayout
+from pipeline.model.contact import POSE_COMPONENTS, ContactModel, PhaseContacts
+from pipeline.model.dynamics import DynamicsKernel, euler_rate_matrix, euler_rate_matrix_inverse
 from pipeline.errors import InfeasibleError
-from pipeline.robot import load_robot
+from pipeline.model.robot import load_robot
 from robots.mjcf import mjcf_string
 
 FAMILIES = ("torque", "force", "friction", "contact")
@@ -85,7 +85,7 @@ def sum_JT_F(robot, q, kernel, F):
 def test_zyx_root_has_the_composite_dynamics_and_exact_rnea_derivatives(robot, rng):
     """The PX..RX chain root has the RNEA of a Translation + SphericalZYX composite root (same q, v), and,
     unlike the composite, exact Pinocchio RNEA derivatives."""
-    from pipeline.robot import _urdf
+    from pipeline.model.robot import _urdf
 
     comp = pin.JointModelComposite()
     comp.addJoint(pin.JointModelTranslation())

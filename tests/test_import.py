@@ -10,8 +10,8 @@ import pytest
 import yaml
 
 from pipeline import REPO_ROOT
-from pipeline.plan import Plan, initial_shares
-from pipeline.robot import load_robot
+from pipeline.trajectory.plan import Plan, initial_shares
+from pipeline.model.robot import load_robot
 
 MARGIN_TOL = 1e-9
 
@@ -70,7 +70,7 @@ def test_initial_trajectory_passes_through_the_stances_at_rest_ends(imported):
 def test_initial_trajectory_holds_each_phase_contacts(imported, name):
     """Between the stances the initial trajectory keeps every contact of the phase within 0.5 mm / 5e-4 rad
     (dense sampling, 20 samples per interval), where a plain joint-space interpolation drifts by centimetres."""
-    from pipeline.dynamics import DynamicsKernel
+    from pipeline.model.dynamics import DynamicsKernel
     from pipeline.guess import held_contacts
     from pipeline.scenario.schema import load_scenario
 

@@ -4,9 +4,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from pipeline.bspline import SplineLayout, interpolate_waypoints
-from pipeline.plan import Plan, export_trajectory
-from pipeline.robot import freeflyer_model, load_robot
+from pipeline.trajectory.bspline import SplineLayout, interpolate_waypoints
+from pipeline.trajectory.plan import Plan, export_trajectory
+from pipeline.model.robot import freeflyer_model, load_robot
 from pipeline.scenario.schema import load_scenario
 
 

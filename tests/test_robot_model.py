@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from pipeline.robot import load_robot
+from pipeline.model.robot import load_robot
 from robots import build_robot_files, robot_info, robot_spec
 from robots.mjcf import bush_joint_names, mjcf_string
 

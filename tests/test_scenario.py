@@ -180,7 +180,7 @@ def test_initial_posture_puts_the_first_stance_on_its_targets(name):
     """With the waist at the half-sitting height, the initial posture places phase 0's soles on their targets."""
     import pinocchio as pin
 
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
 
     sc = load_scenario(name)
     robot = load_robot(sc.robot)
@@ -209,7 +209,7 @@ def test_initial_posture_override_and_constant_joint_order():
 def test_pair_margins_and_joint_bounds_are_read_with_their_defaults():
     """A pair's third element is its margin [m], the others keep collision.margin (a self pair in either order);
     joint_bounds tighten the robot's limits (null: the robot's), the other joints keep theirs."""
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
 
     data = _raw("shift_weight")
     data["collision"]["pairs"]["robot_environment"] = [["r_foot", "floor", 0.03]]

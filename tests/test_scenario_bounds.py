@@ -30,7 +30,7 @@ def _wide_foot(data):
 
 @pytest.fixture(scope="module")
 def robot():
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
 
     return load_robot("hrp2")
 

@@ -8,8 +8,8 @@ import scipy.sparse as sp
 
 @pytest.fixture(scope="module")
 def sitting():
-    from pipeline.plan import phase_kernels
-    from pipeline.robot import load_robot
+    from pipeline.trajectory.plan import phase_kernels
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
 
     sc = load_scenario("sit_on_chair")
@@ -32,7 +32,7 @@ def test_mirror_matches_the_kernel_and_its_hessian_its_jacobians(sitting, phase,
     parametrization) and residuals to round-off at a random sample (feet, seat and wrist contacts, with constant
     components), and its Hessian of a random linear functional equals central differences of the kernel's exact
     Jacobians contracted with the same weights."""
-    from pipeline.dynamics import DynamicsKernel
+    from pipeline.model.dynamics import DynamicsKernel
     from pipeline.second_order import SampleHessian
 
     sc, robot, kernels = sitting
@@ -111,7 +111,7 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
     argmin term comes from differences in tau, have their own tests below) equals central differences of the exact Lagrangian gradient, durations included, on shift_weight; nothing lies
     outside the declared pattern."""
     from pipeline.guess import initial_plan
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
@@ -173,7 +173,7 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
     constant normal): the Hessian of lam . g over the floor knot rows of shift_weight's swing foot equals central
     differences of the exact Lagrangian gradient."""
     from pipeline.guess import initial_plan
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
@@ -215,7 +215,7 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
 def sitting_problem():
     """sit_on_chair's SIP at its import plan, exact Hessian, golden section to 1e-10 (smooth refined minima)."""
     from pipeline.guess import initial_plan
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
 
@@ -260,7 +260,7 @@ def test_interval_minimum_curvature_includes_the_argmin_motion(sitting_problem):
     themselves (golden section to 1e-10), the argmin's motion included, where the minimum is smooth: those
     differences converged (the same at two steps) and no kink in tau at tau* (a witness changing features there,
     where the model leaves the argmin at the kink). Fixed at tau* (no argmin term), the curvature is far off."""
-    from pipeline.bspline import SplineLayout
+    from pipeline.trajectory.bspline import SplineLayout
     from pipeline.sip import COLLISION_SCALE, SATURATION_BLEND
 
     sc, plan, prob = sitting_problem
@@ -325,7 +325,7 @@ def test_unknown_hessian_option_is_a_clear_error():
     """An unknown ``SipOptions.hessian`` is refused with a one-line McsipError naming the valid ones."""
     from pipeline.errors import McsipError
     from pipeline.guess import initial_plan
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import HESSIANS, SipOptions, SipProblem
 

@@ -18,7 +18,7 @@ import pytest
 from bench.simulate import reach_plan, standing_plan, sway_plan, weight_shift_plan, write_trajectory
 from pipeline.errors import ArtifactError, McsipError, SimulationError
 from pipeline.mjscene import ENV_PREFIX, build_scene, compose_scene
-from pipeline.robot import load_robot
+from pipeline.model.robot import load_robot
 from pipeline.scenario.schema import load_scenario
 from robots import robot_info
 from pipeline.simulation import (Bounds, SimulationDiverged, compare_events, contact_intervals, end_verdicts,

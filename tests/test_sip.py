@@ -13,7 +13,7 @@ from fd import assert_jacobian_close, central_difference
 
 @pytest.fixture(scope="module")
 def shift_weight():
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
 
     sc = load_scenario("shift_weight")
@@ -122,7 +122,7 @@ def test_shift_weight_solves(shift_weight):
 @pytest.fixture(scope="module")
 def sit_on_chair():
     from pipeline.guess import initial_plan
-    from pipeline.robot import load_robot
+    from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipProblem
 
@@ -138,7 +138,7 @@ def test_held_constant_components_rows_and_their_variables(sit_on_chair):
     touchdown (first coefficient of the life's first interval = 0); the rows' Jacobian in h (-1, scaled) and in
     the control points and durations matches central differences; a hold moved by 1 mm violates its rows (a
     planted drift is caught); the holds survive unpack/pack and a plan file."""
-    from pipeline.plan import held_components
+    from pipeline.trajectory.plan import held_components
     from pipeline.sip import CONTACT_SCALE
 
     sc, robot, plan, prob = sit_on_chair
@@ -197,7 +197,7 @@ def test_held_constant_components_rows_and_their_variables(sit_on_chair):
 
 def test_plan_files_keep_their_holds(sit_on_chair, tmp_path):
     """``Plan.holds`` is saved and read back; a plan without it reads as None (the import guess)."""
-    from pipeline.plan import Plan
+    from pipeline.trajectory.plan import Plan
 
     sc, robot, plan, prob = sit_on_chair
     p = prob.unpack(prob.pack(plan))

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pipeline.timing import initial_durations, topp_duration
+from pipeline.trajectory.timing import initial_durations, topp_duration
 
 
 def test_single_joint_rest_to_rest_time_is_near_the_bang_bang_bound():
@@ -30,7 +30,7 @@ def test_scenario_durations_win_and_the_floor_applies():
 
 def test_near_zero_path_falls_back_to_the_per_dof_bound():
     """Postures 1 mrad apart (where TOPP-RA's reachability is ill-conditioned) still get a duration."""
-    from pipeline.timing import rest_to_rest_bound
+    from pipeline.trajectory.timing import rest_to_rest_bound
 
     postures = np.array([[0.0, 0.0], [1e-3, 5e-4]])
     timing = initial_durations(postures, np.array([1.0, 1.0]), np.array([2.0, 2.0]), safety_factor=1.0,
@@ -41,7 +41,7 @@ def test_near_zero_path_falls_back_to_the_per_dof_bound():
 
 def test_rest_to_rest_bound_matches_bang_bang_and_trapezoid():
     """1 rad at a = 2: 2 sqrt(1/2) s; 10 rad at v = 1, a = 2: 10 + 0.5 s."""
-    from pipeline.timing import rest_to_rest_bound
+    from pipeline.trajectory.timing import rest_to_rest_bound
 
     assert rest_to_rest_bound(np.array([1.0]), np.array([10.0]), np.array([2.0])) == pytest.approx(2 * np.sqrt(0.5))
     assert rest_to_rest_bound(np.array([10.0]), np.array([1.0]), np.array([2.0])) == pytest.approx(10.5)

@@ -10,7 +10,7 @@ import pytest
 
 from bench.simulate import weight_shift_plan, write_trajectory
 from bench.trajectory_check import JUMP_BOUND, SPEED_BOUND, check
-from pipeline.robot import _urdf, load_robot
+from pipeline.model.robot import _urdf, load_robot
 from pipeline.scenario.schema import load_scenario
 
 

@@ -68,12 +68,12 @@ c_k = 2 nj + f np_k + r_k + 2 chained rows of 4 nv + 2 nc_k + K columns:
 - ``ipopt``: 64 MiB plus 384 per nonzero of the KKT matrix (Jacobian, Hessian pattern unless L-BFGS, N + M
   diagonal): IPOPT's copies and MUMPS' factor with its workspace (IPOPT's default ``mumps_mem_percent`` adds
   1000 % to MUMPS' own estimate); an allowance, the fill-in depends on the ordering;
-- ``trajectory``: the 1 kHz export of the import and optimize stages (:func:`pipeline.plan.export_trajectory`),
+- ``trajectory``: the 1 kHz export of the import and optimize stages (:func:`pipeline.trajectory.plan.export_trajectory`),
   every phase at its longest (``duration_bounds`` max): the kernel's sample-level rows, 8 (3 a_k (3 nv + nc_k) +
-  32 nv) per sample of one chunk (:data:`pipeline.plan.EXPORT_CHUNK` samples), and 8 (6 nv + nj + 4 P + 96) per
+  32 nv) per sample of one chunk (:data:`pipeline.trajectory.plan.EXPORT_CHUNK` samples), and 8 (6 nv + nj + 4 P + 96) per
   sample of the whole motion (P contact points: the exported arrays and the base conversion's temporaries);
 - ``guess``: 32 (J + 3)^2 for the import stage's dense least-squares fit of the control points
-  (:func:`pipeline.bspline.interpolate_waypoints`: its normal matrix and factors);
+  (:func:`pipeline.trajectory.bspline.interpolate_waypoints`: its normal matrix and factors);
 - ``base``: 512 MiB for the interpreter and the libraries (NumPy, Pinocchio, coal, CasADi, IPOPT).
 
 The peak is ``base`` + the problem's arrays (every item but ``ipopt``, ``trajectory`` and ``guess``) + the largest
@@ -117,7 +117,7 @@ COLLISION_CURVATURE_FRACTION = 0.1
 #: Sampling rate [Hz] of the exported trajectory (the import and optimize stages').
 TRAJECTORY_RATE = 1000.0
 
-#: Samples per kernel evaluation of the export: :data:`pipeline.plan.EXPORT_CHUNK` (not imported: pipeline.plan
+#: Samples per kernel evaluation of the export: :data:`pipeline.trajectory.plan.EXPORT_CHUNK` (not imported: pipeline.trajectory.plan
 #: imports SciPy, and ``mcsip check`` stays light; a test keeps them equal).
 EXPORT_CHUNK = 1000
 
@@ -250,7 +250,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
                           friction_form: str = "cone", hessian: str = "exact") -> ProblemSize:
     """Sizes of the SIP of ``scenario`` for these options (the defaults of ``mcsip optimize``); see the module
     docstring for the formulas. Touches no array of the problem's size."""
-    from pipeline.plan import share_boundaries
+    from pipeline.trajectory.plan import share_boundaries
 
     rc = _robot_counts(scenario.robot)
     sip = scenario.sip

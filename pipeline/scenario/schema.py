@@ -456,7 +456,7 @@ class Scenario:
 
     def joint_limits(self, robot) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) [rad], each shape (len(robot.joint_names),): the robot's joint limits (``robot.lower``,
-        ``robot.upper`` of a :class:`pipeline.robot.RobotModel`) tightened by :attr:`joint_bounds`."""
+        ``robot.upper`` of a :class:`pipeline.model.robot.RobotModel`) tightened by :attr:`joint_bounds`."""
         lower, upper = np.array(robot.lower, dtype=float), np.array(robot.upper, dtype=float)
         for joint, (lo, hi) in self.joint_bounds.items():
             i = robot.joint_index(joint)

@@ -2,7 +2,7 @@
 vectorized over samples, with exact Jacobians, and the interval layer that chains them to the spline
 parameters.
 
-Model: the ZYX-root robot of :func:`pipeline.robot.load_robot` (root = six 1-DoF joints PX, PY, PZ, RZ, RY,
+Model: the ZYX-root robot of :func:`pipeline.model.robot.load_robot` (root = six 1-DoF joints PX, PY, PZ, RZ, RY,
 RX; nq == nv, v = dq/dt). Dynamics
 
     M(q) a + h(q, v) = S^T tau + sum_i J_i(q)^T F_i,
@@ -21,7 +21,7 @@ moment about p0) and ``G_i = [I ; [r_i]x]``. The forces minimizing ``1/2 sum F_i
 
 The solution does not depend on the reference point; ``D[:6] = J2^T F`` holds to round-off. ``gamma_c`` >= 0 is
 contact c's share weight, from the kernel's inputs p by :attr:`DynamicsKernel.share`
-(:func:`pipeline.contact.share_weights`): ``"beta"``, the paper's ``gamma = 1 / beta`` with beta > 0; ``"gamma"``,
+(:func:`pipeline.model.contact.share_weights`): ``"beta"``, the paper's ``gamma = 1 / beta`` with beta > 0; ``"gamma"``,
 ``gamma = p`` >= 0, where ``gamma_c = 0`` gives contact c exactly no load while the others carry the wrench (Psi
 stays invertible if they can). ``Ft`` (the force per unit weight) stays defined there: with share ``"gamma"``
 the friction rows are on ``Gamma Ft`` (``Gamma = sum_c gamma_c``, the phase's total weight at that instant), the
@@ -57,7 +57,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from pipeline.contact import SHARES, PhaseContacts, contact_residuals, friction_values, share_weights, skew
+from pipeline.model.contact import SHARES, PhaseContacts, contact_residuals, friction_values, share_weights, skew
 from pipeline.errors import InfeasibleError, unknown_name_message
 
 
@@ -105,7 +105,7 @@ class SampleEval(NamedTuple):
 
     ``torque``: joint torques, SoT order [N.m], m = 30. ``force``: contact forces, world frame, rows
     ``<contact>.<point>.f<x|y|z>`` [N], m = 3 np. ``friction``: friction constraints (<= 0), see
-    :mod:`pipeline.contact`, on ``friction_force``: ``force`` itself (share "beta") or ``Gamma F / gamma_c``
+    :mod:`pipeline.model.contact`, on ``friction_force``: ``force`` itself (share "beta") or ``Gamma F / gamma_c``
     (share "gamma", see the module docstring). ``contact``: kinematic residuals (= 0).
     ``forces``: ``force.value`` as (n, np, 3) [N]. ``base_residual``: ``D[:6] - J2^T F`` (n, 6), zero to
     round-off.
@@ -146,7 +146,7 @@ class IntervalEval(NamedTuple):
     ``torque``, ``force``, ``friction``, ``contact``: as in :class:`SampleEval`. ``jerk``: third derivative
     of the actuated joints, SoT order [rad/s^3]. ``cost_torque``, ``cost_jerk``: integrands of eq. 6.1,
     ``sum tau^2`` [N^2 m^2] and ``sum jerk^2`` over the actuated joints [rad^2/s^6], m = 1 (the integral over
-    interval j is ``h_j sum_g w_g f(tau_g)`` with :func:`pipeline.bspline.gauss_legendre`; ``h_j = T_k / m``
+    interval j is ``h_j sum_g w_g f(tau_g)`` with :func:`pipeline.trajectory.bspline.gauss_legendre`; ``h_j = T_k / m``
     brings its own duration derivative).
     Families not requested are None. ``interval`` (n,), ``tau`` (n,) normalized time, ``ctrl`` (n, 4)
     active control points, ``beta`` (n, nc), ``sample``: the underlying :class:`SampleEval`.
@@ -233,8 +233,8 @@ def _support_mask(model: pin.Model, joint: int) -> np.ndarray:
 class DynamicsKernel:
     """Torques, contact forces, friction and contact residuals of one phase, with exact Jacobians.
 
-    ``robot``: a ZYX-root :class:`~pipeline.robot.RobotModel`; ``contacts``: the phase's
-    :class:`~pipeline.contact.PhaseContacts`. Holds its own Pinocchio data (not thread-safe).
+    ``robot``: a ZYX-root :class:`~pipeline.model.robot.RobotModel`; ``contacts``: the phase's
+    :class:`~pipeline.model.contact.PhaseContacts`. Holds its own Pinocchio data (not thread-safe).
     """
 
     def __init__(self, robot, contacts: PhaseContacts, *, share: str = "beta"):
@@ -455,7 +455,7 @@ class DynamicsKernel:
     def evaluate_intervals(self, layout, P, beta_coef, intervals, tau, *, families=None) -> IntervalEval:
         """Families at normalized times ``tau`` (ns,) of each interval in ``intervals`` (one phase).
 
-        ``layout``: :class:`~pipeline.bspline.SplineLayout`; ``P``: control points (n_ctrl, nv), columns in
+        ``layout``: :class:`~pipeline.trajectory.bspline.SplineLayout`; ``P``: control points (n_ctrl, nv), columns in
         Pinocchio v order; ``beta_coef``: (nc, 2) beta of each contact at the phase start and end (beta is
         linear in time over the phase, so at fixed (j, tau) it does not depend on the durations).
         ``families``: names (of :data:`INTERVAL_FAMILIES`) to chain to the parameters, default all; the

@@ -6,8 +6,8 @@ comparison (``trajectory.npz``).
 
 Plan contents (all SI):
 
-- ``durations`` (K,) [s], ``intervals_per_phase`` m: the knot layout (:class:`pipeline.bspline.SplineLayout`);
-- ``ctrl`` (K m + 3, nv): control points of every DoF of the ZYX-root model (:func:`pipeline.robot.load_robot`),
+- ``durations`` (K,) [s], ``intervals_per_phase`` m: the knot layout (:class:`pipeline.trajectory.bspline.SplineLayout`);
+- ``ctrl`` (K m + 3, nv): control points of every DoF of the ZYX-root model (:func:`pipeline.model.robot.load_robot`),
   columns in Pinocchio's v order, named by ``dof_names``;
 - ``beta``: per phase, (nc_k, 2) values of each active contact's share coefficient at the phase start and end
   (Appendix A; linear in time over the phase), contacts in the scenario's phase order. What they are depends on
@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.artifacts import atomic_write_npz, broken_artifact, read_npz
-from pipeline.bspline import SplineLayout
+from pipeline.trajectory.bspline import SplineLayout
 from pipeline.errors import ArtifactError
 
 
@@ -145,12 +145,12 @@ class Plan:
 
 def phase_kernels(scenario, robot, *, friction_form: str = "cone", fixed_rates: bool = False,
                   hold_constants: bool = False):
-    """One :class:`~pipeline.dynamics.DynamicsKernel` per phase, with the scenario's contacts (``fixed_rates``: rate
+    """One :class:`~pipeline.model.dynamics.DynamicsKernel` per phase, with the scenario's contacts (``fixed_rates``: rate
     rows for their fixed components too, ``hold_constants``: position rows for their constant ones,
-    :class:`~pipeline.contact.PhaseContacts`) and the share parametrization of its ``sip.load_transfer``
+    :class:`~pipeline.model.contact.PhaseContacts`) and the share parametrization of its ``sip.load_transfer``
     (:func:`plan_share`)."""
-    from pipeline.contact import ContactModel, PhaseContacts
-    from pipeline.dynamics import DynamicsKernel
+    from pipeline.model.contact import ContactModel, PhaseContacts
+    from pipeline.model.dynamics import DynamicsKernel
 
     kernels = []
     for k in range(scenario.num_phases):
@@ -164,8 +164,8 @@ def phase_kernels(scenario, robot, *, friction_form: str = "cone", fixed_rates: 
 def held_components(scenario) -> list[tuple[str, int, int, tuple[int, ...]]]:
     """The held constant components of a scenario, in the order of a plan's ``holds``: per contact life with
     constant components (:func:`share_boundaries` order), (contact name, first phase, last phase, the components'
-    indices in :data:`pipeline.contact.POSE_COMPONENTS` order)."""
-    from pipeline.contact import POSE_COMPONENTS
+    indices in :data:`pipeline.model.contact.POSE_COMPONENTS` order)."""
+    from pipeline.model.contact import POSE_COMPONENTS
 
     out = []
     for name, first, last in share_boundaries(scenario):
@@ -199,9 +199,9 @@ def hold_values(plan: "Plan", scenario, robot) -> np.ndarray:
 
 
 def plan_share(scenario) -> str:
-    """What a plan's ``beta`` arrays hold for this scenario (:data:`pipeline.contact.SHARE_OF_LOAD_TRANSFER`):
+    """What a plan's ``beta`` arrays hold for this scenario (:data:`pipeline.model.contact.SHARE_OF_LOAD_TRANSFER`):
     "beta" (``sip.load_transfer: free``) or "gamma" (``continuous``)."""
-    from pipeline.contact import SHARE_OF_LOAD_TRANSFER
+    from pipeline.model.contact import SHARE_OF_LOAD_TRANSFER
 
     return SHARE_OF_LOAD_TRANSFER[scenario.sip.load_transfer]
 
@@ -261,7 +261,7 @@ def zyx_to_freeflyer(robot, ff_robot, q, v, a):
     """
     import pinocchio as pin
 
-    from pipeline.dynamics import euler_rate_matrix
+    from pipeline.model.dynamics import euler_rate_matrix
 
     n = q.shape[0]
     angles = q[:, 3:6]                                           # yaw, pitch, roll
@@ -305,7 +305,7 @@ def export_trajectory(plan: Plan, scenario, robot, *, rate: float = 1000.0) -> d
     scenario named ``contact_points`` ("LF0.l_sole_p0"); ``contact_active`` (N, P) bool; ``phase`` (N,) index;
     ``phase_start`` (K+1,) [s]; ``phase_contacts`` (JSON list of the contact names of each phase).
     """
-    from pipeline.robot import freeflyer_model
+    from pipeline.model.robot import freeflyer_model
 
     layout = plan.layout()
     T = layout.total_time

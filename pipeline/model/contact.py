@@ -1,7 +1,7 @@
 """Contacts of one phase: the contact set, the friction constraints and the contact kinematic residuals.
 
 Everything here is plain numpy on arrays with a leading sample axis ``n``; the Pinocchio side (frame
-kinematics, dynamics) is :mod:`pipeline.dynamics`.
+kinematics, dynamics) is :mod:`pipeline.model.dynamics`.
 
 Conventions (Lengagne et al. 2013, Sections 3.1, 3.3, 3.4):
 
@@ -119,7 +119,7 @@ class ContactModel:
     def create(cls, robot, name: str, surface: str, *, target_position=(0.0, 0.0, 0.0), target_rotation=None,
                fixed=POSE_COMPONENTS, constant=(), friction: float = 0.7, alpha: float = DEFAULT_ALPHA,
                points: Sequence[str] | None = None, env_rotation=None) -> "ContactModel":
-        """Contact ``name`` of ``robot`` (a :class:`~pipeline.robot.RobotModel`) on its surface ``surface``.
+        """Contact ``name`` of ``robot`` (a :class:`~pipeline.model.robot.RobotModel`) on its surface ``surface``.
 
         ``points`` defaults to all the surface's points (planar: 4 corners; point: the frame itself).
         ``env_rotation`` defaults to ``target_rotation`` (identity if not given).
