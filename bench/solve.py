@@ -18,7 +18,7 @@ import numpy as np
 
 def _initial_plan(scenario: str):
     """The import stage's initial plan of ``scenario`` (run in a child process by :func:`bench_solve`)."""
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.perf import single_threaded_blas
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario

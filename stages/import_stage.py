@@ -1,12 +1,12 @@
 """Import stage: contact sequence -> stance postures -> phase durations -> initial B-spline trajectory.
 
 1. the scenario's contact sequence (native YAML, or a momentumopt contact plan it points to);
-2. one quasi-static posture per phase boundary (:mod:`pipeline.stance`: contacts on target, static balance
+2. one quasi-static posture per phase boundary (:mod:`pipeline.initial.stance`: contacts on target, static balance
    with the optimizer's force distribution inside tightened friction cones, joint limits, collision margin);
 3. initial phase durations by TOPP-RA between consecutive postures, times a safety factor (a duration given
    in the scenario wins; :mod:`pipeline.trajectory.timing`);
 4. control points of every DoF (base included) through the postures, at rest at each of them, holding each
-   phase's contacts in between (:mod:`pipeline.guess`), and beta = 1 for every contact.
+   phase's contacts in between (:mod:`pipeline.initial.guess`), and beta = 1 for every contact.
 
 Artifacts in ``runs/<scenario>/import/``: ``plan.npz`` (the initial :class:`~pipeline.trajectory.plan.Plan`),
 ``trajectory.npz`` (it, sampled at 1 kHz like the optimizer's, for ``mcsip simulate --plan-dir``),
@@ -42,7 +42,7 @@ def add_arguments(parser) -> None:
 
 def run(ctx) -> dict:
     from pipeline.collision import CollisionModel
-    from pipeline.guess import GuessSettings, initial_plan
+    from pipeline.initial.guess import GuessSettings, initial_plan
     from pipeline.scenario.problem_size import check_problem_size
     from pipeline.model.robot import load_robot
 

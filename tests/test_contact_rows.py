@@ -9,7 +9,7 @@ import scipy.sparse as sp
 
 @pytest.fixture(scope="module")
 def shift():
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
@@ -199,7 +199,7 @@ def test_linear_load_transfer_keeps_the_total_weight_and_the_shares_linear(shift
     exact Jacobian), which the import guess holds; with them the total weight is the same all along the motion, so
     every contact's share gamma_c / Gamma is linear in time over each phase; a planted break (one end weight
     doubled) is reported by its phase's row."""
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.sip import SipProblem
 
     sc, robot, _, base = shift

@@ -20,7 +20,7 @@ from fd import assert_jacobian_close, central_difference
 
 @pytest.fixture(scope="module")
 def grid_problem():
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem

@@ -71,7 +71,7 @@ def test_initial_trajectory_holds_each_phase_contacts(imported, name):
     """Between the stances the initial trajectory keeps every contact of the phase within 0.5 mm / 5e-4 rad
     (dense sampling, 20 samples per interval), where a plain joint-space interpolation drifts by centimetres."""
     from pipeline.model.dynamics import DynamicsKernel
-    from pipeline.guess import held_contacts
+    from pipeline.initial.guess import held_contacts
     from pipeline.scenario.schema import load_scenario
 
     sc = load_scenario(name)

@@ -37,7 +37,7 @@ def robot():
 
 @pytest.fixture(scope="module")
 def plain_plan(robot):
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.scenario.schema import load_scenario
 
     return initial_plan(robot, load_scenario("shift_weight"), progress=lambda s: None).plan
@@ -85,9 +85,9 @@ def test_stance_postures_keep_each_pairs_margin_and_the_joint_bounds(robot):
     the shanks 7.2 cm apart and that knee 1 degree (LIMIT_MARGIN) inside the bound, and the initial guess keeps its
     samples within the bound."""
     from pipeline.collision import CollisionModel
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.scenario.schema import load_scenario
-    from pipeline.stance import LIMIT_MARGIN
+    from pipeline.initial.stance import LIMIT_MARGIN
 
     def edit(data):
         data["collision"]["pairs"]["self"][1] = ["r_shank", "l_shank", 0.072]

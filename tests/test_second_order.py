@@ -92,7 +92,7 @@ def test_orientation_series_matches_log3_near_the_identity(sitting):
     sc, robot, kernels = sitting
     kern = kernels[0]
     sh = SampleHessian(kern)
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
 
     plan = initial_plan(robot, sc, progress=lambda s: None).plan
     layout = plan.layout()
@@ -110,7 +110,7 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
     load_transfer, velocity and collision_knot rows; shift_weight has no region rows, and the interval minima, whose
     argmin term comes from differences in tau, have their own tests below) equals central differences of the exact Lagrangian gradient, durations included, on shift_weight; nothing lies
     outside the declared pattern."""
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
@@ -172,7 +172,7 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
     """A sphere against the floor is the exact case of the collision rows' curvature model (fixed witness points,
     constant normal): the Hessian of lam . g over the floor knot rows of shift_weight's swing foot equals central
     differences of the exact Lagrangian gradient."""
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
@@ -214,7 +214,7 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
 @pytest.fixture(scope="module")
 def sitting_problem():
     """sit_on_chair's SIP at its import plan, exact Hessian, golden section to 1e-10 (smooth refined minima)."""
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipOptions, SipProblem
@@ -324,7 +324,7 @@ def test_interval_minimum_curvature_includes_the_argmin_motion(sitting_problem):
 def test_unknown_hessian_option_is_a_clear_error():
     """An unknown ``SipOptions.hessian`` is refused with a one-line McsipError naming the valid ones."""
     from pipeline.errors import McsipError
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import HESSIANS, SipOptions, SipProblem

@@ -1,7 +1,7 @@
 """The semi-infinite program (pipeline.sip): exact derivatives against finite differences, and IPOPT solves it.
 
 Most tests use ``shift_weight`` (3 phases, feet only) with the import stage's initial plan
-(:func:`pipeline.guess.initial_plan`).
+(:func:`pipeline.initial.guess.initial_plan`).
 """
 
 import numpy as np
@@ -18,7 +18,7 @@ def shift_weight():
 
     sc = load_scenario("shift_weight")
     robot = load_robot(sc.robot)
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
 
     return sc, robot, initial_plan(robot, sc, progress=lambda s: None).plan
 
@@ -90,7 +90,7 @@ def test_shift_weight_solves(shift_weight):
     import yaml
 
     from pipeline import REPO_ROOT
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.ipopt import SUCCESS_STATUSES
     from pipeline.scenario.schema import scenario_from_data
     from pipeline.sip import SipOptions, SipProblem
@@ -121,7 +121,7 @@ def test_shift_weight_solves(shift_weight):
 
 @pytest.fixture(scope="module")
 def sit_on_chair():
-    from pipeline.guess import initial_plan
+    from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
     from pipeline.sip import SipProblem

@@ -31,7 +31,7 @@ from pipeline.trajectory.bspline import SplineLayout, interpolate_waypoints
 from pipeline.model.contact import PhaseContacts
 from pipeline.model.dynamics import DynamicsKernel
 from pipeline.trajectory.plan import Plan, initial_shares
-from pipeline.stance import held_contact
+from pipeline.initial.stance import held_contact
 
 
 class GuessReport(NamedTuple):
@@ -150,7 +150,7 @@ class GuessSettings:
 
 class InitialGuess(NamedTuple):
     plan: Plan
-    stances: list                       # pipeline.stance.Stance, one per boundary
+    stances: list                       # pipeline.initial.stance.Stance, one per boundary
     timing: object                      # pipeline.trajectory.timing.PhaseTiming
     report: GuessReport
 
@@ -167,11 +167,11 @@ def velocity_and_acceleration_limits(robot, settings: GuessSettings) -> tuple[np
 
 
 def initial_plan(robot, scenario, settings: GuessSettings | None = None, *, progress=None) -> InitialGuess:
-    """The import stage's plan: stance postures (:func:`pipeline.stance.solve_stances`), TOPP-RA durations
+    """The import stage's plan: stance postures (:func:`pipeline.initial.stance.solve_stances`), TOPP-RA durations
     (:func:`pipeline.trajectory.timing.initial_durations`; a duration given in the scenario wins), contact-consistent control
     points (:func:`contact_consistent_ctrl`), beta = 1."""
     from pipeline.collision import CollisionModel
-    from pipeline.stance import solve_stances
+    from pipeline.initial.stance import solve_stances
     from pipeline.trajectory.timing import initial_durations
 
     settings = settings or GuessSettings()
