@@ -1,5 +1,5 @@
 """Benchmark of the optimize stage's solve: the semi-infinite program of a scenario (default ``sit_on_chair``),
-IPOPT with the stage's settings (:func:`pipeline.solve.solve_sip`: exact Hessian after an L-BFGS warm-up, unless
+IPOPT with the stage's settings (:func:`pipeline.sip.solve.solve_sip`: exact Hessian after an L-BFGS warm-up, unless
 ``hessian="lbfgs"``), from the import stage's initial plan (built here the same way).
 
 :func:`bench_solve` returns the problem size, the cost of one NLP evaluation (values, gradient, Jacobian), the
@@ -34,8 +34,8 @@ def bench_solve(scenario: str = "sit_on_chair", *, time_budget: float | None = 1
     from pipeline import REPO_ROOT
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip import SipOptions, SipProblem
-    from pipeline.solve import solve_sip
+    from pipeline.sip.problem import SipOptions, SipProblem
+    from pipeline.sip.solve import solve_sip
 
     sc = load_scenario(scenario)
     robot = load_robot(sc.robot)

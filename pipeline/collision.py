@@ -43,7 +43,7 @@ Curvature (for the optimizer's exact Hessian). :meth:`CollisionModel.core_hessia
 distance, exact where its witnesses stay on their features: the core points fixed in their bodies, the normal's
 turning, and the witnesses' sliding on a segment's interior or a box's face or edge (envelope theorem). The
 argmin's own motion with the parameters (an interior interval minimum) is added by
-:meth:`pipeline.sip.SipProblem._collision_hessian` from :meth:`CollisionModel.distance_gradients` at tau* +- h.
+:meth:`pipeline.sip.problem.SipProblem._collision_hessian` from :meth:`CollisionModel.distance_gradients` at tau* +- h.
 """
 
 from __future__ import annotations
@@ -414,7 +414,7 @@ class CollisionModel:
         Every primitive is a core (a point, a segment, a box, a cylinder) inflated by its radius, so d = D - r_a -
         r_b with D = min over the core points y of |c_b(q, y) - c_a(q, y)|. With the core points fixed in their
         bodies, D's curvature is n . (Hess c_b - Hess c_a) (``point_hessian``:
-        :class:`pipeline.second_order.PointHessian`) plus the normal's turning G^T (I - n n^T) G / D, G = J_b - J_a
+        :class:`pipeline.sip.second_order.PointHessian`) plus the normal's turning G^T (I - n n^T) G / D, G = J_b - J_a
         the core points' Jacobians. The core points then slide on their features (a segment's interior, a box's
         face or edge, a cylinder's cap or side, found from the witness within ``feature_tol`` [m] of the feature
         bounds): the envelope theorem subtracts F_xy F_yy^+ F_yx, with y the features' free coordinates,

@@ -1,7 +1,7 @@
 """Process-level performance settings, applied once by the CLI entry point (never on import).
 
 BLAS threads (:func:`single_threaded_blas`): OpenBLAS's worker threads busy-wait after each call, so with the
-exact Hessian's two CasADi threads (:mod:`pipeline.second_order`) the small numpy products in between leave two
+exact Hessian's two CasADi threads (:mod:`pipeline.sip.second_order`) the small numpy products in between leave two
 spinning OpenBLAS threads on a 2-core machine: sit_on_chair's kernel Hessian took 2.03 s instead of 1.11 s
 (13 phases of 36 samples, measured before the shared nodes were evaluated once). Every matrix this code hands to
 BLAS is small; one thread loses nothing (MUMPS's factorizations: 3.95 s with two for 11, 3.94 s with one).

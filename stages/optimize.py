@@ -59,14 +59,14 @@ def add_arguments(parser) -> None:
                              "ignored)")
     parser.add_argument("--warmup-iter", type=nonnegative_int, default=60,
                         help="with --hessian exact: L-BFGS iterations first, from the import plan "
-                             "(see pipeline.solve.solve_sip)")
+                             "(see pipeline.sip.solve.solve_sip)")
     parser.add_argument("--friction", choices=("pyramid", "cone"), default="cone",
                         help="friction rows: linear 4-face pyramid inscribed in the cone, or the smooth quadratic "
                              "cone (degenerate where a contact unloads)")
     parser.add_argument("--contact", choices=("tolerance", "equality"), default="tolerance",
                         help="contact rows: Bernstein coefficients of the residual within ±--contact-tol (a drift "
                              "bound over each interval), or the paper's monomial coefficients 0..Ne = 0 "
-                             "(over-determined for Ne > 0, see pipeline/sip.py)")
+                             "(over-determined for Ne > 0, see pipeline/sip/problem.py)")
     parser.add_argument("--contact-tol", type=positive_float("m, rad"), default=5e-4,
                         help="drift bound of the tolerance form [m, rad]")
     parser.add_argument("--tol", type=positive_float(), default=1e-4,
@@ -114,14 +114,14 @@ def run(ctx) -> dict:
 
 
 def optimize(ctx, discretization: str, out: Path) -> dict:
-    """Solve the NLP of ``discretization`` ("sip" or "grid", :class:`pipeline.sip.SipOptions`) from the import
-    plan (:class:`pipeline.solve.PlanSolver`) and write the artifacts: in ``out/attempt/`` while solving, then
+    """Solve the NLP of ``discretization`` ("sip" or "grid", :class:`pipeline.sip.problem.SipOptions`) from the import
+    plan (:class:`pipeline.sip.solve.PlanSolver`) and write the artifacts: in ``out/attempt/`` while solving, then
     moved to ``out/`` unless that would replace a converged plan by a worse attempt (see the module docstring)."""
     from pipeline.trajectory.plan import Plan, export_trajectory
     from pipeline.scenario.problem_size import check_problem_size
     from pipeline.model.robot import load_robot
-    from pipeline.sip import SipOptions
-    from pipeline.solve import PlanSolver, SolveSettings
+    from pipeline.sip.problem import SipOptions
+    from pipeline.sip.solve import PlanSolver, SolveSettings
 
     sc, opts = ctx.scenario, ctx.options
     check_problem_size(sc, discretization=discretization, contact_form=opts.contact,

@@ -1,5 +1,5 @@
 """Bad inputs of issue 16, families 2 (sizes that explode) and 6 (geometry ``mcsip check`` should see), and the
-problem-size estimate (:mod:`pipeline.scenario.problem_size`) against the real :class:`pipeline.sip.SipProblem`.
+problem-size estimate (:mod:`pipeline.scenario.problem_size`) against the real :class:`pipeline.sip.problem.SipProblem`.
 
 Each bad case is a table row: a shipped scenario with a one-field patch (``path`` -> new value; a dotted path,
 list items by index) and the strings its one-line error must name (:func:`cli_harness.assert_clean_error`).
@@ -173,7 +173,7 @@ def _dummy_problem(name: str, sip=None, **options):
     from pipeline.trajectory.plan import Plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip import SipOptions, SipProblem
+    from pipeline.sip.problem import SipOptions, SipProblem
 
     sc = load_scenario(name)
     if sip:
@@ -257,7 +257,7 @@ def test_estimate_bounds_the_peak_memory_of_a_short_exact_hessian_solve(tmp_path
     script.write_text(
         "import sys\nsys.path.insert(0, sys.argv[1])\n"
         "from test_bad_sizes_geometry import _dummy_problem\n"
-        "from pipeline.ipopt import solve\nfrom pipeline.solve import ipopt_options\n"
+        "from pipeline.sip.ipopt import solve\nfrom pipeline.sip.solve import ipopt_options\n"
         "sc, prob = _dummy_problem('shift_weight', hessian='exact')\n"
         "solve(prob, prob.pack(prob.initial), options=ipopt_options(max_iter=3, hessian='exact'))\n")
     proc = subprocess.Popen([sys.executable, str(script), str(REPO_ROOT / "tests")], cwd=REPO_ROOT,

@@ -327,7 +327,7 @@ def test_core_distance_hessian_matches_finite_differences_of_the_danskin_gradien
     configurations of a smooth sit_on_chair motion, against central differences of the Danskin gradient
     (capsule-capsule, capsule-box faces and edges, sphere-floor). The fixed-core-point model alone (no normal
     turning, no sliding of the witnesses on their segments, faces and edges) is far off on the same samples."""
-    from pipeline.second_order import PointHessian
+    from pipeline.sip.second_order import PointHessian
 
     cm = CollisionModel(robot, scenario)
     ph = PointHessian(robot.model)

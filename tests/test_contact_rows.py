@@ -12,7 +12,7 @@ def shift():
     from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip import SipOptions, SipProblem
+    from pipeline.sip.problem import SipOptions, SipProblem
 
     sc = load_scenario("shift_weight")            # the defaults: continuous load transfer, 1 mm/s and 1 mrad/s
     robot = load_robot(sc.robot)
@@ -47,7 +47,7 @@ def test_fixed_components_get_rate_rows_bounded_by_the_velocity_limit(shift):
     (in cm/s, the rows' scale), the scenario's ``contact_velocity_limit``; the paper's equality form has none."""
     import dataclasses
 
-    from pipeline.sip import CONTACT_SCALE, SipOptions, SipProblem
+    from pipeline.sip.problem import CONTACT_SCALE, SipOptions, SipProblem
 
     sc, robot, plan, prob = shift
     fixed_rate, _ = _rate_rows(prob)
@@ -200,7 +200,7 @@ def test_linear_load_transfer_keeps_the_total_weight_and_the_shares_linear(shift
     every contact's share gamma_c / Gamma is linear in time over each phase; a planted break (one end weight
     doubled) is reported by its phase's row."""
     from pipeline.initial.guess import initial_plan
-    from pipeline.sip import SipProblem
+    from pipeline.sip.problem import SipProblem
 
     sc, robot, _, base = shift
     lin = _with_sip(sc, load_transfer="linear")
@@ -229,7 +229,7 @@ def test_linear_load_transfer_keeps_the_total_weight_and_the_shares_linear(shift
 
 def test_free_load_transfer_has_no_rows(shift):
     """``sip.load_transfer: free`` (the paper's free beta per phase): no load_transfer rows."""
-    from pipeline.sip import SipProblem
+    from pipeline.sip.problem import SipProblem
 
     sc, robot, plan, prob = shift
     assert prob.family_sizes()["load_transfer"] > 0

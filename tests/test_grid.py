@@ -23,7 +23,7 @@ def grid_problem():
     from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip import SipOptions, SipProblem
+    from pipeline.sip.problem import SipOptions, SipProblem
 
     sc = load_scenario("shift_weight")
     robot = load_robot(sc.robot)
@@ -35,7 +35,7 @@ def test_grid_rows_are_the_constraints_at_the_knots(grid_problem):
     """Per phase, torque, friction and contact rows at its m + 1 knots (no Bernstein coefficients); collision
     rows are the distances at the knots (no interval minima) bounded by the margin itself; no
     approximation remainder (no polynomial is bounded)."""
-    from pipeline.sip import COLLISION_SCALE
+    from pipeline.sip.problem import COLLISION_SCALE
 
     prob, plan = grid_problem
     sc, m = prob.scenario, prob.intervals_per_phase
@@ -132,7 +132,7 @@ def _grid_stages(scenario: str, runs, *, rate: str = "1000") -> tuple[dict, dict
 
 
 def _check_grid_outcome(summary: dict, audit: dict, manifest: dict) -> None:
-    from pipeline.ipopt import SUCCESS_STATUSES
+    from pipeline.sip.ipopt import SUCCESS_STATUSES
 
     assert summary["discretization"] == "grid" and summary["success"] is True
     assert summary["status"] in SUCCESS_STATUSES and summary["max_violation"] <= 1e-5

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pipeline.interval_bounds import interval_polynomial, lobatto_nodes, monomial_to_bernstein
+from pipeline.sip.interval_bounds import interval_polynomial, lobatto_nodes, monomial_to_bernstein
 
 TAU_DENSE = np.linspace(0.0, 1.0, 2001)
 

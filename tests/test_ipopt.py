@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pipeline.ipopt import solve
+from pipeline.sip.ipopt import solve
 
 
 class HS071:

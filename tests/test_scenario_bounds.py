@@ -49,7 +49,7 @@ def test_sip_collision_rows_take_each_pairs_margin_and_knees_their_bounds(robot,
     by 0.03 m, its knot rows by 0.03 m + KNOT_CLEARANCE (the grid: 0.03 m), the transition entries keep
     TRANSITION_BOUND and the self pairs collision.margin; the knee control points are bounded below by 0.2 rad,
     the other free joints by the robot's limits."""
-    from pipeline.sip import COLLISION_SCALE, KNOT_CLEARANCE, TRANSITION_BOUND, SipOptions, SipProblem
+    from pipeline.sip.problem import COLLISION_SCALE, KNOT_CLEARANCE, TRANSITION_BOUND, SipOptions, SipProblem
 
     sc = _scenario(_wide_foot)
     prob = SipProblem(sc, robot, plain_plan, SipOptions(discretization=discretization))

@@ -1,4 +1,4 @@
-"""Second derivatives (pipeline.second_order and SipProblem's exact Hessian) against the Pinocchio kernel and finite
+"""Second derivatives (pipeline.sip.second_order and SipProblem's exact Hessian) against the Pinocchio kernel and finite
 differences of its exact first derivatives."""
 
 import numpy as np
@@ -33,7 +33,7 @@ def test_mirror_matches_the_kernel_and_its_hessian_its_jacobians(sitting, phase,
     components), and its Hessian of a random linear functional equals central differences of the kernel's exact
     Jacobians contracted with the same weights."""
     from pipeline.model.dynamics import DynamicsKernel
-    from pipeline.second_order import SampleHessian
+    from pipeline.sip.second_order import SampleHessian
 
     sc, robot, kernels = sitting
     kern = kernels[phase] if share == "beta" else DynamicsKernel(robot, kernels[phase].contacts, share=share)
@@ -87,7 +87,7 @@ def test_mirror_matches_the_kernel_and_its_hessian_its_jacobians(sitting, phase,
 
 def test_orientation_series_matches_log3_near_the_identity(sitting):
     """Within the contact tolerance of the held orientation (5e-4 rad) the mirror's residual is log3's to 1e-12."""
-    from pipeline.second_order import SampleHessian
+    from pipeline.sip.second_order import SampleHessian
 
     sc, robot, kernels = sitting
     kern = kernels[0]
@@ -113,7 +113,7 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
     from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip import SipOptions, SipProblem
+    from pipeline.sip.problem import SipOptions, SipProblem
 
 
     sc = load_scenario("shift_weight")           # the defaults: continuous load transfer, contact velocity rows
@@ -150,7 +150,7 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
 def test_saturation_is_smooth_and_conservative():
     """The collision rows' saturation: continuous with a continuous slope at both joins, never above d, equal to d
     below A - e and constant beyond A."""
-    from pipeline.sip import SipProblem
+    from pipeline.sip.problem import SipProblem
 
     class _P:
         pass
@@ -175,7 +175,7 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
     from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip import SipOptions, SipProblem
+    from pipeline.sip.problem import SipOptions, SipProblem
 
     sc = load_scenario("shift_weight")
     robot = load_robot(sc.robot)
@@ -217,7 +217,7 @@ def sitting_problem():
     from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip import SipOptions, SipProblem
+    from pipeline.sip.problem import SipOptions, SipProblem
 
     sc = load_scenario("sit_on_chair")
     robot = load_robot(sc.robot)
@@ -261,7 +261,7 @@ def test_interval_minimum_curvature_includes_the_argmin_motion(sitting_problem):
     differences converged (the same at two steps) and no kink in tau at tau* (a witness changing features there,
     where the model leaves the argmin at the kink). Fixed at tau* (no argmin term), the curvature is far off."""
     from pipeline.trajectory.bspline import SplineLayout
-    from pipeline.sip import COLLISION_SCALE, SATURATION_BLEND
+    from pipeline.sip.problem import COLLISION_SCALE, SATURATION_BLEND
 
     sc, plan, prob = sitting_problem
     cm = prob.collision
@@ -327,7 +327,7 @@ def test_unknown_hessian_option_is_a_clear_error():
     from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip import HESSIANS, SipOptions, SipProblem
+    from pipeline.sip.problem import HESSIANS, SipOptions, SipProblem
 
     sc = load_scenario("shift_weight")
     robot = load_robot(sc.robot)

@@ -1,4 +1,4 @@
-"""The semi-infinite program (pipeline.sip): exact derivatives against finite differences, and IPOPT solves it.
+"""The semi-infinite program (pipeline.sip.problem): exact derivatives against finite differences, and IPOPT solves it.
 
 Most tests use ``shift_weight`` (3 phases, feet only) with the import stage's initial plan
 (:func:`pipeline.initial.guess.initial_plan`).
@@ -28,7 +28,7 @@ def test_jacobian_and_gradient_match_finite_differences(shift_weight, contact_fo
     """At a perturbed point, every row of the sparse Jacobian (collision: the active entries, the others report a
     zero gradient by design) and the cost gradient match central differences; FD finds nothing outside the
     declared pattern."""
-    from pipeline.sip import SipOptions, SipProblem
+    from pipeline.sip.problem import SipOptions, SipProblem
 
     sc, robot, plan = shift_weight
     prob = SipProblem(sc, robot, plan, SipOptions(contact_form=contact_form))
@@ -85,16 +85,16 @@ def _family_ranges(prob):
 def test_shift_weight_solves(shift_weight):
     """IPOPT, with the optimize stage's settings (exact Hessian after the L-BFGS warm-up), solves ``shift_weight``
     (2 intervals per phase to keep the test short) to success from the import plan (``Solve_Succeeded``, or the
-    exact-Hessian stage's acceptable level, see ``pipeline.solve.ipopt_options``): a feasible point (every row
+    exact-Hessian stage's acceptable level, see ``pipeline.sip.solve.ipopt_options``): a feasible point (every row
     within 1e-5, scaled) with a lower cost than the initial plan's."""
     import yaml
 
     from pipeline import REPO_ROOT
     from pipeline.initial.guess import initial_plan
-    from pipeline.ipopt import SUCCESS_STATUSES
+    from pipeline.sip.ipopt import SUCCESS_STATUSES
     from pipeline.scenario.schema import scenario_from_data
-    from pipeline.sip import SipOptions, SipProblem
-    from pipeline.solve import solve_sip
+    from pipeline.sip.problem import SipOptions, SipProblem
+    from pipeline.sip.solve import solve_sip
 
     _, robot, _ = shift_weight
     path = REPO_ROOT / "scenarios" / "shift_weight.yaml"
@@ -124,7 +124,7 @@ def sit_on_chair():
     from pipeline.initial.guess import initial_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip import SipProblem
+    from pipeline.sip.problem import SipProblem
 
     sc = load_scenario("sit_on_chair")
     robot = load_robot(sc.robot)
@@ -139,7 +139,7 @@ def test_held_constant_components_rows_and_their_variables(sit_on_chair):
     the control points and durations matches central differences; a hold moved by 1 mm violates its rows (a
     planted drift is caught); the holds survive unpack/pack and a plan file."""
     from pipeline.trajectory.plan import held_components
-    from pipeline.sip import CONTACT_SCALE
+    from pipeline.sip.problem import CONTACT_SCALE
 
     sc, robot, plan, prob = sit_on_chair
     held = held_components(sc)
@@ -212,7 +212,7 @@ def test_region_rows_match_finite_differences_and_hold_the_wrists_on_the_table(s
     in-plane coordinates of the wrist pads where they touch down; their Jacobian (control points, durations)
     matches central differences, and the initial plan satisfies them (the stances put the pads on the table)."""
     from pipeline.scenario.region import REGION_MARGIN
-    from pipeline.sip import COLLISION_SCALE
+    from pipeline.sip.problem import COLLISION_SCALE
 
     sc, robot, plan, prob = sit_on_chair
     assert [r.contact for r, _, _ in prob.regions] == ["LW", "RW"]

@@ -7,7 +7,7 @@ released at b carries nothing (the weight is shifted off a foot before it lifts)
 b may carry load: requiring the weight off it too would make some stances impossible quasi-statically (the
 waist touching the chair while the feet and a wrist still carry the robot puts the CoM behind the feet; the
 real motion gets there dynamically, which the optimizer plans).
-Each posture solves, with IPOPT (:mod:`pipeline.ipopt`), warm-started from the previous one:
+Each posture solves, with IPOPT (:mod:`pipeline.sip.ipopt`), warm-started from the previous one:
 
     min  |q - q_prev|^2_w + w_hs |q_joints - q_initial|^2
     s.t. contact residuals = 0          fixed components at their targets; "constant" components at the
@@ -33,7 +33,7 @@ from pipeline import GRAVITY
 from pipeline.model.contact import ContactModel, PhaseContacts
 from pipeline.model.dynamics import DynamicsKernel
 from pipeline.errors import InfeasibleError, Interrupted
-from pipeline.ipopt import solve
+from pipeline.sip.ipopt import solve
 from pipeline.scenario.region import REGION_MARGIN, contact_regions
 
 #: Joint-limit margin kept by stance postures [rad].
@@ -77,7 +77,7 @@ def friction_margins(F: np.ndarray, normals: np.ndarray, mu: np.ndarray) -> np.n
 
 
 class StanceProblem:
-    """The NLP of one boundary (see the module docstring), in :class:`pipeline.ipopt.NlpProblem` form."""
+    """The NLP of one boundary (see the module docstring), in :class:`pipeline.sip.ipopt.NlpProblem` form."""
 
     def __init__(self, robot, kin: PhaseContacts, bal: PhaseContacts, collision, pair_mask: np.ndarray,
                  margin, q_prev: np.ndarray, q_initial: np.ndarray, free: np.ndarray,

@@ -1,7 +1,7 @@
 """The size of a scenario's semi-infinite program, from the scenario and the robot's counts alone.
 
 :func:`estimate_problem_size` counts the variables, constraint rows and Jacobian nonzeros of the NLP that
-:class:`pipeline.sip.SipProblem` would build, and bounds the memory the optimize stage would need, without
+:class:`pipeline.sip.problem.SipProblem` would build, and bounds the memory the optimize stage would need, without
 allocating anything of that size (no Pinocchio model, no kernel, no collision geometry: the robot's parameter file
 gives every count). :func:`check_problem_size` refuses a problem above :func:`memory_limit`; ``mcsip check``, the
 import stage and the optimize stage (before building the SipProblem) run it, so that a scenario asking for
@@ -64,7 +64,7 @@ c_k = 2 nj + f np_k + r_k + 2 chained rows of 4 nv + 2 nc_k + K columns:
   :data:`COLLISION_CURVATURE_FRACTION` of the collision rows (an assumption: the rows within the activation
   distance, not a bound);
 - ``second_order`` (exact Hessian): :data:`SECOND_ORDER_BYTES_PER_Z2` (3 nv + nc)^2 per distinct contact set (the
-  CasADi expression graphs and functions of :class:`pipeline.second_order.SampleHessian`, an allowance);
+  CasADi expression graphs and functions of :class:`pipeline.sip.second_order.SampleHessian`, an allowance);
 - ``ipopt``: 64 MiB plus 384 per nonzero of the KKT matrix (Jacobian, Hessian pattern unless L-BFGS, N + M
   diagonal): IPOPT's copies and MUMPS' factor with its workspace (IPOPT's default ``mumps_mem_percent`` adds
   1000 % to MUMPS' own estimate); an allowance, the fill-in depends on the ordering;
@@ -135,7 +135,7 @@ class ProblemSize:
     options: dict
     # Number of variables N.
     variables: int
-    # Constraint rows per family (FAMILIES of pipeline.sip, those present).
+    # Constraint rows per family (FAMILIES of pipeline.sip.problem, those present).
     rows: dict
     # Jacobian nonzeros per family.
     nonzeros: dict

@@ -5,7 +5,7 @@ the table top") is still only physical on the surface: the contact equations alo
 "on the table" 18 cm beside it, leaning on air (found by the simulation of such a plan). A
 :class:`ContactRegion` is the face of the environment box the contact touches (the face whose outward normal is
 the target's z axis), and the planner keeps the contact surface frame's origin inside it, ``margin`` [m] from
-its edges, where the contact is created (:mod:`pipeline.initial.stance`, :mod:`pipeline.sip`); the audit checks it at
+its edges, where the contact is created (:mod:`pipeline.initial.stance`, :mod:`pipeline.sip.problem`); the audit checks it at
 every sample of the contact's span with margin 0 (:mod:`pipeline.audit`).
 
 Only box bodies have regions; contacts with x and y both fixed (their target is the region) have none. The

@@ -40,7 +40,7 @@ Physical executability:
   1 mrad/s): while a contact holds, the velocity of its surface in each fixed and constant component
   (``R_target^T pdot`` [m/s] for x, y, z and ``R_target^T omega`` [rad/s] for roll, pitch, yaw: near the held pose
   the rates of ``R_target^T (p - p_target)`` and ``log3(R_target^T R)``) is bounded by this over every interval
-  (Bernstein coefficients, as the other continuous constraints; :class:`pipeline.sip.SipProblem`), touchdowns
+  (Bernstein coefficients, as the other continuous constraints; :class:`pipeline.sip.problem.SipProblem`), touchdowns
   included: the spline is C2, so a contact's first interval starting at rest in its components means the
   previous phase ends there at rest, and a touchdown is not an impact the rigid-contact plan does not model. The
   audit's ``contact_velocity`` family checks the true rate at 1 kHz against it, with the polynomial's
@@ -48,14 +48,14 @@ Physical executability:
   tolerance.
 - ``sip.load_transfer``: ``continuous`` (default) or ``free``. ``continuous``: the planned contact forces are
   continuous in time, across phase boundaries too: each contact's weight in the force distribution of Appendix A
-  is continuous and zero where the contact is created or released (:mod:`pipeline.sip`), so a new contact starts
+  is continuous and zero where the contact is created or released (:mod:`pipeline.sip.problem`), so a new contact starts
   with no load and picks it up over its first phase, and a released contact hands its load over during its last
   phase. ``free``: the paper's formulation (Appendix A), beta free in each phase, the forces may jump at a
   boundary. ``continuous`` is the default because a robot cannot switch a load between two contacts in no time:
   a load that jumps at a boundary is a step in the ground reaction its controller cannot follow (at a touchdown,
   an impact); the audit's ``force_jump`` family checks it. With ``continuous`` every two consecutive phases must
   hold a contact in common (the load has to go through it). ``linear``: ``continuous`` with every contact's share
-  of the load linear in time over each phase (the weights' sum constant, :mod:`pipeline.sip`): ``continuous``
+  of the load linear in time over each phase (the weights' sum constant, :mod:`pipeline.sip.problem`): ``continuous``
   alone does not bound how fast a share moves inside a phase.
 
 - Per-pair collision margins: a collision pair may carry its own margin, ``[a, b, margin]`` (``margin`` [m] >= 0;

@@ -2,7 +2,7 @@
 
 IPOPT's Newton step needs the Hessian of the Lagrangian. Its curvature comes from the sample-level functions of
 :class:`pipeline.model.dynamics.DynamicsKernel` (torques, contact forces, contact residuals) of ``z = (q, v, a, beta)``:
-the spline layer above them is linear in the control points (the duration terms are added in :mod:`pipeline.sip`).
+the spline layer above them is linear in the control points (the duration terms are added in :mod:`pipeline.sip.problem`).
 This module gives, per sample, the exact Hessian in z of a *linear* functional of those outputs,
 
     l(z) = mu_tau . tau(z) + nu . Ff(z) + mu_res . residual(z),
@@ -11,7 +11,7 @@ This module gives, per sample, the exact Hessian in z of a *linear* functional o
 "beta", Gamma F / gamma_c with share "gamma", :mod:`pipeline.model.dynamics`; the last nc entries
 of z are the share coefficients of :attr:`~pipeline.model.dynamics.DynamicsKernel.share`). The quadratic functions of
 them (the friction rows, quadratic in Ff; the cost |tau|^2) are reduced to it by the chain rule in
-:mod:`pipeline.sip`: Hess phi(Ff(z)) = J_Ff^T (Hess phi) J_Ff + Hess (grad phi . Ff), with the first derivatives
+:mod:`pipeline.sip.problem`: Hess phi(Ff(z)) = J_Ff^T (Hess phi) J_Ff + Hess (grad phi . Ff), with the first derivatives
 from the kernel. (Differentiating them here instead triples the expression: 3.1 M instructions
 against 1.07 M for this functional on a two-feet phase of HRP-2, 13.6 against 3.3 ms per sample.)
 

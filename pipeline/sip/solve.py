@@ -2,8 +2,8 @@
 from a scenario's initial plan with the figures the optimize stages write.
 
 - :func:`ipopt_options`: the IPOPT options of one run;
-- :func:`solve_sip`: a :class:`pipeline.sip.SipProblem` (any :class:`pipeline.ipopt.NlpProblem` with the SIP's
-  ``constraints`` / ``objective``) from ``x0`` to an :class:`pipeline.ipopt.IpoptResult`;
+- :func:`solve_sip`: a :class:`pipeline.sip.problem.SipProblem` (any :class:`pipeline.sip.ipopt.NlpProblem` with the SIP's
+  ``constraints`` / ``objective``) from ``x0`` to an :class:`pipeline.sip.ipopt.IpoptResult`;
 - :class:`PlanSolver`: builds the problem of a scenario from its initial plan (or a checkpoint), solves it by
   :func:`solve_sip` with per-iteration progress lines and periodic checkpoints, and returns a
   :class:`SolveOutcome` (the plan, the result, the ``summary.json`` figures). It writes no file: the caller
@@ -21,9 +21,9 @@ from typing import Callable
 
 import numpy as np
 
-from pipeline.ipopt import IpoptResult, solve
+from pipeline.sip.ipopt import IpoptResult, solve
 from pipeline.trajectory.plan import Plan
-from pipeline.sip import SipOptions, SipProblem
+from pipeline.sip.problem import SipOptions, SipProblem
 
 #: Iterations between two checkpoints of the best iterate (:meth:`PlanSolver.solve`).
 CHECKPOINT_EVERY = 10
@@ -97,7 +97,7 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     ``max_iter`` and ``time_budget`` [s] bound all runs together; ``progress(record)`` sees one iteration
     numbering over all runs (the record of :func:`pipeline.ipopt.solve` with ``iter`` offset and ``elapsed_s``
     [s] since the start); ``log_file``: IPOPT's log (every run, appended). Returns the last run's
-    :class:`pipeline.ipopt.IpoptResult` with ``iterations``, ``wall_time_s`` and ``history`` over all runs.
+    :class:`pipeline.sip.ipopt.IpoptResult` with ``iterations``, ``wall_time_s`` and ``history`` over all runs.
     """
     t0 = time.perf_counter()
     offset = {"iter": 0}
@@ -180,7 +180,7 @@ class SolveOutcome:
     log_lines: list[str] = field(default_factory=list)
 
     def violations(self) -> dict[str, float]:
-        """Max scaled violation per family at ``x`` (:meth:`pipeline.sip.SipProblem.family_violations`)."""
+        """Max scaled violation per family at ``x`` (:meth:`pipeline.sip.problem.SipProblem.family_violations`)."""
         return self.problem.family_violations(self.x)
 
     def summary(self, scenario: str) -> dict:
@@ -208,7 +208,7 @@ def free_variables(problem) -> int:
 
 
 class PlanSolver:
-    """The SIP of ``scenario`` for ``robot`` (``options``: :class:`pipeline.sip.SipOptions`), built around the
+    """The SIP of ``scenario`` for ``robot`` (``options``: :class:`pipeline.sip.problem.SipOptions`), built around the
     initial plan ``initial`` and started from ``start`` (a checkpoint's plan; None: ``initial``)."""
 
     def __init__(self, scenario, robot, initial: Plan, options: SipOptions, *, start: Plan | None = None):

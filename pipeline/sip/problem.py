@@ -13,7 +13,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
 
 - ``torque``, ``friction`` (continuous inequalities, §5.2.2): on each interval, the constraint is evaluated at
   the n + 1 Chebyshev-Lobatto nodes and its interpolating polynomial's Bernstein coefficients
-  (:mod:`pipeline.interval_bounds`) are bounded: torque within ±limit, -Fn <= 0 and |Ft|² - mu² Fn² <= 0.
+  (:mod:`pipeline.sip.interval_bounds`) are bounded: torque within ±limit, -Fn <= 0 and |Ft|² - mu² Fn² <= 0.
   The first coefficient of an interval is the value at its start and the last the value at its end; inside a
   phase the C2 spline makes them the same function of x for consecutive intervals, so the first coefficient of
   every interval but a phase's first is left out (identical rows make the Jacobian rank-deficient and their
@@ -119,7 +119,7 @@ of the DoFs supporting either body of the pair: the dropped entries are structur
 Hessian (``SipOptions(hessian="exact")``, :meth:`SipProblem.hessian_values`): the Hessian of the Lagrangian over the
 same per-interval blocks, exact for the cost and the torque, friction, contact (with their rate rows),
 velocity rows (the load_transfer rows are linear; second derivatives
-of the kernel from its CasADi mirror, :mod:`pipeline.second_order`, chained exactly through the spline basis and
+of the kernel from its CasADi mirror, :mod:`pipeline.sip.second_order`, chained exactly through the spline basis and
 the durations), the region rows, and the collision rows wherever the witnesses stay on their features
 (:meth:`pipeline.collision.CollisionModel.core_hessian`, plus an interior interval minimum's argmin motion:
 :meth:`SipProblem._collision_hessian`). Tested against finite differences (``tests/test_second_order.py``,
@@ -136,7 +136,7 @@ import numpy as np
 
 from pipeline import GRAVITY
 from pipeline.trajectory.bspline import SplineLayout
-from pipeline.interval_bounds import interval_polynomial
+from pipeline.sip.interval_bounds import interval_polynomial
 from pipeline.trajectory.plan import Plan, held_components, hold_values, phase_kernels, plan_share, share_boundaries
 from pipeline.scenario.region import REGION_MARGIN, contact_regions
 
@@ -641,8 +641,8 @@ class SipProblem:
         return (uniq // self.n, uniq % self.n), inv[:n_block]
 
     def _build_second_order(self):
-        """One :class:`~pipeline.second_order.SampleHessian` per distinct contact set (phases share them)."""
-        from pipeline.second_order import SampleHessian
+        """One :class:`~pipeline.sip.second_order.SampleHessian` per distinct contact set (phases share them)."""
+        from pipeline.sip.second_order import SampleHessian
 
         made: dict = {}
         out = []
@@ -710,7 +710,7 @@ class SipProblem:
         at :data:`ARGMIN_MIN_CURVATURE`; no term for an argmin at an interval end (it does not move) nor at a kink
         in tau (:data:`ARGMIN_SMOOTHNESS`). Region rows: the in-plane coordinates of a frame point, exact.
         Entries whose weight is below ``rel_threshold`` times the largest are skipped."""
-        from pipeline.second_order import PointHessian
+        from pipeline.sip.second_order import PointHessian
 
         self._evaluate(x)
         empty = (np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0))
@@ -899,7 +899,7 @@ class SipProblem:
         What it holds, per Lobatto node (the rows are functions of z = (q, v, a, beta) at the nodes, the node
         weights mu come from the multipliers of the Bernstein rows through the interpolation map):
 
-        - exact in z: the torque, force and contact-residual curvature (:mod:`pipeline.second_order`), the
+        - exact in z: the torque, force and contact-residual curvature (:mod:`pipeline.sip.second_order`), the
           friction rows' (phi(F) quadratic: J_F^T Hess phi J_F plus the force curvature), the torque cost's
           (2 w J^T J plus w tau . Hess tau);
         - chained to x exactly in the control points and beta (z is linear in them), with the mixed
@@ -1353,7 +1353,7 @@ class SipProblem:
         residual [cm]), with the worst row's name and interval. The Bernstein bound holds for p; the audit then
         checks g itself on its dense grid. The grid discretization bounds no polynomial (its rows are values at
         the knots): empty dict."""
-        from pipeline.interval_bounds import remainder
+        from pipeline.sip.interval_bounds import remainder
 
         if self.options.discretization != "sip":
             return {}
