@@ -28,8 +28,8 @@ def bench_collision(repeat: int = 15) -> dict:
     import pinocchio as pin
 
     from pipeline.trajectory.bspline import SplineLayout
-    from pipeline.collision import CollisionModel
-    from pipeline.fcl_distance import FclDistance
+    from pipeline.collision.distance import CollisionModel
+    from pipeline.collision.fcl_distance import FclDistance
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
 

@@ -25,7 +25,7 @@ Evaluation of each sample (k = its phase, tau = normalized phase time):
 - Torques: ``tau = rnea(q, v, a) - sum_i J_i^T F_i`` on the actuated joints (``J_i``: Pinocchio's
   LOCAL_WORLD_ALIGNED frame Jacobian of contact point i). Its six root rows must vanish: their maximum is the
   ``base_wrench_residual`` diagnostic, a check of the centroidal wrench against the RNEA's base rows.
-- Distances: python-fcl (:class:`pipeline.fcl_distance.FclDistance`) from the link placements, with a
+- Distances: python-fcl (:class:`pipeline.collision.fcl_distance.FclDistance`) from the link placements, with a
   conservative prefilter (below).
 
 Families and margins (margin >= 0: satisfied; a constraint is *violated* where margin < -tolerance):
@@ -453,7 +453,7 @@ class DistanceBounds:
 def _pair_distance_models(spec, scenario, full):
     """One :class:`FclDistance` per pair (its bodies' capsules only) and the indices of its links in
     ``full.link_names``: python-fcl on one pair without placing every capsule."""
-    from pipeline.fcl_distance import FclDistance
+    from pipeline.collision.fcl_distance import FclDistance
 
     models = []
     for a, b in full.pairs:
@@ -565,7 +565,7 @@ def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Toler
     ``gating``: family -> whether it decides the verdict (default :func:`default_gating`; missing families gate).
     Raises :class:`ArtifactError` if the plan does not fit the scenario.
     """
-    from pipeline.fcl_distance import FclDistance
+    from pipeline.collision.fcl_distance import FclDistance
 
     t_start = time.perf_counter()
     if robot.root != "zyx":

@@ -3,7 +3,7 @@
 Named frames (contact surfaces and their points, extra frames) are massless links on fixed joints; the sole
 plates are fixed (rigid ankles, as the planner assumes). URDF has no capsule primitive (urdfdom rejects
 ``<capsule>``), so each collision capsule is written as its exact union: a cylinder and two spheres, named
-``<body>_<k>_{cyl,s0,s1}``. The planner itself builds true capsules from the same spec (pipeline.collision).
+``<body>_<k>_{cyl,s0,s1}``. The planner itself builds true capsules from the same spec (pipeline.collision.distance).
 """
 
 from __future__ import annotations

@@ -41,7 +41,7 @@ def add_arguments(parser) -> None:
 
 
 def run(ctx) -> dict:
-    from pipeline.collision import CollisionModel
+    from pipeline.collision.distance import CollisionModel
     from pipeline.initial.guess import GuessSettings, initial_plan
     from pipeline.scenario.problem_size import check_problem_size
     from pipeline.model.robot import load_robot

@@ -347,7 +347,7 @@ def test_distance_prefilter_is_conservative_and_changes_no_result(robot):
 
 def test_distance_bounds_are_below_fcl_at_random_configurations(robot):
     """Lower bounds of all 72 sit_on_chair pairs at 30 random configurations never exceed python-fcl's."""
-    from pipeline.fcl_distance import FclDistance
+    from pipeline.collision.fcl_distance import FclDistance
 
     sc = load_scenario("sit_on_chair")
     fd = FclDistance(robot.spec, sc)

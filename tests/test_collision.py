@@ -7,8 +7,8 @@ import pytest
 from bench.common import smooth_motion
 from fd import assert_jacobian_close, central_difference
 from pipeline.trajectory.bspline import SplineLayout
-from pipeline.collision import CollisionModel, a_posteriori, golden_section
-from pipeline.fcl_distance import FclDistance
+from pipeline.collision.distance import CollisionModel, a_posteriori, golden_section
+from pipeline.collision.fcl_distance import FclDistance
 from pipeline.model.robot import load_robot
 from pipeline.scenario.schema import load_scenario
 

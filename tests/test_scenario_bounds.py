@@ -84,7 +84,7 @@ def test_stance_postures_keep_each_pairs_margin_and_the_joint_bounds(robot):
     the left knee beyond 0.89 rad; with [r_shank, l_shank, 0.072] and LLEG_JOINT3 <= 0.89 rad every stance keeps
     the shanks 7.2 cm apart and that knee 1 degree (LIMIT_MARGIN) inside the bound, and the initial guess keeps its
     samples within the bound."""
-    from pipeline.collision import CollisionModel
+    from pipeline.collision.distance import CollisionModel
     from pipeline.initial.guess import initial_plan
     from pipeline.scenario.schema import load_scenario
     from pipeline.initial.stance import LIMIT_MARGIN

@@ -170,7 +170,7 @@ def initial_plan(robot, scenario, settings: GuessSettings | None = None, *, prog
     """The import stage's plan: stance postures (:func:`pipeline.initial.stance.solve_stances`), TOPP-RA durations
     (:func:`pipeline.trajectory.timing.initial_durations`; a duration given in the scenario wins), contact-consistent control
     points (:func:`contact_consistent_ctrl`), beta = 1."""
-    from pipeline.collision import CollisionModel
+    from pipeline.collision.distance import CollisionModel
     from pipeline.initial.stance import solve_stances
     from pipeline.trajectory.timing import initial_durations
 

@@ -53,7 +53,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   v-derivatives of the frame velocity), their curvature the CasADi mirror's (its velocity residual block);
 - ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
 - ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
-  search, :mod:`pipeline.collision`) >= the pair's margin (:meth:`pipeline.scenario.schema.CollisionSettings.pair_margin`;
+  search, :mod:`pipeline.collision.distance`) >= the pair's margin (:meth:`pipeline.scenario.schema.CollisionSettings.pair_margin`;
   an end-sphere row takes its capsule pair's), saturated smoothly to a constant near ``activation_distance``
   beyond which entries are not refined (:meth:`SipProblem._saturate`: no jump when an entry switches); a body
   against the floor is one row per end sphere of its capsules (``split_ground``: the same constraint, without
@@ -121,7 +121,7 @@ same per-interval blocks, exact for the cost and the torque, friction, contact (
 velocity rows (the load_transfer rows are linear; second derivatives
 of the kernel from its CasADi mirror, :mod:`pipeline.sip.second_order`, chained exactly through the spline basis and
 the durations), the region rows, and the collision rows wherever the witnesses stay on their features
-(:meth:`pipeline.collision.CollisionModel.core_hessian`, plus an interior interval minimum's argmin motion:
+(:meth:`pipeline.collision.distance.CollisionModel.core_hessian`, plus an interior interval minimum's argmin motion:
 :meth:`SipProblem._collision_hessian`). Tested against finite differences (``tests/test_second_order.py``,
 ``tests/test_collision.py``). With it IPOPT converges to its tolerance (shift_weight: Solve_Succeeded after 36
 iterations, 21 s; sit_on_chair: after 60 L-BFGS + 132 exact iterations, 491 s) where L-BFGS creeps (unconverged).
@@ -228,7 +228,7 @@ class SipProblem:
     """
 
     def __init__(self, scenario, robot, initial: Plan, options: SipOptions | None = None):
-        from pipeline.collision import CollisionModel
+        from pipeline.collision.distance import CollisionModel
 
         self.options = options = options or SipOptions()
         if options.discretization not in DISCRETIZATIONS:
@@ -700,7 +700,7 @@ class SipProblem:
 
             Hess row = sat'(d) [Z^T H_q Z + (dN/dT terms) - g_tau g_tau^T / d_tautau] + sat''(d) g g^T
 
-        with H_q the distance's Hessian in q at fixed tau (:meth:`pipeline.collision.CollisionModel.core_hessian`:
+        with H_q the distance's Hessian in q at fixed tau (:meth:`pipeline.collision.distance.CollisionModel.core_hessian`:
         the core points fixed in their bodies, the normal's turning, the witnesses sliding on their segments, faces
         and edges; exact wherever the witness features do not change), Z = dq/dx (the control points of the
         supporting DoFs and the local durations), the mixed and second duration terms of the basis through

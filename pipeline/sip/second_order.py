@@ -83,7 +83,7 @@ def _kinematics(model, q):
 class PointHessian:
     """Second derivatives of a point fixed in a joint's frame, projected on a direction: the Hessian in q of
     ``n . p(q)`` with ``p = o_j(q) + R_j(q) r`` (r in joint j's frame): the fixed-point part of a distance's curvature
-    (:meth:`pipeline.collision.CollisionModel.core_hessian`) and the region rows'. One small CasADi function per
+    (:meth:`pipeline.collision.distance.CollisionModel.core_hessian`) and the region rows'. One small CasADi function per
     joint."""
 
     def __init__(self, model):

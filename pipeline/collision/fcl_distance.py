@@ -1,6 +1,6 @@
 """Independent signed distances of the scenario's collision pairs with python-fcl, for the audit.
 
-Built from the same geometry *descriptions* as :mod:`pipeline.collision` (``spec.capsules`` and
+Built from the same geometry *descriptions* as :mod:`pipeline.collision.distance` (``spec.capsules`` and
 ``scenario.environment``) but sharing no code with it: own capsule placement, own pair expansion, python-fcl
 (libfcl) instead of coal, and world placements of the links given by the caller.
 
