@@ -31,7 +31,7 @@ def _plan(robot, scenario, runs_dir: Path):
 
 def bench_audit(rate: float = 1000.0, runs_dir: str = "runs") -> dict:
     """Audit wall time [s] on sit_on_chair at ``rate`` [Hz], its parts, and the all-pairs fcl variant."""
-    from pipeline.audit import audit_plan
+    from pipeline.audit.checks import audit_plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
 

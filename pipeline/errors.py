@@ -5,7 +5,7 @@ simulation) is a :class:`McsipError`. The CLI prints its message on one line and
 else is a bug and keeps its traceback.
 
 Exit codes: 2 a user error (the default), 3 a solver or simulation failure (:class:`SolverError`,
-:class:`NotConverged`, :class:`SimulationError`), 4 a plan that fails its audit (``pipeline.audit.AuditFailed``),
+:class:`NotConverged`, :class:`SimulationError`), 4 a plan that fails its audit (``pipeline.audit.checks.AuditFailed``),
 5 a simulated replay that does not execute the plan as planned (:class:`FidelityError`), 130 a stage stopped by
 Ctrl-C (:class:`Interrupted`).
 """

@@ -1,15 +1,15 @@
 """Audit a plan on a dense time grid: every constraint between the optimizer's grid points, pass/fail for CI.
 
 ``mcsip audit SCENARIO [--plan sip|import] [--rate HZ]`` evaluates the plan with
-:func:`pipeline.audit.audit_plan` and writes, in ``runs/<scenario>/audit/`` (``audit-import/`` for the initial
-plan): ``audit.json``, ``audit.md``, ``junit.xml`` (:mod:`pipeline.reports`) and the plots ``torques.png``
+:func:`pipeline.audit.checks.audit_plan` and writes, in ``runs/<scenario>/audit/`` (``audit-import/`` for the initial
+plan): ``audit.json``, ``audit.md``, ``junit.xml`` (:mod:`pipeline.audit.reports`) and the plots ``torques.png``
 (torques against their limits), ``friction.png`` (friction margins), ``distances.png`` (collision distances, like
 the paper's Fig. 7), ``contact_forces.png`` (forces per contact surface, Fig. 5) and ``knee_torques.png``
-(Fig. 6). A plan that fails raises :class:`pipeline.audit.AuditFailed` (exit code 4) after every report is
+(Fig. 6). A plan that fails raises :class:`pipeline.audit.checks.AuditFailed` (exit code 4) after every report is
 written: the SIP plan's audit gates the run. The grid baseline has its own stage, ``audit-grid``
 (:mod:`stages.audit_grid`, the same reports in ``audit-grid/``, a verdict that does not gate); the compare stage
 puts the two side by side. A failing family that does not gate
-(:func:`pipeline.audit.default_gating`: ``force_jump`` with ``sip.load_transfer: free``) is
+(:func:`pipeline.audit.checks.default_gating`: ``force_jump`` with ``sip.load_transfer: free``) is
 reported as failing in every report and printed "FAIL (not gating)", but does not fail the stage.
 """
 
@@ -68,9 +68,9 @@ def _out_dir(ctx, kind: str) -> Path:
 
 def audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
     """Audit the plan at ``path``, write its reports (and plots) in ``out_dir``; return the report dict."""
-    from pipeline.audit import audit_plan
+    from pipeline.audit.checks import audit_plan
     from pipeline.trajectory.plan import Plan
-    from pipeline.reports import audit_markdown, audit_report, junit_xml
+    from pipeline.audit.reports import audit_markdown, audit_report, junit_xml
 
     if not path.exists():
         hint = PLAN_SOURCES[kind][2].format(scenario=ctx.scenario.name)
@@ -89,8 +89,8 @@ def audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
 
 
 def run(ctx) -> dict:
-    from pipeline.audit import AuditFailed
-    from pipeline.reports import failure_message
+    from pipeline.audit.checks import AuditFailed
+    from pipeline.audit.reports import failure_message
     from pipeline.model.robot import load_robot
 
     defaults = argparse.ArgumentParser(add_help=False)

@@ -12,10 +12,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from pipeline.audit import FAMILIES, DistanceBounds, audit_plan, dense_samples, required_margins
+from pipeline.audit.checks import FAMILIES, DistanceBounds, audit_plan, dense_samples, required_margins
 from pipeline.trajectory.bspline import SplineLayout, interpolate_waypoints
 from pipeline.trajectory.plan import Plan
-from pipeline.reports import audit_report, junit_xml
+from pipeline.audit.reports import audit_report, junit_xml
 from pipeline.model.robot import load_robot
 from pipeline.scenario.schema import EnvironmentBody, Pose, load_scenario
 

@@ -14,10 +14,10 @@ import pytest
 from scipy.interpolate import BSpline
 
 from pipeline import GRAVITY
-from pipeline.audit import FAMILIES, GATING, audit_plan
+from pipeline.audit.checks import FAMILIES, GATING, audit_plan
 from pipeline.trajectory.bspline import SplineLayout, interpolate_waypoints
 from pipeline.trajectory.plan import Plan
-from pipeline.reports import audit_markdown, audit_report
+from pipeline.audit.reports import audit_markdown, audit_report
 from pipeline.scenario.schema import Phase, load_scenario
 from tests.test_audit import RATE, STAND_YAML, arm_plan, random_plan
 

@@ -204,7 +204,7 @@ def test_a_run_that_stopped_before_the_plan_ends_fails(scenario, spec):
 
 def test_the_gate_raises_fidelity_error_with_its_own_exit_code():
     """FidelityError is an McsipError with exit code 5 (distinct from the audit's 4 and the solver's 3)."""
-    from pipeline.audit import AuditFailed
+    from pipeline.audit.checks import AuditFailed
     from pipeline.errors import McsipError, SolverError
 
     assert issubclass(FidelityError, McsipError) and FidelityError.exit_code == 5

@@ -6,7 +6,7 @@ the table top") is still only physical on the surface: the contact equations alo
 :class:`ContactRegion` is the face of the environment box the contact touches (the face whose outward normal is
 the target's z axis), and the planner keeps the contact surface frame's origin inside it, ``margin`` [m] from
 its edges, where the contact is created (:mod:`pipeline.initial.stance`, :mod:`pipeline.sip.problem`); the audit checks it at
-every sample of the contact's span with margin 0 (:mod:`pipeline.audit`).
+every sample of the contact's span with margin 0 (:mod:`pipeline.audit.checks`).
 
 Only box bodies have regions; contacts with x and y both fixed (their target is the region) have none. The
 frame origin stands for the contact (for a point contact it is the point; a planar contact with a free in-plane

@@ -44,7 +44,7 @@ Physical executability:
   included: the spline is C2, so a contact's first interval starting at rest in its components means the
   previous phase ends there at rest, and a touchdown is not an impact the rigid-contact plan does not model. The
   audit's ``contact_velocity`` family checks the true rate at 1 kHz against it, with the polynomial's
-  approximation error allowed on top (:class:`pipeline.audit.AuditTolerances`), as it does for the position
+  approximation error allowed on top (:class:`pipeline.audit.checks.AuditTolerances`), as it does for the position
   tolerance.
 - ``sip.load_transfer``: ``continuous`` (default) or ``free``. ``continuous``: the planned contact forces are
   continuous in time, across phase boundaries too: each contact's weight in the force distribution of Appendix A

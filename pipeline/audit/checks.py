@@ -5,7 +5,7 @@ satisfies its constraints over the whole time span, not only where the optimizer
 checks it without any of the optimizer's code or approximations (no polynomial bounds, no
 :mod:`pipeline.model.dynamics`, no coal): it evaluates the plan at ``rate`` Hz and returns, per constraint family and
 per named constraint, the worst margin, where it happens and how long the plan is in violation. Pure
-computation: the reports are :mod:`pipeline.reports`, the files and plots :mod:`stages.audit`.
+computation: the reports are :mod:`pipeline.audit.reports`, the files and plots :mod:`stages.audit`.
 
 Samples. ``t_i = i / rate`` over ``[0, T]`` (and T) plus, at every phase boundary, one sample at the end of the
 phase before and one at the start of the phase after (the two phases have different contact sets, hence

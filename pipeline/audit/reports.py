@@ -1,6 +1,6 @@
 """The audit's reports: ``audit.json`` (the record), ``audit.md`` (for people) and ``junit.xml`` (for CI); the
 SIP plan versus the grid baseline is a section of ``report.md`` (:mod:`pipeline.report`). Pure functions of an
-:class:`pipeline.audit.AuditResult` or of the ``audit.json`` dictionary; the stages write them (:mod:`stages.audit`,
+:class:`pipeline.audit.checks.AuditResult` or of the ``audit.json`` dictionary; the stages write them (:mod:`stages.audit`,
 :mod:`stages.audit_grid`).
 
 ``audit.json`` (schema :data:`SCHEMA`), every time in s and every margin in its family's unit:
@@ -8,8 +8,8 @@ SIP plan versus the grid baseline is a section of ``report.md`` (:mod:`pipeline.
 - ``pass`` (bool: every *gating* family passes), ``scenario``, ``plan`` {``kind`` (sip, grid, import), ``path``,
   ``hash``, ``meta``}, ``rate_hz``, ``n_samples``, ``duration_s``, ``phase_start``, ``failing_families`` (the
   gating families that fail), ``failing_non_gating`` (the families that fail but do not gate,
-  :func:`pipeline.audit.default_gating`);
-- ``families``: one entry per family of :data:`pipeline.audit.FAMILIES` with ``pass``, ``gating``, ``unit``,
+  :func:`pipeline.audit.checks.default_gating`);
+- ``families``: one entry per family of :data:`pipeline.audit.checks.FAMILIES` with ``pass``, ``gating``, ``unit``,
   ``tolerance`` (a constraint is violated where its margin < -tolerance), ``margin`` (its definition),
   ``worst_margin``, ``worst_margin_exact``, ``worst_constraint``, ``t_worst``, ``phase_worst``,
   ``time_in_violation_s`` (time where any of its constraints is violated), ``n_constraints``, ``n_violated``
@@ -29,14 +29,14 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 
-from pipeline.audit import FAMILIES, AuditResult
+from pipeline.audit.checks import FAMILIES, AuditResult
 
 SCHEMA = "mcsip.audit/1"
 
 #: Violation stretches kept in audit.json.
 MAX_VIOLATIONS = 200
 
-#: Margin definition of each family (see pipeline.audit).
+#: Margin definition of each family (see pipeline.audit.checks).
 MARGINS = {
     "joint_position": "min(q - lower, upper - q)",
     "joint_velocity": "1 - |dq/dt| / velocity limit",
