@@ -1,4 +1,4 @@
-"""Why a replay fails its fidelity verdict: the criteria of :mod:`pipeline.fidelity` broken down per phase and contact.
+"""Why a replay fails its fidelity verdict: the criteria of :mod:`pipeline.sim.fidelity` broken down per phase and contact.
 
 ``python -m bench.fidelity_breakdown RUNS_DIR/SCENARIO [--run flexible|rigid|NAME] [--scenario REF]`` reads the scenario's
 ``optimize/trajectory.npz`` and ``simulate/<run>.npz`` (the recordings of ``mcsip simulate``) and prints, as JSON:
@@ -36,7 +36,7 @@ def _planned_surface_xyz(model, index, ref):
     """(n, ns, 3) surface frame origins at the planned states (bushes undeflected, no sag) [m]."""
     import mujoco
 
-    from pipeline.simulation import planned_qpos
+    from pipeline.sim.simulation import planned_qpos
 
     d = mujoco.MjData(model)
     out = np.empty((ref.n, len(index.surfaces), 3))
@@ -49,10 +49,10 @@ def _planned_surface_xyz(model, index, ref):
 
 def breakdown(scenario_dir: Path, run: str = "flexible", scenario_ref: str | None = None) -> dict:
     from pipeline import GRAVITY
-    from pipeline.fidelity import feet_of, planned_contacts
-    from pipeline.mjscene import build_scene
+    from pipeline.sim.fidelity import feet_of, planned_contacts
+    from pipeline.sim.mjscene import build_scene
     from pipeline.scenario.schema import load_scenario
-    from pipeline.simulation import load_reference
+    from pipeline.sim.simulation import load_reference
     from robots import robot_spec
     from robots.mjcf import TIMESTEP
 

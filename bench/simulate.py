@@ -270,10 +270,10 @@ def bench_simulate() -> dict:
 
     import mujoco
 
-    from pipeline.mjscene import build_scene
+    from pipeline.sim.mjscene import build_scene
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.simulation import load_reference, simulate
+    from pipeline.sim.simulation import load_reference, simulate
 
     robot = load_robot("hrp2")
     shift = load_scenario("shift_weight")

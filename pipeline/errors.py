@@ -67,7 +67,7 @@ class SimulationError(McsipError):
 
 class FidelityError(McsipError):
     """The flexible-ankle replay does not execute the plan as planned: its fidelity verdict
-    (``simulate.json`` ``fidelity``, :mod:`pipeline.fidelity`) fails. Raised after every artifact of the simulate
+    (``simulate.json`` ``fidelity``, :mod:`pipeline.sim.fidelity`) fails. Raised after every artifact of the simulate
     stage is written; ``verdict`` is that section."""
 
     exit_code = 5

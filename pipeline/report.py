@@ -322,7 +322,7 @@ def build_report(runs_dir, scenario_name: str) -> str:
 
 
 # ------------------------------------------------------------------------------ fidelity and timing (issue 17)
-#: The fidelity criteria in report order, with the figure shown next to each (pipeline.fidelity).
+#: The fidelity criteria in report order, with the figure shown next to each (pipeline.sim.fidelity).
 FIDELITY_CRITERIA = ("foot_force_rms", "no_unplanned_load", "contacts_carry_load", "no_foot_hop")
 
 #: The seed paper's sitting motion (Lengagne et al. 2013, Sections 6.1 and 6.3): 13 phases; its final contact

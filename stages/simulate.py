@@ -3,11 +3,11 @@
 Stage 4 (issue 8). Reads ``trajectory.npz`` (the optimize stage's, or ``--plan-dir``), runs the plan open-loop
 as on HRP-2 in Lengagne et al. 2013, Section 6.3 (joint PD on the planned positions and velocities, no torque
 feedforward unless ``--feedforward``, free floating base from the plan's first state; ``--controller admittance``
-adds the contact-force admittance of :mod:`pipeline.admittance`, and the verdicts name the controller), once with
+adds the contact-force admittance of :mod:`pipeline.sim.admittance`, and the verdicts name the controller), once with
 the flexible ankle bushes of FACTS.md and once with them welded (``--flexible-ankles`` / ``--rigid-ankles`` select one), and
 writes in ``runs/<scenario>/simulate/``:
 
-- ``flexible.npz``, ``rigid.npz``: the 1 kHz recordings (:class:`pipeline.simulation.Recording`: waist pose,
+- ``flexible.npz``, ``rigid.npz``: the 1 kHz recordings (:class:`pipeline.sim.simulation.Recording`: waist pose,
   joint positions and velocities, actuator torques, bush deflections, the contact wrench on each robot
   contact surface, unplanned contact forces of the collision bodies, penetration, MuJoCo qpos; with
   ``--controller admittance`` the controller's per-surface ``offsets``);
@@ -15,10 +15,10 @@ writes in ``runs/<scenario>/simulate/``:
   written first;
 - ``simulate.json``: settings (``controller``: the replay controller, ``--controller``, with its gains);
   ``fidelity``: the verdict of the flexible-ankle replay (the default one: joint PD,
-  flexible ankles, as on the robot) on the four criteria of :mod:`pipeline.fidelity` (foot force RMS, no
+  flexible ankles, as on the robot) on the four criteria of :mod:`pipeline.sim.fidelity` (foot force RMS, no
   unplanned load, contacts carry load, no foot hop), pass / fail per criterion with the measured figures, and
   whether it gates; per run the same verdict (``runs.<ankles>.fidelity``: the rigid one is reported, never
-  gated) and the metrics of :func:`pipeline.simulation.evaluate` (fall, tracking,
+  gated) and the metrics of :func:`pipeline.sim.simulation.evaluate` (fall, tracking,
   planned vs simulated contact forces, knee torques, contact events against the plan: timing, missing and
   extra contacts, foot hops, contacts released while planned, the state at the end, and the verdicts
   ``seated`` and ``ended_in_planned_contacts`` on the final phase's contacts), ``plan_contacts`` (whether each
@@ -31,7 +31,7 @@ writes in ``runs/<scenario>/simulate/``:
   (Fig. 6).
 
 When the flexible-ankle replay's fidelity verdict fails, the stage raises :class:`pipeline.errors.FidelityError`
-(exit code 5) after writing everything, unless the gate is off (:data:`pipeline.fidelity.GATE`, the one switch,
+(exit code 5) after writing everything, unless the gate is off (:data:`pipeline.sim.fidelity.GATE`, the one switch,
 or ``--no-fidelity-gate`` for one run). A rigid-only run (``--rigid-ankles``) has no gated verdict.
 """
 
@@ -48,7 +48,7 @@ import numpy as np
 
 from pipeline import GRAVITY
 from pipeline.errors import McsipError, SimulationError
-from pipeline.admittance import CONTROLLERS
+from pipeline.sim.admittance import CONTROLLERS
 from stages.common import bounded, option, trajectory_path
 
 HELP = ("simulate the optimized plan in MuJoCo (joint PD tracking, optionally with contact-force admittance; "
@@ -76,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--feedforward", action="store_true", help="add the planned joint torques to the PD law")
     parser.add_argument("--controller", choices=tuple(CONTROLLERS), default="pd",
                         help="replay controller: pd (joint PD only, as in the paper; default) or admittance (joint PD "
-                             "+ contact-force admittance on the limbs in contact, pipeline/admittance.py)")
+                             "+ contact-force admittance on the limbs in contact, pipeline/sim/admittance.py)")
     parser.add_argument("--plan-dir", default=None,
                         help="directory holding the trajectory.npz to simulate, or the file itself "
                              "(None: the optimize stage's output)")
@@ -89,15 +89,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(ctx) -> dict:
-    from pipeline.mjscene import default_gl_backend
+    from pipeline.sim.mjscene import default_gl_backend
 
     default_gl_backend()     # before MuJoCo is imported: the videos render offscreen
-    from pipeline.admittance import AdmittanceGains, check_controller
+    from pipeline.sim.admittance import AdmittanceGains, check_controller
     from pipeline.artifacts import atomic_write_json, atomic_write_npz
     from pipeline.errors import FidelityError
-    from pipeline.fidelity import GATE, failure_summary, fidelity_verdict
-    from pipeline.mjscene import ContactSettings, build_scene
-    from pipeline.simulation import (Bounds, SimulationDiverged, compare_runs, evaluate, final_summary,
+    from pipeline.sim.fidelity import GATE, failure_summary, fidelity_verdict
+    from pipeline.sim.mjscene import ContactSettings, build_scene
+    from pipeline.sim.simulation import (Bounds, SimulationDiverged, compare_runs, evaluate, final_summary,
                                      load_reference, plan_contact_gaps, settings_dict, simulate)
     from robots import robot_spec
     from robots.mjcf import TIMESTEP
@@ -207,7 +207,7 @@ def run(ctx) -> dict:
 
 
 def _reference_arrays(ref, *, hold: float, bounds) -> dict[str, np.ndarray]:
-    """``reference.npz``: the planned series the replays tracked (:class:`pipeline.simulation.Reference`), for the
+    """``reference.npz``: the planned series the replays tracked (:class:`pipeline.sim.simulation.Reference`), for the
     readers of the simulation's artifacts (the compare stage): ``t`` (n,) [s] every timestep, the final state held
     after ``duration`` [s]; ``force`` (n, ns, 3) [N] planned force on the robot per surface (world), ``active``
     (n, ns) a contact of the surface planned; ``tau`` (n, nj) [N.m] planned joint torques; ``surfaces`` (ns,),

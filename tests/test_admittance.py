@@ -1,4 +1,4 @@
-"""The replay's contact-force admittance (pipeline/admittance.py, ``mcsip simulate --controller admittance``).
+"""The replay's contact-force admittance (pipeline/sim/admittance.py, ``mcsip simulate --controller admittance``).
 
 Plans from bench/simulate.py: the lateral CoM sway in double support (both feet planted, the planned weight split
 moving from foot to foot), shortened to keep the tests fast, and the quasi-static shift_weight step (the right foot
@@ -15,13 +15,13 @@ import pytest
 
 from bench.simulate import sway_plan, weight_shift_plan, write_trajectory
 from pipeline import GRAVITY
-from pipeline.admittance import ZERO_GAINS, AdmittanceGains, _limb_dofs
+from pipeline.sim.admittance import ZERO_GAINS, AdmittanceGains, _limb_dofs
 from pipeline.errors import McsipError
-from pipeline.fidelity import fidelity_verdict
-from pipeline.mjscene import build_scene
+from pipeline.sim.fidelity import fidelity_verdict
+from pipeline.sim.mjscene import build_scene
 from pipeline.model.robot import load_robot
 from pipeline.scenario.schema import load_scenario
-from pipeline.simulation import load_reference, simulate
+from pipeline.sim.simulation import load_reference, simulate
 
 
 @pytest.fixture(scope="module")

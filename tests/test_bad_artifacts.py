@@ -187,7 +187,7 @@ def test_pristine_artifacts_are_valid_inputs(pristine):
     from pipeline.trajectory.plan import Plan
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.simulation import load_reference
+    from pipeline.sim.simulation import load_reference
 
     sc = load_scenario(S)
     base = pristine / S

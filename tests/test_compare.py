@@ -136,7 +136,7 @@ def test_capsules_are_placed_as_in_mujoco(runs):
     import mujoco
     import pinocchio as pin
 
-    from pipeline.mjscene import build_scene
+    from pipeline.sim.mjscene import build_scene
     from pipeline.recording import capsule_poses
     from robots import robot_spec
     from stages.compare import _freeflyer_q

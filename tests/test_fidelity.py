@@ -1,4 +1,4 @@
-"""The fidelity verdict of a replay (pipeline.fidelity) on fabricated force records: a faithful replay passes, and
+"""The fidelity verdict of a replay (pipeline.sim.fidelity) on fabricated force records: a faithful replay passes, and
 each planted fault (an unplanned impact before the seat's contact, an impact inside a contact, a loaded collision
 body, a contact that carries nothing, a foot hop, a foot force offset, a run that stopped) fails its criterion by
 name with the measured figure; `mcsip simulate`'s gate raises FidelityError (exit code 5)."""
@@ -12,7 +12,7 @@ import pytest
 
 from pipeline import GRAVITY
 from pipeline.errors import FidelityError
-from pipeline.fidelity import CRITERIA, failure_summary, feet_of, fidelity_verdict, planned_contacts
+from pipeline.sim.fidelity import CRITERIA, failure_summary, feet_of, fidelity_verdict, planned_contacts
 from pipeline.scenario.schema import load_scenario
 from robots import robot_spec
 

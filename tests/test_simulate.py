@@ -17,11 +17,11 @@ import pytest
 
 from bench.simulate import reach_plan, standing_plan, sway_plan, weight_shift_plan, write_trajectory
 from pipeline.errors import ArtifactError, McsipError, SimulationError
-from pipeline.mjscene import ENV_PREFIX, build_scene, compose_scene
+from pipeline.sim.mjscene import ENV_PREFIX, build_scene, compose_scene
 from pipeline.model.robot import load_robot
 from pipeline.scenario.schema import load_scenario
 from robots import robot_info
-from pipeline.simulation import (Bounds, SimulationDiverged, compare_events, contact_intervals, end_verdicts,
+from pipeline.sim.simulation import (Bounds, SimulationDiverged, compare_events, contact_intervals, end_verdicts,
                                  evaluate, final_contacts, load_reference, plan_contact_gaps, simulate)
 
 WEIGHT = None  # set by the robot fixture

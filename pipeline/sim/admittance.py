@@ -148,7 +148,7 @@ class Admittance:
     def __init__(self, model, index, ref, scenario, spec, *, weight: float, gains: AdmittanceGains = AdmittanceGains()):
         import mujoco
 
-        from pipeline.fidelity import planned_contacts
+        from pipeline.sim.fidelity import planned_contacts
 
         self.model, self.index, self.ref, self.gains = model, index, ref, gains
         self.weight = float(weight)

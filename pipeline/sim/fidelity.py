@@ -109,8 +109,8 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
                      controller: str = "joint PD") -> dict:
     """The verdict of one replay (see the module docstring); JSON-able.
 
-    ``ref``: :class:`pipeline.simulation.Reference` (``t``, ``dt``, ``duration``, ``surfaces``, ``force`` (n, ns, 3)
-    planned surface forces [N] world, ``phase_start``); ``rec``: :class:`pipeline.simulation.Recording` (``n``,
+    ``ref``: :class:`pipeline.sim.simulation.Reference` (``t``, ``dt``, ``duration``, ``surfaces``, ``force`` (n, ns, 3)
+    planned surface forces [N] world, ``phase_start``); ``rec``: :class:`pipeline.sim.simulation.Recording` (``n``,
     ``surfaces``, ``wrench`` (n, ns, 6), ``normal_force`` (n, ns), ``bodies``, ``body_normal_force`` (n, nb));
     ``weight`` = m g [N]; ``controller`` names the replay's controller in the verdict.
 

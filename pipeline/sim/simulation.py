@@ -5,7 +5,7 @@ PD law (``tau = kp (q_ref - q) + kv (v_ref - v)``, the gains of the robot's para
 feedforward unless asked (``feedforward=True`` adds the planned torques), without any balance feedback; the
 floating base is free and starts at the plan's first state.
 
-``simulate(..., controller="admittance")`` adds the contact-force admittance of :mod:`pipeline.admittance` (the
+``simulate(..., controller="admittance")`` adds the contact-force admittance of :mod:`pipeline.sim.admittance` (the
 force feedback of HRP-2-class stabilizers) to the PD references; the default ``"pd"`` is the paper's setting.
 
 Pieces (pure functions except :func:`simulate`):
@@ -45,7 +45,7 @@ TRAJECTORY_KEYS = ("t", "q", "v", "tau", "joint_names", "contact_forces", "conta
                    "phase_start")
 
 #: The robot starts this much lower than planned [m]: the static penetration of the contacts under the
-#: weight (pipeline/mjscene.py), so that the planned contacts hold from the first step.
+#: weight (pipeline/sim/mjscene.py), so that the planned contacts hold from the first step.
 CONTACT_SINK = 1e-4
 
 #: Time the robot stands at the plan's first state before the recorded run starts [s] (see :func:`simulate`).
@@ -426,7 +426,7 @@ class Recording:
     wall_time: float               # [s] rollout time
     completed: bool                # ran to the end (not stopped after a fall or a divergence)
     stop_reason: str = ""
-    controller: str = "pd"         # pipeline.admittance.CONTROLLERS key
+    controller: str = "pd"         # pipeline.sim.admittance.CONTROLLERS key
     # (n, ns, 3) the admittance's offsets per surface: normal dz [m], tilts about the surface x, y [rad]; None
     # for the joint PD replay
     offsets: np.ndarray | None = None
@@ -460,9 +460,9 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     """Track ``ref`` under joint PD from its first state; returns the :class:`Recording`.
 
     ``controller``: ``"pd"`` (the default, the paper's open-loop replay) or ``"admittance"``: the contact-force
-    admittance of :mod:`pipeline.admittance` adds offsets to the PD references of the limbs in contact, from the
+    admittance of :mod:`pipeline.sim.admittance` adds offsets to the PD references of the limbs in contact, from the
     measured vs planned contact wrenches; it needs the plan's ``scenario``; ``gains`` an
-    :class:`~pipeline.admittance.AdmittanceGains` (None: the published defaults). An unknown name is a
+    :class:`~pipeline.sim.admittance.AdmittanceGains` (None: the published defaults). An unknown name is a
     :class:`~pipeline.errors.McsipError`.
 
     The robot starts at :func:`initial_state`; if the plan starts at rest (speeds < 1e-3), it first stands
@@ -478,7 +478,7 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     """
     import mujoco
 
-    from pipeline.admittance import AdmittanceGains, make_controller
+    from pipeline.sim.admittance import AdmittanceGains, make_controller
     from robots.mjcf import pd_control
 
     if abs(model.opt.timestep - ref.dt) > 1e-12:
