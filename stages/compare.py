@@ -6,11 +6,11 @@ tracked, on the simulation grid) and ``flexible.npz`` / ``rigid.npz``, and the s
 it writes:
 
 - ``runs/<scenario>/compare/plan_vs_sim.rrd``: the planned and the simulated motions side by side
-  (:mod:`pipeline.recording`: collision capsules, environment, contact force arrows at ``--rate`` Hz; planned
+  (:mod:`pipeline.report.recording`: collision capsules, environment, contact force arrows at ``--rate`` Hz; planned
   vs simulated vertical force per surface and knee torques at every sample); open it with
   ``rerun runs/<scenario>/compare/plan_vs_sim.rrd``;
 - ``plan_vs_sim.png``: the same time series, for readers without a viewer;
-- ``runs/<scenario>/report.md``: the summary of every stage's artifacts (:func:`pipeline.report.build_report`),
+- ``runs/<scenario>/report.md``: the summary of every stage's artifacts (:func:`pipeline.report.run_report.build_report`),
   the SIP plan and the grid baseline side by side (solves, and per audit family the worst violation, its time
   and its worst stretch between grid points), written even when the recording cannot be (artifacts missing are
   reported as "not run"). It reads only the stages' JSON files, never runs a stage.
@@ -25,7 +25,7 @@ import numpy as np
 
 from pipeline.errors import ArtifactError
 from pipeline.artifacts import read_json, read_npz
-from pipeline.report import ARTIFACTS
+from pipeline.report.run_report import ARTIFACTS
 from stages.common import option, rate_type, stage_command, trajectory_path
 
 HELP = "compare the plan with its simulations: Rerun recording, plot and the run's report.md"
@@ -86,10 +86,10 @@ def read_reference(path: Path, *, producer: str | None = None) -> dict:
 
 
 def plan_motion(path: Path, ref: dict, ff, *, rate: float, knee_joints: tuple[str, ...]):
-    """The planned motion (:class:`pipeline.recording.Motion`): series from the simulation's reference ``ref``
+    """The planned motion (:class:`pipeline.report.recording.Motion`): series from the simulation's reference ``ref``
     (:func:`read_reference`: the plan on the simulation grid, held after its end; the torques of
     ``knee_joints``), 3-D part from ``trajectory.npz`` at ``rate`` [Hz] with one arrow per active point."""
-    from pipeline.recording import Motion, point_positions, sample_indices
+    from pipeline.report.recording import Motion, point_positions, sample_indices
 
     z = read_npz(path, ("t", "q", "contact_forces", "contact_active", "contact_points"), what="trajectory")
     t, q = z["t"], z["q"]                                              # (N,), (N, nq)
@@ -106,8 +106,8 @@ def plan_motion(path: Path, ref: dict, ff, *, rate: float, knee_joints: tuple[st
 
 def sim_motion(name: str, path: Path, ff, spec, *, rate: float, contact_force: float, producer: str | None = None):
     """A simulated run (``flexible.npz`` / ``rigid.npz``, written by the command ``producer``) as a
-    :class:`pipeline.recording.Motion`; an arrow per surface whose normal force exceeds ``contact_force`` [N]."""
-    from pipeline.recording import Motion, sample_indices
+    :class:`pipeline.report.recording.Motion`; an arrow per surface whose normal force exceeds ``contact_force`` [N]."""
+    from pipeline.report.recording import Motion, sample_indices
 
     keys = ("t", "base_xyz", "base_quat", "joint_q", "tau", "wrench", "normal_force", "surface_xyz", "surfaces")
     d = read_npz(path, keys, what="simulation recording", producer=producer)
@@ -126,7 +126,7 @@ def sim_motion(name: str, path: Path, ff, spec, *, rate: float, contact_force: f
 
 def _write_report(ctx) -> Path:
     from pipeline.artifacts import atomic_write_text
-    from pipeline.report import build_report
+    from pipeline.report.run_report import build_report
 
     path = Path(ctx.runs_dir) / ctx.scenario.name / "report.md"
     atomic_write_text(path, build_report(ctx.runs_dir, ctx.scenario.name))
@@ -135,7 +135,7 @@ def _write_report(ctx) -> Path:
 
 
 def run(ctx) -> dict:
-    from pipeline.recording import plot_series, write_recording
+    from pipeline.report.recording import plot_series, write_recording
     from pipeline.model.robot import freeflyer_model
     from robots import robot_spec
 

@@ -87,7 +87,7 @@ def run(ctx) -> dict:
     }
     atomic_write_json(ctx.out_dir / "summary.json", summary)
     if not opts.no_plot:
-        from pipeline.render import plot_stances
+        from pipeline.report.render import plot_stances
 
         plot_stances(robot, sc, Q, ctx.out_dir / "stances.png")
     print(f"[import] durations {np.array2string(durations, precision=2)} s (total {durations.sum():.2f} s)")

@@ -21,7 +21,7 @@ import pytest
 
 from pipeline.errors import ArtifactError
 from pipeline.trajectory.plan import export_trajectory
-from pipeline.report import build_report, v
+from pipeline.report.run_report import build_report, v
 from pipeline.model.robot import freeflyer_model, load_robot
 from pipeline.runner import StageContext
 from pipeline.scenario.schema import load_scenario
@@ -137,7 +137,7 @@ def test_capsules_are_placed_as_in_mujoco(runs):
     import pinocchio as pin
 
     from pipeline.sim.mjscene import build_scene
-    from pipeline.recording import capsule_poses
+    from pipeline.report.recording import capsule_poses
     from robots import robot_spec
     from stages.compare import _freeflyer_q
 
@@ -164,7 +164,7 @@ def test_capsules_are_placed_as_in_mujoco(runs):
 
 def test_sample_indices_downsample_to_the_rate():
     """1 kHz samples at 50 Hz: every 20th sample, the first and the last included."""
-    from pipeline.recording import sample_indices
+    from pipeline.report.recording import sample_indices
 
     t = np.arange(1001) * 1e-3
     assert np.array_equal(sample_indices(t, 50.0), np.arange(0, 1001, 20))

@@ -218,7 +218,7 @@ def test_report_puts_the_fidelity_verdict_first_and_times_the_motion_against_the
     the timing section gives the phase durations next to the paper's final stance at 12 s."""
     import json
 
-    from pipeline.report import build_report
+    from pipeline.report.run_report import build_report
 
     ref, rec = faithful(spec)
     _set(rec, "seat", 0.9, 0.93, 7.8 * W)
@@ -241,7 +241,7 @@ def test_report_puts_the_fidelity_verdict_first_and_times_the_motion_against_the
     assert all(f"| {c} |" in fid for c in CRITERIA) and "seat 0.03 s" in fid
     timing = md.split("## Timing", 1)[1].split("\n## ", 1)[0]
     assert "| 1 | - | 1.0 | 1.0 |" in timing and "paper" not in timing      # not the paper's scenario
-    import pipeline.report as report
+    import pipeline.report.run_report as report
 
     (tmp_path / "runs" / "sit_small").rename(tmp_path / "runs" / report.PAPER_SCENARIO)
     base = tmp_path / "runs" / report.PAPER_SCENARIO
