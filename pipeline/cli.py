@@ -76,14 +76,14 @@ def _stage_command(name: str):
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from pipeline.bench import run_benchmarks
+    from pipeline.bench.registry import run_benchmarks
 
     return run_benchmarks(args.names, out=Path(args.out) if args.out else None)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``mcsip`` (every subcommand has its own ``--help``)."""
-    from pipeline.bench import BENCHMARKS
+    from pipeline.bench.registry import BENCHMARKS
 
     fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = _Parser(

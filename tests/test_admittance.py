@@ -1,6 +1,6 @@
 """The replay's contact-force admittance (pipeline/sim/admittance.py, ``mcsip simulate --controller admittance``).
 
-Plans from bench/simulate.py: the lateral CoM sway in double support (both feet planted, the planned weight split
+Plans from pipeline/bench/simulate.py: the lateral CoM sway in double support (both feet planted, the planned weight split
 moving from foot to foot), shortened to keep the tests fast, and the quasi-static shift_weight step (the right foot
 lifted and put back, knees bent). Tolerances in % of the robot's weight m g.
 """
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.simulate import sway_plan, weight_shift_plan, write_trajectory
+from pipeline.bench.simulate import sway_plan, weight_shift_plan, write_trajectory
 from pipeline import GRAVITY
 from pipeline.sim.admittance import ZERO_GAINS, AdmittanceGains, _limb_dofs
 from pipeline.errors import McsipError

@@ -4,7 +4,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from bench.common import smooth_motion
+from pipeline.bench.common import smooth_motion
 from fd import assert_jacobian_close, central_difference
 from pipeline.trajectory.bspline import SplineLayout
 from pipeline.collision.distance import CollisionModel, a_posteriori, golden_section

@@ -1,7 +1,7 @@
 """Robot facts come from the robot: no name of ``robots/<name>/params.yaml`` in the generic code.
 
 Every joint, link, collision body, contact surface and frame name of each robot parameter file (the left limbs
-mirrored) must not appear as a string constant in the code of ``pipeline/``, ``stages/`` or ``bench/``;
+mirrored) must not appear as a string constant in the code of ``pipeline/`` (benchmarks included) or ``stages/``;
 docstrings may name them as examples, and so may comments (which the parser drops). Generic code reaches these
 names through :func:`robots.robot_info` / :class:`robots.params.RobotSpec` (``knee_joints``, ``feet``,
 ``seat_surfaces``, ``root_link``, ``bushes``) instead. Nor may a string constant hold an upper-case part of
@@ -19,7 +19,7 @@ import pytest
 from robots import robot_info, robot_names, robot_spec
 
 ROOT = Path(__file__).resolve().parents[1]
-GENERIC = ("pipeline", "stages", "bench")
+GENERIC = ("pipeline", "stages")
 
 
 def robot_names_of(name: str) -> set[str]:

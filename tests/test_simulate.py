@@ -1,6 +1,6 @@
 """The simulation stage: scene composition, PD-tracking rollouts of built plans, contact events, bad input.
 
-Plans are built by bench/simulate.py (the optimizer's plans do not exist yet): half-sitting held, a lateral
+Plans are built by pipeline/bench/simulate.py (the optimizer's plans do not exist yet): half-sitting held, a lateral
 CoM sway in double support, and the quasi-static ``shift_weight`` step (the right foot lifted and put back).
 Tolerances are in % of the robot's weight W = m g = 558 N.
 """
@@ -15,7 +15,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from bench.simulate import reach_plan, standing_plan, sway_plan, weight_shift_plan, write_trajectory
+from pipeline.bench.simulate import reach_plan, standing_plan, sway_plan, weight_shift_plan, write_trajectory
 from pipeline.errors import ArtifactError, McsipError, SimulationError
 from pipeline.sim.mjscene import ENV_PREFIX, build_scene, compose_scene
 from pipeline.model.robot import load_robot

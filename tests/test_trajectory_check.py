@@ -1,4 +1,4 @@
-"""bench/trajectory_check.py, the independent check of an exported plan (issue 17's acceptance): a plan whose
+"""pipeline/bench/trajectory_check.py, the independent check of an exported plan (issue 17's acceptance): a plan whose
 load moves between the feet continuously and whose feet stay still passes; the same motion with the paper's free
 beta (the right foot's load dropped at its release) fails on the force jump, and a planted foot slide on the
 speed."""
@@ -8,8 +8,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from bench.simulate import weight_shift_plan, write_trajectory
-from bench.trajectory_check import JUMP_BOUND, SPEED_BOUND, check
+from pipeline.bench.simulate import weight_shift_plan, write_trajectory
+from pipeline.bench.trajectory_check import JUMP_BOUND, SPEED_BOUND, check
 from pipeline.model.robot import _urdf, load_robot
 from pipeline.scenario.schema import load_scenario
 

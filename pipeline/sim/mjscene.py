@@ -7,7 +7,7 @@ its joint, actuator, site and keyframe names are unchanged), builds the environm
 it and returns the model with its name maps (:class:`SceneIndex`).
 
 Contact model (:class:`ContactSettings`; values measured with ``tests/test_simulate.py`` and
-``bench/simulate.py`` on HRP-2, 57 kg, at the 1 ms step of the robot MJCF):
+``pipeline/bench/simulate.py`` on HRP-2, 57 kg, at the 1 ms step of the robot MJCF):
 
 - Only robot-environment pairs collide (robot geoms contype 1 conaffinity 0, environment geoms contype 0
   conaffinity 1): self-collision avoidance is the planner's job, the simulation checks the environment.

@@ -21,12 +21,12 @@ from pipeline.errors import McsipError, unknown_name_message
 
 #: name -> "module:function"; the function returns a dict of figures.
 BENCHMARKS: dict[str, str] = {
-    "model": "bench.model:bench_model",
-    "kernel": "bench.kernel:bench_kernel",
-    "collision": "bench.collision:bench_collision",
-    "audit": "bench.audit:bench_audit",
-    "simulate": "bench.simulate:bench_simulate",
-    "solve": "bench.solve:bench_solve",
+    "model": "pipeline.bench.model:bench_model",
+    "kernel": "pipeline.bench.kernel:bench_kernel",
+    "collision": "pipeline.bench.collision:bench_collision",
+    "audit": "pipeline.bench.audit:bench_audit",
+    "simulate": "pipeline.bench.simulate:bench_simulate",
+    "solve": "pipeline.bench.solve:bench_solve",
 }
 
 

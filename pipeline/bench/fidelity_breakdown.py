@@ -1,6 +1,6 @@
 """Why a replay fails its fidelity verdict: the criteria of :mod:`pipeline.sim.fidelity` broken down per phase and contact.
 
-``python -m bench.fidelity_breakdown RUNS_DIR/SCENARIO [--run flexible|rigid|NAME] [--scenario REF]`` reads the scenario's
+``python -m pipeline.bench.fidelity_breakdown RUNS_DIR/SCENARIO [--run flexible|rigid|NAME] [--scenario REF]`` reads the scenario's
 ``optimize/trajectory.npz`` and ``simulate/<run>.npz`` (the recordings of ``mcsip simulate``) and prints, as JSON:
 
 - ``feet``: per phase and foot, the RMS of the simulated - planned vertical force [N], split into the part due to
@@ -179,7 +179,7 @@ def breakdown(scenario_dir: Path, run: str = "flexible", scenario_ref: str | Non
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m bench.fidelity_breakdown", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m pipeline.bench.fidelity_breakdown", description=__doc__.splitlines()[0])
     p.add_argument("scenario_dir", help="RUNS_DIR/SCENARIO of a `mcsip run ... --until simulate`")
     p.add_argument("--run", default="flexible", help="recording simulate/<run>.npz (default: flexible)")
     p.add_argument("--scenario", default=None, help="scenario name or YAML path (default: the directory's name)")

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from bench.common import smooth_motion
+from pipeline.bench.common import smooth_motion
 
 
 def _best_ms(fn, repeat: int) -> tuple[float, float]:
@@ -19,7 +19,7 @@ def _best_ms(fn, repeat: int) -> tuple[float, float]:
 
 
 def initial_guess(robot, scenario, layout, *, scale: float = 0.05, seed: int = 0) -> np.ndarray:
-    """Half-sitting plus small smooth joint deviations (see :func:`bench.common.smooth_motion`)."""
+    """Half-sitting plus small smooth joint deviations (see :func:`pipeline.bench.common.smooth_motion`)."""
     return smooth_motion(robot, scenario, layout, seed=seed, scale=scale)
 
 

@@ -17,7 +17,7 @@ def _plan(robot, scenario, runs_dir: Path):
         path = runs_dir / scenario.name / stage / "plan.npz"
         if path.exists():
             return Plan.load(path), str(path)
-    from bench.collision import initial_guess
+    from pipeline.bench.collision import initial_guess
 
     durations = np.array([p.duration or 1.0 for p in scenario.phases], dtype=float)
     layout = SplineLayout(durations, scenario.sip.intervals_per_phase)
@@ -26,7 +26,7 @@ def _plan(robot, scenario, runs_dir: Path):
     plan = Plan(scenario=scenario.name, robot=robot.spec.name, durations=durations,
                 intervals_per_phase=scenario.sip.intervals_per_phase, ctrl=initial_guess(robot, scenario, layout),
                 dof_names=names, beta=beta)
-    return plan, "synthetic (half-sitting + smooth deviations, bench.collision.initial_guess)"
+    return plan, "synthetic (half-sitting + smooth deviations, pipeline.bench.collision.initial_guess)"
 
 
 def bench_audit(rate: float = 1000.0, runs_dir: str = "runs") -> dict:

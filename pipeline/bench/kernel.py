@@ -12,7 +12,7 @@ import resource
 
 import numpy as np
 
-from bench.common import best_time
+from pipeline.bench.common import best_time
 import pinocchio as pin
 
 #: What the NLP needs at every evaluation: the constraints and the cost integrands (no force, no jerk rows).

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from bench.common import best_time
+from pipeline.bench.common import best_time
 
 
 def _best_us(fn, repeat: int = 5, number: int = 200) -> float:

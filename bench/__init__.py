@@ -1,1 +1,0 @@
-"""Benchmarks: each module exposes ``bench_<name>() -> dict`` (figures, units in the keys)."""
