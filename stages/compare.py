@@ -10,10 +10,10 @@ it writes:
   vs simulated vertical force per surface and knee torques at every sample); open it with
   ``rerun runs/<scenario>/compare/plan_vs_sim.rrd``;
 - ``plan_vs_sim.png``: the same time series, for readers without a viewer;
-- ``runs/<scenario>/report.md``: the summary of every stage's artifacts (:func:`pipeline.report.run_report.build_report`),
-  the SIP plan and the grid baseline side by side (solves, and per audit family the worst violation, its time
-  and its worst stretch between grid points), written even when the recording cannot be (artifacts missing are
-  reported as "not run"). It reads only the stages' JSON files, never runs a stage.
+- ``runs/<scenario>/report.md``: the summary of every stage's artifacts
+  (:func:`pipeline.report.run_report.build_report`), the SIP plan and the grid baseline side by side (solves, and per
+  audit family the worst violation, its time and its worst stretch between grid points), written even when the recording
+  cannot be (artifacts missing are reported as "not run"). It reads only the stages' JSON files, never runs a stage.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Optimize-grid stage: the classical time-grid baseline, the same problem with its constraints at the knots only.
 
 ``mcsip optimize-grid SCENARIO`` builds :class:`pipeline.sip.problem.SipProblem` with ``discretization="grid"`` (every
-continuous constraint imposed only at the spline knots, see :mod:`pipeline.sip.problem`) from the import stage's plan and
-solves it by the optimize stage's path (:func:`pipeline.sip.solve.solve_sip`, same options and defaults). Reads
+continuous constraint imposed only at the spline knots, see :mod:`pipeline.sip.problem`) from the import stage's plan
+and solves it by the optimize stage's path (:func:`pipeline.sip.solve.solve_sip`, same options and defaults). Reads
 ``runs/<scenario>/import/plan.npz``; writes only ``runs/<scenario>/optimize-grid/``, the files of
 :mod:`stages.optimize` (``plan.npz``, ``checkpoint.npz``, ``trajectory.npz``, ``ipopt.log``, ``progress.log``,
 ``summary.json`` with ``discretization: "grid"`` and an empty ``approximation_remainder``).

@@ -1,8 +1,8 @@
 """The replay's contact-force admittance (pipeline/sim/admittance.py, ``mcsip simulate --controller admittance``).
 
-Plans from pipeline/bench/simulate.py: the lateral CoM sway in double support (both feet planted, the planned weight split
-moving from foot to foot), shortened to keep the tests fast, and the quasi-static shift_weight step (the right foot
-lifted and put back, knees bent). Tolerances in % of the robot's weight m g.
+Plans from pipeline/bench/simulate.py: the lateral CoM sway in double support (both feet planted, the planned weight
+split moving from foot to foot), shortened to keep the tests fast, and the quasi-static shift_weight step (the right
+foot lifted and put back, knees bent). Tolerances in % of the robot's weight m g.
 """
 
 from __future__ import annotations

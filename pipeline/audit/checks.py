@@ -804,7 +804,8 @@ def _skew(w: np.ndarray) -> np.ndarray:
 
 def _contact_region(scenario, S: Samples, surf_p):
     """Margins [m] of every partially defined contact's surface frame inside its environment face
-    (:func:`pipeline.scenario.region.contact_regions`) over the contact's span: (names ``<contact>.u``/``.v``, (n, m))."""
+    (:func:`pipeline.scenario.region.contact_regions`) over the contact's span: (names ``<contact>.u``/``.v``, (n,
+    m))."""
     from pipeline.scenario.region import contact_regions
 
     names, cols = [], []

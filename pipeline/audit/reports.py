@@ -1,7 +1,7 @@
 """The audit's reports: ``audit.json`` (the record), ``audit.md`` (for people) and ``junit.xml`` (for CI); the
-SIP plan versus the grid baseline is a section of ``report.md`` (:mod:`pipeline.report.run_report`). Pure functions of an
-:class:`pipeline.audit.checks.AuditResult` or of the ``audit.json`` dictionary; the stages write them (:mod:`stages.audit`,
-:mod:`stages.audit_grid`).
+SIP plan versus the grid baseline is a section of ``report.md`` (:mod:`pipeline.report.run_report`). Pure functions of
+an :class:`pipeline.audit.checks.AuditResult` or of the ``audit.json`` dictionary; the stages write them
+(:mod:`stages.audit`, :mod:`stages.audit_grid`).
 
 ``audit.json`` (schema :data:`SCHEMA`), every time in s and every margin in its family's unit:
 

@@ -1,7 +1,9 @@
-"""Why a replay fails its fidelity verdict: the criteria of :mod:`pipeline.sim.fidelity` broken down per phase and contact.
+"""Why a replay fails its fidelity verdict: the criteria of :mod:`pipeline.sim.fidelity` broken down per phase and
+contact.
 
-``python -m pipeline.bench.fidelity_breakdown RUNS_DIR/SCENARIO [--run flexible|rigid|NAME] [--scenario REF]`` reads the scenario's
-``optimize/trajectory.npz`` and ``simulate/<run>.npz`` (the recordings of ``mcsip simulate``) and prints, as JSON:
+``python -m pipeline.bench.fidelity_breakdown RUNS_DIR/SCENARIO [--run flexible|rigid|NAME] [--scenario REF]`` reads the
+scenario's ``optimize/trajectory.npz`` and ``simulate/<run>.npz`` (the recordings of ``mcsip simulate``) and prints, as
+JSON:
 
 - ``feet``: per phase and foot, the RMS of the simulated - planned vertical force [N], split into the part due to
   the *total* vertical force (``total``: the body's dynamics: every foot's share of (sum simulated - sum planned),

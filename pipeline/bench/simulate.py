@@ -128,8 +128,9 @@ def _fit_plan(robot, scenario, durations, t, Q, *, intervals: int, beta, meta):
     """The Plan whose spline (``intervals`` per phase, at rest at both ends) fits the samples Q (n, nv) at t.
 
     ``beta``: per phase (nc_k, 2), the paper's beta (W^-1 ~ 1 / beta). For a scenario with continuous load transfer
-    (:func:`pipeline.trajectory.plan.plan_share` "gamma") they become the weights gamma = 1 / beta, with gamma = 0 where a
-    contact is created or released (:func:`pipeline.trajectory.plan.initial_shares`), so the plan's forces are continuous."""
+    (:func:`pipeline.trajectory.plan.plan_share` "gamma") they become the weights gamma = 1 / beta, with gamma = 0 where
+    a contact is created or released (:func:`pipeline.trajectory.plan.initial_shares`), so the plan's forces are
+    continuous."""
     from pipeline.trajectory.bspline import SplineLayout
     from pipeline.trajectory.plan import Plan, initial_shares, plan_share
 

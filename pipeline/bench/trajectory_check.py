@@ -12,8 +12,8 @@ Issue 17's acceptance check, written against the exported trajectory alone: the 
   largest change between consecutive samples anywhere (the jump a step in the plan would show) as a fraction of
   m g.
 
-Run: ``python -m pipeline.bench.trajectory_check runs/sit_on_chair/optimize/trajectory.npz``; prints one line per contact
-and the verdict against the acceptance bounds (1 cm/s, 5 % m g).
+Run: ``python -m pipeline.bench.trajectory_check runs/sit_on_chair/optimize/trajectory.npz``; prints one line per
+contact and the verdict against the acceptance bounds (1 cm/s, 5 % m g).
 """
 
 from __future__ import annotations

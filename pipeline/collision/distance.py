@@ -212,8 +212,8 @@ def a_posteriori(x_refined, f_refined, x_sample, f_sample, interior, atol: float
 
 
 def is_ground(env) -> bool:
-    """True for a ground plane treated by ``split_ground``: :meth:`pipeline.scenario.schema.EnvironmentBody.is_ground` (a
-    level box at least :data:`pipeline.scenario.schema.GROUND_EXTENT` wide in x and y, a floor)."""
+    """True for a ground plane treated by ``split_ground``: :meth:`pipeline.scenario.schema.EnvironmentBody.is_ground`
+    (a level box at least :data:`pipeline.scenario.schema.GROUND_EXTENT` wide in x and y, a floor)."""
     return env.is_ground()
 
 
@@ -243,8 +243,8 @@ class CollisionModel:
     ``gjk_tolerance``, ``epa_tolerance``: coal's convergence thresholds; tighter than coal's 1e-6 default
     because capsule-cylinder distances converge linearly and the value error is of that order.
     ``split_ground``: a robot body against a *ground* (:func:`is_ground`: a level box at least
-    :data:`pipeline.scenario.schema.GROUND_EXTENT` wide, the floor) becomes one pair per end sphere of its capsules, named
-    ``collision/<body>-<env>#<i>``. A capsule's distance to a plane is the smaller of its end spheres'
+    :data:`pipeline.scenario.schema.GROUND_EXTENT` wide, the floor) becomes one pair per end sphere of its capsules,
+    named ``collision/<body>-<env>#<i>``. A capsule's distance to a plane is the smaller of its end spheres'
     distances, so these rows say exactly what the capsule row says; but a level foot (pitch 0, where a planned
     swing foot sits) is at the kink of that minimum, where IPOPT's iterates zigzag, while each sphere's distance
     is smooth. The optimizer uses it; :attr:`parent` maps each pair to the scenario's body pair.

@@ -1,9 +1,9 @@
 """The initial trajectory: stance postures joined by motions that hold each phase's contacts.
 
-Joining the boundary postures by a smooth joint-space interpolation (:func:`pipeline.trajectory.bspline.interpolate_waypoints`)
-breaks every contact in between: on ``sit_on_chair`` a wrist drifts 8 cm off the table mid-phase, so IPOPT starts
-8 cm infeasible and spends ~120 iterations in its restoration phase before the optimization proper begins. Here,
-per phase:
+Joining the boundary postures by a smooth joint-space interpolation
+(:func:`pipeline.trajectory.bspline.interpolate_waypoints`) breaks every contact in between: on ``sit_on_chair`` a wrist
+drifts 8 cm off the table mid-phase, so IPOPT starts 8 cm infeasible and spends ~120 iterations in its restoration phase
+before the optimization proper begins. Here, per phase:
 
 1. the reference is the interpolation through the postures, at rest at every boundary (a quasi-static guess:
    each posture is statically balanced, so stopping there is consistent, and a contact created or released at a
@@ -168,8 +168,8 @@ def velocity_and_acceleration_limits(robot, settings: GuessSettings) -> tuple[np
 
 def initial_plan(robot, scenario, settings: GuessSettings | None = None, *, progress=None) -> InitialGuess:
     """The import stage's plan: stance postures (:func:`pipeline.initial.stance.solve_stances`), TOPP-RA durations
-    (:func:`pipeline.trajectory.timing.initial_durations`; a duration given in the scenario wins), contact-consistent control
-    points (:func:`contact_consistent_ctrl`), beta = 1."""
+    (:func:`pipeline.trajectory.timing.initial_durations`; a duration given in the scenario wins), contact-consistent
+    control points (:func:`contact_consistent_ctrl`), beta = 1."""
     from pipeline.collision.distance import CollisionModel
     from pipeline.initial.stance import solve_stances
     from pipeline.trajectory.timing import initial_durations

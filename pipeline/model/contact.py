@@ -30,12 +30,12 @@ in :data:`POSE_COMPONENTS` order: ``fixed`` (kappa = 1) gives ``R_t^T (p - p_t)`
 ``R_t^T pdot`` [m/s] and ``R_t^T omega`` [rad/s] (omega: world angular velocity), which must vanish.
 With ``PhaseContacts(fixed_rates=True)`` the fixed components get these rate rows too (``<name>.d<comp>``, after
 the position rows): the velocity of the surface in every held component, which the SIP bounds so that a contact
-surface does not move (:mod:`pipeline.sip.problem`); near the held pose, where |log3| <= 5e-4 rad, ``R_t^T omega`` is the
-derivative of ``log3(R_t^T R)`` to within that angle (relative).
+surface does not move (:mod:`pipeline.sip.problem`); near the held pose, where |log3| <= 5e-4 rad, ``R_t^T omega`` is
+the derivative of ``log3(R_t^T R)`` to within that angle (relative).
 With ``PhaseContacts(hold_constants=True)`` a constant component is *held* instead: it gets the position row of a
 fixed one, ``<name>.<comp>``, the same residual against the target, which the SIP bounds around a value of its own
-(one variable per contact life and component, :mod:`pipeline.sip.problem`), and a rate row only with ``fixed_rates``, as a
-fixed component. The same "found by the optimizer, constant while touching" (kappa = 0), stated as a position: its
+(one variable per contact life and component, :mod:`pipeline.sip.problem`), and a rate row only with ``fixed_rates``, as
+a fixed component. The same "found by the optimizer, constant while touching" (kappa = 0), stated as a position: its
 drift is bounded directly, not as the integral of a rate.
 """
 
@@ -157,7 +157,8 @@ class ContactModel:
 
     @classmethod
     def from_scenario(cls, robot, contact) -> "ContactModel":
-        """From a :class:`pipeline.scenario.schema.Contact`: name, surface, target, components, friction, alpha, points."""
+        """From a :class:`pipeline.scenario.schema.Contact`: name, surface, target, components, friction, alpha,
+        points."""
         return cls.create(robot, contact.name, contact.surface, target_position=contact.target.translation(),
                           target_rotation=contact.target.rotation(), fixed=contact.fixed,
                           constant=contact.constant,

@@ -68,10 +68,11 @@ c_k = 2 nj + f np_k + r_k + 2 chained rows of 4 nv + 2 nc_k + K columns:
 - ``ipopt``: 64 MiB plus 384 per nonzero of the KKT matrix (Jacobian, Hessian pattern unless L-BFGS, N + M
   diagonal): IPOPT's copies and MUMPS' factor with its workspace (IPOPT's default ``mumps_mem_percent`` adds
   1000 % to MUMPS' own estimate); an allowance, the fill-in depends on the ordering;
-- ``trajectory``: the 1 kHz export of the import and optimize stages (:func:`pipeline.trajectory.plan.export_trajectory`),
-  every phase at its longest (``duration_bounds`` max): the kernel's sample-level rows, 8 (3 a_k (3 nv + nc_k) +
-  32 nv) per sample of one chunk (:data:`pipeline.trajectory.plan.EXPORT_CHUNK` samples), and 8 (6 nv + nj + 4 P + 96) per
-  sample of the whole motion (P contact points: the exported arrays and the base conversion's temporaries);
+- ``trajectory``: the 1 kHz export of the import and optimize stages
+  (:func:`pipeline.trajectory.plan.export_trajectory`), every phase at its longest (``duration_bounds`` max): the
+  kernel's sample-level rows, 8 (3 a_k (3 nv + nc_k) + 32 nv) per sample of one chunk
+  (:data:`pipeline.trajectory.plan.EXPORT_CHUNK` samples), and 8 (6 nv + nj + 4 P + 96) per sample of the whole motion
+  (P contact points: the exported arrays and the base conversion's temporaries);
 - ``guess``: 32 (J + 3)^2 for the import stage's dense least-squares fit of the control points
   (:func:`pipeline.trajectory.bspline.interpolate_waypoints`: its normal matrix and factors);
 - ``base``: 512 MiB for the interpreter and the libraries (NumPy, Pinocchio, coal, CasADi, IPOPT).
@@ -117,8 +118,8 @@ COLLISION_CURVATURE_FRACTION = 0.1
 #: Sampling rate [Hz] of the exported trajectory (the import and optimize stages').
 TRAJECTORY_RATE = 1000.0
 
-#: Samples per kernel evaluation of the export: :data:`pipeline.trajectory.plan.EXPORT_CHUNK` (not imported: pipeline.trajectory.plan
-#: imports SciPy, and ``mcsip check`` stays light; a test keeps them equal).
+#: Samples per kernel evaluation of the export: :data:`pipeline.trajectory.plan.EXPORT_CHUNK` (not imported:
+#: pipeline.trajectory.plan imports SciPy, and ``mcsip check`` stays light; a test keeps them equal).
 EXPORT_CHUNK = 1000
 
 _MiB = 1 << 20

@@ -5,8 +5,8 @@ the table top") is still only physical on the surface: the contact equations alo
 "on the table" 18 cm beside it, leaning on air (found by the simulation of such a plan). A
 :class:`ContactRegion` is the face of the environment box the contact touches (the face whose outward normal is
 the target's z axis), and the planner keeps the contact surface frame's origin inside it, ``margin`` [m] from
-its edges, where the contact is created (:mod:`pipeline.initial.stance`, :mod:`pipeline.sip.problem`); the audit checks it at
-every sample of the contact's span with margin 0 (:mod:`pipeline.audit.checks`).
+its edges, where the contact is created (:mod:`pipeline.initial.stance`, :mod:`pipeline.sip.problem`); the audit checks
+it at every sample of the contact's span with margin 0 (:mod:`pipeline.audit.checks`).
 
 Only box bodies have regions; contacts with x and y both fixed (their target is the region) have none. The
 frame origin stands for the contact (for a point contact it is the point; a planar contact with a free in-plane
@@ -90,8 +90,8 @@ class Face(NamedTuple):
 
 
 def find_face(body, normal: np.ndarray, point: np.ndarray | None = None) -> tuple[Face | None, float]:
-    """The face of ``body`` (a :class:`~pipeline.scenario.schema.EnvironmentBody`) whose outward normal is closest to the
-    world direction ``normal`` (3,), and that cosine; ``None`` (and the best cosine) if it is below
+    """The face of ``body`` (a :class:`~pipeline.scenario.schema.EnvironmentBody`) whose outward normal is closest to
+    the world direction ``normal`` (3,), and that cosine; ``None`` (and the best cosine) if it is below
     :data:`_FACE_ALIGNMENT`. A cylinder's side needs ``point`` (3,) [m], where its normal is radial."""
     n = np.asarray(normal, dtype=float)
     R, c, h = body.pose.rotation(), body.pose.translation(), body.half_extents()
@@ -126,8 +126,9 @@ def find_face(body, normal: np.ndarray, point: np.ndarray | None = None) -> tupl
 
 def target_off_surface(contact, body, surface) -> str | None:
     """Why the fixed components of ``contact``'s target put it off ``body``'s surface (None if they do not, or
-    cannot tell), for a :class:`~pipeline.scenario.schema.Contact` on that :class:`~pipeline.scenario.schema.EnvironmentBody`
-    with the robot's ``surface`` (:class:`robots.params.SurfaceSpec`: contact points, pad radius).
+    cannot tell), for a :class:`~pipeline.scenario.schema.Contact` on that
+    :class:`~pipeline.scenario.schema.EnvironmentBody` with the robot's ``surface`` (:class:`robots.params.SurfaceSpec`:
+    contact points, pad radius).
 
     The face is the one whose outward normal is the target's z axis (:func:`find_face`). Checked points: a point
     contact's pad bottom (frame origin - radius * normal); a planar or edge contact's contact points if roll and

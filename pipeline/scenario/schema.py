@@ -30,8 +30,8 @@ phases of 6 intervals, order 5 and 70 collision pairs): at most 100 phases (:dat
 bodies, 500 collision pairs (contacts need no bound of their own: each is used in a phase, a phase holds at most one
 per robot surface); ``sip.intervals_per_phase`` 1..50, ``sip.poly_order`` 1..12, ``sip.equality_order``
 0..poly_order, ``sip.collision_samples`` 2..50; ``duration_bounds`` within (0, 60] s. Within them, the size of the
-optimizer's problem (variables, rows, Jacobian nonzeros, memory: :mod:`pipeline.scenario.problem_size`) must fit in 75 % of
-the memory the process may use: ``mcsip check`` prints the estimate and refuses above it, as do the import and
+optimizer's problem (variables, rows, Jacobian nonzeros, memory: :mod:`pipeline.scenario.problem_size`) must fit in 75 %
+of the memory the process may use: ``mcsip check`` prints the estimate and refuses above it, as do the import and
 optimize stages before allocating anything.
 
 Physical executability:
@@ -78,8 +78,8 @@ Geometry: a contact's *fixed* target components must put it on its environment b
 outward normal of (roll and pitch fixed: the face's plane, every point), a point contact's pad (radius) touching
 it, the target inside the face's edges when x and y are fixed. Constant components are found by the optimizer and
 not checked. Contacts held together (one phase, or the stance between two) with fixed positions must be within the
-robot's reach of each other (:func:`pipeline.scenario.region.separation_bound`: the link lengths between the two surfaces,
-a bound no posture exceeds; a finer reach test would need the joint limits and is left to the import stage).
+robot's reach of each other (:func:`pipeline.scenario.region.separation_bound`: the link lengths between the two
+surfaces, a bound no posture exceeds; a finer reach test would need the joint limits and is left to the import stage).
 
 """
 

@@ -53,13 +53,13 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   v-derivatives of the frame velocity), their curvature the CasADi mirror's (its velocity residual block);
 - ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
 - ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
-  search, :mod:`pipeline.collision.distance`) >= the pair's margin (:meth:`pipeline.scenario.schema.CollisionSettings.pair_margin`;
-  an end-sphere row takes its capsule pair's), saturated smoothly to a constant near ``activation_distance``
-  beyond which entries are not refined (:meth:`SipProblem._saturate`: no jump when an entry switches); a body
-  against the floor is one row per end sphere of its capsules (``split_ground``: the same constraint, without
-  the kink of a level foot); at lift-off and touch-down intervals of a pair whose body touches that environment
-  body at the boundary (``transition`` entries), >= TRANSITION_BOUND (d is 0 at the boundary, where the contact
-  equality already holds it);
+  search, :mod:`pipeline.collision.distance`) >= the pair's margin
+  (:meth:`pipeline.scenario.schema.CollisionSettings.pair_margin`; an end-sphere row takes its capsule pair's),
+  saturated smoothly to a constant near ``activation_distance`` beyond which entries are not refined
+  (:meth:`SipProblem._saturate`: no jump when an entry switches); a body against the floor is one row per end sphere of
+  its capsules (``split_ground``: the same constraint, without the kink of a level foot); at lift-off and touch-down
+  intervals of a pair whose body touches that environment body at the boundary (``transition`` entries), >=
+  TRANSITION_BOUND (d is 0 at the boundary, where the contact equality already holds it);
 - ``collision_knot``: the same distances at the interval ends (knots) of the non-transition entries, >= margin +
   KNOT_CLEARANCE. Why: the interval minimum is not differentiable where its argmin jumps, and at the optimum it
   typically does: a swing foot that must clear the floor over its middle interval has its minimum at *both* ends
@@ -68,14 +68,14 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   of their own asking 1 mm more, the interval row is inactive wherever its minimum is at an end (it then equals
   a knot row, which is >= margin + 1 mm) and active only for a true interior minimum, where it is smooth;
 - ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface,
-  :data:`pipeline.scenario.region.REGION_MARGIN` from the edges (:mod:`pipeline.scenario.region`): the surface frame's in-plane
-  coordinates at the start of the contact's first phase; the contact rows then hold it there;
+  :data:`pipeline.scenario.region.REGION_MARGIN` from the edges (:mod:`pipeline.scenario.region`): the surface frame's
+  in-plane coordinates at the start of the contact's first phase; the contact rows then hold it there;
 - ``load_transfer`` (``sip.load_transfer: continuous``): the planned forces do not jump at a phase boundary, by
   construction. The forces are F = W^-1 G^T Psi^-1 w (App. A) with W^-1 = gamma_c W0^-1; q, v, a are continuous (C2
   spline), so the forces are continuous wherever every contact's weight gamma_c is, and a contact that appears or
   disappears at a boundary has gamma_c = 0 there. So with this setting the share coefficients are the weights gamma
-  themselves (share "gamma", :mod:`pipeline.model.dynamics`), linear over each phase like the paper's beta, with gamma = 0
-  (a fixed variable) at a contact's creation and release (a contact created at a boundary starts with no load and
+  themselves (share "gamma", :mod:`pipeline.model.dynamics`), linear over each phase like the paper's beta, with gamma =
+  0 (a fixed variable) at a contact's creation and release (a contact created at a boundary starts with no load and
   picks it up over its phase; one about to be released hands its load over during its last phase), one row per
   contact held across a boundary b: gamma at phase b - 1's end - gamma at phase b's start = 0 (linear, two nonzeros,
   no curvature), and one gauge for the whole motion: the forces are invariant to one common scaling of every gamma
@@ -84,13 +84,13 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   (docs/decisions.md: it also solved worse). The friction rows are then on Gamma F / gamma_c (Gamma = sum of the
   phase's gammas), which stays defined and in the cone at gamma_c = 0 (a contact picks up its load along a direction
   inside its cone, its centre of pressure inside the support; the minimum normal force is ``min_normal_force`` times
-  the contact's share gamma_c / Gamma) and does not depend on the weights' common scale (:mod:`pipeline.model.dynamics`).
-  Why by construction and not by rows on the force jumps: rows bound the jumps only within a tolerance, at the price
-  of coupled two-sided bands on nonlinear functions of every beta on both sides (the paper's beta reaches zero load
-  only at beta = infinity), which IPOPT did not solve (docs/decisions.md); the weights make the continuity exact and
-  linear. ``linear``: the same, plus one row per phase, its gammas' sum at the start = at the end (so
-  the total weight Gamma is the same over the whole motion and every contact's share gamma_c / Gamma is linear in
-  time: a released foot's share falls to zero evenly over its last phase; with ``continuous`` a share can stay
+  the contact's share gamma_c / Gamma) and does not depend on the weights' common scale
+  (:mod:`pipeline.model.dynamics`). Why by construction and not by rows on the force jumps: rows bound the jumps only
+  within a tolerance, at the price of coupled two-sided bands on nonlinear functions of every beta on both sides (the
+  paper's beta reaches zero load only at beta = infinity), which IPOPT did not solve (docs/decisions.md); the weights
+  make the continuity exact and linear. ``linear``: the same, plus one row per phase, its gammas' sum at the start = at
+  the end (so the total weight Gamma is the same over the whole motion and every contact's share gamma_c / Gamma is
+  linear in time: a released foot's share falls to zero evenly over its last phase; with ``continuous`` a share can stay
   near 1 until the last percent of the phase when the other weights are small, a near-jump the continuity does
   not forbid). ``free``: the paper's formulation, beta per phase, the forces may jump at a boundary;
 - ``rest``: zero velocity and acceleration at the end (the last three control points equal).
@@ -205,7 +205,7 @@ class VariableLayout(NamedTuple):
     ctrl: np.ndarray             # (n_ctrl, nf) index in x of P[c, free_dofs[i]]
     beta: list                   # per phase, (nc_k, 2) indices in x
     durations: np.ndarray        # (K,) indices in x
-    holds: np.ndarray            # (n_h,) indices in x of the held constant components (pipeline.trajectory.plan.held_components)
+    holds: np.ndarray            # (n_h,) indices in x of the held constant components (held_components)
     n: int
 
 
@@ -223,8 +223,8 @@ class SipProblem:
     """min f(x) s.t. g_lb <= g(x) <= g_ub, x_lb <= x <= x_ub (see the module docstring).
 
     ``scenario``: a :class:`~pipeline.scenario.schema.Scenario`; ``robot``: the ZYX-root
-    :class:`~pipeline.model.robot.RobotModel`; ``initial``: the :class:`~pipeline.trajectory.plan.Plan` to start from (its first
-    control points fix the start posture).
+    :class:`~pipeline.model.robot.RobotModel`; ``initial``: the :class:`~pipeline.trajectory.plan.Plan` to start from
+    (its first control points fix the start posture).
     """
 
     def __init__(self, scenario, robot, initial: Plan, options: SipOptions | None = None):
@@ -700,16 +700,16 @@ class SipProblem:
 
             Hess row = sat'(d) [Z^T H_q Z + (dN/dT terms) - g_tau g_tau^T / d_tautau] + sat''(d) g g^T
 
-        with H_q the distance's Hessian in q at fixed tau (:meth:`pipeline.collision.distance.CollisionModel.core_hessian`:
-        the core points fixed in their bodies, the normal's turning, the witnesses sliding on their segments, faces
-        and edges; exact wherever the witness features do not change), Z = dq/dx (the control points of the
-        supporting DoFs and the local durations), the mixed and second duration terms of the basis through
-        dd/dq, and g = dd/dx. The middle term is the motion of an interior argmin (implicit function theorem on
-        dd/dtau = 0: the minimum of a family is less curved than its members): g_tau = dg/dtau and d_tautau by
-        central differences in tau of the distance and its Danskin gradient (:data:`ARGMIN_STEP`), d_tautau floored
-        at :data:`ARGMIN_MIN_CURVATURE`; no term for an argmin at an interval end (it does not move) nor at a kink
-        in tau (:data:`ARGMIN_SMOOTHNESS`). Region rows: the in-plane coordinates of a frame point, exact.
-        Entries whose weight is below ``rel_threshold`` times the largest are skipped."""
+        with H_q the distance's Hessian in q at fixed tau
+        (:meth:`pipeline.collision.distance.CollisionModel.core_hessian`: the core points fixed in their bodies, the
+        normal's turning, the witnesses sliding on their segments, faces and edges; exact wherever the witness features
+        do not change), Z = dq/dx (the control points of the supporting DoFs and the local durations), the mixed and
+        second duration terms of the basis through dd/dq, and g = dd/dx. The middle term is the motion of an interior
+        argmin (implicit function theorem on dd/dtau = 0: the minimum of a family is less curved than its members):
+        g_tau = dg/dtau and d_tautau by central differences in tau of the distance and its Danskin gradient
+        (:data:`ARGMIN_STEP`), d_tautau floored at :data:`ARGMIN_MIN_CURVATURE`; no term for an argmin at an interval
+        end (it does not move) nor at a kink in tau (:data:`ARGMIN_SMOOTHNESS`). Region rows: the in-plane coordinates
+        of a frame point, exact. Entries whose weight is below ``rel_threshold`` times the largest are skipped."""
         from pipeline.sip.second_order import PointHessian
 
         self._evaluate(x)

@@ -2,8 +2,9 @@
 
 IPOPT's Newton step needs the Hessian of the Lagrangian. Its curvature comes from the sample-level functions of
 :class:`pipeline.model.dynamics.DynamicsKernel` (torques, contact forces, contact residuals) of ``z = (q, v, a, beta)``:
-the spline layer above them is linear in the control points (the duration terms are added in :mod:`pipeline.sip.problem`).
-This module gives, per sample, the exact Hessian in z of a *linear* functional of those outputs,
+the spline layer above them is linear in the control points (the duration terms are added in
+:mod:`pipeline.sip.problem`). This module gives, per sample, the exact Hessian in z of a *linear* functional of those
+outputs,
 
     l(z) = mu_tau . tau(z) + nu . Ff(z) + mu_res . residual(z),
 
@@ -83,7 +84,8 @@ def _kinematics(model, q):
 class PointHessian:
     """Second derivatives of a point fixed in a joint's frame, projected on a direction: the Hessian in q of
     ``n . p(q)`` with ``p = o_j(q) + R_j(q) r`` (r in joint j's frame): the fixed-point part of a distance's curvature
-    (:meth:`pipeline.collision.distance.CollisionModel.core_hessian`) and the region rows'. One small CasADi function per
+    (:meth:`pipeline.collision.distance.CollisionModel.core_hessian`) and the region rows'. One small CasADi function
+    per
     joint."""
 
     def __init__(self, model):

@@ -2,8 +2,8 @@
 from a scenario's initial plan with the figures the optimize stages write.
 
 - :func:`ipopt_options`: the IPOPT options of one run;
-- :func:`solve_sip`: a :class:`pipeline.sip.problem.SipProblem` (any :class:`pipeline.sip.ipopt.NlpProblem` with the SIP's
-  ``constraints`` / ``objective``) from ``x0`` to an :class:`pipeline.sip.ipopt.IpoptResult`;
+- :func:`solve_sip`: a :class:`pipeline.sip.problem.SipProblem` (any :class:`pipeline.sip.ipopt.NlpProblem` with the
+  SIP's ``constraints`` / ``objective``) from ``x0`` to an :class:`pipeline.sip.ipopt.IpoptResult`;
 - :class:`PlanSolver`: builds the problem of a scenario from its initial plan (or a checkpoint), solves it by
   :func:`solve_sip` with per-iteration progress lines and periodic checkpoints, and returns a
   :class:`SolveOutcome` (the plan, the result, the ``summary.json`` figures). It writes no file: the caller

@@ -6,7 +6,8 @@ comparison (``trajectory.npz``).
 
 Plan contents (all SI):
 
-- ``durations`` (K,) [s], ``intervals_per_phase`` m: the knot layout (:class:`pipeline.trajectory.bspline.SplineLayout`);
+- ``durations`` (K,) [s], ``intervals_per_phase`` m: the knot layout
+  (:class:`pipeline.trajectory.bspline.SplineLayout`);
 - ``ctrl`` (K m + 3, nv): control points of every DoF of the ZYX-root model (:func:`pipeline.model.robot.load_robot`),
   columns in Pinocchio's v order, named by ``dof_names``;
 - ``beta``: per phase, (nc_k, 2) values of each active contact's share coefficient at the phase start and end
@@ -145,8 +146,8 @@ class Plan:
 
 def phase_kernels(scenario, robot, *, friction_form: str = "cone", fixed_rates: bool = False,
                   hold_constants: bool = False):
-    """One :class:`~pipeline.model.dynamics.DynamicsKernel` per phase, with the scenario's contacts (``fixed_rates``: rate
-    rows for their fixed components too, ``hold_constants``: position rows for their constant ones,
+    """One :class:`~pipeline.model.dynamics.DynamicsKernel` per phase, with the scenario's contacts (``fixed_rates``:
+    rate rows for their fixed components too, ``hold_constants``: position rows for their constant ones,
     :class:`~pipeline.model.contact.PhaseContacts`) and the share parametrization of its ``sip.load_transfer``
     (:func:`plan_share`)."""
     from pipeline.model.contact import ContactModel, PhaseContacts
