@@ -5,10 +5,10 @@
 plan): ``audit.json``, ``audit.md``, ``junit.xml`` (:mod:`pipeline.audit.reports`) and the plots ``torques.png``
 (torques against their limits), ``friction.png`` (friction margins), ``distances.png`` (collision distances, like
 the paper's Fig. 7), ``contact_forces.png`` (forces per contact surface, Fig. 5) and ``knee_torques.png``
-(Fig. 6). A plan that fails raises :class:`pipeline.audit.checks.AuditFailed` (exit code 4) after every report is
-written: the SIP plan's audit gates the run. The grid baseline has its own stage, ``audit-grid``
-(:mod:`stages.audit_grid`, the same reports in ``audit-grid/``, a verdict that does not gate); the compare stage
-puts the two side by side. A failing family that does not gate
+(Fig. 6; drawn by :mod:`pipeline.report.plots`). A plan that fails raises :class:`pipeline.audit.checks.AuditFailed`
+(exit code 4) after every report is written: the SIP plan's audit gates the run. The grid baseline has its own stage,
+``audit-grid`` (:mod:`stages.audit_grid`, the same reports in ``audit-grid/``, a verdict that does not gate); the
+compare stage puts the two side by side. A failing family that does not gate
 (:func:`pipeline.audit.checks.default_gating`: ``force_jump`` with ``sip.load_transfer: free``) is
 reported as failing in every report and printed "FAIL (not gating)", but does not fail the stage.
 """
@@ -16,14 +16,12 @@ reported as failing in every report and printed "FAIL (not gating)", but does no
 from __future__ import annotations
 
 import argparse
-import io
 from pathlib import Path
-
-import numpy as np
 
 from pipeline.artifacts import (atomic_write_json, atomic_write_text, content_hash, producer_command, read_json,
                                 stage_dir)
 from pipeline.errors import ArtifactError
+from pipeline.report.plots import write_audit_plots
 from stages.common import rate_type, stage_command
 
 HELP = "check a plan's constraints on a dense time grid; exits 4 if it fails"
@@ -84,7 +82,7 @@ def audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
     atomic_write_text(out_dir / "audit.md", audit_markdown(report))
     atomic_write_text(out_dir / "junit.xml", junit_xml(report))
     if not opts.no_plots:
-        write_plots(result, ctx.scenario, robot, out_dir, title=f"{ctx.scenario.name}, {kind} plan")
+        write_audit_plots(result, ctx.scenario, robot, out_dir, title=f"{ctx.scenario.name}, {kind} plan")
     return report
 
 
@@ -130,130 +128,3 @@ def print_summary(kind: str, report: dict) -> None:
         print(f"[audit]   {name:20s} {verdict}  worst {wm} {f['unit']}"
               + (f"  [{f['worst_constraint']}]" if f["worst_constraint"] else "")
               + (f"  {f['time_in_violation_s']:.3f} s in violation" if not f["pass"] else ""))
-
-
-# ---------------------------------------------------------------------------------------------------- plots
-def _save(fig, path: Path) -> None:
-    from pipeline.artifacts import atomic_write_bytes
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def _phases(ax, result) -> None:
-    for tb in result.phase_start[1:-1]:
-        ax.axvline(tb, color="0.8", lw=0.6, zorder=0)
-
-
-def write_plots(result, scenario, robot, out_dir: Path, *, title: str) -> list[Path]:
-    """The five PNG plots of an audit (matplotlib, Agg canvas, no pyplot state); return their paths."""
-    from matplotlib.figure import Figure
-
-    t = result.samples.t
-    paths = []
-
-    # torques against their limits
-    fig = Figure(figsize=(10, 5))
-    ax = fig.add_subplot()
-    ratio = np.abs(result.torque) / result.torque_limit                  # (n, 30)
-    top = np.argsort(-ratio.max(axis=0))[:6]
-    for j in range(ratio.shape[1]):
-        if j not in top:
-            ax.plot(t, ratio[:, j], color="0.75", lw=0.6)
-    for j in top:
-        ax.plot(t, ratio[:, j], lw=1.1, label=result.joint_names[j])
-    ax.axhline(1.0, color="k", ls="--", lw=1, label="limit")
-    _phases(ax, result)
-    ax.set(xlabel="t [s]", ylabel="|tau| / tau_max", title=f"Joint torques against their limits ({title})",
-           ylim=(0, max(1.1, 1.05 * float(ratio.max()))))
-    ax.legend(loc="upper right", fontsize=8, ncol=2)
-    paths.append(out_dir / "torques.png")
-    _save(fig, paths[-1])
-
-    # friction margins per contact (min over its points)
-    fr = result.series["friction"]
-    fig = Figure(figsize=(10, 6))
-    ax1, ax2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2, sharex=None)
-    for c in scenario.contacts:
-        cone = [i for i, n in enumerate(fr.names) if n.startswith(c + ".") and n.endswith(".cone")]
-        normal = [i for i, n in enumerate(fr.names) if n.startswith(c + ".") and n.endswith(".normal")]
-        mc = np.fmin.reduce(fr.margin[:, cone], axis=1) if cone else None      # NaN where inactive
-        mn = np.fmin.reduce(fr.margin[:, normal], axis=1) if normal else None
-        if mc is not None and np.isfinite(mc).any():
-            ax1.plot(t, mc, lw=1, label=c)
-            ax2.plot(t, mn, lw=1, label=c)
-    for ax, lab in ((ax1, "min mu Fn - |Ft| [N]"), (ax2, "min Fn [N]")):
-        ax.axhline(0.0, color="k", ls="--", lw=1)
-        _phases(ax, result)
-        ax.set_ylabel(lab)
-        ax.legend(loc="upper right", fontsize=7, ncol=4)
-    ax1.set_title(f"Friction margins per contact, worst point ({title})")
-    ax2.set_xlabel("t [s]")
-    paths.append(out_dir / "friction.png")
-    _save(fig, paths[-1])
-
-    # distances (Fig. 7): the closest robot-environment and self pairs
-    fig = Figure(figsize=(10, 7))
-    margin = result.series["collision"].margin                           # (n, n_pairs), NaN where unchecked
-    worst = np.array([np.nanmin(margin[:, p]) if np.isfinite(margin[:, p]).any() else np.inf
-                      for p in range(margin.shape[1])])
-    for row, (is_self, what) in enumerate(((False, "robot-environment"), (True, "self-collision"))):
-        ax = fig.add_subplot(2, 1, row + 1)
-        idx = [p for p in np.argsort(worst) if result.pair_is_self[p] == is_self and np.isfinite(worst[p])][:5]
-        lo = 0.0
-        for p in idx:
-            d = result.distance[:, p]
-            ex = np.where(result.distance_exact[:, p], d, np.nan)
-            bd = np.where(~result.distance_exact[:, p], d, np.nan)
-            line, = ax.plot(t, ex, lw=1.1, label=result.pair_names[p].removeprefix("collision/"))
-            ax.plot(t, bd, lw=0.6, ls=":", color=line.get_color())
-            own = np.nanmax(result.required_margin[:, p])                 # the pair's margin where it applies
-            if np.isfinite(own) and own != scenario.collision.margin:      # a pair with its own margin
-                ax.axhline(own, color=line.get_color(), ls="--", lw=0.8)
-            if np.isfinite(ex).any():
-                lo = min(lo, float(np.nanmin(ex)))
-        ax.axhline(scenario.collision.margin, color="k", ls="--", lw=1, label="margin")
-        _phases(ax, result)
-        ax.set(ylabel="distance [m]", ylim=(lo - 0.005, 0.15),
-               title=f"Closest {what} pairs ({title}); dotted: lower bound, fcl not needed")
-        ax.legend(loc="upper right", fontsize=7, ncol=3)
-    fig.axes[-1].set_xlabel("t [s]")
-    paths.append(out_dir / "distances.png")
-    _save(fig, paths[-1])
-
-    # contact forces per surface (Fig. 5)
-    surfaces = list(dict.fromkeys(result.point_surface))
-    surfaces.sort(key=lambda s: (not s.endswith("sole"), s))
-    fig = Figure(figsize=(10, 2.4 * max(1, len(surfaces))))
-    for i, s in enumerate(surfaces):
-        ax = fig.add_subplot(len(surfaces), 1, i + 1)
-        cols = [j for j, ps in enumerate(result.point_surface) if ps == s]
-        F = result.forces[:, cols].sum(axis=1)                          # (n, 3) world
-        for a, lab in enumerate("xyz"):
-            ax.plot(t, F[:, a], lw=1, label=f"F{lab}")
-        _phases(ax, result)
-        ax.set_ylabel(f"{s} [N]")
-        ax.legend(loc="upper right", fontsize=7, ncol=3)
-    fig.axes[0].set_title(f"Contact forces per surface, world frame ({title})")
-    fig.axes[-1].set_xlabel("t [s]")
-    paths.append(out_dir / "contact_forces.png")
-    _save(fig, paths[-1])
-
-    # knee torques (Fig. 6)
-    knees = [j for j in reversed(robot.spec.knee_joints) if j in result.joint_names]    # left, right
-    fig = Figure(figsize=(10, 2.8 * max(1, len(knees))))
-    for i, jname in enumerate(knees):
-        ax = fig.add_subplot(len(knees), 1, i + 1)
-        j = result.joint_names.index(jname)
-        ax.plot(t, result.torque[:, j], lw=1.1, label=jname)
-        for sgn in (1, -1):
-            ax.axhline(sgn * result.torque_limit[j], color="k", ls="--", lw=1)
-        _phases(ax, result)
-        ax.set_ylabel(f"{jname} [N.m]")
-    if fig.axes:
-        fig.axes[0].set_title(f"Knee torques, limits dashed ({title})")
-        fig.axes[-1].set_xlabel("t [s]")
-    paths.append(out_dir / "knee_torques.png")
-    _save(fig, paths[-1])
-    return paths

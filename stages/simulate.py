@@ -26,9 +26,9 @@ writes in ``runs/<scenario>/simulate/``:
   ``unreachable`` and explain a fall); with both runs,
   ``differences``: what differs between them, one sentence each;
 - ``video_<ankles>.mp4`` (if an ffmpeg encoder is installed) or ``.gif``: the motion from the ``side`` camera,
-  at most :data:`MAX_FRAMES` frames of 480x360;
+  at most :data:`pipeline.report.plots.MAX_FRAMES` frames of 480x360;
 - ``forces.png``: planned vs simulated vertical force of each foot (the paper's Fig. 5) and knee torques
-  (Fig. 6).
+  (Fig. 6); the video and this plot are drawn by :mod:`pipeline.report.plots`.
 
 When the flexible-ankle replay's fidelity verdict fails, the stage raises :class:`pipeline.errors.FidelityError`
 (exit code 5) after writing everything, unless the gate is off (:data:`pipeline.sim.fidelity.GATE`, the one switch,
@@ -38,16 +38,13 @@ or ``--no-fidelity-gate`` for one run). A rigid-only run (``--rigid-ankles``) ha
 from __future__ import annotations
 
 import argparse
-import os
-import shutil
-import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
 
 from pipeline import GRAVITY
 from pipeline.errors import McsipError, SimulationError
+from pipeline.report.plots import plot_forces, render_video
 from pipeline.sim.admittance import CONTROLLERS
 from stages.common import bounded, option, trajectory_path
 
@@ -55,11 +52,6 @@ HELP = ("simulate the optimized plan in MuJoCo (joint PD tracking, optionally wi
         "flexible and rigid ankles); exits 5 if the "
         "flexible-ankle replay does not execute the plan as planned")
 DEPENDS = ("optimize",)
-
-#: Video frame size (width, height) [px], frame rate [1/s] and the frame budget (long motions get fewer fps).
-VIDEO_SIZE = (480, 360)
-VIDEO_FPS = 25.0
-MAX_FRAMES = 300
 
 #: Longest --hold [s] (the recording holds every 1 ms step in memory).
 MAX_HOLD = 60.0
@@ -244,108 +236,3 @@ def _summary(m: dict) -> dict:
             "events_missing": len(ev["missing"]), "events_extra": len(ev["extra"]),
             "hops": sum(h["hops"] for h in ev["hops"]),
             "released_while_planned": [r["surface"] for r in ev["released_while_planned"]]}
-
-
-# ----------------------------------------------------------------------------------------------------------------
-# Video and plot (artifacts only; the simulation does not depend on them)
-# ----------------------------------------------------------------------------------------------------------------
-
-
-def _ffmpeg() -> str | None:
-    """An ffmpeg executable from the installed packages (imageio-ffmpeg) or the PATH, else None."""
-    try:
-        import imageio_ffmpeg
-
-        return imageio_ffmpeg.get_ffmpeg_exe()
-    except (ImportError, RuntimeError):
-        return shutil.which("ffmpeg")
-
-
-def _replace(tmp: Path, path: Path) -> Path:
-    os.replace(tmp, path)
-    return path
-
-
-def render_video(model, rec, stem: Path, *, size=VIDEO_SIZE, fps: float = VIDEO_FPS,
-                 max_frames: int = MAX_FRAMES) -> Path | str:
-    """Render ``rec`` from the ``side`` camera to ``stem``.mp4 (ffmpeg) or ``stem``.gif (Pillow).
-
-    Returns the file, or a one-line reason (str) if offscreen rendering is not available here."""
-    import mujoco
-
-    duration = float(rec.t[-1])
-    n_frames = int(min(max_frames, np.floor(duration * fps) + 1))
-    fps = min(fps, (n_frames - 1) / duration) if duration > 0 and n_frames > 1 else fps
-    samples = np.round(np.linspace(0, rec.n - 1, n_frames)).astype(int)
-    width, height = size
-    t0 = time.perf_counter()
-    try:
-        renderer = mujoco.Renderer(model, height=height, width=width)
-    except Exception as exc:   # no GL context on this machine (MUJOCO_GL): the run's other artifacts stand
-        print(f"[simulate] no video: offscreen rendering unavailable ({type(exc).__name__}: {exc}); "
-              f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} (egl or osmesa render without a display)")
-        return f"skipped: offscreen rendering unavailable ({type(exc).__name__})"
-    d = mujoco.MjData(model)
-    frames = []
-    try:
-        for k in samples:
-            d.qpos[:] = rec.qpos[k]
-            mujoco.mj_forward(model, d)
-            renderer.update_scene(d, camera="side")
-            frames.append(renderer.render().copy())          # (height, width, 3) uint8
-    finally:
-        renderer.close()
-    stem = Path(stem)
-    exe = _ffmpeg()
-    if exe:
-        path, tmp = stem.with_suffix(".mp4"), stem.parent / f".{stem.name}.tmp.mp4"
-        cmd = [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}",
-               "-r", f"{fps:.4f}", "-i", "-", "-pix_fmt", "yuv420p", "-vcodec", "libx264", str(tmp)]
-        subprocess.run(cmd, input=np.stack(frames).tobytes(), check=True)
-    else:
-        from PIL import Image
-
-        path, tmp = stem.with_suffix(".gif"), stem.parent / f".{stem.name}.tmp.gif"
-        images = [Image.fromarray(f).quantize(colors=128, method=Image.Quantize.FASTOCTREE) for f in frames]
-        images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
-    _replace(tmp, path)
-    print(f"[simulate] wrote {path} ({n_frames} frames, {time.perf_counter() - t0:.1f} s)")
-    return path
-
-
-def plot_forces(path: Path, ref, recordings: dict, spec) -> Path:
-    """Planned vs simulated vertical force of each foot (Fig. 5) and knee torques (Fig. 6), to a PNG: a
-    column per foot of the robot ``spec`` (:class:`robots.params.RobotSpec`), left then right."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(11, 7), layout="constrained")
-    canvas = FigureCanvasAgg(fig)
-    axes = fig.subplots(2, 2, sharex=True)
-    colors = {"flexible": "tab:blue", "rigid": "tab:orange"}
-    side_name = {"l": "left", "r": "right"}
-    for col, leg in enumerate(reversed(spec.feet)):                   # left, right
-        surface, knee, side = leg.sole, leg.knee, side_name[leg.side]
-        i = ref.surfaces.index(surface)
-        j = ref.joint_names.index(knee)
-        ax_f, ax_t = axes[0, col], axes[1, col]
-        ax_f.plot(ref.t, ref.force[:, i, 2], "k--", lw=1.2, label="planned")
-        ax_t.plot(ref.t, ref.tau[:, j], "k--", lw=1.2, label="planned")
-        for ankles, rec in recordings.items():
-            ax_f.plot(rec.t, rec.wrench[:, i, 2], color=colors.get(ankles), lw=0.9, label=f"simulated, {ankles}")
-            ax_t.plot(rec.t, rec.tau[:, j], color=colors.get(ankles), lw=0.9, label=f"simulated, {ankles}")
-        ax_f.set_title(f"{side} foot: vertical contact force (cf. Fig. 5)")
-        ax_t.set_title(f"{side} knee ({knee}) torque (cf. Fig. 6)")
-        ax_f.set_ylabel("force [N]")
-        ax_t.set_ylabel("torque [N.m]")
-        ax_t.set_xlabel("time [s]")
-        for ax in (ax_f, ax_t):
-            for tb in ref.phase_start[1:-1]:
-                ax.axvline(tb, color="0.8", lw=0.6, zorder=0)
-            if ref.duration < ref.t[-1]:
-                ax.axvspan(ref.duration, ref.t[-1], color="0.93", zorder=0)
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="best", fontsize=8)
-    tmp = path.parent / f".{path.name}.tmp.png"
-    canvas.print_png(str(tmp))
-    return _replace(tmp, path)
