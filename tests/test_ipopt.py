@@ -89,3 +89,17 @@ def test_time_budget_stops_cleanly_with_the_best_iterate():
     res = solve(HS071(), np.array([1.0, 5.0, 5.0, 1.0]), time_budget=0.0)
     assert not res.success and res.stopped_by == "time budget"
     assert res.best_x.shape == (4,) and np.isfinite(res.best_violation)
+
+
+def test_progress_names_the_most_violated_row():
+    """Each progress record carries the most violated row at the iterate (None once feasible): at the start of
+    HS071 from x = 1 (x0 x1 x2 x3 = 1 < 25, sum x^2 = 4 != 40) the equality row 1 is the worse (36 against 24)."""
+    from pipeline.sip.ipopt import worst_row
+
+    prob = HS071()
+    assert worst_row(prob, prob.constraints(np.ones(4))) == 1
+    assert worst_row(prob, np.array([30.0, 40.0])) is None
+    records = []
+    solve(prob, np.ones(4), options={"print_level": 0, "tol": 1e-8}, progress=records.append)
+    assert records[0]["worst_row"] == 1 and records[-1]["violation"] < 1e-6
+    assert all((r["worst_row"] is None) == (r["violation"] == 0.0) for r in records)

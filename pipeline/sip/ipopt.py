@@ -219,6 +219,15 @@ def violation(problem: NlpProblem, x: np.ndarray, g: np.ndarray) -> float:
     return v
 
 
+def worst_row(problem: NlpProblem, g: np.ndarray) -> int | None:
+    """Index of the most violated constraint row at the constraint values ``g`` (m,), None when none is."""
+    if not problem.m:
+        return None
+    viol = np.maximum(problem.g_lb - g, 0.0) + np.maximum(g - problem.g_ub, 0.0)
+    i = int(np.argmax(viol))
+    return i if viol[i] > 0.0 else None
+
+
 class _StopRequest:
     """Ctrl-C during a solve: the first SIGINT only sets ``requested``, and IPOPT stops at its next iteration
     (through the iteration callback, ``User_Requested_Stop``), so the caller gets the best iterate back; a second
@@ -286,7 +295,9 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
                                                           and best["violation"] <= feasibility_tol):
             best.update(x=x.copy(), violation=viol, f=f)
         if progress is not None:
-            progress(dict(rec, best_x=best["x"]))      # best_x: for checkpoints (not kept in the history)
+            # best_x: for checkpoints; worst_row: the most violated constraint row (None: none violated); neither
+            # kept in the history
+            progress(dict(rec, best_x=best["x"], worst_row=worst_row(problem, g)))
         if stop.requested:
             stop_reason["why"] = "interrupt"
             return True

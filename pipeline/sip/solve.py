@@ -232,7 +232,8 @@ class PlanSolver:
     def solve(self, settings: SolveSettings, *, echo: Callable[[str], None] | None = None,
               checkpoint: Callable[[Plan], None] | None = None, log_file: Path | None = None) -> SolveOutcome:
         """Run :func:`solve_sip` with ``settings``. ``echo(line)``: progress lines (the first iterations, then at
-        most one a second) and the retry notice; ``checkpoint(plan)``: the best iterate so far, every
+        most one a second; while the iterate violates a row by more than ``settings.constr_viol_tol``, the line
+        names the most violated one, :meth:`pipeline.sip.problem.SipProblem.describe_row`) and the retry notice; ``checkpoint(plan)``: the best iterate so far, every
         :data:`CHECKPOINT_EVERY` iterations; ``log_file``: IPOPT's log."""
         problem = self.problem
         log_lines: list[str] = []
@@ -241,6 +242,10 @@ class PlanSolver:
         def progress(rec):
             line = (f"iter {rec['iter']:4d}  f {rec['f']:12.5e}  max violation {rec['violation']:9.2e}  "
                     f"{rec['elapsed_s']:7.1f} s")
+            if rec.get("worst_row") is not None and rec["violation"] > settings.constr_viol_tol:
+                row = problem.describe_row(rec["worst_row"])             # where the infeasibility is
+                line += f"  worst {row.get('name', row['family'])}" + (
+                    f" (phase {row['phase']})" if row.get("phase", -1) >= 0 else "")
             log_lines.append(line)
             now = time.perf_counter()
             if echo is not None and (now - state["last_print"] > 1.0 or rec["iter"] < 3):
