@@ -130,12 +130,13 @@ iterations, 21 s; sit_on_chair: after 60 L-BFGS + 132 exact iterations, 491 s) w
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from pipeline import GRAVITY
 from pipeline.trajectory.bspline import SplineLayout
+from pipeline.sip.family import ConstraintFamily, FamilyInput
 from pipeline.sip.interval_bounds import interval_polynomial
 from pipeline.trajectory.plan import Plan, held_components, hold_values, phase_kernels, plan_share, share_boundaries
 from pipeline.scenario.region import REGION_MARGIN, contact_regions
@@ -224,10 +225,12 @@ class SipProblem:
 
     ``scenario``: a :class:`~pipeline.scenario.schema.Scenario`; ``robot``: the ZYX-root
     :class:`~pipeline.model.robot.RobotModel`; ``initial``: the :class:`~pipeline.trajectory.plan.Plan` to start from
-    (its first control points fix the start posture).
+    (its first control points fix the start posture); ``families``: further constraint families
+    (:class:`~pipeline.sip.family.ConstraintFamily`), their rows after the problem's own, before ``rest``.
     """
 
-    def __init__(self, scenario, robot, initial: Plan, options: SipOptions | None = None):
+    def __init__(self, scenario, robot, initial: Plan, options: SipOptions | None = None, *,
+                 families: Sequence[ConstraintFamily] = ()):
         from pipeline.collision.distance import CollisionModel
 
         self.options = options = options or SipOptions()
@@ -458,6 +461,19 @@ class SipProblem:
             self._row_info.append(("load_transfer", -1, tuple(f"{c}@{b}" for b, c, _, _ in self.load_transfer)
                                    + tuple(f"total@phase{k}" for k in range(len(self.share_sums))), None, self.m_rows))
             self.m_rows += nlt
+        # the caller's families (pipeline.sip.family), in their order
+        self.families: list[tuple[ConstraintFamily, int]] = []      # (family, first row)
+        for fam in families:
+            lo, hi = (np.asarray(b, dtype=float) for b in fam.bounds())
+            labels = tuple(fam.labels())
+            if lo.shape != (len(labels),) or hi.shape != (len(labels),) or fam.name in FAMILIES:
+                raise ValueError(f"constraint family {fam.name!r}: bounds {lo.shape} / {hi.shape} for "
+                                 f"{len(labels)} rows, or a name of the problem's own ({', '.join(FAMILIES)})")
+            self._rows_lb.append(lo)
+            self._rows_ub.append(hi)
+            self._row_info.append((fam.name, -1, labels, None, self.m_rows))
+            self.families.append((fam, self.m_rows))
+            self.m_rows += len(labels)
         # rest at the end: P[-1] = P[-2] = P[-3] for every free DoF
         self.rest_first = self.m_rows
         self._rows_lb.append(np.zeros(2 * nf))
@@ -612,6 +628,12 @@ class SipProblem:
         for k, b in enumerate(self.share_sums):
             rows.append(np.full(b.size, self.lt_first + len(self.load_transfer) + k))
             cols.append(np.concatenate([b[:, 0], b[:, 1]]))
+        self._family_nnz = []
+        for fam, first in self.families:
+            fr, fc = (np.asarray(a, dtype=int) for a in fam.jacobian_structure(V))
+            rows.append(first + fr)
+            cols.append(fc)
+            self._family_nnz.append(fr.size)
         rr = self.rest_first + np.arange(2 * nf)
         rows.append(np.repeat(rr, 2))
         a = np.concatenate([V.ctrl[-1], V.ctrl[-2]])
@@ -632,6 +654,9 @@ class SipProblem:
             C = blk.cols.shape[1]
             a, b = np.triu_indices(C)
             pairs.append(np.stack([blk.cols[:, a].ravel(), blk.cols[:, b].ravel()], axis=1))
+        for fam, _ in self.families:                    # the families' curvature (none for linear ones)
+            hr, hc = (np.asarray(a, dtype=int) for a in fam.hessian_structure(self.vars))
+            pairs.append(np.stack([np.minimum(hr, hc), np.maximum(hr, hc)], axis=1))
         diag = np.arange(self.n)
         pairs.append(np.stack([diag, diag], axis=1))
         allp = np.concatenate(pairs)
@@ -673,12 +698,26 @@ class SipProblem:
             lam = np.asarray(lam_g, dtype=float)
             blocks = self.exact_hessian_blocks(x, obj_factor, lam)
             out = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
-            for r, c, v in (self._velocity_hessian(x, lam), self._collision_hessian(x, lam)):
+            for r, c, v in (self._velocity_hessian(x, lam), self._collision_hessian(x, lam),
+                            self._family_hessian(x, lam)):
                 np.add.at(out, self._hess_index(r, c), v)
             return out
         blocks = self._evaluate(x)[4]
         vals = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
         return obj_factor * vals
+
+    def _family_hessian(self, x, lam):
+        """Curvature of the caller's families (:mod:`pipeline.sip.family`): (rows, cols, values)."""
+        rows, cols, vals = [np.zeros(0, dtype=int)], [np.zeros(0, dtype=int)], [np.zeros(0)]
+        if self.families:
+            at = FamilyInput(x=x, plan=self.unpack(x))
+            for fam, first in self.families:
+                hr, hc = fam.hessian_structure(self.vars)
+                if len(hr):
+                    rows.append(np.asarray(hr, dtype=int))
+                    cols.append(np.asarray(hc, dtype=int))
+                    vals.append(np.asarray(fam.hessian(at, lam[first: first + len(fam.labels())]), dtype=float))
+        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
     def _hess_index(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Positions in :meth:`hessian_structure` of the entries (rows, cols) (either triangle)."""
@@ -1226,6 +1265,15 @@ class SipProblem:
         for k, b in enumerate(self.share_sums):
             g[self.lt_first + len(self.load_transfer) + k] = x[b[:, 0]].sum() - x[b[:, 1]].sum()
             jac_parts.append(np.concatenate([np.ones(len(b)), -np.ones(len(b))]))
+        # the caller's families
+        at = FamilyInput(x=x, plan=plan)
+        for (fam, first), nnz in zip(self.families, self._family_nnz):
+            fv, fj = fam.evaluate(at)
+            g[first: first + len(fv)] = fv
+            if np.shape(fj) != (nnz,):
+                raise RuntimeError(f"constraint family {fam.name!r}: {np.shape(fj)} Jacobian values for its "
+                                   f"{nnz}-entry structure")
+            jac_parts.append(np.asarray(fj, dtype=float))
         # rest
         nf = free.size
         g[self.rest_first: self.rest_first + nf] = P[-1, free] - P[-2, free]
@@ -1420,6 +1468,8 @@ class SipProblem:
         elif fam == "region":
             _, j0, _ = self.regions[off // 2]
             info.update(name=f"region/{labels[off]}", interval=j0, phase=j0 // self.intervals_per_phase)
+        elif fam != "rest":                                  # a caller's family (pipeline.sip.family)
+            info.update(name=f"{fam}/{labels[off]}")
         else:
             info.update(name=f"rest/dof{labels[off % len(labels)]}")
         return info
