@@ -59,7 +59,7 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   (:meth:`SipProblem._saturate`: no jump when an entry switches); a body against the floor is one row per end sphere of
   its capsules (``split_ground``: the same constraint, without the kink of a level foot); at lift-off and touch-down
   intervals of a pair whose body touches that environment body at the boundary (``transition`` entries), >=
-  TRANSITION_BOUND (d is 0 at the boundary, where the contact equality already holds it);
+  TRANSITION_BOUND, about 0 (d is about 0 at the boundary, where the contact rows hold the surface on the body);
 - ``collision_knot``: the same distances at the interval ends (knots) of the non-transition entries, >= margin +
   KNOT_CLEARANCE. Why: the interval minimum is not differentiable where its argmin jumps, and at the optimum it
   typically does: a swing foot that must clear the floor over its middle interval has its minimum at *both* ends
@@ -154,9 +154,10 @@ ARGMIN_STEP = 2e-3         # normalized-time step of the argmin curvature's cent
 ARGMIN_MIN_CURVATURE = 1e-6  # [m] floor of d2 d/dtau2 in the argmin term (a flat minimum: an ill-posed argmin)
 ARGMIN_SMOOTHNESS = 0.2    # relative gap of d2 d/dtau2 at steps h and 2h above which a minimum is a kink in tau
 ACTIVATION_BAND = 0.005    # [m] entries are refined up to this far beyond the activation distance (see _saturate)
-TRANSITION_BOUND = -0.002  # [m] swing foot vs floor in its lift-off and touch-down intervals: at the boundary d = 0 is
-                           # already imposed by the contact equality; a bound of 0 duplicates it (parallel active
-                           # gradients, IPOPT multipliers blow up), so these rows only stop the foot digging in
+TRANSITION_BOUND = -5e-5   # [m] a pair in the interval next to its contact's creation or release (a swing foot vs
+                           # the floor): no penetration, as the audit requires there (within its 1e-4 m collision
+                           # tolerance); not 0, which at the boundary would duplicate the equality form's contact
+                           # rows (parallel active gradients, IPOPT's multipliers blow up)
 
 
 @dataclass(frozen=True)
