@@ -1,9 +1,8 @@
 """The initial trajectory: stance postures joined by motions that hold each phase's contacts.
 
 Joining the boundary postures by a smooth joint-space interpolation
-(:func:`pipeline.trajectory.bspline.interpolate_waypoints`) breaks every contact in between: on ``sit_on_chair`` a wrist
-drifts 8 cm off the table mid-phase, so IPOPT starts 8 cm infeasible and spends ~120 iterations in its restoration phase
-before the optimization proper begins. Here, per phase:
+(:func:`pipeline.trajectory.bspline.interpolate_waypoints`) breaks every contact in between (a wrist leaves the table
+mid-phase), and IPOPT starts far from feasible, in its restoration phase (docs/decisions.md). Here, per phase:
 
 1. the reference is the interpolation through the postures, at rest at every boundary (a quasi-static guess:
    each posture is statically balanced, so stopping there is consistent, and a contact created or released at a

@@ -208,12 +208,16 @@ class IpoptResult:
     history: list[dict] = field(default_factory=list)
 
 
+def row_violations(problem: NlpProblem, g: np.ndarray) -> np.ndarray:
+    """Violation of each constraint row at the constraint values ``g`` (m,): distance to [g_lb, g_ub], 0 inside."""
+    return np.maximum(problem.g_lb - g, 0.0) + np.maximum(g - problem.g_ub, 0.0)
+
+
 def violation(problem: NlpProblem, x: np.ndarray, g: np.ndarray) -> float:
     """Max violation of the bounds and constraints at x (0 when feasible)."""
     v = 0.0
     if problem.m:
-        v = max(v, float(np.max(np.maximum(problem.g_lb - g, 0.0), initial=0.0)),
-                float(np.max(np.maximum(g - problem.g_ub, 0.0), initial=0.0)))
+        v = float(np.max(row_violations(problem, g), initial=0.0))
     v = max(v, float(np.max(np.maximum(problem.x_lb - x, 0.0), initial=0.0)),
             float(np.max(np.maximum(x - problem.x_ub, 0.0), initial=0.0)))
     return v
@@ -223,7 +227,7 @@ def worst_row(problem: NlpProblem, g: np.ndarray) -> int | None:
     """Index of the most violated constraint row at the constraint values ``g`` (m,), None when none is."""
     if not problem.m:
         return None
-    viol = np.maximum(problem.g_lb - g, 0.0) + np.maximum(g - problem.g_ub, 0.0)
+    viol = row_violations(problem, g)
     i = int(np.argmax(viol))
     return i if viol[i] > 0.0 else None
 
