@@ -78,7 +78,9 @@ def _stage_command(name: str):
 def _cmd_bench(args: argparse.Namespace) -> int:
     from pipeline.bench.registry import run_benchmarks
 
-    return run_benchmarks(args.names, out=Path(args.out) if args.out else None)
+    options = {"scenario": args.scenario, "starts": args.starts, "seed": args.seed, "max_iter": args.max_iter,
+               "time_budget": args.time_budget}
+    return run_benchmarks(args.names, out=Path(args.out) if args.out else None, options=options)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -124,10 +126,22 @@ def build_parser() -> argparse.ArgumentParser:
         module.add_arguments(p)
         p.set_defaults(func=_stage_command(name))
 
+    from stages.common import nonnegative_int, positive_float, positive_int
+
     p = sub.add_parser("bench", help="run benchmarks, print one JSON object each", formatter_class=fmt)
     p.add_argument("names", nargs="*", metavar="NAME",
                    help=f"benchmarks to run, among {', '.join(BENCHMARKS)} (default: all)")
     p.add_argument("--out", default=None, help="also write all results to this JSON file")
+    p.add_argument("--scenario", default=None, help="scenario of the solve benchmark (default: sit_on_chair)")
+    p.add_argument("--starts", type=positive_int, default=None, metavar="N",
+                   help="solve: the import plan and N-1 perturbed starts; reports successes, median and max "
+                        "(default: 1)")
+    p.add_argument("--seed", type=nonnegative_int, default=None,
+                   help="solve: seed of the perturbed starts (start i uses seed + i; default: 0)")
+    p.add_argument("--max-iter", type=positive_int, default=None, metavar="K",
+                   help="solve: IPOPT iterations per start (default: 1000)")
+    p.add_argument("--time-budget", type=positive_float("s"), default=None, metavar="S",
+                   help="solve: wall-time limit per start [s] (default: 1800)")
     p.set_defaults(func=_cmd_bench)
     return parser
 

@@ -59,6 +59,10 @@ NUMERIC = [
     (["optimize-grid", S, "--tol", "-1"], ["--tol", "> 0"]),
     (["optimize-grid", S, "--constr-viol-tol", "0"], ["--constr-viol-tol", "> 0"]),
     (["audit-grid", S, "--rate", "0"], ["--rate", "> 0", "<= 10000", "Hz"]),
+    (["bench", "solve", "--starts", "0"], ["--starts", "integer >= 1"]),
+    (["bench", "solve", "--seed", "-1"], ["--seed", "integer >= 0"]),
+    (["bench", "solve", "--max-iter", "0"], ["--max-iter", "integer >= 1"]),
+    (["bench", "solve", "--time-budget", "0"], ["--time-budget", "> 0", "[s]"]),
 ]
 
 
@@ -95,6 +99,14 @@ def test_every_numeric_option_is_validated_and_in_the_table():
         flag = action.option_strings[0]
         assert action.type not in (None, float, int), f"mcsip {command} {flag}: type {action.type!r} checks no range"
         assert (command, flag) in covered, f"mcsip {command} {flag}: no row in NUMERIC"
+
+
+def test_a_bench_option_for_another_benchmark_is_one_line_naming_where_it_applies():
+    """``mcsip bench model --starts 3``: the option belongs to the solve benchmark; refused before any benchmark
+    runs, naming the option and the benchmark it applies to."""
+    result = run_cli(["bench", "model", "--starts", "3"])
+    assert_clean_error(result, "--starts", "does not apply", "model", "applies to: solve")
+    assert '{"model"' not in result.stdout, "the benchmark ran before its options were checked"
 
 
 def test_valid_numbers_are_accepted():

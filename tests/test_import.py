@@ -183,3 +183,43 @@ def test_contact_region_needs_a_face_normal_to_the_target(tmp_path):
     res = run_cli("import", str(bad), "--runs-dir", str(tmp_path / "runs"))
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and "no face of 'table_top'" in res.stderr
+
+
+def test_perturbed_start_keeps_the_stances_and_the_contacts(imported):
+    """A perturbed start (mcsip bench solve --starts N): deterministic in its seed, the same stance postures at
+    the boundaries, each free duration scaled within U(0.8, 1.25) and the duration bounds (a scenario duration
+    kept), the motion between them moved, and every contact still held within 1.5 mm / 1.5e-3 rad (dense
+    sampling) after the import's projection and refit (3 x the import's own bound: the refit of a bumped motion
+    on 3 intervals per phase is looser, see StartPerturbation)."""
+    from pipeline.model.dynamics import DynamicsKernel
+    from pipeline.initial.guess import StartPerturbation, held_contacts, perturbed_start
+    from pipeline.scenario.schema import load_scenario
+
+    sc = load_scenario("shift_weight")
+    robot = load_robot(sc.robot)
+    plan = Plan.load(imported["shift_weight"] / "plan.npz")
+    Q = np.load(imported["shift_weight"] / "stances.npz")["postures"]
+    a, b = (perturbed_start(robot, sc, plan, StartPerturbation(seed=4)) for _ in range(2))
+    np.testing.assert_array_equal(a.ctrl, b.ctrl)
+    np.testing.assert_array_equal(a.durations, b.durations)
+    c = perturbed_start(robot, sc, plan, StartPerturbation(seed=5))
+    assert not np.allclose(a.ctrl, c.ctrl)
+    lo, hi = sc.duration_bounds
+    for k, p in enumerate(sc.phases):
+        if p.duration is not None:
+            assert a.durations[k] == plan.durations[k]
+        else:
+            r = a.durations[k] / plan.durations[k]
+            assert (0.8 - 1e-12 <= r <= 1.25 + 1e-12) or a.durations[k] in (lo, hi), (k, r)
+    np.testing.assert_allclose(a.sample(a.phase_start, order=0)[0], Q, atol=1e-9)
+    shift, worst = 0.0, 0.0
+    for k, pc in enumerate(held_contacts(robot, sc, Q)):
+        kernel = DynamicsKernel(robot, pc)
+        s = np.linspace(0.0, 1.0, 20 * plan.intervals_per_phase + 1)
+        q = a.sample(a.phase_start[k] + s * a.durations[k], order=0)[0]
+        q0 = plan.sample(plan.phase_start[k] + s * plan.durations[k], order=0)[0]
+        shift = max(shift, float(np.abs(q - q0)[:, robot.v_index].max()))
+        z = np.zeros_like(q)
+        worst = max(worst, float(np.abs(kernel.evaluate(q, z, z, np.ones((s.size, kernel.nc))).contact.value).max()))
+    assert worst < 1.5e-3, worst
+    assert shift > 0.005, shift

@@ -103,3 +103,54 @@ def test_progress_names_the_most_violated_row():
     solve(prob, np.ones(4), options={"print_level": 0, "tol": 1e-8}, progress=records.append)
     assert records[0]["worst_row"] == 1 and records[-1]["violation"] < 1e-6
     assert all((r["worst_row"] is None) == (r["violation"] == 0.0) for r in records)
+
+
+class HS071Exact(HS071):
+    """HS071 with its exact Hessian of the Lagrangian (upper triangle, all 10 entries)."""
+
+    provides_hessian = True
+    _rows, _cols = np.triu_indices(4)
+
+    def hessian_structure(self):
+        return self._rows, self._cols
+
+    def hessian_values(self, x, obj_factor, lam):
+        hf = np.array([[2 * x[3], x[3], x[3], 2 * x[0] + x[1] + x[2]],
+                       [x[3], 0.0, 0.0, x[0]],
+                       [x[3], 0.0, 0.0, x[0]],
+                       [2 * x[0] + x[1] + x[2], x[0], x[0], 0.0]])
+        p = np.prod(x)
+        hp = p / np.outer(x, x)
+        np.fill_diagonal(hp, 0.0)
+        H = obj_factor * hf + lam[0] * hp + lam[1] * 2.0 * np.eye(4)
+        return H[self._rows, self._cols]
+
+
+def test_timings_account_for_the_wall_time():
+    """evaluation_timings: every callback IPOPT made is counted, and the callbacks, the iteration hook and IPOPT
+    itself add up to the run's wall time (IPOPT's part is the remainder, so it is >= 0 and the sum is exact up to
+    the few statements outside the solver call)."""
+    res = solve(HS071Exact(), np.array([1.0, 5.0, 5.0, 1.0]))
+    t = res.timings
+    assert set(t) == {"objective", "gradient", "constraints", "jacobian", "hessian", "iteration_callback", "ipopt"}
+    for name in ("objective", "gradient", "constraints", "jacobian", "hessian"):
+        assert t[name]["calls"] >= res.iterations, (name, t[name])
+    assert t["iteration_callback"]["calls"] == res.iterations + 1
+    assert all(v["wall_s"] >= 0.0 for v in t.values())
+    assert sum(v["wall_s"] for v in t.values()) == pytest.approx(res.wall_time_s, abs=0.05)
+
+
+def test_solve_sip_reports_each_ipopt_run():
+    """solve_sip with the exact Hessian: one stage record for the L-BFGS warm-up and one for the exact run, whose
+    iterations add up to the result's, with per-iteration times; the exact run reaches HS071's optimum."""
+    from pipeline.sip.solve import solve_sip
+
+    res = solve_sip(HS071Exact(), np.array([1.0, 5.0, 5.0, 1.0]), warmup_iter=3, tol=1e-8, constr_viol_tol=1e-8)
+    assert res.success and res.f == pytest.approx(17.0140173, rel=1e-6)
+    assert [s["name"] for s in res.stages] == ["lbfgs warm-up", "exact"]
+    assert res.stages[0]["iterations"] == 3
+    assert sum(s["iterations"] for s in res.stages) == res.iterations
+    for s in res.stages:
+        assert s["hessian_s_per_iter"] >= 0.0 and s["ipopt_s_per_iter"] >= 0.0 and s["evaluation_s_per_iter"] > 0
+    assert res.stages[0]["timings"]["hessian"]["calls"] == 0            # L-BFGS: IPOPT's own approximation
+    assert res.stages[1]["timings"]["hessian"]["calls"] >= res.stages[1]["iterations"]

@@ -90,9 +90,14 @@ def project(kernel: DynamicsKernel, q_ref: np.ndarray, free: np.ndarray, lower: 
 
 
 def contact_consistent_ctrl(robot, scenario, layout: SplineLayout, postures: np.ndarray, *,
-                            samples_per_interval: int = 3) -> tuple[np.ndarray, GuessReport]:
+                            samples_per_interval: int = 3,
+                            bumps: np.ndarray | None = None) -> tuple[np.ndarray, GuessReport]:
     """Control points (n_ctrl, nv) through ``postures`` (K+1, nv) at rest at every boundary, holding each phase's
-    contacts (see the module docstring), and the :class:`GuessReport` of the result."""
+    contacts (see the module docstring), and the :class:`GuessReport` of the result.
+
+    ``bumps`` (K, nv), optional: the reference of phase k is offset by ``bumps[k] sin^2(pi s)`` before the
+    projection, s = (t - t_k) / T_k in [0, 1] (zero value and velocity at both boundaries, so the postures and the
+    rest conditions stay); units of the coordinates [m, rad]. :func:`perturbed_start` uses it."""
     K, m = scenario.num_phases, layout.intervals_per_phase
     rest = m >= 4
     ctrl_ref = interpolate_waypoints(layout, postures, rest_at_waypoints=rest)
@@ -124,6 +129,9 @@ def contact_consistent_ctrl(robot, scenario, layout: SplineLayout, postures: np.
 
     t, ph = samples(0.0)
     q_ref = layout.evaluate(ctrl_ref, t, order=0)[0]
+    if bumps is not None:
+        s = (t - layout.phase_start[ph]) / np.diff(layout.phase_start)[ph]
+        q_ref = q_ref + np.sin(np.pi * s)[:, None] ** 2 * np.asarray(bumps, dtype=float)[ph] * free
     q_proj = np.empty_like(q_ref)
     res_proj = np.empty(t.size)
     for k in range(K):
@@ -163,6 +171,47 @@ def velocity_and_acceleration_limits(robot, settings: GuessSettings) -> tuple[np
     vel[robot.v_index] = robot.velocity_limit
     acc[robot.v_index] = settings.acceleration_limit
     return vel, acc
+
+
+@dataclass(frozen=True)
+class StartPerturbation:
+    """A random start near the import plan (``mcsip bench solve --starts N``, :func:`perturbed_start`), after the
+    random starts over which RAPTOR (Zhang & Vasudevan 2024) reports its solve times: the same stance postures,
+    each phase duration scaled by U(``duration_scale``) (then clipped to the scenario's ``duration_bounds``), and
+    each phase's reference offset by a smooth bump of N(0, sigma^2) amplitude per coordinate (sigma
+    ``joint_sigma`` [rad] for the joints, ``base_sigma`` [m, rad] for the floating base) that vanishes with its
+    velocity at the boundaries; then the import's own projection onto the contacts and refit
+    (:func:`contact_consistent_ctrl`). ``seed`` seeds numpy's default generator. The projected samples hold the
+    contacts exactly; the refitted spline between them less tightly than the import's (on shift_weight, 3
+    intervals per phase: up to about 1 mm at these sigmas, the import's own 0.03 mm), which the SIP's first
+    iterations absorb."""
+
+    seed: int
+    duration_scale: tuple[float, float] = (0.8, 1.25)
+    joint_sigma: float = 0.01
+    base_sigma: float = 0.005
+
+
+def perturbed_start(robot, scenario, plan: Plan, perturbation: StartPerturbation) -> Plan:
+    """``plan`` (the import stage's, whose boundary postures are the stance postures) perturbed as
+    :class:`StartPerturbation` says: a new :class:`~pipeline.trajectory.plan.Plan` (``meta["start_seed"]``)."""
+    rng = np.random.default_rng(perturbation.seed)
+    sc = scenario
+    K = sc.num_phases
+    layout = SplineLayout(plan.durations, plan.intervals_per_phase)
+    Q = layout.evaluate(plan.ctrl, layout.phase_start, order=0)[0]                  # (K+1, nv) stance postures
+    lo, hi = sc.duration_bounds
+    scale = rng.uniform(*perturbation.duration_scale, size=K)
+    fixed = np.array([p.duration is not None for p in sc.phases])
+    durations = np.where(fixed, plan.durations, np.clip(plan.durations * scale, lo, hi))
+    sigma = np.full(robot.nv, perturbation.base_sigma)
+    sigma[robot.v_index] = perturbation.joint_sigma
+    bumps = rng.normal(size=(K, robot.nv)) * sigma
+    new_layout = SplineLayout(durations, plan.intervals_per_phase)
+    ctrl, _ = contact_consistent_ctrl(robot, sc, new_layout, Q, bumps=bumps)
+    return Plan(scenario=plan.scenario, robot=plan.robot, durations=durations,
+                intervals_per_phase=plan.intervals_per_phase, ctrl=ctrl, dof_names=plan.dof_names,
+                beta=initial_shares(sc), meta=dict(plan.meta, start_seed=perturbation.seed))
 
 
 def initial_plan(robot, scenario, settings: GuessSettings | None = None, *, progress=None) -> InitialGuess:

@@ -206,6 +206,28 @@ class IpoptResult:
     best_violation: float
     stopped_by: str | None      # "time budget", "interrupt" or None
     history: list[dict] = field(default_factory=list)
+    timings: dict = field(default_factory=dict)     # see evaluation_timings
+    stages: list[dict] = field(default_factory=list)  # one record per IPOPT run (pipeline.sip.solve.solve_sip)
+
+
+#: The problem's callbacks as CasADi's nlpsol counts them: its stats key -> our name.
+_CALLBACKS = {"nlp_f": "objective", "nlp_grad_f": "gradient", "nlp_g": "constraints", "nlp_jac_g": "jacobian",
+              "nlp_hess_l": "hessian"}
+
+
+def evaluation_timings(stats: dict, wall_s: float, callback_s: float) -> dict:
+    """Where one IPOPT run's wall time ``wall_s`` [s] went, from CasADi's ``nlpsol`` statistics ``stats``:
+    ``{name: {"calls": int, "wall_s": float}}`` for the problem's objective, gradient, constraints, jacobian and
+    hessian callbacks, ``iteration_callback`` (our per-iteration hook, ``callback_s``: violation, progress,
+    checkpoints), and ``ipopt`` = the rest (IPOPT itself: the KKT factorizations and solves, the line search).
+    A problem that caches its kernel pass (:class:`EvaluationCache`) spends it in whichever of the objective,
+    constraints or jacobian callbacks IPOPT calls first at a new x."""
+    out = {}
+    for key, name in _CALLBACKS.items():
+        out[name] = {"calls": int(stats.get(f"n_call_{key}", 0)), "wall_s": float(stats.get(f"t_wall_{key}", 0.0))}
+    out["iteration_callback"] = {"calls": int(stats.get("iter_count", 0)) + 1, "wall_s": float(callback_s)}
+    out["ipopt"] = {"calls": 1, "wall_s": max(wall_s - sum(v["wall_s"] for v in out.values()), 0.0)}
+    return out
 
 
 def row_violations(problem: NlpProblem, g: np.ndarray) -> np.ndarray:
@@ -259,6 +281,14 @@ class _StopRequest:
             signal.signal(signal.SIGINT, previous)
 
 
+def _stats(solver) -> dict:
+    """``solver.stats()``, or {} when an interrupted solve left none."""
+    try:
+        return dict(solver.stats())
+    except RuntimeError:
+        return {}
+
+
 def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, time_budget: float | None = None,
           progress: Callable[[dict], None] | None = None, feasibility_tol: float = 1e-6,
           lam_g0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
@@ -291,7 +321,16 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     stop_reason = {"why": None}
     stop = _StopRequest()
 
+    callback_time = [0.0]
+
     def on_iterate(x, f, g):
+        t_cb = time.perf_counter()
+        try:
+            return _on_iterate(x, f, g)
+        finally:
+            callback_time[0] += time.perf_counter() - t_cb
+
+    def _on_iterate(x, f, g):
         viol = violation(problem, x, g)
         rec = {"iter": len(history), "f": f, "violation": viol, "elapsed_s": time.perf_counter() - t0}
         history.append(rec)
@@ -350,7 +389,8 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
                            status="Interrupted",
                            success=False, iterations=len(history), wall_time_s=wall,
                            max_violation=violation(problem, xs, g), best_x=best["x"],
-                           best_violation=best["violation"], stopped_by="interrupt", history=history)
+                           best_violation=best["violation"], stopped_by="interrupt", history=history,
+                           timings=evaluation_timings(_stats(solver), wall, callback_time[0]))
     stats = solver.stats()
     xs = np.array(sol["x"]).ravel()
     g = np.array(sol["g"]).ravel()
@@ -365,4 +405,4 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
                        success=status in SUCCESS_STATUSES and viol <= 10 * feasibility_tol,
                        iterations=int(stats.get("iter_count", len(history))), wall_time_s=wall, max_violation=viol,
                        best_x=best["x"], best_violation=best["violation"], stopped_by=stop_reason["why"],
-                       history=history)
+                       history=history, timings=evaluation_timings(stats, wall, callback_time[0]))

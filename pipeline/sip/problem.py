@@ -991,8 +991,9 @@ class SipProblem:
             # first and second derivative at the knot); 1 / nq of the samples saved
             keep, into = self._shared_nodes(m, nq)
             Hz = np.zeros((n, sh.nz, sh.nz))
+            mu_tau_h = mu_tau if getattr(self, "_cost_curvature", True) else mus["torque"]
             Hz[keep] = sh.hessian(z[keep], *(self._merge_weights(w, into, keep.size)
-                                             for w in (mu_tau, nu, mus["contact"])))  # (n, nz, nz)
+                                             for w in (mu_tau_h, nu, mus["contact"])))  # (n, nz, nz)
             Hz += 2.0 * wcost[:, None, None] * (np.swapaxes(Jt, 1, 2) @ Jt)
             if kern.contacts.friction_form == "cone":
                 pc = kern.contacts.point_contact

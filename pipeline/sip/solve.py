@@ -97,7 +97,8 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     ``max_iter`` and ``time_budget`` [s] bound all runs together; ``progress(record)`` sees one iteration
     numbering over all runs (the record of :func:`pipeline.ipopt.solve` with ``iter`` offset and ``elapsed_s``
     [s] since the start); ``log_file``: IPOPT's log (every run, appended). Returns the last run's
-    :class:`pipeline.sip.ipopt.IpoptResult` with ``iterations``, ``wall_time_s`` and ``history`` over all runs.
+    :class:`pipeline.sip.ipopt.IpoptResult` with ``iterations``, ``wall_time_s`` and ``history`` over all runs,
+    and ``stages``: one record per run, in order (:func:`stage_record`).
     """
     t0 = time.perf_counter()
     offset = {"iter": 0}
@@ -125,19 +126,25 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
         return None if time_budget is None else max(time_budget - (time.perf_counter() - t0), 1.0)
 
     if hessian != "exact" or warmup_iter <= 0:
-        return solve(problem, x0, options=opts("lbfgs" if hessian != "exact" else "exact", max_iter),
+        only = solve(problem, x0, options=opts("lbfgs" if hessian != "exact" else "exact", max_iter),
                      time_budget=remaining(), progress=prog, feasibility_tol=constr_viol_tol)
+        only.stages = [stage_record(hessian, only)]
+        return only
     first = solve(problem, x0, options=opts("lbfgs", min(warmup_iter, max_iter)), time_budget=remaining(),
                   progress=prog, feasibility_tol=constr_viol_tol, use_problem_hessian=False)
+    stages = [stage_record("lbfgs warm-up", first)]
     if first.stopped_by is not None or first.iterations >= max_iter:   # stopped, or max_iter spent on the warm-up
+        first.stages = stages
         return first
     second = exact_from_warmup(first.iterations, "monotone")
+    stages.append(stage_record("exact", second))
     if not second.success and second.stopped_by is None and second.status not in NO_RETRY_STATUSES:
         # the monotone barrier update failed: once more from the warm-up's end point, with IPOPT's adaptive update
         if notice is not None:
             notice(f"exact-Hessian run ended with {second.status} after {second.iterations} iterations; "
                    "again from the L-BFGS iterate with the adaptive barrier update")
         retry = exact_from_warmup(first.iterations + second.iterations, "adaptive")
+        stages.append(stage_record("exact, adaptive barrier", retry))
         retry.iterations += second.iterations
         retry.history = second.history + retry.history
         second = retry
@@ -150,7 +157,27 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     second.iterations += first.iterations
     second.wall_time_s = time.perf_counter() - t0
     second.history = first.history + second.history
+    second.stages = stages
     return second
+
+
+def stage_record(name: str, result: IpoptResult) -> dict:
+    """One IPOPT run of :func:`solve_sip` as figures: ``name``, ``status``, ``iterations``, ``wall_s`` [s], and
+    per iteration [s]: ``evaluation_s_per_iter`` (objective, gradient, constraints and Jacobian callbacks: one
+    kernel pass per new x), ``hessian_s_per_iter``, ``ipopt_s_per_iter`` (inside IPOPT: KKT factorizations and
+    solves, line search) and ``callback_s_per_iter`` (our iteration hook); ``timings`` the raw
+    :func:`pipeline.sip.ipopt.evaluation_timings`."""
+    t = result.timings
+    it = max(result.iterations, 1)
+
+    def per_iter(*names):
+        return round(sum(t.get(n, {}).get("wall_s", 0.0) for n in names) / it, 4)
+
+    return {"name": name, "status": result.status, "iterations": result.iterations,
+            "wall_s": round(result.wall_time_s, 2),
+            "evaluation_s_per_iter": per_iter("objective", "gradient", "constraints", "jacobian"),
+            "hessian_s_per_iter": per_iter("hessian"), "ipopt_s_per_iter": per_iter("ipopt"),
+            "callback_s_per_iter": per_iter("iteration_callback"), "timings": t}
 
 
 @dataclass(frozen=True)
