@@ -23,7 +23,11 @@ reach IPOPT success never replaces a plan that did (``plan.npz`` with ``success`
 error message says which is where; ``--force`` replaces the converged plan anyway. Ctrl-C stops the solve at the
 next iteration (:func:`pipeline.ipopt.solve`), keeps the best iterate in ``attempt/checkpoint.npz`` and raises
 :class:`~pipeline.errors.Interrupted` (exit code 130); ``--resume`` continues from that checkpoint, else from
-``optimize/checkpoint.npz``.
+``optimize/checkpoint.npz``. Each plan file has its multipliers beside it (``multipliers.npz``,
+``checkpoint_multipliers.npz``, :class:`pipeline.sip.solve.WarmStart`): ``--resume`` then starts IPOPT's
+exact-Hessian run from them, without the L-BFGS warm-up (a resumed converged plan ends within a few
+iterations), and ``--warm-start PLAN`` starts a variant of the scenario from another run's plan the same way
+(its multipliers only if the problem has the same size).
 """
 from __future__ import annotations
 
@@ -47,9 +51,15 @@ def add_arguments(parser) -> None:
                         help="stop cleanly after this wall time [s] (the best iterate is kept; --resume continues). "
                              "Off by default: a wall-clock limit makes the plan depend on the machine's speed and "
                              "load; --max-iter bounds the solve")
-    parser.add_argument("--resume", action="store_true",
+    start = parser.add_mutually_exclusive_group()
+    start.add_argument("--resume", action="store_true",
                         help="start from the saved best iterate (attempt/checkpoint.npz of an interrupted or unkept "
                              "attempt, else checkpoint.npz)")
+    start.add_argument("--warm-start", default=None, metavar="PLAN",
+                        help="start from this plan instead of the import's: a plan.npz, or an optimize directory "
+                             "holding one, of this scenario's phases (e.g. the converged plan of a variant whose "
+                             "environment moved), with its multipliers (multipliers.npz beside it) when the "
+                             "problem has the same size")
     parser.add_argument("--force", action="store_true",
                         help="let this attempt replace a converged plan even if it does not converge itself")
     parser.add_argument("--max-iter", type=positive_int, default=1000, help="IPOPT iteration limit")
@@ -76,7 +86,10 @@ def add_arguments(parser) -> None:
 
 
 #: The files of a plan, written together: ``out/`` holds the kept plan's, ``out/attempt/`` the running attempt's.
-PLAN_FILES = ("plan.npz", "trajectory.npz", "summary.json", "progress.log", "ipopt.log", "checkpoint.npz")
+PLAN_FILES = ("plan.npz", "trajectory.npz", "summary.json", "progress.log", "ipopt.log", "checkpoint.npz",
+              "multipliers.npz", "checkpoint_multipliers.npz")
+#: The multipliers saved with each plan file (pipeline.sip.solve.WarmStart): --resume and --warm-start read them.
+MULTIPLIERS = {"plan.npz": "multipliers.npz", "checkpoint.npz": "checkpoint_multipliers.npz"}
 #: Subdirectory of the running (or an unpromoted) attempt.
 ATTEMPT_DIR = "attempt"
 
@@ -121,7 +134,7 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
     from pipeline.scenario.problem_size import check_problem_size
     from pipeline.model.robot import load_robot
     from pipeline.sip.problem import SipOptions
-    from pipeline.sip.solve import PlanSolver, SolveSettings
+    from pipeline.sip.solve import PlanSolver, SolveSettings, WarmStart
 
     sc, opts = ctx.scenario, ctx.options
     check_problem_size(sc, discretization=discretization, contact_form=opts.contact,
@@ -134,32 +147,51 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
         raise ArtifactError(f"no initial plan at {init_path}: run `{stage_command(ctx, 'import')}` first")
     initial = Plan.load(init_path, producer=stage_command(ctx, "import"))
     initial.check_fits(sc, path=init_path, producer=stage_command(ctx, "import"))
-    resumed = None
+    resumed = start_from = None
+    warm_start = getattr(opts, "warm_start", None)
     if opts.resume:                                  # read before the problem is built: a bad file costs nothing
-        ckpt_in = next((p for p in (attempt / "checkpoint.npz", out / "checkpoint.npz") if p.exists()), None)
-        if ckpt_in is None:
+        start_from = next((p for p in (attempt / "checkpoint.npz", out / "checkpoint.npz") if p.exists()), None)
+        if start_from is None:
             raise ArtifactError(f"--resume: no checkpoint in {attempt} or {out}; run without --resume first")
-        resumed = Plan.load(ckpt_in, producer=made_by)
-        resumed.check_fits(sc, path=ckpt_in, producer=made_by)
+    elif warm_start:
+        start_from = Path(warm_start)
+        if start_from.is_dir():
+            start_from = start_from / "plan.npz"
+        if not start_from.is_file():
+            raise ArtifactError(f"--warm-start {warm_start}: no such plan file (give a plan.npz or an optimize "
+                             "directory holding one)")
+    if start_from is not None:
+        resumed = Plan.load(start_from, producer=made_by)
+        resumed.check_fits(sc, path=start_from, producer=made_by)
     kept = None if getattr(opts, "force", False) else converged_plan(out)
     robot = load_robot(sc.robot)
     solver = PlanSolver(sc, robot, initial, SipOptions(discretization=discretization, friction_form=opts.friction,
                                                        hessian=opts.hessian, contact_form=opts.contact,
                                                        contact_tol=opts.contact_tol), start=resumed)
-    if resumed is not None:
-        print(f"[optimize] resuming from {ckpt_in}")
+    warm = None
+    if start_from is not None:
+        warm = WarmStart.load(start_from.with_name(MULTIPLIERS.get(start_from.name, "multipliers.npz")),
+                              solver.problem.n, solver.problem.m, producer=made_by)
+        print(f"[optimize] {'resuming' if opts.resume else 'warm start'} from {start_from}"
+              + (" and its multipliers (no warm-up)" if warm is not None and opts.hessian == "exact" else ""))
     print(f"[optimize] {solver.describe()}", flush=True)
 
     shutil.rmtree(attempt, ignore_errors=True)      # an older unpromoted attempt (its checkpoint is read above)
     attempt.mkdir(parents=True)
     ckpt = attempt / "checkpoint.npz"
+
+    def save_checkpoint(p, lam):
+        p.save(ckpt)
+        if lam is not None:
+            lam.save(attempt / MULTIPLIERS["checkpoint.npz"])
+
     outcome = solver.solve(SolveSettings(hessian=opts.hessian, warmup_iter=opts.warmup_iter, max_iter=opts.max_iter,
                                          tol=opts.tol, constr_viol_tol=opts.constr_viol_tol,
                                          time_budget=opts.time_budget),
                            echo=lambda line: print(f"[optimize] {line}", flush=True),
-                           checkpoint=lambda p: p.save(ckpt), log_file=attempt / "ipopt.log")
+                           checkpoint=save_checkpoint, log_file=attempt / "ipopt.log", warm=warm)
     result, plan, wall = outcome.result, outcome.plan, outcome.wall_time_s
-    plan.save(ckpt)
+    save_checkpoint(plan, outcome.warm)
     atomic_write_text(attempt / "progress.log", "\n".join(outcome.log_lines) + "\n")
     if result.stopped_by == "interrupt":
         viol = outcome.violations()
@@ -168,6 +200,8 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
                           + (f", the converged plan in {out / 'plan.npz'} untouched" if kept else "")
                           + f"; continue with `{made_by} --resume`")
     plan.save(attempt / "plan.npz")
+    if outcome.warm is not None:
+        outcome.warm.save(attempt / MULTIPLIERS["plan.npz"])
     traj = export_trajectory(plan, sc, robot, rate=1000.0)
     atomic_write_npz(attempt / "trajectory.npz", **traj)
     summary = outcome.summary(sc.name)

@@ -154,3 +154,23 @@ def test_solve_sip_reports_each_ipopt_run():
         assert s["hessian_s_per_iter"] >= 0.0 and s["ipopt_s_per_iter"] >= 0.0 and s["evaluation_s_per_iter"] > 0
     assert res.stages[0]["timings"]["hessian"]["calls"] == 0            # L-BFGS: IPOPT's own approximation
     assert res.stages[1]["timings"]["hessian"]["calls"] >= res.stages[1]["iterations"]
+
+
+def test_a_warm_start_from_a_solution_ends_within_a_few_iterations(tmp_path):
+    """solve_sip from HS071's solution with its multipliers (WarmStart, saved and read back): one warm-started
+    exact run, no warm-up, at most 3 iterations to the same optimum; without the multipliers the same point takes
+    the whole warm-up and exact stages again. Multipliers of another problem size are not used (None)."""
+    from pipeline.sip.solve import WarmStart, solve_sip
+
+    p = HS071Exact()
+    cold = solve_sip(p, np.array([1.0, 5.0, 5.0, 1.0]), warmup_iter=3, tol=1e-8, constr_viol_tol=1e-8)
+    assert cold.success
+    path = WarmStart(cold.lam_g, cold.lam_x).save(tmp_path / "multipliers.npz")
+    warm = WarmStart.load(path, p.n, p.m)
+    assert 0.0 < warm.barrier(p, cold.x) < 1e-6
+    hot = solve_sip(p, cold.x, warmup_iter=3, tol=1e-8, constr_viol_tol=1e-8, warm=warm)
+    assert hot.success and hot.f == pytest.approx(cold.f, rel=1e-9)
+    assert [s["name"] for s in hot.stages] == ["exact, warm start"] and hot.iterations <= 3, hot.iterations
+    again = solve_sip(p, cold.x, warmup_iter=3, tol=1e-8, constr_viol_tol=1e-8)
+    assert again.iterations > hot.iterations
+    assert WarmStart.load(path, p.n + 1, p.m) is None and WarmStart.load(tmp_path / "none.npz", p.n, p.m) is None

@@ -187,3 +187,46 @@ def test_max_iter_bounds_the_warm_up_too(imported, tmp_path):
     assert res.code != 0
     summary = json.loads((_optimize_dir(runs) / "summary.json").read_text())
     assert summary["iterations"] == 2 and summary["status"] == "Maximum_Iterations_Exceeded", summary["status"]
+
+
+def test_resuming_a_converged_plan_ends_at_once_from_its_multipliers(two_solves, tmp_path):
+    """The converged plan is saved with its multipliers (multipliers.npz, checkpoint_multipliers.npz);
+    ``--resume`` then starts IPOPT's exact run from them without the L-BFGS warm-up and ends within 5
+    iterations at the same objective (it used to run both stages again, as many iterations as from the import)."""
+    runs = _copy_runs(two_solves[0], tmp_path / "runs")
+    out = _optimize_dir(runs)
+    assert (out / "multipliers.npz").exists() and (out / "checkpoint_multipliers.npz").exists()
+    before = json.loads((out / "summary.json").read_text())
+    res = run_cli(["optimize", SCENARIO, "--runs-dir", runs, "--resume"])
+    assert res.code == 0, res.stderr
+    assert "and its multipliers (no warm-up)" in res.stdout
+    after = json.loads((out / "summary.json").read_text())
+    assert after["success"] and after["iterations"] <= 5, after["iterations"]
+    assert after["objective"]["total"] == pytest.approx(before["objective"]["total"], rel=1e-6)
+
+
+def test_warm_start_of_a_variant_and_its_bad_inputs(two_solves, tmp_path):
+    """``--warm-start DIR`` starts a variant of the scenario (the right foot put back 2 cm ahead: same phases and
+    size) from the converged plan and its multipliers, and converges; a missing plan is a one-line error, and
+    --warm-start with --resume is refused at parse time."""
+    import yaml
+
+    data = yaml.safe_load((REPO / "scenarios" / f"{SCENARIO}.yaml").read_text())
+    data["name"] = "shift_weight_ahead"
+    data["contacts"]["RF1"]["target"]["xyz"][0] += 0.02
+    path = tmp_path / "shift_weight_ahead.yaml"
+    path.write_text(yaml.safe_dump(data))
+    runs = tmp_path / "runs"
+    assert run_cli(["import", str(path), "--runs-dir", runs, "--no-plot"]).code == 0
+    src = _optimize_dir(two_solves[0])
+    res = run_cli(["optimize", str(path), "--runs-dir", runs, "--warm-start", src])
+    assert res.code == 0, res.stderr
+    assert f"warm start from {src / 'plan.npz'} and its multipliers" in res.stdout
+    summary = json.loads((runs / "shift_weight_ahead" / "optimize" / "summary.json").read_text())
+    assert summary["success"], summary["status"]
+
+    res = run_cli(["optimize", str(path), "--runs-dir", runs, "--warm-start", tmp_path / "nowhere"])
+    assert res.code != 0 and "--warm-start" in res.stderr and "no such plan file" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    res = run_cli(["optimize", str(path), "--runs-dir", runs, "--warm-start", src, "--resume"])
+    assert res.code == 2 and "not allowed with" in res.stderr

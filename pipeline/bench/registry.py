@@ -28,6 +28,7 @@ BENCHMARKS: dict[str, str] = {
     "audit": "pipeline.bench.audit:bench_audit",
     "simulate": "pipeline.bench.simulate:bench_simulate",
     "solve": "pipeline.bench.solve:bench_solve",
+    "warm_start": "pipeline.bench.solve:bench_warm_start",
 }
 
 

@@ -137,3 +137,80 @@ def _perturbation_text() -> str:
     return (f"durations x U{p.duration_scale} clipped to the duration bounds; per phase and coordinate a bump "
             f"a sin^2(pi s), a ~ N(0, {p.joint_sigma} rad) on the joints, N(0, {p.base_sigma}) on the base; "
             "then the import's projection onto the contacts")
+
+
+def _variant_data(scenario: str, shift: float) -> tuple[dict, list[str]]:
+    """The scenario's YAML data with the targets of the contacts created at its last boundary moved by ``shift``
+    [m] along world x (shift_weight: the right foot put back 2 cm ahead; sit_on_chair: the seat contact 2 cm
+    further back or ahead), and the names of the moved contacts."""
+    from pipeline.scenario.schema import load_scenario, resolve_scenario_path
+    from pipeline.scenario.yaml_io import read_yaml
+
+    sc = load_scenario(scenario)
+    path = resolve_scenario_path(scenario)
+    data = read_yaml(path, what="scenario file", where=str(path))
+    created, _ = sc.boundary_changes(sc.num_phases - 1)
+    for name in created:
+        data["contacts"][name]["target"]["xyz"][0] += shift
+    data["name"] = f"{sc.name}_variant"
+    return data, list(created)
+
+
+def _variant_plan(data: dict):
+    """The import plan of the variant ``data`` (run in a child process, as the import stage runs)."""
+    from pipeline.initial.guess import initial_plan
+    from pipeline.model.robot import load_robot
+    from pipeline.perf import single_threaded_blas
+    from pipeline.scenario.schema import scenario_from_data
+
+    single_threaded_blas()
+    sc = scenario_from_data(data, where="variant")
+    return initial_plan(load_robot(sc.robot), sc, progress=lambda s: None).plan
+
+
+def bench_warm_start(scenario: str = "shift_weight", *, shift: float = 0.02, max_iter: int = 1000,
+                     time_budget: float | None = 1800.0) -> dict:
+    """Warm starts (:class:`pipeline.sip.solve.WarmStart`), four solves of ``scenario``'s SIP:
+
+    1. cold, from the import plan (the L-BFGS warm-up, then the exact Hessian);
+    2. *resumed*: from 1's converged point and multipliers (what ``mcsip optimize --resume`` does);
+    3. a *variant*: the contacts created at the last boundary moved ``shift`` [m] along x, cold from its own import
+       plan;
+    4. the same variant warm-started from 1's plan and multipliers (``mcsip optimize --warm-start``).
+
+    Returns per solve: status, success, iterations, wall time [s], objective."""
+    from pipeline.model.robot import load_robot
+    from pipeline.scenario.schema import load_scenario, scenario_from_data
+    from pipeline.sip.problem import SipOptions, SipProblem
+    from pipeline.sip.solve import WarmStart, solve_sip
+
+    sc = load_scenario(scenario)
+    robot = load_robot(sc.robot)
+    data, moved = _variant_data(scenario, shift)
+    variant = scenario_from_data(data, where="variant")
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        plan = pool.submit(_initial_plans, scenario, 1, 0).result()[0]
+        variant_plan = pool.submit(_variant_plan, data).result()
+
+    def record(res) -> dict:
+        return {"status": res.status, "success": bool(res.success), "iterations": res.iterations,
+                "wall_time_s": round(res.wall_time_s, 2), "objective": round(float(res.f), 6)}
+
+    def run(label, problem, x0, warm=None):
+        _say(f"{label}: solving")
+        res = solve_sip(problem, x0, max_iter=max_iter, time_budget=time_budget, warm=warm)
+        _say(f"{label}: {res.status}, {res.iterations} iterations, {res.wall_time_s:.1f} s")
+        return res
+
+    problem = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
+    cold = run("cold", problem, problem.pack(plan))
+    lam = WarmStart(cold.lam_g, cold.lam_x)
+    resumed = run("resumed", problem, cold.x, lam)
+    vproblem = SipProblem(variant, robot, variant_plan, SipOptions(hessian="exact"))
+    v_cold = run("variant, cold", vproblem, vproblem.pack(variant_plan))
+    start = problem.unpack(cold.x)
+    same = (vproblem.n, vproblem.m) == (problem.n, problem.m)
+    v_warm = run("variant, warm start", vproblem, vproblem.pack(start), lam if same else None)
+    return {"scenario": sc.name, "variant": f"{', '.join(moved)} moved {shift} m along x",
+            "cold": record(cold), "resumed": record(resumed), "variant_cold": record(v_cold),
+            "variant_warm_start": record(v_warm), "variant_multipliers_used": same}

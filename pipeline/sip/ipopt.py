@@ -181,10 +181,10 @@ class _Iteration(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        x = np.array(arg[0]).ravel()
-        f = float(arg[1])
-        g = np.array(arg[2]).ravel()
-        stop = self._on_iterate(x, f, g)
+        names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
+        x, f, g, lam_x, lam_g = (arg[names.index(k)] for k in ("x", "f", "g", "lam_x", "lam_g"))
+        stop = self._on_iterate(np.array(x).ravel(), float(f), np.array(g).ravel(), np.array(lam_x).ravel(),
+                                np.array(lam_g).ravel())
         return [1 if stop else 0]
 
 
@@ -206,6 +206,8 @@ class IpoptResult:
     best_violation: float
     stopped_by: str | None      # "time budget", "interrupt" or None
     history: list[dict] = field(default_factory=list)
+    best_lam_g: np.ndarray | None = None            # the multipliers at best_x (for a warm start)
+    best_lam_x: np.ndarray | None = None
     timings: dict = field(default_factory=dict)     # see evaluation_timings
     stages: list[dict] = field(default_factory=list)  # one record per IPOPT run (pipeline.sip.solve.solve_sip)
 
@@ -316,31 +318,32 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     f_fun = _Fun("f", n, 1, lambda x: problem.objective(x), lambda x: problem.gradient(x), ca.Sparsity.dense(1, n))
 
     t0 = time.perf_counter()
-    best = {"x": np.array(x0, dtype=float), "violation": math.inf, "f": math.inf}
+    best = {"x": np.array(x0, dtype=float), "violation": math.inf, "f": math.inf, "lam_g": None, "lam_x": None}
     history: list[dict] = []
     stop_reason = {"why": None}
     stop = _StopRequest()
 
     callback_time = [0.0]
 
-    def on_iterate(x, f, g):
+    def on_iterate(x, f, g, lam_x, lam_g):
         t_cb = time.perf_counter()
         try:
-            return _on_iterate(x, f, g)
+            return _on_iterate(x, f, g, lam_x, lam_g)
         finally:
             callback_time[0] += time.perf_counter() - t_cb
 
-    def _on_iterate(x, f, g):
+    def _on_iterate(x, f, g, lam_x, lam_g):
         viol = violation(problem, x, g)
         rec = {"iter": len(history), "f": f, "violation": viol, "elapsed_s": time.perf_counter() - t0}
         history.append(rec)
         if (viol, f) < (best["violation"], best["f"]) or (viol <= feasibility_tol and f < best["f"]
                                                           and best["violation"] <= feasibility_tol):
-            best.update(x=x.copy(), violation=viol, f=f)
+            best.update(x=x.copy(), violation=viol, f=f, lam_g=lam_g.copy(), lam_x=lam_x.copy())
         if progress is not None:
-            # best_x: for checkpoints; worst_row: the most violated constraint row (None: none violated); neither
-            # kept in the history
-            progress(dict(rec, best_x=best["x"], worst_row=worst_row(problem, g)))
+            # best_x and its multipliers best_lam_g, best_lam_x (None before the first): for checkpoints;
+            # worst_row: the most violated constraint row (None: none violated); none kept in the history
+            progress(dict(rec, best_x=best["x"], best_lam_g=best["lam_g"], best_lam_x=best["lam_x"],
+                          worst_row=worst_row(problem, g)))
         if stop.requested:
             stop_reason["why"] = "interrupt"
             return True
@@ -390,6 +393,7 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
                            success=False, iterations=len(history), wall_time_s=wall,
                            max_violation=violation(problem, xs, g), best_x=best["x"],
                            best_violation=best["violation"], stopped_by="interrupt", history=history,
+                           best_lam_g=best["lam_g"], best_lam_x=best["lam_x"],
                            timings=evaluation_timings(_stats(solver), wall, callback_time[0]))
     stats = solver.stats()
     xs = np.array(sol["x"]).ravel()
@@ -405,4 +409,4 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
                        success=status in SUCCESS_STATUSES and viol <= 10 * feasibility_tol,
                        iterations=int(stats.get("iter_count", len(history))), wall_time_s=wall, max_violation=viol,
                        best_x=best["x"], best_violation=best["violation"], stopped_by=stop_reason["why"],
-                       history=history, timings=evaluation_timings(stats, wall, callback_time[0]))
+                       history=history, best_lam_g=best["lam_g"], best_lam_x=best["lam_x"], timings=evaluation_timings(stats, wall, callback_time[0]))

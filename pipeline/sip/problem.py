@@ -136,7 +136,7 @@ import numpy as np
 
 from pipeline import GRAVITY
 from pipeline.trajectory.bspline import SplineLayout
-from pipeline.sip.family import ConstraintFamily, FamilyInput
+from pipeline.sip.family import ConstraintFamily, EndAtRest, FamilyInput, LoadTransfer
 from pipeline.sip.interval_bounds import interval_polynomial
 from pipeline.trajectory.plan import Plan, held_components, hold_values, phase_kernels, plan_share, share_boundaries
 from pipeline.scenario.region import REGION_MARGIN, contact_regions
@@ -450,37 +450,31 @@ class SipProblem:
                                                        for a in ("u", "v")), None, self.m_rows))
             self.m_rows += half.size
         self._pin_data = robot.model.createData()
-        # load_transfer (share "gamma"): each contact's weight continuous across the phase boundaries
-        self.lt_first = self.m_rows
+        # the rows of pipeline.sip.family's protocol, in this order: load_transfer (share "gamma": each contact's
+        # weight continuous across the phase boundaries; sip.load_transfer linear: each phase's total weight the
+        # same at both ends, the shares linear in time), the caller's families in their order, rest at the end
         self.load_transfer = self._share_links() if self.share == "gamma" else []
-        # sip.load_transfer linear: the phase's total weight the same at both ends (shares linear in time)
         self.share_sums = ([self.vars.beta[k] for k in range(K)] if sc.sip.load_transfer == "linear" else [])
-        if self.load_transfer or self.share_sums:
-            nlt = len(self.load_transfer) + len(self.share_sums)
-            self._rows_lb.append(np.zeros(nlt))
-            self._rows_ub.append(np.zeros(nlt))
-            self._row_info.append(("load_transfer", -1, tuple(f"{c}@{b}" for b, c, _, _ in self.load_transfer)
-                                   + tuple(f"total@phase{k}" for k in range(len(self.share_sums))), None, self.m_rows))
-            self.m_rows += nlt
-        # the caller's families (pipeline.sip.family), in their order
-        self.families: list[tuple[ConstraintFamily, int]] = []      # (family, first row)
+        own = [LoadTransfer(self.load_transfer, self.share_sums, m)] if self.load_transfer or self.share_sums else []
         for fam in families:
+            if fam.name in FAMILIES:
+                raise ValueError(f"constraint family {fam.name!r}: a name of the problem's own "
+                                 f"({', '.join(FAMILIES)})")
+        rest = EndAtRest(free, [initial.dof_names[int(d)] for d in free])
+        self.families: list[tuple[ConstraintFamily, int]] = []      # (family, first row)
+        self.lt_first = self.m_rows
+        for fam in own + list(families) + [rest]:
             lo, hi = (np.asarray(b, dtype=float) for b in fam.bounds())
             labels = tuple(fam.labels())
-            if lo.shape != (len(labels),) or hi.shape != (len(labels),) or fam.name in FAMILIES:
+            if lo.shape != (len(labels),) or hi.shape != (len(labels),):
                 raise ValueError(f"constraint family {fam.name!r}: bounds {lo.shape} / {hi.shape} for "
-                                 f"{len(labels)} rows, or a name of the problem's own ({', '.join(FAMILIES)})")
+                                 f"{len(labels)} rows")
             self._rows_lb.append(lo)
             self._rows_ub.append(hi)
             self._row_info.append((fam.name, -1, labels, None, self.m_rows))
             self.families.append((fam, self.m_rows))
             self.m_rows += len(labels)
-        # rest at the end: P[-1] = P[-2] = P[-3] for every free DoF
-        self.rest_first = self.m_rows
-        self._rows_lb.append(np.zeros(2 * nf))
-        self._rows_ub.append(np.zeros(2 * nf))
-        self._row_info.append(("rest", -1, tuple(str(d) for d in free), None, self.m_rows))
-        self.m_rows += 2 * nf
+        self.rest_first = self.families[-1][1]
         self.m = self.m_rows
         self.g_lb = np.concatenate(self._rows_lb)
         self.g_ub = np.concatenate(self._rows_ub)
@@ -623,23 +617,12 @@ class SipProblem:
             for a in range(2):
                 rows.append(np.full(cs.size, self.region_first + 2 * i + a))
                 cols.append(cs)
-        if self.load_transfer:
-            rows.append(np.repeat(self.lt_first + np.arange(len(self.load_transfer)), 2))
-            cols.append(np.array([(i, j) for _, _, i, j in self.load_transfer]).ravel())
-        for k, b in enumerate(self.share_sums):
-            rows.append(np.full(b.size, self.lt_first + len(self.load_transfer) + k))
-            cols.append(np.concatenate([b[:, 0], b[:, 1]]))
         self._family_nnz = []
         for fam, first in self.families:
             fr, fc = (np.asarray(a, dtype=int) for a in fam.jacobian_structure(V))
             rows.append(first + fr)
             cols.append(fc)
             self._family_nnz.append(fr.size)
-        rr = self.rest_first + np.arange(2 * nf)
-        rows.append(np.repeat(rr, 2))
-        a = np.concatenate([V.ctrl[-1], V.ctrl[-2]])
-        b = np.concatenate([V.ctrl[-2], V.ctrl[-3]])
-        cols.append(np.stack([a, b], axis=1).ravel())
         return np.concatenate(rows), np.concatenate(cols)
 
     def jacobian_structure(self):
@@ -1260,14 +1243,7 @@ class SipProblem:
             rv, rj = self.region_rows(P, layout)
             g[self.region_first: self.region_first + rv.size] = rv
             jac_parts.append(rj.ravel())
-        if self.load_transfer:
-            ij = np.array([(i, j) for _, _, i, j in self.load_transfer])
-            g[self.lt_first: self.lt_first + len(ij)] = x[ij[:, 0]] - x[ij[:, 1]]
-            jac_parts.append(np.tile([1.0, -1.0], len(ij)))
-        for k, b in enumerate(self.share_sums):
-            g[self.lt_first + len(self.load_transfer) + k] = x[b[:, 0]].sum() - x[b[:, 1]].sum()
-            jac_parts.append(np.concatenate([np.ones(len(b)), -np.ones(len(b))]))
-        # the caller's families
+        # the families (pipeline.sip.family): load_transfer, the caller's, rest
         at = FamilyInput(x=x, plan=plan)
         for (fam, first), nnz in zip(self.families, self._family_nnz):
             fv, fj = fam.evaluate(at)
@@ -1276,11 +1252,6 @@ class SipProblem:
                 raise RuntimeError(f"constraint family {fam.name!r}: {np.shape(fj)} Jacobian values for its "
                                    f"{nnz}-entry structure")
             jac_parts.append(np.asarray(fj, dtype=float))
-        # rest
-        nf = free.size
-        g[self.rest_first: self.rest_first + nf] = P[-1, free] - P[-2, free]
-        g[self.rest_first + nf: self.rest_first + 2 * nf] = P[-2, free] - P[-3, free]
-        jac_parts.append(np.tile([1.0, -1.0], 2 * nf))
         terms["duration"] = c_w * float(np.sum(plan.durations))
         self._terms = terms
         self._cache = (f, grad, g, np.concatenate(jac_parts), np.concatenate(hess_parts) if hess_parts else None)
@@ -1460,20 +1431,14 @@ class SipProblem:
             j = int(self.col_interval[off])
             info.update(name=self.collision.names[int(self.col_pair[off])], interval=j,
                         phase=j // self.intervals_per_phase, transition=bool(self.col_transition[off]))
-        elif fam == "load_transfer" and off >= len(self.load_transfer):
-            k = off - len(self.load_transfer)
-            info.update(name=f"load_transfer/{labels[off]}", phase=k, interval=k * self.intervals_per_phase)
-        elif fam == "load_transfer":
-            b = self.load_transfer[off][0]
-            info.update(name=f"load_transfer/{labels[off]}", phase=b, boundary=b,
-                        interval=b * self.intervals_per_phase)
         elif fam == "region":
             _, j0, _ = self.regions[off // 2]
             info.update(name=f"region/{labels[off]}", interval=j0, phase=j0 // self.intervals_per_phase)
-        elif fam != "rest":                                  # a caller's family (pipeline.sip.family)
-            info.update(name=f"{fam}/{labels[off]}")
-        else:
-            info.update(name=f"rest/dof{labels[off % len(labels)]}")
+        else:                                                # a family of pipeline.sip.family's protocol
+            info["name"] = f"{fam}/{labels[off]}"
+            family = next(f for f, f_first in self.families if f_first == first)
+            if hasattr(family, "describe"):
+                info.update(family.describe(off))
         return info
 
     def violations(self, x, top: int = 5, *, threshold: float = 1e-9) -> list[dict]:

@@ -69,6 +69,65 @@ def ipopt_options(*, max_iter: int = 1000, tol: float = 1e-4, constr_viol_tol: f
                      "acceptable_obj_change_tol": 1e-3, "acceptable_iter": 5}
 
 
+@dataclass
+class WarmStart:
+    """The multipliers of an earlier solve of a problem of the same size, to start IPOPT's exact-Hessian run from
+    them (:func:`solve_sip`): ``lam_g`` (m,) of the rows, ``lam_x`` (n,) of the variable bounds (CasADi's signs:
+    positive where an upper bound binds)."""
+
+    lam_g: np.ndarray
+    lam_x: np.ndarray
+
+    def save(self, path: Path) -> Path:
+        """Write ``lam_g`` and ``lam_x`` to the ``.npz`` at ``path`` (atomically)."""
+        from pipeline.artifacts import atomic_write_npz
+
+        return atomic_write_npz(Path(path), lam_g=self.lam_g, lam_x=self.lam_x)
+
+    @classmethod
+    def load(cls, path: Path, n: int, m: int, *, producer: str | None = None) -> "WarmStart | None":
+        """The multipliers saved at ``path`` by :meth:`save`, or None when there is no such file or they are for a
+        problem of another size than (``n`` variables, ``m`` rows) (a changed scenario: its plan still starts
+        the solve, its multipliers cannot); a damaged file is an :class:`~pipeline.errors.ArtifactError`."""
+        from pipeline.artifacts import broken_artifact, read_npz
+
+        path = Path(path)
+        if not path.exists():
+            return None
+        z = read_npz(path, ("lam_g", "lam_x"), what="multipliers", producer=producer)
+        lam_g, lam_x = (np.asarray(z[k]) for k in ("lam_g", "lam_x"))
+        if not all(np.issubdtype(a.dtype, np.number) and a.ndim == 1 and np.all(np.isfinite(a))
+                   for a in (lam_g, lam_x)):
+            raise broken_artifact("multipliers", path, "is inconsistent (not two vectors of finite numbers)",
+                                  producer=producer)
+        if lam_g.size != m or lam_x.size != n:
+            return None
+        return cls(lam_g.astype(float), lam_x.astype(float))
+
+    def barrier(self, problem, x: np.ndarray) -> float:
+        """An estimate of the barrier parameter mu at which these multipliers and ``x`` (n,) sit: the median,
+        over the rows and variables with a finite bound on the side their multiplier points to, of |multiplier|
+        x distance to that bound (at a point of the central path every such product equals mu), clipped to
+        [1e-10, 1e-3]."""
+        g = problem.constraints(x)
+        prods = []
+        for val, lo, hi, lam in ((g, problem.g_lb, problem.g_ub, self.lam_g), (x, problem.x_lb, problem.x_ub,
+                                                                                  self.lam_x)):
+            inequality = lo < hi
+            gap = np.where(lam > 0, hi - val, val - lo)
+            ok = inequality & np.isfinite(gap) & (lam != 0.0)
+            prods.append(np.abs(lam[ok]) * np.maximum(gap[ok], 0.0))
+        p = np.concatenate(prods)
+        return float(np.clip(np.median(p) if p.size else 1e-3, 1e-10, 1e-3))
+
+
+#: IPOPT options of the exact-Hessian run started from a :class:`WarmStart`: the multipliers and the point kept
+#: as they are (IPOPT's pushes away from the bounds would leave the central path the multipliers are on).
+WARM_START_OPTIONS = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
+                      "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
+                      "warm_start_mult_bound_push": 1e-9}
+
+
 #: IPOPT statuses of the exact-Hessian run after which :func:`solve_sip` does not retry with the adaptive barrier
 #: update: success, the caller's limits, and a failed evaluation (which the retry would meet again). The time
 #: budget and Ctrl-C are the result's ``stopped_by``.
@@ -78,7 +137,7 @@ NO_RETRY_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_I
 
 def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max_iter: int = 1000, tol: float = 1e-4,
               constr_viol_tol: float = 1e-5, time_budget: float | None = None, progress=None, log_file=None,
-              notice=None) -> IpoptResult:
+              notice=None, warm: WarmStart | None = None) -> IpoptResult:
     """Solve the SIP with IPOPT from ``x0`` (n,): one run with ``hessian`` ("lbfgs", "gauss-newton", or "exact"
     with ``warmup_iter`` 0), or (``hessian="exact"``) an L-BFGS warm-up of ``warmup_iter`` iterations followed by
     an exact-Hessian run.
@@ -94,6 +153,12 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     (``notice(message)`` says so). A run that ends on IPOPT's acceptable level returns its best feasible iterate
     (violation <= ``constr_viol_tol``) as a success.
 
+    ``warm`` (exact Hessian only): the multipliers of an earlier solve (:class:`WarmStart`, e.g. of the
+    checkpoint ``x0`` comes from): one exact-Hessian run from ``x0`` and them, no warm-up, at the barrier
+    parameter they sit at (:meth:`WarmStart.barrier`, :data:`WARM_START_OPTIONS`); a resumed converged plan then
+    ends within a few iterations. Should it fail otherwise than on a limit, the solve starts over from ``x0`` as
+    without ``warm`` (``notice`` says so).
+
     ``max_iter`` and ``time_budget`` [s] bound all runs together; ``progress(record)`` sees one iteration
     numbering over all runs (the record of :func:`pipeline.ipopt.solve` with ``iter`` offset and ``elapsed_s``
     [s] since the start); ``log_file``: IPOPT's log (every run, appended). Returns the last run's
@@ -101,7 +166,7 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     and ``stages``: one record per run, in order (:func:`stage_record`).
     """
     t0 = time.perf_counter()
-    offset = {"iter": 0}
+    offset = {"iter": 0, "base": 0}            # iteration numbering: "base" = iterations of earlier solves
 
     def prog(rec):
         if progress is not None:
@@ -113,9 +178,10 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
             o.update({"output_file": str(log_file), "file_print_level": 5, "file_append": "yes"})
         return o
 
-    def exact_from_warmup(done, barrier):
-        # the exact-Hessian run, warm from the L-BFGS iterate and its multipliers, after ``done`` iterations
-        offset["iter"] = done + 1
+    def exact_from_warmup(first, done, barrier):
+        # the exact-Hessian run, warm from the L-BFGS run ``first`` (its iterate and multipliers), after ``done``
+        # iterations of the cold solve
+        offset["iter"] = offset["base"] + done + 1
         o = opts("exact", max(max_iter - done, 1), barrier)
         o.update({"warm_start_init_point": "yes", "mu_init": 1e-3, "warm_start_bound_push": 1e-6,
                   "warm_start_mult_bound_push": 1e-6})
@@ -125,6 +191,44 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     def remaining():
         return None if time_budget is None else max(time_budget - (time.perf_counter() - t0), 1.0)
 
+    before = None                               # a failed warm-started run, reported before the cold ones
+    if warm is not None and hessian == "exact":
+        o = opts("exact", max_iter) | WARM_START_OPTIONS | {"mu_init": warm.barrier(problem, x0)}
+        hot = solve(problem, x0, options=o, time_budget=remaining(), progress=prog, feasibility_tol=constr_viol_tol,
+                    lam_g0=warm.lam_g, lam_x0=warm.lam_x)
+        hot.stages = [stage_record("exact, warm start", hot)]
+        if hot.success or hot.stopped_by is not None or hot.status in NO_RETRY_STATUSES:
+            return _acceptable_as_success(problem, hot, constr_viol_tol)
+        if notice is not None:
+            notice(f"the warm-started exact run ended with {hot.status} after {hot.iterations} iterations; "
+                   "starting over from the same point without its multipliers")
+        before = hot
+        offset["iter"] = offset["base"] = hot.iterations + 1
+        max_iter = max(max_iter - hot.iterations, 1)
+    result = _cold_solve(problem, x0, hessian, warmup_iter, max_iter, opts, prog, remaining, exact_from_warmup,
+                         constr_viol_tol, notice, offset)
+    if before is not None:
+        result.iterations += before.iterations
+        result.history = before.history + result.history
+        result.stages = before.stages + result.stages
+    result.wall_time_s = time.perf_counter() - t0
+    return result
+
+
+def _acceptable_as_success(problem, result: IpoptResult, constr_viol_tol: float) -> IpoptResult:
+    """A run that ended on IPOPT's acceptable level with a feasible best iterate returns that iterate as a success
+    (see :func:`ipopt_options`)."""
+    if result.status == "Solved_To_Acceptable_Level" and not result.success and result.best_violation <= constr_viol_tol:
+        xb = result.best_x
+        result.x, result.f, result.g = xb, problem.objective(xb), problem.constraints(xb)
+        result.max_violation = result.best_violation
+        result.success = True
+    return result
+
+
+def _cold_solve(problem, x0, hessian, warmup_iter, max_iter, opts, prog, remaining, exact_from_warmup,
+                constr_viol_tol, notice, offset) -> IpoptResult:
+    """:func:`solve_sip` without a warm start: the L-BFGS warm-up and the exact run (or the single run)."""
     if hessian != "exact" or warmup_iter <= 0:
         only = solve(problem, x0, options=opts("lbfgs" if hessian != "exact" else "exact", max_iter),
                      time_budget=remaining(), progress=prog, feasibility_tol=constr_viol_tol)
@@ -136,26 +240,20 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     if first.stopped_by is not None or first.iterations >= max_iter:   # stopped, or max_iter spent on the warm-up
         first.stages = stages
         return first
-    second = exact_from_warmup(first.iterations, "monotone")
+    second = exact_from_warmup(first, first.iterations, "monotone")
     stages.append(stage_record("exact", second))
     if not second.success and second.stopped_by is None and second.status not in NO_RETRY_STATUSES:
         # the monotone barrier update failed: once more from the warm-up's end point, with IPOPT's adaptive update
         if notice is not None:
             notice(f"exact-Hessian run ended with {second.status} after {second.iterations} iterations; "
                    "again from the L-BFGS iterate with the adaptive barrier update")
-        retry = exact_from_warmup(first.iterations + second.iterations, "adaptive")
+        retry = exact_from_warmup(first, first.iterations + second.iterations, "adaptive")
         stages.append(stage_record("exact, adaptive barrier", retry))
         retry.iterations += second.iterations
         retry.history = second.history + retry.history
         second = retry
-    if second.status == "Solved_To_Acceptable_Level" and not second.success and second.best_violation <= constr_viol_tol:
-        xb = second.best_x                                   # the best feasible iterate (see ipopt_options)
-        gb = problem.constraints(xb)
-        second.x, second.f, second.g = xb, problem.objective(xb), gb
-        second.max_violation = second.best_violation
-        second.success = True
+    second = _acceptable_as_success(problem, second, constr_viol_tol)
     second.iterations += first.iterations
-    second.wall_time_s = time.perf_counter() - t0
     second.history = first.history + second.history
     second.stages = stages
     return second
@@ -205,6 +303,7 @@ class SolveOutcome:
     plan: Plan
     wall_time_s: float
     log_lines: list[str] = field(default_factory=list)
+    warm: WarmStart | None = None        # the multipliers at x (a later --resume starts from them)
 
     def violations(self) -> dict[str, float]:
         """Max scaled violation per family at ``x`` (:meth:`pipeline.sip.problem.SipProblem.family_violations`)."""
@@ -257,11 +356,15 @@ class PlanSolver:
                 f"Jacobian nonzeros; built in {self.build_time_s:.1f} s")
 
     def solve(self, settings: SolveSettings, *, echo: Callable[[str], None] | None = None,
-              checkpoint: Callable[[Plan], None] | None = None, log_file: Path | None = None) -> SolveOutcome:
-        """Run :func:`solve_sip` with ``settings``. ``echo(line)``: progress lines (the first iterations, then at
-        most one a second; while the iterate violates a row by more than ``settings.constr_viol_tol``, the line
-        names the most violated one, :meth:`pipeline.sip.problem.SipProblem.describe_row`) and the retry notice; ``checkpoint(plan)``: the best iterate so far, every
-        :data:`CHECKPOINT_EVERY` iterations; ``log_file``: IPOPT's log."""
+              checkpoint: Callable[[Plan, WarmStart | None], None] | None = None, log_file: Path | None = None,
+              warm: WarmStart | None = None) -> SolveOutcome:
+        """Run :func:`solve_sip` with ``settings`` (and ``warm``, the multipliers of the start, if any).
+        ``echo(line)``: progress lines (the first iterations, then at most one a second; while the iterate
+        violates a row by more than ``settings.constr_viol_tol``, the line names the most violated one,
+        :meth:`pipeline.sip.problem.SipProblem.describe_row`) and the retry notices; ``checkpoint(plan, warm)``:
+        the best iterate so far and its multipliers (None before IPOPT reported any), every
+        :data:`CHECKPOINT_EVERY` iterations; ``log_file``: IPOPT's log. The outcome's ``warm`` holds the
+        returned point's multipliers."""
         problem = self.problem
         log_lines: list[str] = []
         state = {"last_print": 0.0, "best_saved": -1}
@@ -280,15 +383,23 @@ class PlanSolver:
                 state["last_print"] = now
             if checkpoint is not None and rec["iter"] % CHECKPOINT_EVERY == 0 and rec["iter"] != state["best_saved"]:
                 state["best_saved"] = rec["iter"]
-                checkpoint(problem.unpack(rec["best_x"]))
+                lam = (None if rec.get("best_lam_g") is None
+                       else WarmStart(rec["best_lam_g"], rec["best_lam_x"]))
+                checkpoint(problem.unpack(rec["best_x"]), lam)
 
         t0 = time.perf_counter()
         result = solve_sip(problem, self.x0, hessian=settings.hessian, warmup_iter=settings.warmup_iter,
                            max_iter=settings.max_iter, tol=settings.tol, constr_viol_tol=settings.constr_viol_tol,
-                           time_budget=settings.time_budget, progress=progress, log_file=log_file, notice=echo)
+                           time_budget=settings.time_budget, progress=progress, log_file=log_file, notice=echo,
+                           warm=warm)
         wall = time.perf_counter() - t0
         x = result.x if result.success else result.best_x
         plan = problem.unpack(x)
         plan.meta.update(stage="optimize", discretization=problem.options.discretization, status=result.status,
                          success=bool(result.success))
-        return SolveOutcome(problem=problem, result=result, x=x, plan=plan, wall_time_s=wall, log_lines=log_lines)
+        if x is result.best_x or np.array_equal(x, result.best_x):
+            lam = None if result.best_lam_g is None else WarmStart(result.best_lam_g, result.best_lam_x)
+        else:
+            lam = WarmStart(result.lam_g, result.lam_x)
+        return SolveOutcome(problem=problem, result=result, x=x, plan=plan, wall_time_s=wall, log_lines=log_lines,
+                            warm=lam)
