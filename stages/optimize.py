@@ -67,6 +67,9 @@ def add_arguments(parser) -> None:
                         help="exact: the Lagrangian's Hessian (after --warmup-iter L-BFGS iterations); lbfgs: IPOPT's "
                              "L-BFGS only; gauss-newton: a Gauss-Newton model of the cost (constraint curvature "
                              "ignored)")
+    parser.add_argument("--cost-curvature", choices=("exact", "gauss-newton"), default="exact",
+                        help="with --hessian exact: the torque cost's curvature in the Newton matrix, exact or its "
+                             "Gauss-Newton part only (positive semi-definite; see pipeline.sip.problem)")
     parser.add_argument("--warmup-iter", type=nonnegative_int, default=60,
                         help="with --hessian exact: L-BFGS iterations first, from the import plan "
                              "(see pipeline.sip.solve.solve_sip)")
@@ -167,6 +170,7 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
     robot = load_robot(sc.robot)
     solver = PlanSolver(sc, robot, initial, SipOptions(discretization=discretization, friction_form=opts.friction,
                                                        hessian=opts.hessian, contact_form=opts.contact,
+                                                       cost_curvature=getattr(opts, "cost_curvature", "exact"),
                                                        contact_tol=opts.contact_tol), start=resumed)
     warm = None
     if start_from is not None:

@@ -336,3 +336,44 @@ def test_unknown_hessian_option_is_a_clear_error():
         SipProblem(sc, robot, plan, SipOptions(hessian="newton"))
     msg = str(err.value)
     assert "newton" in msg and all(h in msg for h in HESSIANS) and "\n" not in msg
+
+
+def test_gauss_newton_cost_curvature_drops_only_the_torque_term():
+    """SipOptions(cost_curvature="gauss-newton"): the exact Hessian minus the torque cost's tau . Hess tau term.
+    With the multipliers zero, its control-point block is positive semi-definite where the exact one is not (the
+    term the option drops is indefinite); the difference from the exact Hessian does not depend on the rows'
+    multipliers (the constraint curvature is untouched); an unknown value is a clear error."""
+    from pipeline.errors import McsipError
+    from pipeline.initial.guess import initial_plan
+    from pipeline.model.robot import load_robot
+    from pipeline.scenario.schema import load_scenario
+    from pipeline.sip.problem import SipOptions, SipProblem
+
+    sc = load_scenario("shift_weight")
+    robot = load_robot(sc.robot)
+    plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    exact = SipProblem(sc, robot, plan, SipOptions(hessian="exact"))
+    gn = SipProblem(sc, robot, plan, SipOptions(hessian="exact", cost_curvature="gauss-newton"))
+    x = exact.pack(plan)
+    hr, hc = exact.hessian_structure()
+    assert all(np.array_equal(a, b) for a, b in zip((hr, hc), gn.hessian_structure()))
+
+    def dense(prob, sigma, lam):
+        H = sp.coo_matrix((prob.hessian_values(x, sigma, lam), (hr, hc)), shape=(prob.n, prob.n)).toarray()
+        return H + np.triu(H, 1).T
+
+    ctrl = np.setdiff1d(np.flatnonzero(exact.x_lb < exact.x_ub), np.concatenate(
+        [exact.vars.durations, np.concatenate(exact.vars.beta).ravel()]))
+    zero = np.zeros(exact.m)
+    He, Hg = dense(exact, 1.0, zero)[np.ix_(ctrl, ctrl)], dense(gn, 1.0, zero)[np.ix_(ctrl, ctrl)]
+    ev_e, ev_g = np.linalg.eigvalsh(He), np.linalg.eigvalsh(Hg)
+    assert ev_g[0] >= -1e-9 * ev_g[-1], ev_g[:3]
+    assert ev_e[0] < -1e-6 * ev_e[-1], ev_e[:3]
+    rng = np.random.default_rng(3)
+    lam1, lam2 = rng.normal(size=exact.m), rng.normal(size=exact.m)
+    d1 = dense(exact, 0.7, lam1) - dense(gn, 0.7, lam1)
+    d2 = dense(exact, 0.7, lam2) - dense(gn, 0.7, lam2)
+    np.testing.assert_allclose(d1, d2, rtol=0, atol=1e-9 * np.abs(d1).max())
+    assert np.abs(d1).max() > 0
+    with pytest.raises(McsipError, match="cost curvature"):
+        SipProblem(sc, robot, plan, SipOptions(hessian="exact", cost_curvature="newton"))

@@ -144,6 +144,7 @@ from pipeline.scenario.region import REGION_MARGIN, contact_regions
 DISCRETIZATIONS = ("sip", "grid")
 CONTACT_FORMS = ("equality", "tolerance")
 HESSIANS = ("lbfgs", "gauss-newton", "exact")
+COST_CURVATURES = ("exact", "gauss-newton")
 FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region", "load_transfer",
             "rest")
 CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
@@ -173,6 +174,9 @@ class SipOptions:
                                          # of a point is active and the cone's gradient vanishes)
     hessian: str = "lbfgs"               # one of HESSIANS: "lbfgs" (IPOPT's), "gauss-newton" (cost only) or
                                          # "exact" (the Lagrangian's, see exact_hessian_blocks)
+    cost_curvature: str = "exact"        # with hessian "exact": the torque cost's curvature, one of
+                                         # COST_CURVATURES: "exact" (2 w J^T J + 2 w tau . Hess tau) or
+                                         # "gauss-newton" (2 w J^T J only, see exact_hessian_blocks)
     contact_form: str = "tolerance"      # "equality": monomial coefficients 0..Ne = 0 (§5.2.3); "tolerance":
                                          # Bernstein coefficients within ±contact_tol (see the module docstring)
     contact_tol: float = 5e-4            # [m, rad] drift bound of the "tolerance" form (half the audit's 1 mm)
@@ -243,6 +247,10 @@ class SipProblem:
             from pipeline.errors import McsipError, unknown_name_message
 
             raise McsipError(unknown_name_message("hessian", options.hessian, HESSIANS))
+        if options.cost_curvature not in COST_CURVATURES:
+            from pipeline.errors import McsipError, unknown_name_message
+
+            raise McsipError(unknown_name_message("cost curvature", options.cost_curvature, COST_CURVATURES))
         if options.contact_form not in CONTACT_FORMS:
             from pipeline.errors import McsipError, unknown_name_message
 
@@ -924,7 +932,9 @@ class SipProblem:
 
         - exact in z: the torque, force and contact-residual curvature (:mod:`pipeline.sip.second_order`), the
           friction rows' (phi(F) quadratic: J_F^T Hess phi J_F plus the force curvature), the torque cost's
-          (2 w J^T J plus w tau . Hess tau);
+          (2 w J^T J plus 2 w tau . Hess tau; with ``SipOptions(cost_curvature="gauss-newton")`` its Gauss-Newton
+          part 2 w J^T J only: the second term is indefinite where the torques are large, and IPOPT then
+          regularizes the whole Newton matrix);
         - chained to x exactly in the control points and beta (z is linear in them), with the mixed
           control-point/duration terms of the basis (grad_z l . d2z/dP dT) and the cost's h = T/m factor;
         - approximated: d2z/dT2 by the interior-interval scaling (v ~ 1/T, a ~ 1/T^2: 2 v/T^2, 6 a/T^2, own phase);
@@ -974,7 +984,7 @@ class SipProblem:
             # first and second derivative at the knot); 1 / nq of the samples saved
             keep, into = self._shared_nodes(m, nq)
             Hz = np.zeros((n, sh.nz, sh.nz))
-            mu_tau_h = mu_tau if getattr(self, "_cost_curvature", True) else mus["torque"]
+            mu_tau_h = mu_tau if self.options.cost_curvature == "exact" else mus["torque"]
             Hz[keep] = sh.hessian(z[keep], *(self._merge_weights(w, into, keep.size)
                                              for w in (mu_tau_h, nu, mus["contact"])))  # (n, nz, nz)
             Hz += 2.0 * wcost[:, None, None] * (np.swapaxes(Jt, 1, 2) @ Jt)
