@@ -2,13 +2,12 @@
 
 BLAS threads (:func:`single_threaded_blas`): OpenBLAS's worker threads busy-wait after each call, so with the
 exact Hessian's two CasADi threads (:mod:`pipeline.sip.second_order`) the small numpy products in between leave two
-spinning OpenBLAS threads on a 2-core machine: sit_on_chair's kernel Hessian took 2.03 s instead of 1.11 s
-(13 phases of 36 samples, measured before the shared nodes were evaluated once). Every matrix this code hands to
-BLAS is small; one thread loses nothing (MUMPS's factorizations: 3.95 s with two for 11, 3.94 s with one).
+spinning OpenBLAS threads on a 2-core machine, which nearly doubled the kernel Hessian's time. Every matrix this
+code hands to BLAS is small; one thread loses nothing (MUMPS's factorizations included).
 
 glibc returns large freed blocks to the OS (mmap threshold 128 kB, trimming), so each kernel call that
-allocates a few MB of fresh output arrays pays ~1000 page faults (~3 us each on this VM): a third of the
-per-sample cost. Keeping such blocks in the heap removes it (bench kernel: 161 -> ~115 us per sample).
+allocates a few MB of fresh output arrays pays about a thousand page faults: a third of the per-sample cost.
+Keeping such blocks in the heap removes it (``mcsip bench kernel``; figures in docs/decisions.md).
 """
 
 from __future__ import annotations

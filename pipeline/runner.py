@@ -33,9 +33,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pipeline.artifacts import atomic_write_json, check_output_dir, content_hash, stage_dir
 from pipeline.errors import FidelityError, Interrupted, McsipError, NotConverged
+
+if TYPE_CHECKING:
+    from pipeline.scenario.schema import Scenario
 
 #: Stage errors after which the run goes on (the stage wrote its artifacts) -> the status its manifest records.
 GOES_ON = {NotConverged: "not_converged", FidelityError: "verdict_failed"}
@@ -45,7 +49,7 @@ GOES_ON = {NotConverged: "not_converged", FidelityError: "verdict_failed"}
 class StageContext:
     """What a stage gets: its scenario, where to read and write, its options."""
 
-    scenario: object          # pipeline.scenario.schema.Scenario
+    scenario: Scenario
     scenario_path: Path
     runs_dir: Path
     out_dir: Path             # this stage's directory

@@ -17,12 +17,16 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from pipeline.artifacts import (atomic_write_json, atomic_write_text, content_hash, producer_command, read_json,
+from pipeline.artifacts import (atomic_write_json, atomic_write_text, content_hash, producer_command,
                                 stage_dir)
 from pipeline.errors import ArtifactError
 from pipeline.report.plots import write_audit_plots
 from stages.common import rate_type, stage_command
+
+if TYPE_CHECKING:
+    from pipeline.runner import StageContext
 
 HELP = "check a plan's constraints on a dense time grid; exits 4 if it fails"
 DEPENDS = ("optimize",)
@@ -86,7 +90,7 @@ def audit_one(ctx, robot, kind: str, path: Path, out_dir: Path, opts) -> dict:
     return report
 
 
-def run(ctx) -> dict:
+def run(ctx: StageContext) -> dict:
     from pipeline.audit.checks import AuditFailed
     from pipeline.audit.reports import failure_message
     from pipeline.model.robot import load_robot

@@ -14,8 +14,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from stages.common import rate_type
+
+if TYPE_CHECKING:
+    from pipeline.runner import StageContext
 
 HELP = "check the grid baseline's plan on a dense time grid (a failing verdict is recorded, exit 0)"
 DEPENDS = ("optimize-grid",)
@@ -41,7 +45,7 @@ def violated_families(report: dict) -> tuple[list[str], list[str]]:
     return between, at
 
 
-def run(ctx) -> dict:
+def run(ctx: StageContext) -> dict:
     from pipeline.model.robot import load_robot
     from stages.audit import audit_one, plan_path, print_summary, audit_summary
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +28,9 @@ from pipeline.errors import ArtifactError
 from pipeline.artifacts import read_json, read_npz
 from pipeline.report.run_report import ARTIFACTS
 from stages.common import option, rate_type, stage_command, trajectory_path
+
+if TYPE_CHECKING:
+    from pipeline.runner import StageContext
 
 HELP = "compare the plan with its simulations: Rerun recording, plot and the run's report.md"
 DEPENDS = ("optimize", "audit", "simulate", "optimize-grid", "audit-grid")   # the audits and the grid for report.md
@@ -134,7 +138,7 @@ def _write_report(ctx) -> Path:
     return path
 
 
-def run(ctx) -> dict:
+def run(ctx: StageContext) -> dict:
     from pipeline.report.recording import plot_series, write_recording
     from pipeline.model.robot import freeflyer_model
     from robots import robot_spec

@@ -17,11 +17,15 @@ Artifacts in ``runs/<scenario>/import/``: ``plan.npz`` (the initial :class:`~pip
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pipeline.artifacts import atomic_write_json, atomic_write_npz
 from stages.common import bounded, positive_float
+
+if TYPE_CHECKING:
+    from pipeline.runner import StageContext
 
 HELP = "contact sequence -> stance postures, phase durations, initial trajectory"
 DEPENDS: tuple[str, ...] = ()
@@ -40,7 +44,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-plot", action="store_true", help="skip stances.png")
 
 
-def run(ctx) -> dict:
+def run(ctx: StageContext) -> dict:
     from pipeline.collision.distance import CollisionModel
     from pipeline.initial.guess import GuessSettings, initial_plan
     from pipeline.scenario.problem_size import check_problem_size

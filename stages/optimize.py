@@ -34,10 +34,14 @@ from __future__ import annotations
 import os
 import shutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from pipeline.artifacts import atomic_write_json, atomic_write_npz, atomic_write_text
 from pipeline.errors import ArtifactError, Interrupted, NotConverged, SolverError
 from stages.common import nonnegative_int, positive_float, positive_int, stage_command
+
+if TYPE_CHECKING:
+    from pipeline.runner import StageContext
 
 HELP = "plan the motion: semi-infinite program with interval polynomial bounds, IPOPT"
 DEPENDS = ("import",)
@@ -124,7 +128,7 @@ def _promote(attempt: Path, out: Path) -> None:
     shutil.rmtree(attempt, ignore_errors=True)
 
 
-def run(ctx) -> dict:
+def run(ctx: StageContext) -> dict:
     """Solve the scenario's SIP (see the module docstring)."""
     return optimize(ctx, "sip", ctx.out_dir)
 

@@ -14,6 +14,11 @@ iterate kept in ``plan.npz``); in ``mcsip run`` the runner records the failure i
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pipeline.runner import StageContext
+
 HELP = "plan the motion on a time grid (the baseline: constraints only at the knots), IPOPT"
 DEPENDS = ("import",)
 
@@ -29,7 +34,7 @@ def add_arguments(parser) -> None:
     optimize_arguments(parser)
 
 
-def run(ctx) -> dict:
+def run(ctx: StageContext) -> dict:
     from stages.optimize import optimize
 
     return optimize(ctx, "grid", ctx.out_dir)

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -47,6 +48,9 @@ from pipeline.errors import McsipError, SimulationError
 from pipeline.report.plots import plot_forces, render_video
 from pipeline.sim.admittance import CONTROLLERS
 from stages.common import bounded, option, trajectory_path
+
+if TYPE_CHECKING:
+    from pipeline.runner import StageContext
 
 HELP = ("simulate the optimized plan in MuJoCo (joint PD tracking, optionally with contact-force admittance; "
         "flexible and rigid ankles); exits 5 if the "
@@ -80,7 +84,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 
-def run(ctx) -> dict:
+def run(ctx: StageContext) -> dict:
     from pipeline.sim.mjscene import default_gl_backend
 
     default_gl_backend()     # before MuJoCo is imported: the videos render offscreen

@@ -150,16 +150,10 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
 def test_saturation_is_smooth_and_conservative():
     """The collision rows' saturation: continuous with a continuous slope at both joins, never above d, equal to d
     below A - e and constant beyond A."""
-    from pipeline.sip.problem import SipProblem
+    from pipeline.sip.collision_rows import saturate
 
-    class _P:
-        pass
-
-    p = _P()
-    p.scenario = type("S", (), {"sip": type("T", (), {"activation_distance": 0.05})()})()
-    p.col_blend = 0.01
     d = np.linspace(0.0, 0.08, 80001)
-    val, d1, d2 = SipProblem._saturate(p, d)
+    val, d1, d2 = saturate(d, 0.05, 0.01)
     assert np.all(val <= d + 1e-15)
     np.testing.assert_array_equal(val[d <= 0.04], d[d <= 0.04])
     assert np.allclose(val[d >= 0.05], 0.045, rtol=0, atol=1e-15) and np.all(d1[d >= 0.05] == 0.0)
@@ -184,7 +178,7 @@ def test_knot_row_curvature_matches_finite_differences_for_a_foot_over_the_floor
     rng = np.random.default_rng(1)
     x = prob.pack(plan) + 1e-3 * rng.normal(size=prob.n) * (prob.x_lb < prob.x_ub)
     prob.constraints(x)
-    d = prob._knot_value                                    # the knot distances [m]
+    d = prob.collision_knots.state(prob.evaluation(x).at).value      # the knot distances [m]
     floor = np.array(["floor" in prob.collision.names[p] for p in prob.knot_pair]) & (d < 0.03)
     assert floor.sum() >= 2, d
     lam = np.zeros(prob.m)
@@ -267,7 +261,7 @@ def test_interval_minimum_curvature_includes_the_argmin_motion(sitting_problem):
     cm = prob.collision
     x = prob.pack(plan)
     prob.constraints(x)
-    m = prob._col_mins
+    m = prob.collision_minima.state(prob.evaluation(x).at)            # the interval minima
     A = sc.sip.activation_distance
     entries = np.flatnonzero(m.active & (m.tau > 0.05) & (m.tau < 0.95) & (m.value < A - SATURATION_BLEND))
     assert entries.size >= 5, entries.size

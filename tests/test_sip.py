@@ -225,12 +225,12 @@ def test_region_rows_match_finite_differences_and_hold_the_wrists_on_the_table(s
     P = plan.ctrl + 1e-2 * rng.normal(size=plan.ctrl.shape)
     T = plan.durations * (1 + 0.1 * rng.uniform(-1, 1, plan.durations.size))
     free = prob.vars.free_dofs
-    _, jac = prob.region_rows(P, plan.layout().with_durations(T))
+    _, jac = prob.region.rows(P, plan.layout().with_durations(T))
     for i, (_, j0, _) in enumerate(prob.regions):
         def f(z, j0=j0, i=i):
             Pz = P.copy()
             Pz[j0:j0 + 4, free] = z[: 4 * free.size].reshape(4, -1)
-            return prob.region_rows(Pz, plan.layout().with_durations(z[4 * free.size:]))[0][2 * i: 2 * i + 2]
+            return prob.region.rows(Pz, plan.layout().with_durations(z[4 * free.size:]))[0][2 * i: 2 * i + 2]
 
         z0 = np.concatenate([P[j0:j0 + 4, free].ravel(), T])
         assert_jacobian_close(jac[2 * i: 2 * i + 2], central_difference(f, z0, eps=1e-6), rtol=1e-6, atol=1e-8,

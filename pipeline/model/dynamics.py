@@ -323,46 +323,19 @@ class DynamicsKernel:
         return D, dD_base, dtau, Jw, H
 
     # -------------------------------------------------------------- sample level
-    def evaluate(self, q, v, a, beta) -> SampleEval:
-        """All families at n samples: ``q``, ``v``, ``a`` (n, nv) [rad, rad/s, rad/s^2; Pinocchio order],
-        ``beta`` (n, nc): the contacts' share coefficients p (:attr:`share`: beta > 0, or gamma >= 0); the
-        Jacobians' last nc columns are with respect to them. 1-D inputs are one sample. See :class:`SampleEval`."""
-        q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
-        beta = np.atleast_2d(np.asarray(beta, dtype=float))
-        n, nv, nc, npt = q.shape[0], self.nv, self.nc, self.n_points
-        if q.shape[1] != nv or v.shape != q.shape or a.shape != q.shape or beta.shape != (n, nc):
-            raise ValueError(f"expected q, v, a of shape ({n}, {nv}) and beta ({n}, {nc}); got "
-                             f"{q.shape}, {v.shape}, {a.shape}, {beta.shape}")
-        gam, dgam = share_weights(beta, self.share)                   # (n, nc) gamma and d gamma / d p
-        ncol = self.ncol
-        D, dD, dtau, Jw, H = self._pinocchio(q, v, a)
+    def _force_distribution(self, q, p, Jp, gam, dgam, w, dw):
+        """The contact forces of Appendix A (eq. .6-.9) and their Jacobians, at n samples: each point force
+        F_i = gamma_c W0_i^-1 G_i^T lambda with Psi lambda = w, Psi = sum_i gamma_c G_i W0_i^-1 G_i^T, so that the
+        forces balance the required wrench w (n, 6) about the root origin; G_i = [I; [r_i]x], r_i = p_i - q[0:3].
 
-        # ---- frame kinematics from data.J (WORLD) and the parent joints' placements
-        Hf = H[:, self._fj]                                           # (n, nF, 4, 4) parent joint placements
-        Rj = Hf[..., :3, :3]                                          # (n, nF, 3, 3)
-        p = Hf[..., :3, 3] + np.einsum("nfij,fj->nfi", Rj, self._t_loc)   # (n, nF, 3)
-        V0, Z = Jw[:, None, 0:3, :], Jw[:, None, 3:6, :]
-        Jlin = skew(p) @ Z                                            # (n, nF, 3, nv) = mask (V0 - [p]x Z)
-        np.subtract(V0, Jlin, out=Jlin)
-        Jlin *= self._mask[None, :, None, :]
-        Jp = Jlin[:, :npt]                                            # (n, np, 3, nv)
-        Jp_flat = Jp.reshape(n, 3 * npt, nv)
-
-        # ---- required wrench about the root origin
-        E, dEy, dEp = euler_rate_matrix(q[:, 3:6])
-        EiT = np.swapaxes(euler_rate_matrix_inverse(q[:, 3:6]), 1, 2)   # (n, 3, 3) E^-T, closed form
-        u = np.einsum("nij,nj->ni", EiT, D[:, 3:6])                   # (n, 3) moment about p0, world
-        w = np.concatenate((D[:, 0:3], u), axis=1)                    # (n, 6)
-        dw = np.empty((n, 6, ncol))
-        dw[:, 0:3, : 3 * nv] = dD[:, 0:3]
-        dw[:, :, 3 * nv :] = 0.0
-        rhs_u = dD[:, 3:6].copy()                                     # (n, 3, 3 nv)  E^T du = dm - dE^T u
-        rhs_u[:, :, 3] -= np.einsum("nji,nj->ni", dEy, u)
-        rhs_u[:, :, 4] -= np.einsum("nji,nj->ni", dEp, u)
-        dw[:, 3:6, : 3 * nv] = EiT @ rhs_u
-
-        # ---- forces (Appendix A): F_i = gamma_c W0_i^-1 G_i^T lambda = gamma_c Ft_i
-        r = p[:, :npt] - q[:, None, 0:3]                              # (n, np, 3)
+        ``q`` (n, nv) the postures, ``p`` (n, np, 3) the contact points (world), ``Jp`` (n, np, 3, nv) their
+        translation Jacobians, ``gam`` / ``dgam`` (n, nc) the contacts' weights gamma and d gamma / d p (the share
+        coefficients), ``w`` (n, 6) and ``dw`` (n, 6, ncol) the wrench and its Jacobian (``dw`` is used as
+        scratch). Returns ``(F, dF, Ft, dFt, S)``: F (n, 3 np) and dF (n, 3 np, ncol) the forces [N], Ft = F /
+        gamma and dFt (its share columns in p), S (n, 3, nv) = sum_i F_i x dr_i/dq (the torques' q-derivative of
+        the forces' moment at fixed world forces)."""
+        n, nv, npt = q.shape[0], self.nv, self.n_points
+        r = p - q[:, None, 0:3]                                       # (n, np, 3)
         skr = skew(r)                                                 # (n, np, 3, 3)
         G = np.empty((n, 6, 3 * npt))
         G[:, 0:3] = self._I3
@@ -402,6 +375,50 @@ class DynamicsKernel:
         dF[:, :, 3 * nv :] += Ft_flat[:, :, None] * self._ind[None]
         dFt[:, :, 3 * nv :] *= dgam[:, None, :]                       # gamma columns -> p columns
         dF[:, :, 3 * nv :] *= dgam[:, None, :]
+
+        return F_flat, dF, Ft_flat, dFt, S
+
+    def evaluate(self, q, v, a, beta) -> SampleEval:
+        """All families at n samples: ``q``, ``v``, ``a`` (n, nv) [rad, rad/s, rad/s^2; Pinocchio order],
+        ``beta`` (n, nc): the contacts' share coefficients p (:attr:`share`: beta > 0, or gamma >= 0); the
+        Jacobians' last nc columns are with respect to them. 1-D inputs are one sample. See :class:`SampleEval`."""
+        q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
+        beta = np.atleast_2d(np.asarray(beta, dtype=float))
+        n, nv, nc, npt = q.shape[0], self.nv, self.nc, self.n_points
+        if q.shape[1] != nv or v.shape != q.shape or a.shape != q.shape or beta.shape != (n, nc):
+            raise ValueError(f"expected q, v, a of shape ({n}, {nv}) and beta ({n}, {nc}); got "
+                             f"{q.shape}, {v.shape}, {a.shape}, {beta.shape}")
+        gam, dgam = share_weights(beta, self.share)                   # (n, nc) gamma and d gamma / d p
+        ncol = self.ncol
+        D, dD, dtau, Jw, H = self._pinocchio(q, v, a)
+
+        # ---- frame kinematics from data.J (WORLD) and the parent joints' placements
+        Hf = H[:, self._fj]                                           # (n, nF, 4, 4) parent joint placements
+        Rj = Hf[..., :3, :3]                                          # (n, nF, 3, 3)
+        p = Hf[..., :3, 3] + np.einsum("nfij,fj->nfi", Rj, self._t_loc)   # (n, nF, 3)
+        V0, Z = Jw[:, None, 0:3, :], Jw[:, None, 3:6, :]
+        Jlin = skew(p) @ Z                                            # (n, nF, 3, nv) = mask (V0 - [p]x Z)
+        np.subtract(V0, Jlin, out=Jlin)
+        Jlin *= self._mask[None, :, None, :]
+        Jp = Jlin[:, :npt]                                            # (n, np, 3, nv)
+        Jp_flat = Jp.reshape(n, 3 * npt, nv)
+
+        # ---- required wrench about the root origin
+        E, dEy, dEp = euler_rate_matrix(q[:, 3:6])
+        EiT = np.swapaxes(euler_rate_matrix_inverse(q[:, 3:6]), 1, 2)   # (n, 3, 3) E^-T, closed form
+        u = np.einsum("nij,nj->ni", EiT, D[:, 3:6])                   # (n, 3) moment about p0, world
+        w = np.concatenate((D[:, 0:3], u), axis=1)                    # (n, 6)
+        dw = np.empty((n, 6, ncol))
+        dw[:, 0:3, : 3 * nv] = dD[:, 0:3]
+        dw[:, :, 3 * nv :] = 0.0
+        rhs_u = dD[:, 3:6].copy()                                     # (n, 3, 3 nv)  E^T du = dm - dE^T u
+        rhs_u[:, :, 3] -= np.einsum("nji,nj->ni", dEy, u)
+        rhs_u[:, :, 4] -= np.einsum("nji,nj->ni", dEp, u)
+        dw[:, 3:6, : 3 * nv] = EiT @ rhs_u
+
+        # ---- forces (Appendix A)
+        F_flat, dF, Ft_flat, dFt, S = self._force_distribution(q, p[:, :npt], Jp, gam, dgam, w, dw)
+        F = F_flat.reshape(n, npt, 3)
 
         # ---- torques: tau = D - J^T F, d/dq adds -d(J^T F)/dq at fixed world F
         vi = self.vi

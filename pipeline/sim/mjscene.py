@@ -19,10 +19,9 @@ Contact model (:class:`ContactSettings`; values measured with ``tests/test_simul
 - ``solref=(0.005, 1)``: time constant 5 ms = 5 steps (MuJoCo needs at least 2 for stability; the 0.3 kg
   sole plate between the bush spring and the floor oscillates with MuJoCo's default 20 ms: 1.8 mm at the
   waist, 5.6 mm penetration), critically damped. ``solimp=(0.9, 0.95, 0.001)``: MuJoCo's default impedance over 1 mm of
-  penetration. Measured (tests/test_simulate.py plans): deepest penetration 0.1 mm standing with rigid
-  ankles, 0.4 to 0.5 mm with the flexible ones (the tilted sole plates), 0.4 mm at a foot touchdown; only
-  the impacts of a fall reach 4 mm. The default 20 ms gives 0.5 mm static but makes the flexible sole plates
-  chatter; a stiffer impedance (0.95 to 0.99) doubles the solver time with the flexible ankles.
+  penetration: the penetrations stay below a millimetre except in the impacts of a fall (``mcsip bench
+  simulate``; docs/decisions.md). The default 20 ms makes the flexible sole plates chatter; a stiffer impedance
+  (0.95 to 0.99) doubles the solver time with the flexible ankles.
 """
 
 from __future__ import annotations

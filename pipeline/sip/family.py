@@ -1,8 +1,8 @@
 """Constraint families as objects: the protocol by which a family of rows joins the SIP.
 
 A family declares its rows and their bounds, the sparsity of its Jacobian, its values and Jacobian at an
-iterate and, if it is not linear, its curvature; :class:`pipeline.sip.problem.SipProblem` only assembles the
-families it is given (``families=``) after its own rows and before the ``rest`` rows, in the order given:
+iterate and, if it is not linear, its curvature; :class:`pipeline.sip.problem.SipProblem` assembles its own and
+the caller's (``families=``, placed after its own rows and before the ``rest`` rows, in the order given):
 
 - rows: ``labels()`` names them (one str per row, the row is ``"<name>/<label>"`` in the reports);
 - bounds: ``bounds()`` -> (lower, upper), each (r,), scaled as the family likes (IPOPT's ``constr_viol_tol``
@@ -11,22 +11,26 @@ families it is given (``families=``) after its own rows and before the ``rest`` 
   columns indices of x (``variables``: the problem's :class:`pipeline.sip.problem.VariableLayout`), no duplicate
   pair; ``evaluate(at)`` -> (values (r,), Jacobian values (nnz,) in that order) at ``at``
   (:class:`FamilyInput`);
-- optionally ``describe(offset)`` -> dict: what the reports say of the family's row ``offset`` (0..r-1) besides
-  its name (``phase``, ``interval``, ``boundary``: the keys of
-  :meth:`pipeline.sip.problem.SipProblem.describe_row`);
+- optionally ``describe(offset)`` -> dict: what the reports say of the family's row ``offset`` (0..r-1) (``phase``,
+  ``interval``, ``boundary``: the keys of :meth:`pipeline.sip.problem.SipProblem.describe_row`; a ``name`` replaces
+  the default ``"<name>/<label>"``);
 - curvature (the exact Hessian of the Lagrangian): ``hessian_structure(variables)`` -> (rows, cols) of x, each
-  (nh,), either triangle, no duplicate pair after symmetrization (empty for a linear family); ``hessian(at,
-  lam)`` -> (nh,) values of sum_i lam_i d2 g_i / dx2 at those entries (an off-diagonal entry counted once), with
-  ``lam`` (r,) the rows' multipliers. The Gauss-Newton Hessian mode neglects constraint curvature, this one's too.
+  (nh,), either triangle (empty for a linear family); either ``hessian(at, lam)`` -> (nh,) values of
+  sum_i lam_i d2 g_i / dx2 at those entries, or, for a family whose curvature at an iterate touches few of them
+  (the collision rows near activity), ``hessian_entries(at, lam)`` -> (rows, cols, values) inside that envelope;
+  ``lam`` (r,) the rows' multipliers, an off-diagonal entry counted once, repeated entries summed. The
+  Gauss-Newton Hessian mode neglects constraint curvature, this one's too.
 
-Of the problem's own rows, the linear ones are families of this kind, which the problem builds itself
-(:class:`LoadTransfer`, :class:`EndAtRest`); the kernel-based ones (torque, friction, contact, velocity) and the
-collision and region rows are still built into :class:`~pipeline.sip.problem.SipProblem`. New families are
-written against this protocol (:class:`TotalDuration` is the smallest example, and the tests' toy family).
+The problem's rows are families of this kind, except the kernel-based ones (torque, friction, contact and the cost,
+which share one evaluation of the dynamics per sample), still built into
+:class:`~pipeline.sip.problem.SipProblem`: :class:`pipeline.sip.velocity.JointVelocity`, the collision rows
+(:mod:`pipeline.sip.collision_rows`), :class:`pipeline.sip.region.ContactRegions` and, here, the linear
+:class:`LoadTransfer` and :class:`EndAtRest`. New families are written against this protocol
+(:class:`TotalDuration` is the smallest example, and the tests' toy family).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -37,10 +41,14 @@ from pipeline.trajectory.plan import Plan
 @dataclass(frozen=True)
 class FamilyInput:
     """What a family sees of one iterate: ``x`` (n,) the NLP variables and ``plan`` the same point as a
-    :class:`~pipeline.trajectory.plan.Plan` (control points, durations, shares)."""
+    :class:`~pipeline.trajectory.plan.Plan` (control points, durations, shares). ``scratch`` holds the families'
+    per-iterate buffers, by family name (what ``evaluate`` computed that ``hessian`` needs again, e.g. the
+    collision rows' witnesses): the problem creates one input per iterate and passes it to every call at that
+    iterate, so a family keeps no state of its own between calls."""
 
     x: np.ndarray
     plan: Plan
+    scratch: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 @runtime_checkable

@@ -17,23 +17,20 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   The first coefficient of an interval is the value at its start and the last the value at its end; inside a
   phase the C2 spline makes them the same function of x for consecutive intervals, so the first coefficient of
   every interval but a phase's first is left out (identical rows make the Jacobian rank-deficient and their
-  multipliers undetermined; sit_on_chair: 1/6 fewer rows in these families);
+  multipliers undetermined);
 - ``contact`` (continuous equalities, §5.2.3), in one of two forms (``SipOptions.contact_form``):
 
   * ``"equality"`` (the paper's): the monomial coefficients 0..Ne of every contact residual vanish. With the
     default Ne = 2 a fixed foot gives 18 rows per interval while the C2 cubic spline adds one control point per
-    DoF per interval: on ``shift_weight`` 270 contact + 64 rest equalities face 224 effective free variables, so
-    the equality Jacobian is rank-deficient, the point is feasible only within a tolerance (§5.2.3 admits it) and
-    IPOPT's multipliers do not converge (400 iterations, objective 85, still 5e-4 infeasible);
+    DoF per interval, so the equality rows can outnumber the free variables they touch: the Jacobian is
+    rank-deficient, the point feasible only within a tolerance (§5.2.3 admits it) and IPOPT's multipliers do not
+    converge (docs/decisions.md);
   * ``"tolerance"``: every Bernstein coefficient of the residual's interpolating polynomial (the same map as
     the inequalities) lies in ±``contact_tol`` [m, rad]: a two-sided inequality that is a *guaranteed* drift
     bound of that polynomial over the whole interval (Bernstein convex hull), no longer over-determined, with
     a feasible set that has an interior. ``contact_tol`` = 0.5 mm / 5e-4 rad, half the audit's 1 mm (the
-    interpolation error of the order-n polynomial comes on top: on ``shift_weight`` solved with 2 intervals per
-    phase the residual sampled 40 times per interval peaks at 0.496 mm). Measured on ``shift_weight``
-    (L-BFGS, 300 iterations): equality (Ne = 2) objective 85 and still 5e-4 infeasible; tolerance 0.2 mm: 16.3,
-    0.5 mm: 14.2, 1 mm: 12.1, all feasible. This is the default; ``"equality"`` stays available
-    (``mcsip optimize --contact equality``);
+    interpolation error of the order-n polynomial comes on top; the audit checks the residual itself). This is the
+    default; ``"equality"`` stays available (``mcsip optimize --contact equality``);
 
   a constant component (kappa = 0: "found by the optimizer, constant while touching") is, in the tolerance form,
   *held*: a position row like a fixed component's, ``R_t^T (p - p_t)`` or ``log3(R_t^T R)`` minus a variable
@@ -52,24 +49,10 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   with the end of the previous phase: the swing arrives at rest. Their Jacobians are the kernel's (the q- and
   v-derivatives of the frame velocity), their curvature the CasADi mirror's (its velocity residual block);
 - ``velocity`` (App. B.3): the first-derivative control points within the velocity limits (exact over time);
-- ``collision`` (§5.3): the minimum over each interval of each checked pair's signed distance (golden-section
-  search, :mod:`pipeline.collision.distance`) >= the pair's margin
-  (:meth:`pipeline.scenario.schema.CollisionSettings.pair_margin`; an end-sphere row takes its capsule pair's),
-  saturated smoothly to a constant near ``activation_distance`` beyond which entries are not refined
-  (:meth:`SipProblem._saturate`: no jump when an entry switches); a body against the floor is one row per end sphere of
-  its capsules (``split_ground``: the same constraint, without the kink of a level foot); at lift-off and touch-down
-  intervals of a pair whose body touches that environment body at the boundary (``transition`` entries), >=
-  TRANSITION_BOUND, about 0 (d is about 0 at the boundary, where the contact rows hold the surface on the body);
-- ``collision_knot``: the same distances at the interval ends (knots) of the non-transition entries, >= margin +
-  KNOT_CLEARANCE. Why: the interval minimum is not differentiable where its argmin jumps, and at the optimum it
-  typically does: a swing foot that must clear the floor over its middle interval has its minimum at *both* ends
-  (a hump). Newton's method cycles on that kink (shift_weight, exact Hessian: 2-cycles at mu = 0.1, still
-  5e-3 infeasible after 200 iterations; without these rows, Solve_Succeeded in 47). With the ends as smooth rows
-  of their own asking 1 mm more, the interval row is inactive wherever its minimum is at an end (it then equals
-  a knot row, which is >= margin + 1 mm) and active only for a true interior minimum, where it is smooth;
-- ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface,
-  :data:`pipeline.scenario.region.REGION_MARGIN` from the edges (:mod:`pipeline.scenario.region`): the surface frame's
-  in-plane coordinates at the start of the contact's first phase; the contact rows then hold it there;
+- ``collision`` (§5.3) and ``collision_knot``: the interval minima of the checked pairs' signed distances and the
+  distances at the interval ends, each >= the pair's margin (:mod:`pipeline.sip.collision_rows`);
+- ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface
+  (:mod:`pipeline.sip.region`); the contact rows then hold it there;
 - ``load_transfer`` (``sip.load_transfer: continuous``): the planned forces do not jump at a phase boundary, by
   construction. The forces are F = W^-1 G^T Psi^-1 w (App. A) with W^-1 = gamma_c W0^-1; q, v, a are continuous (C2
   spline), so the forces are continuous wherever every contact's weight gamma_c is, and a contact that appears or
@@ -113,24 +96,21 @@ by their limits, forces by m g, residuals to cm, distances to dm.
 Jacobian: exact, from the kernel's analytic derivatives chained through the spline basis; its pattern is fixed
 (dense blocks per interval and family), so IPOPT sees the true sparsity. The ``contact`` rows of a contact keep only
 the columns of the DoFs that support its surface frame (and the durations; not beta), the ``collision`` rows those
-of the DoFs supporting either body of the pair: the dropped entries are structurally zero, so the NLP is unchanged
-(sit_on_chair: 4.22 M -> 3.38 M nonzeros; contact 0.85 M -> 0.35 M, collision 0.67 M -> 0.32 M).
+of the DoFs supporting either body of the pair: the dropped entries are structurally zero, so the NLP is unchanged.
 
 Hessian (``SipOptions(hessian="exact")``, :meth:`SipProblem.hessian_values`): the Hessian of the Lagrangian over the
 same per-interval blocks, exact for the cost and the torque, friction, contact (with their rate rows),
 velocity rows (the load_transfer rows are linear; second derivatives
 of the kernel from its CasADi mirror, :mod:`pipeline.sip.second_order`, chained exactly through the spline basis and
 the durations), the region rows, and the collision rows wherever the witnesses stay on their features
-(:meth:`pipeline.collision.distance.CollisionModel.core_hessian`, plus an interior interval minimum's argmin motion:
-:meth:`SipProblem._collision_hessian`). Tested against finite differences (``tests/test_second_order.py``,
-``tests/test_collision.py``). With it IPOPT converges to its tolerance (shift_weight: Solve_Succeeded after 36
-iterations, 21 s; sit_on_chair: after 60 L-BFGS + 132 exact iterations, 491 s) where L-BFGS creeps (unconverged).
+(:mod:`pipeline.sip.collision_rows`). Tested against finite differences (``tests/test_second_order.py``,
+``tests/test_collision.py``). With it IPOPT converges to its tolerance where L-BFGS creeps (docs/decisions.md).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import TYPE_CHECKING, NamedTuple, Sequence
 
 import numpy as np
 
@@ -138,23 +118,29 @@ from pipeline import GRAVITY
 from pipeline.trajectory.bspline import SplineLayout
 from pipeline.sip.family import ConstraintFamily, EndAtRest, FamilyInput, LoadTransfer
 from pipeline.sip.interval_bounds import interval_polynomial
+from pipeline.sip.collision_rows import CollisionKnots, CollisionMinima
+from pipeline.sip.cost import COST_CURVATURES, MotionCost
+from pipeline.sip.posture_chain import PostureChain
+from pipeline.sip.region import ContactRegions
+from pipeline.sip.velocity import JointVelocity
 from pipeline.trajectory.plan import Plan, held_components, hold_values, phase_kernels, plan_share, share_boundaries
-from pipeline.scenario.region import REGION_MARGIN, contact_regions
+from pipeline.scenario.region import contact_regions
+
+if TYPE_CHECKING:
+    from pipeline.model.robot import RobotModel
+    from pipeline.scenario.schema import Scenario
 
 DISCRETIZATIONS = ("sip", "grid")
 CONTACT_FORMS = ("equality", "tolerance")
 HESSIANS = ("lbfgs", "gauss-newton", "exact")
-COST_CURVATURES = ("exact", "gauss-newton")
 FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region", "load_transfer",
             "rest")
 CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
 COLLISION_SCALE = 10.0     # distance rows in dm
-KNOT_CLEARANCE = 1e-3      # [m] the collision_knot rows ask this much beyond the margin (see the module docstring)
+KNOT_CLEARANCE = 1e-3      # [m] the collision_knot rows ask this much beyond the margin (pipeline.sip.collision_rows)
 SATURATION_BLEND = 0.01    # [m] collision rows saturate smoothly over this width below the activation distance
-ARGMIN_STEP = 2e-3         # normalized-time step of the argmin curvature's central differences
-ARGMIN_MIN_CURVATURE = 1e-6  # [m] floor of d2 d/dtau2 in the argmin term (a flat minimum: an ill-posed argmin)
-ARGMIN_SMOOTHNESS = 0.2    # relative gap of d2 d/dtau2 at steps h and 2h above which a minimum is a kink in tau
-ACTIVATION_BAND = 0.005    # [m] entries are refined up to this far beyond the activation distance (see _saturate)
+ACTIVATION_BAND = 0.005    # [m] entries are refined up to this far beyond the activation distance
+                           # (see pipeline.sip.collision_rows.saturate)
 TRANSITION_BOUND = -5e-5   # [m] a pair in the interval next to its contact's creation or release (a swing foot vs
                            # the floor): no penetration, as the audit requires there (within its 1e-4 m collision
                            # tolerance); not 0, which at the boundary would duplicate the equality form's contact
@@ -185,23 +171,18 @@ class SipOptions:
                                          # exact-Hessian plan's seat cone was 0.006 N outside for 1 ms: audit FAIL)
 
 
-class _CurvatureItem(NamedTuple):
-    """One collision or collision_knot row in :meth:`SipProblem._collision_hessian`: its multiplier (scaled to
-    metres), interval and tau (the argmin, or the knot's end), primitive pair, witnesses and normal (world), distance
-    d [m], dd/dq (nv,), supporting-DoF mask over the row's Jacobian columns, and the pair of an interval minimum (-1
-    for a knot: its tau does not move)."""
+def _checked(options: "SipOptions") -> "SipOptions":
+    """``options`` if every named choice in it is valid, else a :class:`~pipeline.errors.McsipError` naming the
+    valid ones."""
+    from pipeline.errors import McsipError, unknown_name_message
 
-    lam: float
-    interval: int
-    tau: float
-    prim: int
-    witness_a: np.ndarray
-    witness_b: np.ndarray
-    normal: np.ndarray
-    d: float
-    gq: np.ndarray
-    mask: np.ndarray
-    pair: int
+    for what, value, valid in (("discretization", options.discretization, DISCRETIZATIONS),
+                               ("hessian", options.hessian, HESSIANS),
+                               ("cost curvature", options.cost_curvature, COST_CURVATURES),
+                               ("contact form", options.contact_form, CONTACT_FORMS)):
+        if value not in valid:
+            raise McsipError(unknown_name_message(what, value, valid))
+    return options
 
 
 class VariableLayout(NamedTuple):
@@ -225,6 +206,21 @@ class _Block(NamedTuple):
     kept: np.ndarray             # (n_rows, 2) (interval in the phase, r) of each existing row, in row order
 
 
+class SipData(NamedTuple):
+    """One iterate's evaluation (:meth:`SipProblem.evaluation`): the per-iterate buffers of the problem and, in
+    ``at.scratch``, of its families."""
+
+    key: bytes                       # x, as bytes
+    at: FamilyInput                  # the iterate as the families see it
+    f: float                         # the cost (eq. 6.1)
+    grad: np.ndarray                 # (n,) its gradient
+    g: np.ndarray                    # (m,) the rows
+    jac: np.ndarray                  # (nnz,) their Jacobian, in the order of jacobian_structure()
+    gauss_newton: np.ndarray | None  # the cost's Gauss-Newton blocks (SipOptions(hessian="gauss-newton")), else None
+    kernel: list                     # per phase, the kernel's evaluation at the Lobatto nodes (the exact Hessian)
+    terms: dict                      # the cost's terms: "torque", "jerk", "duration"
+
+
 class SipProblem:
     """min f(x) s.t. g_lb <= g(x) <= g_ub, x_lb <= x <= x_ub (see the module docstring).
 
@@ -234,34 +230,18 @@ class SipProblem:
     (:class:`~pipeline.sip.family.ConstraintFamily`), their rows after the problem's own, before ``rest``.
     """
 
-    def __init__(self, scenario, robot, initial: Plan, options: SipOptions | None = None, *,
+    def __init__(self, scenario: Scenario, robot: RobotModel, initial: Plan, options: SipOptions | None = None, *,
                  families: Sequence[ConstraintFamily] = ()):
         from pipeline.collision.distance import CollisionModel
 
-        self.options = options = options or SipOptions()
-        if options.discretization not in DISCRETIZATIONS:
-            from pipeline.errors import McsipError, unknown_name_message
-
-            raise McsipError(unknown_name_message("discretization", options.discretization, DISCRETIZATIONS))
-        if options.hessian not in HESSIANS:
-            from pipeline.errors import McsipError, unknown_name_message
-
-            raise McsipError(unknown_name_message("hessian", options.hessian, HESSIANS))
-        if options.cost_curvature not in COST_CURVATURES:
-            from pipeline.errors import McsipError, unknown_name_message
-
-            raise McsipError(unknown_name_message("cost curvature", options.cost_curvature, COST_CURVATURES))
-        if options.contact_form not in CONTACT_FORMS:
-            from pipeline.errors import McsipError, unknown_name_message
-
-            raise McsipError(unknown_name_message("contact form", options.contact_form, CONTACT_FORMS))
+        self.options = options = _checked(options or SipOptions())
         self.scenario, self.robot, self.initial = scenario, robot, initial
         sc = scenario
         self.K = K = sc.num_phases
-        self.m = m = sc.sip.intervals_per_phase
+        self.intervals_per_phase = m = sc.sip.intervals_per_phase
         if initial.intervals_per_phase != m or initial.num_phases != K:
             raise ValueError("initial plan does not match the scenario's phases and intervals")
-        self.n_ctrl = n_ctrl = K * m + 3
+        self.n_ctrl = K * m + 3
         self.poly = interval_polynomial(sc.sip.poly_order)
         self.tau = self.poly.tau                                           # (n+1,) Lobatto nodes
         self.w_quad = self.poly.to_monomial.T @ (1.0 / np.arange(1, self.poly.order + 2))   # (n+1,) ∫ weights
@@ -274,7 +254,6 @@ class SipProblem:
             ends[0, 0] = ends[1, -1] = 1.0
             self.map_ineq = self.map_eq = ends
         self.map_contact = self.map_eq if options.contact_form == "equality" else self.map_ineq
-        ctol = 0.0 if options.contact_form == "equality" else options.contact_tol * CONTACT_SCALE
         # rate rows for the fixed components (the contact velocity bound); not in the equality form, whose
         # vanishing monomial coefficients 0..Ne already hold the residual's rate at zero
         self.velocity_limit = sc.contact_velocity_limit if options.contact_form == "tolerance" else None
@@ -285,11 +264,65 @@ class SipProblem:
                                      fixed_rates=self.velocity_limit is not None, hold_constants=self.hold_constants)
         A = sc.sip.activation_distance
         self.col_blend = min(SATURATION_BLEND, 0.5 * (A - sc.collision.max_margin))
-        self.col_constant = A - 0.5 * self.col_blend                     # value of the entries beyond A
         self.collision = CollisionModel(robot, sc, split_ground=True, activation_distance=A + ACTIVATION_BAND)
         self.mg = robot.total_mass * GRAVITY
 
-        # ---------------------------------------------------------------- variables
+        self._build_variables()
+        self.cost = MotionCost(sc.cost, self.w_quad, intervals_per_phase=m, variables=self.vars, chain=self.chain,
+                               curvature=options.cost_curvature)
+        free = self.vars.free_dofs
+        joint_of_v = {int(v): j for j, v in enumerate(robot.v_index)}
+
+        # ---------------------------------------------------------------- constraint rows and pattern
+        self._rows_lb: list[np.ndarray] = []
+        self._rows_ub: list[np.ndarray] = []
+        self._row_info: list[tuple] = []     # per block: (family, phase, labels, n_coef or None, first row)
+        self.m_rows = 0
+        self._build_kernel_blocks()
+        # velocity (pipeline.sip.velocity): the derivative control points of the actuated free joints
+        self.families: list[tuple[ConstraintFamily, int]] = []      # (family, first row), in row order
+        vel_dofs = [int(d) for d in free if int(d) in joint_of_v]
+        self._add_family(JointVelocity(vel_dofs, [robot.velocity_limit[joint_of_v[d]] for d in vel_dofs],
+                                       [robot.joint_names[joint_of_v[d]] for d in vel_dofs], num_phases=K,
+                                       intervals_per_phase=m))
+        self._add_collision_families()
+        # region: in-plane coordinates of a partially defined contact where it is created
+        spans = sc.contact_spans()
+        self.regions = [(r, spans[c][0] * m, robot.frame_id(sc.contacts[c].surface))
+                        for c, r in contact_regions(sc).items()]
+        self.region_first = self.m_rows
+        self.region = ContactRegions(self.regions, robot.model, self.chain, scale=COLLISION_SCALE)
+        if self.regions:
+            self._add_family(self.region)
+        # the rows of pipeline.sip.family's protocol, in this order: load_transfer (share "gamma": each contact's
+        # weight continuous across the phase boundaries; sip.load_transfer linear: each phase's total weight the
+        # same at both ends, the shares linear in time), the caller's families in their order, rest at the end
+        self.load_transfer = self._share_links() if self.share == "gamma" else []
+        self.share_sums = ([self.vars.beta[k] for k in range(K)] if sc.sip.load_transfer == "linear" else [])
+        own = [LoadTransfer(self.load_transfer, self.share_sums, m)] if self.load_transfer or self.share_sums else []
+        for fam in families:
+            if fam.name in FAMILIES:
+                raise ValueError(f"constraint family {fam.name!r}: a name of the problem's own "
+                                 f"({', '.join(FAMILIES)})")
+        rest = EndAtRest(free, [initial.dof_names[int(d)] for d in free])
+        self.lt_first = self.m_rows
+        for fam in own + list(families) + [rest]:
+            self._add_family(fam)
+        self.rest_first = self.families[-1][1]
+        self.m = self.m_rows                                              # the NLP's number of rows
+        self.g_lb = np.concatenate(self._rows_lb)
+        self.g_ub = np.concatenate(self._rows_ub)
+        self._structure = self._build_structure()
+        self._hess_structure, self._hess_map = self._build_hessian_structure()
+        self._second_order = self._build_second_order() if options.hessian == "exact" else None
+        self._data: SipData | None = None                 # the last iterate's evaluation
+
+    def _build_variables(self) -> None:
+        """The variables x (:class:`VariableLayout`, module docstring) and their bounds ``x_lb``, ``x_ub``: joint
+        limits on the control points (convex hull), the start posture at rest, the share coefficients' bounds and
+        gauges, the duration bounds; and the held constant components (``held``, ``hold_of``)."""
+        sc, robot, initial, options = self.scenario, self.robot, self.initial, self.options
+        K, m, n_ctrl = self.K, self.intervals_per_phase, self.n_ctrl
         constant = {robot.v_index[robot.joint_index(j)] for j in sc.constant_joints}
         free = np.array([i for i in range(robot.nv) if i not in constant], dtype=int)
         nf = free.size
@@ -316,6 +349,7 @@ class SipProblem:
                 i += 1
         n += n_hold
         self.vars = VariableLayout(free, ctrl_idx, beta_idx, dur_idx, hold_idx, n)
+        self.chain = PostureChain(self.vars, num_phases=K, intervals_per_phase=m, nv=robot.nv)
         self.n = n
         self.P_fixed = initial.ctrl.copy()
         lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
@@ -354,16 +388,18 @@ class SipProblem:
                 lb[dur_idx[p.index]] = ub[dur_idx[p.index]] = p.duration
         self.x_lb, self.x_ub = lb, ub
 
-        # ---------------------------------------------------------------- constraint rows and pattern
-        self._rows_lb: list[np.ndarray] = []
-        self._rows_ub: list[np.ndarray] = []
-        self._row_info: list[tuple] = []     # per block: (family, phase, labels, n_coef or None, first row)
-        self.m_rows = 0
+
+    def _build_kernel_blocks(self) -> None:
+        """The rows of the dynamics kernel, per phase: ``torque``, ``friction`` and ``contact`` (module docstring),
+        as dense per-interval blocks (:class:`_Block`, ``blocks[(family, phase)]``), with their bounds."""
+        options, robot, m = self.options, self.robot, self.intervals_per_phase
+        free, ctrl_idx, beta_idx, dur_idx = self.vars.free_dofs, self.vars.ctrl, self.vars.beta, self.vars.durations
+        ctol = 0.0 if options.contact_form == "equality" else options.contact_tol * CONTACT_SCALE
         self.blocks: dict[tuple[str, int], _Block] = {}
-        for k in range(K):
+        for k in range(self.K):
             kern = self.kernels[k]
             js = np.arange(k * m, (k + 1) * m)
-            tcols = dur_idx[self._local_durations(k)]
+            tcols = dur_idx[self.chain.local_durations(k)]
             bcols = beta_idx[k].ravel()
             fric_ub = np.zeros(len(kern.friction_rows))
             if kern.contacts.friction_form == "cone":                      # rows (-Fn, cone) per point
@@ -398,99 +434,63 @@ class SipProblem:
                 self._rows_ub.append(np.tile(np.repeat(hi_, ncoef), m)[keep.ravel()])
                 self._row_info.append((fam, k, tuple(labels), ncoef, self.m_rows))
                 self.m_rows += int(keep.sum())
-        # velocity: derivative control points of the actuated free joints
-        self.vel_dofs = np.array([i for i, d in enumerate(free) if int(d) in joint_of_v], dtype=int)   # into free
-        self.vel_limit = np.array([robot.velocity_limit[joint_of_v[int(free[i])]] for i in self.vel_dofs])
-        nvr = (n_ctrl - 1) * self.vel_dofs.size
-        self.vel_first = self.m_rows
-        vr = self.m_rows + np.arange(nvr).reshape(n_ctrl - 1, self.vel_dofs.size)
-        self.vel_rows = vr
-        self._rows_lb.append(-np.ones(nvr))
-        self._rows_ub.append(np.ones(nvr))
-        self._row_info.append(("velocity", -1, tuple(robot.joint_names[joint_of_v[int(free[i])]]
-                                                    for i in self.vel_dofs), None, self.m_rows))
-        self.m_rows += nvr
-        # collision entries: fixed set (every checked (interval, pair)); transition entries bounded by 0
+
+    def _add_collision_families(self) -> None:
+        """The ``collision`` and ``collision_knot`` families (:mod:`pipeline.sip.collision_rows`)."""
+        sc, robot, initial, options = self.scenario, self.robot, self.initial, self.options
+        A = sc.sip.activation_distance
+        # the interval minima of a fixed set of entries (every checked
+        # (interval, pair) at the initial plan; transition entries bounded by about 0), then the knot rows: the
+        # distance at each end of the non-transition entries' intervals (one row per knot and pair), >= margin +
+        # KNOT_CLEARANCE. The grid: no interval minima, its collision rows are the knot rows, >= margin
         layout0 = initial.layout()
         mins0 = self.collision.interval_minima(initial.ctrl, layout0, gradients=False)
         sip = options.discretization == "sip"
         have = {(int(j), int(p)) for j, p, t in zip(mins0.interval, mins0.pair, mins0.transition) if not t}
         keep_col = slice(None) if sip else slice(0)            # the grid: no interval minima
-        self.col_interval = mins0.interval[keep_col].copy()
-        self.col_pair = mins0.pair[keep_col].copy()
-        self.col_transition = mins0.transition[keep_col].copy()
-        ncol = self.col_interval.size
+        col = self.collision
+        pair_margin = sc.collision.margins()[col.parent]                   # (n_pairs,) [m] each pair's margin
+        pair_support = np.array([self._support_dofs(np.concatenate([col._joint_a[pr], col._joint_b[pr]]))
+                                 for pr in col._prims]).reshape(col.n_pairs, -1)
+        common = dict(activation=A, blend=self.col_blend, scale=COLLISION_SCALE, pair_support=pair_support,
+                      model=robot.model)
+        transition = mins0.transition[keep_col]
+        self.collision_minima = CollisionMinima(
+            col, self.chain, interval=mins0.interval[keep_col], pair=mins0.pair[keep_col], transition=transition,
+            lower=np.where(transition, TRANSITION_BOUND, pair_margin[mins0.pair[keep_col]]), **common)
         self.col_first = self.m_rows
-        pair_margin = sc.collision.margins()[self.collision.parent]           # (n_pairs,) [m] each pair's margin
-        if ncol:
-            self._rows_lb.append(np.where(self.col_transition, TRANSITION_BOUND, pair_margin[self.col_pair])
-                                 * COLLISION_SCALE)
-            self._rows_ub.append(np.full(ncol, np.inf))
-            self._row_info.append(("collision", -1, tuple(self.collision.names), None, self.m_rows))
-            self.m_rows += ncol
-        # collision_knot (the grid: its collision rows): the distance at each end of the non-transition entries'
-        # intervals (one row per knot and pair), >= margin + KNOT_CLEARANCE (the grid: >= margin)
+        if self.collision_minima.interval.size:
+            self._add_family(self.collision_minima)
         knots = []
         for j, p in sorted(have):
             knots.append((j, 0.0, p))
             if (j + 1, p) not in have:
                 knots.append((j, 1.0, p))
-        self.knot_interval = np.array([k[0] for k in knots], dtype=int)
-        self.knot_tau = np.array([k[1] for k in knots], dtype=float)
-        self.knot_pair = np.array([k[2] for k in knots], dtype=int)
+        knots = np.array(knots, dtype=float).reshape(-1, 3)
+        knot_pair = knots[:, 2].astype(int)
+        self.collision_knots = CollisionKnots(
+            col, self.chain, interval=knots[:, 0].astype(int), tau=knots[:, 1], pair=knot_pair,
+            lower=pair_margin[knot_pair] + (KNOT_CLEARANCE if sip else 0.0),
+            name="collision_knot" if sip else "collision", **common)
         self.knot_first = self.m_rows
-        if knots:
-            self._rows_lb.append((pair_margin[self.knot_pair] + (KNOT_CLEARANCE if sip else 0.0)) * COLLISION_SCALE)
-            self._rows_ub.append(np.full(len(knots), np.inf))
-            self._row_info.append(("collision_knot" if sip else "collision", -1, tuple(self.collision.names), None,
-                                   self.m_rows))
-            self.m_rows += len(knots)
-        # region: in-plane coordinates of a partially defined contact where it is created
-        spans = sc.contact_spans()
-        self.regions = [(r, spans[c][0] * m, robot.frame_id(sc.contacts[c].surface))
-                        for c, r in contact_regions(sc).items()]
-        self.region_first = self.m_rows
-        if self.regions:
-            half = np.concatenate([r.half - REGION_MARGIN for r, _, _ in self.regions]) * COLLISION_SCALE
-            self._rows_lb.append(-half)
-            self._rows_ub.append(half)
-            self._row_info.append(("region", -1, tuple(f"{r.contact}.{a}" for r, _, _ in self.regions
-                                                       for a in ("u", "v")), None, self.m_rows))
-            self.m_rows += half.size
-        self._pin_data = robot.model.createData()
-        # the rows of pipeline.sip.family's protocol, in this order: load_transfer (share "gamma": each contact's
-        # weight continuous across the phase boundaries; sip.load_transfer linear: each phase's total weight the
-        # same at both ends, the shares linear in time), the caller's families in their order, rest at the end
-        self.load_transfer = self._share_links() if self.share == "gamma" else []
-        self.share_sums = ([self.vars.beta[k] for k in range(K)] if sc.sip.load_transfer == "linear" else [])
-        own = [LoadTransfer(self.load_transfer, self.share_sums, m)] if self.load_transfer or self.share_sums else []
-        for fam in families:
-            if fam.name in FAMILIES:
-                raise ValueError(f"constraint family {fam.name!r}: a name of the problem's own "
-                                 f"({', '.join(FAMILIES)})")
-        rest = EndAtRest(free, [initial.dof_names[int(d)] for d in free])
-        self.families: list[tuple[ConstraintFamily, int]] = []      # (family, first row)
-        self.lt_first = self.m_rows
-        for fam in own + list(families) + [rest]:
-            lo, hi = (np.asarray(b, dtype=float) for b in fam.bounds())
-            labels = tuple(fam.labels())
-            if lo.shape != (len(labels),) or hi.shape != (len(labels),):
-                raise ValueError(f"constraint family {fam.name!r}: bounds {lo.shape} / {hi.shape} for "
-                                 f"{len(labels)} rows")
-            self._rows_lb.append(lo)
-            self._rows_ub.append(hi)
-            self._row_info.append((fam.name, -1, labels, None, self.m_rows))
-            self.families.append((fam, self.m_rows))
-            self.m_rows += len(labels)
-        self.rest_first = self.families[-1][1]
-        self.m = self.m_rows
-        self.g_lb = np.concatenate(self._rows_lb)
-        self.g_ub = np.concatenate(self._rows_ub)
-        self.intervals_per_phase = m
-        self._structure = self._build_structure()
-        self._hess_structure, self._hess_map = self._build_hessian_structure()
-        self._second_order = self._build_second_order() if options.hessian == "exact" else None
-        self._key: bytes | None = None
+        if knot_pair.size:
+            self._add_family(self.collision_knots)
+        cm, ck = self.collision_minima, self.collision_knots
+        self.col_interval, self.col_pair, self.col_transition = cm.interval, cm.pair, cm.transition
+        self.knot_interval, self.knot_tau, self.knot_pair = ck.interval, ck.tau, ck.pair
+
+    def _add_family(self, fam: ConstraintFamily) -> None:
+        """Append the rows of ``fam`` (:mod:`pipeline.sip.family`'s protocol) after the rows so far."""
+        lo, hi = (np.asarray(b, dtype=float) for b in fam.bounds())
+        labels = tuple(fam.labels())
+        if lo.shape != (len(labels),) or hi.shape != (len(labels),):
+            raise ValueError(f"constraint family {fam.name!r}: bounds {lo.shape} / {hi.shape} for "
+                             f"{len(labels)} rows")
+        self._rows_lb.append(lo)
+        self._rows_ub.append(hi)
+        self._row_info.append((fam.name, -1, labels, None, self.m_rows))
+        self.families.append((fam, self.m_rows))
+        self.m_rows += len(labels)
 
     def _contact_tolerances(self, kern) -> np.ndarray:
         """(r,) the ``contact`` rows' bounds of phase kernel ``kern`` before scaling: ``contact_tol`` [m, rad] for a
@@ -580,15 +580,6 @@ class SipProblem:
         rows = np.concatenate([np.concatenate(parts, axis=0), H > 0], axis=1)      # (r, C) per residual row
         return np.repeat(rows, ncoef, axis=0)
 
-    def _collision_mask(self, pairs=None) -> np.ndarray:
-        """(n_entries, 4 nf + K) pattern of the collision rows of ``pairs`` (default: the entries'): the DoFs
-        supporting either body of the pair (environment bodies: none), and every duration."""
-        col = self.collision
-        per_pair = np.array([self._support_dofs(np.concatenate([col._joint_a[pr], col._joint_b[pr]]))
-                             for pr in col._prims]).reshape(col.n_pairs, -1)
-        m = per_pair[self.col_pair if pairs is None else pairs]             # (ne, nf)
-        return np.concatenate([np.tile(m, (1, 4)), np.ones((m.shape[0], self.K), dtype=bool)], axis=1)
-
     def _build_structure(self):
         rows, cols = [], []
         for fam, k, labels, ncoef, first in self._row_info:
@@ -598,33 +589,6 @@ class SipProblem:
                 rows.append(np.broadcast_to(blk.rows[:, :, None], shape)[blk.entries])
                 cols.append(np.broadcast_to(blk.cols[:, None, :], shape)[blk.entries])
         V = self.vars
-        nvd = self.vel_dofs.size
-        # velocity row (r, i): ctrl r and r+1 of DoF i, and every duration
-        for r in range(self.n_ctrl - 1):
-            for i in range(nvd):
-                row = self.vel_rows[r, i]
-                cs = np.concatenate([V.ctrl[[r, r + 1], self.vel_dofs[i]], V.durations])
-                rows.append(np.full(cs.size, row))
-                cols.append(cs)
-        # collision entry e: ctrl j..j+3 of every free DoF and every duration
-        j = self.col_interval
-        nf = V.free_dofs.size
-        ce = np.concatenate([V.ctrl[j[:, None] + np.arange(4)].reshape(j.size, 4 * nf),
-                             np.broadcast_to(V.durations, (j.size, self.K))], axis=1)
-        self._col_mask = self._collision_mask()
-        rows.append(np.broadcast_to((self.col_first + np.arange(j.size))[:, None], ce.shape)[self._col_mask])
-        cols.append(ce[self._col_mask])
-        jk = self.knot_interval
-        ck = np.concatenate([V.ctrl[jk[:, None] + np.arange(4)].reshape(jk.size, 4 * nf),
-                             np.broadcast_to(V.durations, (jk.size, self.K))], axis=1)
-        self._knot_mask = self._collision_mask(self.knot_pair)
-        rows.append(np.broadcast_to((self.knot_first + np.arange(jk.size))[:, None], ck.shape)[self._knot_mask])
-        cols.append(ck[self._knot_mask])
-        for i, (_, j0, _) in enumerate(self.regions):
-            cs = np.concatenate([V.ctrl[j0:j0 + 4].ravel(), V.durations])
-            for a in range(2):
-                rows.append(np.full(cs.size, self.region_first + 2 * i + a))
-                cols.append(cs)
         self._family_nnz = []
         for fam, first in self.families:
             fr, fc = (np.asarray(a, dtype=int) for a in fam.jacobian_structure(V))
@@ -637,8 +601,9 @@ class SipProblem:
         return self._structure
 
     def _build_hessian_structure(self):
-        """Upper-triangle pattern of the Gauss-Newton Hessian: the torque-block columns of every interval
-        (sorted ascending by construction), plus the full diagonal."""
+        """Upper-triangle pattern of the Hessian: the torque-block columns of every interval (sorted ascending by
+        construction), the families' curvature entries and the full diagonal. Returns ((rows, cols), map): the
+        pattern, sorted, and each torque-block entry's position in it (the Gauss-Newton and exact blocks)."""
         pairs = []
         for (fam, k), blk in self.blocks.items():
             if fam != "torque":
@@ -646,6 +611,7 @@ class SipProblem:
             C = blk.cols.shape[1]
             a, b = np.triu_indices(C)
             pairs.append(np.stack([blk.cols[:, a].ravel(), blk.cols[:, b].ravel()], axis=1))
+        n_block = sum(p.shape[0] for p in pairs)                  # the blocks' entries, mapped by _hess_map
         for fam, _ in self.families:                    # the families' curvature (none for linear ones)
             hr, hc = (np.asarray(a, dtype=int) for a in fam.hessian_structure(self.vars))
             pairs.append(np.stack([np.minimum(hr, hc), np.maximum(hr, hc)], axis=1))
@@ -654,7 +620,6 @@ class SipProblem:
         allp = np.concatenate(pairs)
         key = allp[:, 0] * self.n + allp[:, 1]
         uniq, inv = np.unique(key, return_inverse=True)
-        n_block = allp.shape[0] - self.n
         return (uniq // self.n, uniq % self.n), inv[:n_block]
 
     def _build_second_order(self):
@@ -690,20 +655,25 @@ class SipProblem:
             lam = np.asarray(lam_g, dtype=float)
             blocks = self.exact_hessian_blocks(x, obj_factor, lam)
             out = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
-            for r, c, v in (self._velocity_hessian(x, lam), self._collision_hessian(x, lam),
-                            self._family_hessian(x, lam)):
-                np.add.at(out, self._hess_index(r, c), v)
+            r, c, v = self._family_hessian(x, lam)
+            np.add.at(out, self._hess_index(r, c), v)
             return out
-        blocks = self._evaluate(x)[4]
+        blocks = self.evaluation(x).gauss_newton
         vals = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
         return obj_factor * vals
 
     def _family_hessian(self, x, lam):
-        """Curvature of the caller's families (:mod:`pipeline.sip.family`): (rows, cols, values)."""
+        """Curvature of the families (:mod:`pipeline.sip.family`), in row order: (rows, cols, values)."""
         rows, cols, vals = [np.zeros(0, dtype=int)], [np.zeros(0, dtype=int)], [np.zeros(0)]
         if self.families:
-            at = FamilyInput(x=x, plan=self.unpack(x))
+            at = self.evaluation(x).at
             for fam, first in self.families:
+                if hasattr(fam, "hessian_entries"):             # entries inside its declared envelope
+                    hr, hc, hv = fam.hessian_entries(at, lam[first: first + len(fam.labels())])
+                    rows.append(np.asarray(hr, dtype=int))
+                    cols.append(np.asarray(hc, dtype=int))
+                    vals.append(np.asarray(hv, dtype=float))
+                    continue
                 hr, hc = fam.hessian_structure(self.vars)
                 if len(hr):
                     rows.append(np.asarray(hr, dtype=int))
@@ -724,204 +694,6 @@ class SipProblem:
             raise RuntimeError("Hessian entry outside the declared pattern")
         return pos
 
-    def _collision_hessian(self, x, lam, *, rel_threshold: float = 1e-6):
-        """Curvature of the collision, collision_knot and region rows; (rows, cols, values), upper triangle.
-
-        Collision rows, row = sat(d(q(x))) at the argmin tau* (the knot's tau for collision_knot):
-
-            Hess row = sat'(d) [Z^T H_q Z + (dN/dT terms) - g_tau g_tau^T / d_tautau] + sat''(d) g g^T
-
-        with H_q the distance's Hessian in q at fixed tau
-        (:meth:`pipeline.collision.distance.CollisionModel.core_hessian`: the core points fixed in their bodies, the
-        normal's turning, the witnesses sliding on their segments, faces and edges; exact wherever the witness features
-        do not change), Z = dq/dx (the control points of the supporting DoFs and the local durations), the mixed and
-        second duration terms of the basis through dd/dq, and g = dd/dx. The middle term is the motion of an interior
-        argmin (implicit function theorem on dd/dtau = 0: the minimum of a family is less curved than its members):
-        g_tau = dg/dtau and d_tautau by central differences in tau of the distance and its Danskin gradient
-        (:data:`ARGMIN_STEP`), d_tautau floored at :data:`ARGMIN_MIN_CURVATURE`; no term for an argmin at an interval
-        end (it does not move) nor at a kink in tau (:data:`ARGMIN_SMOOTHNESS`). Region rows: the in-plane coordinates
-        of a frame point, exact. Entries whose weight is below ``rel_threshold`` times the largest are skipped."""
-        from pipeline.sip.second_order import PointHessian
-
-        self._evaluate(x)
-        empty = (np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0))
-        if getattr(self, "_point_hessian", None) is None:
-            self._point_hessian = PointHessian(self.robot.model)
-        plan = self.unpack(x)
-        layout = SplineLayout(plan.durations, self.intervals_per_phase)
-        mins = self._col_mins                     # None without interval minima (the grid)
-        items: list[_CurvatureItem] = []
-        lam_c = lam[self.col_first: self.col_first + self.col_interval.size] * COLLISION_SCALE
-        for e in (np.flatnonzero(mins.active & (lam_c != 0.0)) if mins is not None else ()):
-            items.append(_CurvatureItem(lam_c[e], int(mins.interval[e]), float(mins.tau[e]), int(mins.prim[e]),
-                                        mins.witness_a[e], mins.witness_b[e], mins.normal[e], float(mins.value[e]),
-                                        mins.grad_ctrl[e].sum(axis=0), self._col_mask[e], int(mins.pair[e])))
-        if self.knot_interval.size:
-            kw, kgq, kval = self._knot_witness, self._knot_gq, self._knot_value
-            lam_k = lam[self.knot_first: self.knot_first + self.knot_interval.size] * COLLISION_SCALE
-            for i in np.flatnonzero(lam_k != 0.0):
-                items.append(_CurvatureItem(lam_k[i], int(self.knot_interval[i]), float(self.knot_tau[i]),
-                                            int(kw["prim"][i]), kw["pa"][i], kw["pb"][i], kw["n"][i], float(kval[i]),
-                                            kgq[i], self._knot_mask[i], -1))
-        rows, cols, vals = [], [], []
-        if items:
-            _, d1, d2 = self._saturate(np.array([it.d for it in items]))
-            lam_all = np.array([it.lam for it in items])
-            w1, w2 = lam_all * d1, lam_all * d2
-            big = (np.abs(w1) + np.abs(w2)) > rel_threshold * max(1e-30, float(np.max(np.abs(w1) + np.abs(w2))))
-            sel = np.flatnonzero(big)
-            h = ARGMIN_STEP
-            moving = [i for i in sel if items[i].pair >= 0 and 2 * h <= items[i].tau <= 1.0 - 2 * h and w1[i] != 0.0]
-            g_tau, d_tt = self._argmin_derivatives(plan, layout, [items[i] for i in moving], h)
-            argmin = dict(zip(moving, zip(g_tau, d_tt)))
-            core = self.collision.core_hessian
-            for i in sel:
-                it = items[i]
-                idx, H, g = self._spline_point_hessian(
-                    plan, layout, it.interval, it.tau,
-                    lambda q: core(q, it.prim, it.witness_a, it.witness_b, it.normal, self._point_hessian), w1[i],
-                    it.gq, it.mask)
-                H += w2[i] * np.outer(g, g)
-                if i in argmin and argmin[i][0] is not None:
-                    gt, dtt = argmin[i]
-                    H -= w1[i] * np.outer(gt, gt) / max(dtt, ARGMIN_MIN_CURVATURE)
-                a_, b_ = np.triu_indices(idx.size)
-                rows.append(idx[a_])
-                cols.append(idx[b_])
-                vals.append(H[a_, b_])
-        if self.regions:
-            lam_r = lam[self.region_first: self.region_first + 2 * len(self.regions)] * COLLISION_SCALE
-            mask = np.ones(self.vars.free_dofs.size, dtype=bool)
-            for i, (reg, j0, fid) in enumerate(self.regions):
-                lr = lam_r[2 * i: 2 * i + 2]
-                if not np.any(lr):
-                    continue
-                direction = lr @ reg.axes                              # the rows' weighted in-plane axes
-                idx, H, _ = self._spline_point_hessian(plan, layout, j0, 0.0,
-                                                       lambda q: self._frame_point_hessian(q, fid, direction), 1.0,
-                                                       lr @ self._region_jac_q[i], mask)
-                a_, b_ = np.triu_indices(idx.size)
-                rows.append(idx[a_])
-                cols.append(idx[b_])
-                vals.append(H[a_, b_])
-        if not rows:
-            return empty
-        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-
-    def _frame_point_hessian(self, q, fid, direction):
-        """Hessian in q of ``direction . p`` for the origin p of frame ``fid``."""
-        import pinocchio as pin
-
-        model, data = self.robot.model, self._pin_data
-        pin.framesForwardKinematics(model, data, q)
-        joint = int(model.frames[fid].parentJoint)
-        return self._point_hessian(joint, q, data.oMi[joint].actInv(data.oMf[fid].translation), direction)
-
-    def _local_durations(self, k: int) -> list[int]:
-        """The phases whose durations move the basis in phase k's intervals: its own and its neighbours."""
-        return [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
-
-    @staticmethod
-    def _x_gradient(b, Pc, gq, dofs, tl):
-        """ds/dx of s(q(interval, tau)) from ds/dq ``gq`` (nv,): the 4 control points of ``dofs`` (control-point
-        major), then the durations ``tl``; ``b`` the basis at (interval, tau), ``Pc`` its 4 control points."""
-        return np.concatenate([np.outer(b.N[0, 0], gq[dofs]).ravel(), (gq @ (Pc.T @ b.dN_dT[0, 0]))[tl]])
-
-    def _spline_point_hessian(self, plan, layout, j, tau, hessian_q, weight, gq, sup):
-        """Hessian in x of ``weight * s(q(x))`` for a function s of the posture q = q(interval j, tau) = N(T) P:
-        its curvature in q (``hessian_q(q)``, (nv, nv)) through dq/dx, the mixed control point / duration terms
-        (dN/dT) and the basis' curvature in the durations, both through ``gq`` = ds/dq (nv,) (before ``weight``);
-        ``sup``: the supporting DoFs (a mask over the free DoFs). Returns ``(idx, H, g)``: the x indices
-        (supporting control points, then the neighbouring phases' durations), the dense block and ds/dx in that
-        order."""
-        V, free, model = self.vars, self.vars.free_dofs, self.robot.model
-        tl = self._local_durations(j // self.intervals_per_phase)
-        dofs = free[sup[:free.size]]
-        b = layout.basis(j, np.array([tau]), 0)
-        Pc = plan.ctrl[b.ctrl]
-        Hq = hessian_q(b.N[0, 0] @ Pc)
-        L = 4 * dofs.size + len(tl)
-        Z = np.zeros((model.nv, L))
-        for c in range(4):
-            Z[dofs, c * dofs.size + np.arange(dofs.size)] = b.N[0, 0][c]
-        Z[:, 4 * dofs.size:] = Pc.T @ b.dN_dT[0, 0][:, tl]
-        g = self._x_gradient(b, Pc, gq, dofs, tl)
-        H = weight * (Z.T @ Hq @ Z)
-        # q = N(T) P: grad_q s . d2q/dP dT (mixed) and . d2q/dT2 (the basis' curvature in the durations)
-        M = weight * (b.dN_dT[0, 0][:, tl][:, None, :] * gq[dofs][None, :, None]).reshape(4 * dofs.size, -1)
-        H[:4 * dofs.size, 4 * dofs.size:] += M
-        H[4 * dofs.size:, :4 * dofs.size] += M.T
-        d2N = self._basis_duration_hessian(plan.durations, [j], tl, np.array([tau]), 0)[0, 0, 0]
-        H[4 * dofs.size:, 4 * dofs.size:] += weight * np.einsum("cKL,cv,v->KL", d2N, Pc, gq)
-        idx = np.concatenate([V.ctrl[j:j + 4][:, sup[:free.size]].ravel(), V.durations[tl]])
-        return idx, H, g
-
-    def _argmin_derivatives(self, plan, layout, items, h):
-        """For interval-minimum items (see :meth:`_collision_hessian`): d g/dtau in the items' x order and
-        d2 d/dtau2 at tau*, by central differences of width ``h`` (normalized time) of the distance and its
-        Danskin gradient. A minimum at a kink in tau (a witness changing features there: the distance's second
-        differences at h and 2 h differ, twice as large at h for a V) gets ``None``: its argmin stays at the kink
-        (no term). Returns (list of (L,) arrays or None, (m,) array)."""
-        if not items:
-            return [], np.zeros(0)
-        free = self.vars.free_dofs
-        pairs = np.repeat([it.pair for it in items], 2)
-
-        def at(offset):                                   # bases and postures at tau* - offset, tau* + offset
-            bases = [layout.basis(it.interval, np.array([it.tau + sgn * offset]), 0) for it in items for sgn in (-1, 1)]
-            return bases, np.array([b.N[0, 0] @ plan.ctrl[b.ctrl] for b in bases])
-
-        _, q2 = at(2 * h)
-        v2, _ = self.collision.distance_gradients(q2, pairs, gradients=False)   # only for the kink test
-        bases, q1 = at(h)
-        v1, gq = self.collision.distance_gradients(q1, pairs)
-        g_tau, d_tt = [], np.empty(len(items))
-        for m, it in enumerate(items):
-            d_tt[m] = (v1[2 * m] - 2.0 * it.d + v1[2 * m + 1]) / (h * h)
-            d_tt2 = (v2[2 * m] - 2.0 * it.d + v2[2 * m + 1]) / (4.0 * h * h)
-            if not abs(d_tt[m] - d_tt2) <= ARGMIN_SMOOTHNESS * max(abs(d_tt2), ARGMIN_MIN_CURVATURE):
-                g_tau.append(None)
-                continue
-            tl = self._local_durations(it.interval // self.intervals_per_phase)
-            dofs = free[it.mask[:free.size]]
-            gs = [self._x_gradient(bases[s], plan.ctrl[bases[s].ctrl], gq[s], dofs, tl) for s in (2 * m, 2 * m + 1)]
-            g_tau.append((gs[1] - gs[0]) / (2.0 * h))
-        return g_tau, d_tt
-
-    def _velocity_hessian(self, x, lam):
-        """Curvature of the velocity rows R = w(T) (P[r+1] - P[r]) / limit, w = 3 / (u[r+4] - u[r+1]), knots u
-        linear in T: d2/dP dT = +-dw/dT, d2/dT2 = (6 / den^3) dden dden^T (P[r+1] - P[r]); (rows, cols, values),
-        upper triangle."""
-        V, free = self.vars, self.vars.free_dofs
-        plan = self.unpack(x)
-        layout = SplineLayout(plan.durations, self.intervals_per_phase)
-        u, du = layout.knots, layout.dknots_dT                            # (n_knots,), (n_knots, K)
-        n_r = self.n_ctrl - 1
-        i = np.arange(n_r)
-        den = u[i + 4] - u[i + 1]
-        dden = du[i + 4] - du[i + 1]                                      # (n_r, K)
-        lv = lam[self.vel_rows] / self.vel_limit[None, :]                 # (n_r, nvd)
-        dofs = free[self.vel_dofs]
-        diff = plan.ctrl[1:, dofs] - plan.ctrl[:-1, dofs]                 # (n_r, nvd)
-        dw = -3.0 / den[:, None] ** 2 * dden                              # (n_r, K)
-        rows, cols, vals = [], [], []
-        K = self.K
-        for sgn, c_off in ((1.0, 1), (-1.0, 0)):
-            pidx = V.ctrl[i + c_off][:, self.vel_dofs]                    # (n_r, nvd)
-            v = sgn * lv[:, :, None] * dw[:, None, :]                     # (n_r, nvd, K)
-            nz = np.abs(dw[:, None, :]) > 0
-            nz = np.broadcast_to(nz, v.shape)
-            rows.append(np.broadcast_to(pidx[..., None], v.shape)[nz])
-            cols.append(np.broadcast_to(V.durations[None, None, :], v.shape)[nz])
-            vals.append(v[nz])
-        tt = np.einsum("r,rK,rL,r->KL", 6.0 / den ** 3, dden, dden, np.sum(lv * diff, axis=1))
-        a, b = np.triu_indices(K)
-        keep = tt[a, b] != 0.0
-        rows.append(V.durations[a[keep]])
-        cols.append(V.durations[b[keep]])
-        vals.append(tt[a, b][keep])
-        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-
     def exact_hessian_blocks(self, x, sigma: float, lam: np.ndarray) -> np.ndarray:
         """Per interval, the Hessian of ``sigma f + lam . g`` over the interval's columns (the torque block's: its 4
         control points of every free DoF, the phase's beta, the local durations), upper triangles concatenated
@@ -939,17 +711,15 @@ class SipProblem:
           control-point/duration terms of the basis (grad_z l . d2z/dP dT) and the cost's h = T/m factor;
         - approximated: d2z/dT2 by the interior-interval scaling (v ~ 1/T, a ~ 1/T^2: 2 v/T^2, 6 a/T^2, own phase);
         - left out: the jerk cost's curvature beyond Gauss-Newton. The velocity, collision and region rows'
-          curvature is added by :meth:`hessian_values` (:meth:`_velocity_hessian`, :meth:`_collision_hessian`).
+          curvature is added by :meth:`hessian_values` (the families' own, :meth:`_collision_hessian`).
         """
         from pipeline.model.contact import friction_values
 
-        self._evaluate(x)
-        evs = self._cache_ev
+        evs = self.evaluation(x).kernel
         K, m, nq = self.K, self.intervals_per_phase, self.poly.order + 1
         plan = self.unpack(x)
         layout = SplineLayout(plan.durations, m)
         h = plan.durations / m
-        a_w = self.scenario.cost.torque
         out = []
         for k in range(K):
             kern, ev, sh = self.kernels[k], evs[k], self._second_order[k]
@@ -967,10 +737,9 @@ class SipProblem:
                 lam_rows[blk.keep] = lam[blk.rows[blk.keep]]
                 lam_c = lam_rows.reshape(m, width, Mmap.shape[0])
                 mus[fam] = (np.einsum("mrc,ci->mir", lam_c, Mmap) * self._row_scale(fam, kern)).reshape(n, width)
-            wcost = np.tile(sigma * a_w * h[k] * self.w_quad, m)                 # (n,) weight of |tau|^2
-            tau = se.torque.value
+            cost_w, cost_gn = self.cost.torque_node_terms(sigma, h[k], se.torque.value, se.torque.jac)
             Jt = se.torque.jac                                                    # (n, 30, nz)
-            mu_tau = mus["torque"] + 2.0 * wcost[:, None] * tau
+            mu_tau = mus["torque"] + cost_w
             F = se.friction_force.value.reshape(n, npt, 3)                       # what the friction rows are on
             JF = se.friction_force.jac                                            # (n, 3 np, nz)
             _, dg_dF = friction_values(kern.contacts, F)                          # (n, np, kf, 3)
@@ -984,10 +753,10 @@ class SipProblem:
             # first and second derivative at the knot); 1 / nq of the samples saved
             keep, into = self._shared_nodes(m, nq)
             Hz = np.zeros((n, sh.nz, sh.nz))
-            mu_tau_h = mu_tau if self.options.cost_curvature == "exact" else mus["torque"]
+            mu_tau_h = mu_tau if self.cost.curvature == "exact" else mus["torque"]
             Hz[keep] = sh.hessian(z[keep], *(self._merge_weights(w, into, keep.size)
                                              for w in (mu_tau_h, nu, mus["contact"])))  # (n, nz, nz)
-            Hz += 2.0 * wcost[:, None, None] * (np.swapaxes(Jt, 1, 2) @ Jt)
+            Hz += cost_gn
             if kern.contacts.friction_form == "cone":
                 pc = kern.contacts.point_contact
                 Re = kern.contacts.env_rotation[pc]                               # (np, 3, 3)
@@ -1031,36 +800,13 @@ class SipProblem:
         X = np.einsum("rsc,sci->rsi", N, Pa)
         return X[0], X[1], X[2], ev.beta
 
-    def _basis_duration_hessian(self, T, js, tl, taus, order: int, eps: float = 1e-6) -> np.ndarray:
-        """d2 N / dT_a dT_b for a, b in ``tl`` of the intervals ``js`` at normalized times ``taus``, orders 0..order:
-        (len(js), order + 1, len(taus), 4, nt, nt), by central differences of the exact dN_dT. The shifted layouts
-        are built once per duration vector T (the Hessian of one x asks for them from every phase and collision
-        entry)."""
-        key = T.tobytes()
-        if getattr(self, "_shifted_key", None) != key:
-            self._shifted_key, self._shifted = key, {}
-        m = self.intervals_per_phase
-        out = np.zeros((len(js), order + 1, len(taus), 4, len(tl), len(tl)))
-        for b_i, kb in enumerate(tl):
-            if kb not in self._shifted:
-                step = eps * max(1.0, T[kb])
-                lo_T, hi_T = T.copy(), T.copy()
-                lo_T[kb] -= step
-                hi_T[kb] += step
-                self._shifted[kb] = (SplineLayout(lo_T, m), SplineLayout(hi_T, m), step)
-            lo, hi, step = self._shifted[kb]
-            for jj, j in enumerate(js):
-                d = (hi.basis(int(j), taus, order).dN_dT - lo.basis(int(j), taus, order).dN_dT) / (2.0 * step)
-                out[jj, :, :, :, :, b_i] = d[..., tl]
-        return 0.5 * (out + np.swapaxes(out, -1, -2))
-
     def _chain_hessian(self, k, ev, layout, plan, Hz, gz, sigma):
         """Node Hessians Hz (n, nz, nz) and gradients gz (n, nz) of phase k chained to each interval's columns,
         plus the duration terms (see :meth:`exact_hessian_blocks`); returns the upper triangles, (m * C(C+1)/2,)."""
         m, free = self.intervals_per_phase, self.vars.free_dofs
         nv, nf, nq = self.robot.nv, free.size, self.poly.order + 1
         nc = self.kernels[k].nc
-        tl = self._local_durations(k)
+        tl = self.chain.local_durations(k)
         C = 4 * nf + 2 * nc + len(tl)
         nz = 3 * nv + nc
         js = np.arange(k * m, (k + 1) * m)
@@ -1068,11 +814,10 @@ class SipProblem:
         lin = np.stack((1.0 - sig, sig), axis=-1)                             # (n, 2)
         T = plan.durations
         h = T / m
-        a_w, b_w = self.scenario.cost.torque, self.scenario.cost.jerk
         res = []
         iu = np.triu_indices(C)
         # (m, 4, 1 + nq, 4, nt, nt): at tau = 0.5 (index 0, for the constant jerk) and at the Lobatto nodes
-        d2N = self._basis_duration_hessian(plan.durations, js, tl, np.concatenate([[0.5], self.tau]), 3)
+        d2N = self.chain.basis_duration_hessian(plan.durations, js, tl, np.concatenate([[0.5], self.tau]), 3)
         for jj, j in enumerate(js):
             b = layout.basis(int(j), self.tau, 2)                             # N (3, nq, 4), dN_dT (3, nq, 4, K)
             b3 = layout.basis(int(j), np.array([0.5]), 3)
@@ -1100,46 +845,21 @@ class SipProblem:
             d2X = np.einsum("oicKL,cv->oivKL", d2N[jj, :3, 1:], Pa)                     # (3, nq, nv, nt, nt)
             gq = gz[sl, :3 * nv].reshape(nq, 3, nv).transpose(1, 0, 2)         # (3, nq, nv)
             H[4 * nf + 2 * nc:, 4 * nf + 2 * nc:] += np.einsum("oiv,oivKL->KL", gq, d2X)
-            t_own = 4 * nf + 2 * nc + tl.index(k)
-            # cost = h_k S(x): the h factor's cross terms (1/m) dS/dx, both ways
-            dS = np.zeros(C)
-            for fam_name, weight in (("cost_torque", a_w), ("cost_jerk", b_w)):
-                fa = getattr(ev, fam_name)
-                wk = sigma * weight * self.w_quad                             # (nq,)
-                dS[:4 * nf] += np.einsum("i,icx->cx", wk, fa.d_ctrl[sl, 0][..., free]).ravel()
-                if fa.d_beta.size:
-                    dS[4 * nf: 4 * nf + 2 * nc] += np.einsum("i,ix->x", wk, fa.d_beta[sl, 0].reshape(nq, -1))
-                dS[4 * nf + 2 * nc:] += np.einsum("i,iK->K", wk, fa.d_T[sl, 0][:, tl])
-            H[t_own, :] += dS / m
-            H[:, t_own] += dS / m
-            # jerk cost b h |jerk|^2, jerk = N3(T) P (constant over the interval): Gauss-Newton, plus the basis
-            # curvature in the durations (mixed and second) weighted by the gradient 2 b h jerk
-            jk = ev.jerk
-            nj = len(self.kernels[k].torque_rows)                            # actuated joints
-            Jj = np.zeros((nj, C))
-            Jj[:, :4 * nf] = jk.d_ctrl[sl][0][..., free].reshape(nj, -1)
-            Jj[:, 4 * nf + 2 * nc:] = jk.d_T[sl][0][:, tl]
-            H += (2.0 * sigma * b_w * h[k]) * (Jj.T @ Jj)
-            gj = np.zeros(nv)
-            gj[self.kernels[k].vi] = 2.0 * sigma * b_w * h[k] * jk.value[sl][0]
-            Mj = np.einsum("f,cK->cfK", gj[free], b3.dN_dT[3, 0][:, tl])
-            H[:4 * nf, 4 * nf + 2 * nc:] += Mj.reshape(4 * nf, -1)
-            H[4 * nf + 2 * nc:, :4 * nf] += Mj.reshape(4 * nf, -1).T
-            H[4 * nf + 2 * nc:, 4 * nf + 2 * nc:] += np.einsum("v,cKL,cv->KL", gj, d2N[jj, 3, 0], Pa)
+            self.cost.add_interval_curvature(H, ev, sl, sigma, k, h[k], nf=nf, nc=nc, tl=tl, nv=nv,
+                                             actuated=self.kernels[k].vi, Pa=Pa, b3=b3, d2N_jerk=d2N[jj, 3, 0])
             res.append(H[iu])
         return np.concatenate(res)
 
     # -------------------------------------------------------------------- evaluation
-    def _evaluate(self, x: np.ndarray):
-        key = x.tobytes()
-        if key == self._key:
-            return self._cache
-        V, K, m = self.vars, self.K, self.intervals_per_phase
+    def evaluation(self, x: np.ndarray) -> SipData:
+        """The evaluation of everything at x (:class:`SipData`); the last one is kept, so the values and
+        derivatives IPOPT asks for at one iterate are computed once."""
+        key = np.asarray(x, dtype=float).tobytes()
+        if self._data is not None and self._data.key == key:
+            return self._data
+        K, m = self.K, self.intervals_per_phase
         plan = self.unpack(x)
         layout = SplineLayout(plan.durations, m)
-        P = plan.ctrl
-        nq = self.poly.order + 1
-        free = V.free_dofs
         g = np.zeros(self.m_rows)
         jac_parts = []
         f = 0.0
@@ -1147,114 +867,21 @@ class SipProblem:
         hess_parts = []
         evs = []
         grad = np.zeros(self.n)
-        a_w, b_w, c_w = self.scenario.cost.torque, self.scenario.cost.jerk, self.scenario.cost.duration
         h = plan.durations / m                                            # (K,) interval lengths
         for k in range(K):
-            kern = self.kernels[k]
             js = np.arange(k * m, (k + 1) * m)
-            ev = kern.evaluate_intervals(layout, P, plan.beta[k], js, self.tau,
-                                         families=("torque", "friction", "contact", "cost_torque", "cost_jerk",
-                                                   "jerk"))
+            ev = self.kernels[k].evaluate_intervals(layout, plan.ctrl, plan.beta[k], js, self.tau,
+                                                    families=("torque", "friction", "contact", "cost_torque",
+                                                              "cost_jerk", "jerk"))
             evs.append(ev)
-            tlocal = self._local_durations(k)
             if self.options.hessian == "gauss-newton":
-                # Gauss-Newton blocks over the torque-block columns (ctrl j..j+3 x free, beta_k, local durations);
-                # the exact Hessian has its own (exact_hessian_blocks), L-BFGS none
-                tq = ev.torque
-                r30 = tq.value.shape[1]
-                Jt = np.concatenate([tq.d_ctrl[..., free].reshape(m, nq, r30, -1), tq.d_beta.reshape(m, nq, r30, -1),
-                                     tq.d_T[..., tlocal].reshape(m, nq, r30, -1)], axis=3)       # (m, nq, 30, C)
-                G = (2.0 * a_w * h[k]) * np.einsum("q,mqrc,mqrd->mcd", self.w_quad, Jt, Jt)
-                jk = ev.jerk
-                Jj = np.concatenate([jk.d_ctrl[..., free].reshape(m, nq, r30, -1)[:, 0],
-                                     np.zeros((m, r30, Jt.shape[3] - 4 * free.size - len(tlocal))),
-                                     jk.d_T[..., tlocal].reshape(m, nq, r30, -1)[:, 0]], axis=2)   # (m, 30, C)
-                G += (2.0 * b_w * h[k]) * np.einsum("mrc,mrd->mcd", Jj, Jj)
-                iu = np.triu_indices(G.shape[1])
-                hess_parts.append(G[:, iu[0], iu[1]].ravel())
-            for fam in ("torque", "friction", "contact"):
-                if (fam, k) not in self.blocks:
-                    continue
-                fa = getattr(ev, fam)
-                M = self.map_contact if fam == "contact" else self.map_ineq
-                scale = self._row_scale(fam, kern)                        # (r,)
-                r = fa.value.shape[1]
-                val = fa.value.reshape(m, nq, r) * scale
-                dc = fa.d_ctrl[..., free].reshape(m, nq, r, -1) * scale[:, None]
-                db = fa.d_beta.reshape(m, nq, r, -1) * scale[:, None]
-                dt = fa.d_T[..., tlocal].reshape(m, nq, r, -1) * scale[:, None]
-                coef = np.einsum("ci,mir->mrc", M, val)                   # (m, r, ncoef)
-                parts = [np.einsum("ci,mirx->mrcx", M, d) for d in (dc, db, dt)]
-                if fam == "contact" and self.held:
-                    # a held row: residual - its variable, in every coefficient (Bernstein and monomial maps of a
-                    # constant: the constant in every Bernstein coefficient, in the 0th monomial one)
-                    hcols, H = self._hold_columns(k)
-                    c0 = M.sum(axis=1)                                     # (ncoef,) the map of a constant 1
-                    coef -= (scale * (H @ x[hcols]))[None, :, None] * c0[None, None, :]
-                    parts.append(np.broadcast_to(-(scale[:, None] * H)[None, :, None, :] * c0[None, None, :, None],
-                                                 (m, r, M.shape[0], hcols.size)))
-                blk = self.blocks[(fam, k)]
-                g[blk.rows[blk.keep]] = coef.reshape(m, -1)[blk.keep]
-                J = np.concatenate(parts, axis=3)
-                jac_parts.append(J.reshape(blk.entries.shape)[blk.entries])
-            # cost
-            w = self.w_quad
-            for fam_name, weight in (("cost_torque", a_w), ("cost_jerk", b_w)):
-                fa = getattr(ev, fam_name)
-                val = fa.value[:, 0].reshape(m, nq)                       # (m, nq)
-                wk = weight * h[k] * w                                    # (nq,)
-                f += float(np.sum(val * wk))
-                terms[fam_name.removeprefix("cost_")] += float(np.sum(val * wk))
-                dc = fa.d_ctrl[:, 0][..., free].reshape(m, nq, 4, -1)     # (m, nq, 4, nf)
-                gc = np.einsum("q,mqcx->mcx", wk, dc)                     # (m, 4, nf)
-                idx = V.ctrl[js[:, None] + np.arange(4)]                  # (m, 4, nf)
-                np.add.at(grad, idx.ravel(), gc.ravel())
-                if fa.d_beta.size:
-                    grad[V.beta[k].ravel()] += np.einsum("q,mqx->x", wk, fa.d_beta[:, 0].reshape(m, nq, -1))
-                grad[V.durations] += np.einsum("q,mqx->x", wk, fa.d_T[:, 0].reshape(m, nq, -1))
-                grad[V.durations[k]] += weight * float(np.sum(val * w)) / m
-        f += c_w * float(np.sum(plan.durations))
-        grad[V.durations] += c_w
-        # velocity
-        dctrl = layout.derivative_ctrl(P, order=1)
-        R = dctrl.R[:, free[self.vel_dofs]] / self.vel_limit                # (n_ctrl-1, nvd)
-        g[self.vel_rows] = R
-        D = dctrl.dR_dP
-        d0, d1 = D.diagonal(0), D.diagonal(1)                             # (n_ctrl-1,) each
-        dT = dctrl.dR_dT[:, free[self.vel_dofs], :] / self.vel_limit[None, :, None]   # (n_ctrl-1, nvd, K)
-        vel_vals = np.concatenate([np.broadcast_to((d0[:, None] / self.vel_limit)[..., None], R.shape + (1,)),
-                                   np.broadcast_to((d1[:, None] / self.vel_limit)[..., None], R.shape + (1,)),
-                                   dT], axis=2)
-        jac_parts.append(vel_vals.reshape(-1))
-        # collision (interval minima: the SIP only)
-        self._col_mins = None
-        if self.col_interval.size:
-            mins = self.collision.interval_minima(P, layout, gradients=True)
-            if not (np.array_equal(mins.interval, self.col_interval) and np.array_equal(mins.pair, self.col_pair)):
-                raise RuntimeError("collision entries changed between evaluations")
-            # every row is a C1 function of x consistent with its derivative away from the kinks of the interval
-            # minimum (see the module docstring): saturated to a constant beyond the activation distance
-            # (_saturate; an unrefined entry's coarse minimum moves with x but has no gradient: reporting it made
-            # IPOPT's line search see changes its Jacobian does not, shift_weight stalled)
-            self._col_mins = mins
-            sat, dsat, _ = self._saturate(mins.value)
-            gv = np.where(mins.active, sat, self.col_constant)
-            dsat = np.where(mins.active, dsat, 0.0)
-            gc, gT = mins.grad_ctrl[..., free] * dsat[:, None, None], mins.grad_durations * dsat[:, None]
-            g[self.col_first: self.col_first + gv.size] = gv * COLLISION_SCALE
-            jac_parts.append(np.concatenate([gc.reshape(gv.size, -1), gT], axis=1)[self._col_mask] * COLLISION_SCALE)
-        if self.knot_interval.size:
-            kv, kc, kT = self.knot_rows(P, layout)
-            g[self.knot_first: self.knot_first + kv.size] = kv * COLLISION_SCALE
-            jac_parts.append(np.concatenate([kc[..., free].reshape(kv.size, -1), kT], axis=1)[self._knot_mask]
-                             * COLLISION_SCALE)
-        # region
-        if self.regions:
-            rv, rj = self.region_rows(P, layout)
-            g[self.region_first: self.region_first + rv.size] = rv
-            jac_parts.append(rj.ravel())
-        # the families (pipeline.sip.family): load_transfer, the caller's, rest
-        at = FamilyInput(x=x, plan=plan)
+                hess_parts.append(self.cost.gauss_newton_block(k, ev, h[k]))
+            self._kernel_rows(k, ev, x, g, jac_parts)
+            f = self.cost.add_phase(k, ev, h[k], f, grad, terms)
+        f = self.cost.add_duration(plan.durations, f, grad, terms)
+        # the families (pipeline.sip.family), in row order: velocity, collision, collision_knot, region,
+        # load_transfer, the caller's, rest
+        at = FamilyInput(x=np.array(x, dtype=float), plan=plan)
         for (fam, first), nnz in zip(self.families, self._family_nnz):
             fv, fj = fam.evaluate(at)
             g[first: first + len(fv)] = fv
@@ -1262,89 +889,43 @@ class SipProblem:
                 raise RuntimeError(f"constraint family {fam.name!r}: {np.shape(fj)} Jacobian values for its "
                                    f"{nnz}-entry structure")
             jac_parts.append(np.asarray(fj, dtype=float))
-        terms["duration"] = c_w * float(np.sum(plan.durations))
-        self._terms = terms
-        self._cache = (f, grad, g, np.concatenate(jac_parts), np.concatenate(hess_parts) if hess_parts else None)
-        self._cache_ev = evs
-        self._key = key
-        return self._cache
+        self._data = SipData(key, at, f, grad, g, np.concatenate(jac_parts),
+                             np.concatenate(hess_parts) if hess_parts else None, evs, terms)
+        return self._data
 
-    def knot_rows(self, P, layout):
-        """The ``collision_knot`` rows before scaling: the saturated distance (:meth:`_saturate`) of each knot's
-        pair at the knot [m], (nk,), and its gradients (nk, 4, nv) (control points of the knot's interval) and
-        (nk, K). Each knot configuration is placed once (pair_distances over all pairs)."""
-        nk, nv, K = self.knot_interval.size, P.shape[1], self.K
-        val = np.empty(nk)
-        gc = np.zeros((nk, 4, nv))
-        gT = np.zeros((nk, K))
-        wit = {"pa": np.zeros((nk, 3)), "pb": np.zeros((nk, 3)), "n": np.zeros((nk, 3)), "prim": np.zeros(nk, dtype=int)}
-        gq = np.zeros((nk, nv))
-        key = self.knot_interval * 2 + self.knot_tau.astype(int)
-        for kk in np.unique(key):
-            sel = np.flatnonzero(key == kk)
-            j, tau = int(kk // 2), float(kk % 2)
-            b = layout.basis(j, np.array([tau]), 0)
-            q = b.N[0, 0] @ P[b.ctrl]
-            pd = self.collision.pair_distances(q, gradients=True)
-            pairs = self.knot_pair[sel]
-            G = pd.gradient[pairs]                                         # (s, nv)
-            for name, arr in (("pa", pd.witness_a), ("pb", pd.witness_b), ("n", pd.normal), ("prim", pd.prim)):
-                wit[name][sel] = arr[pairs]
-            gq[sel] = G
-            val[sel] = pd.value[pairs]
-            gc[sel] = b.N[0, 0][None, :, None] * G[:, None, :]
-            gT[sel] = G @ (P[b.ctrl].T @ b.dN_dT[0, 0])
-        self._knot_witness, self._knot_gq, self._knot_value = wit, gq, val    # for _collision_hessian
-        sat, dsat, _ = self._saturate(val)
-        return sat, gc * dsat[:, None, None], gT * dsat[:, None]
-
-    def _saturate(self, d: np.ndarray):
-        """The collision row of a (soft) minimum d [m], and its first and second derivatives in d.
-
-        Entries whose coarse minimum is beyond the activation distance A are not refined and read as a constant.
-        Switching an entry between "constant" and "its minimum" must not make the row jump nor its gradient
-        (at IPOPT's large barrier parameters the barrier of even a far-from-active row then jumps, and Newton's
-        method stalls: shift_weight, 110 iterations at mu = 0.1). So the row is the saturation of d,
-
-            sat(d) = d                           for d <= A - e,
-                     A - e/2 - u^2/(2e), u = A - d,   for A - e < d < A,
-                     A - e/2                     for d >= A,
-
-        with e = SATURATION_BLEND: continuously differentiable with a Lipschitz gradient, sat(d) <= d everywhere
-        (conservative), equal to d wherever a row can be active (A - e > margin). Entries are refined up to
-        A + ACTIVATION_BAND, so an entry switches where its refined minimum is already beyond A (the coarse
-        minimum exceeds the refined one by far less than the band), where sat is constant: no jump at all."""
-        A, e = self.scenario.sip.activation_distance, self.col_blend
-        u = A - d
-        mid = (u > 0.0) & (u < e)
-        val = np.where(u >= e, d, np.where(mid, A - u * u / (2.0 * e) - 0.5 * e, A - 0.5 * e))
-        d1 = np.where(u >= e, 1.0, np.where(mid, u / e, 0.0))
-        d2 = np.where(mid, -1.0 / e, 0.0)
-        return val, d1, d2
-
-    def region_rows(self, P, layout) -> tuple[np.ndarray, np.ndarray]:
-        """The ``region`` rows (scaled to dm) and their Jacobian values, (2 nr,) and (2 nr, 4 nf + K) in the order of
-        the pattern: the in-plane coordinates of each region contact's surface frame at the start of its first
-        phase, whose posture q(t) = sum_c N_c P_c depends on 4 control points and, through the knots, on the
-        durations."""
-        import pinocchio as pin
-
-        model, data, free = self.robot.model, self._pin_data, self.vars.free_dofs
-        val = np.empty(2 * len(self.regions))
-        jac = np.empty((val.size, 4 * free.size + self.K))
-        self._region_jac_q = []                         # (2, nv) per region, for _collision_hessian
-        for i, (reg, j0, fid) in enumerate(self.regions):
-            b = layout.basis(j0, np.array([0.0]), 0)
-            Pc = P[b.ctrl]                                                 # (4, nv)
-            q = b.N[0, 0] @ Pc
-            pin.computeJointJacobians(model, data, q)                      # 1-DoF root joints: v = dq/dt
-            pin.updateFramePlacements(model, data)
-            A = reg.axes @ pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]   # (2, nv)
-            self._region_jac_q.append(A)
-            val[2 * i: 2 * i + 2] = reg.coordinates(data.oMf[fid].translation)
-            jac[2 * i: 2 * i + 2, : 4 * free.size] = (b.N[0, 0][None, :, None] * A[:, None, free]).reshape(2, -1)
-            jac[2 * i: 2 * i + 2, 4 * free.size:] = A @ (Pc.T @ b.dN_dT[0, 0])       # (2, K)
-        return val * COLLISION_SCALE, jac * COLLISION_SCALE
+    def _kernel_rows(self, k: int, ev, x: np.ndarray, g: np.ndarray, jac_parts: list) -> None:
+        """Phase k's torque, friction and contact rows from its kernel evaluation ``ev`` at the Lobatto nodes:
+        the rows' polynomial coefficients (Bernstein, or monomial for the equality form) of the scaled values,
+        written into ``g`` (m_rows,), and their Jacobian values appended to ``jac_parts`` in the blocks' order. A
+        held component's row is its residual minus its variable."""
+        m, nq, free = self.intervals_per_phase, self.poly.order + 1, self.vars.free_dofs
+        kern = self.kernels[k]
+        tlocal = self.chain.local_durations(k)
+        for fam in ("torque", "friction", "contact"):
+            if (fam, k) not in self.blocks:
+                continue
+            fa = getattr(ev, fam)
+            M = self.map_contact if fam == "contact" else self.map_ineq
+            scale = self._row_scale(fam, kern)                        # (r,)
+            r = fa.value.shape[1]
+            val = fa.value.reshape(m, nq, r) * scale
+            dc = fa.d_ctrl[..., free].reshape(m, nq, r, -1) * scale[:, None]
+            db = fa.d_beta.reshape(m, nq, r, -1) * scale[:, None]
+            dt = fa.d_T[..., tlocal].reshape(m, nq, r, -1) * scale[:, None]
+            coef = np.einsum("ci,mir->mrc", M, val)                   # (m, r, ncoef)
+            parts = [np.einsum("ci,mirx->mrcx", M, d) for d in (dc, db, dt)]
+            if fam == "contact" and self.held:
+                # a held row: residual - its variable, in every coefficient (Bernstein and monomial maps of a
+                # constant: the constant in every Bernstein coefficient, in the 0th monomial one)
+                hcols, H = self._hold_columns(k)
+                c0 = M.sum(axis=1)                                     # (ncoef,) the map of a constant 1
+                coef -= (scale * (H @ x[hcols]))[None, :, None] * c0[None, None, :]
+                parts.append(np.broadcast_to(-(scale[:, None] * H)[None, :, None, :] * c0[None, None, :, None],
+                                             (m, r, M.shape[0], hcols.size)))
+            blk = self.blocks[(fam, k)]
+            g[blk.rows[blk.keep]] = coef.reshape(m, -1)[blk.keep]
+            J = np.concatenate(parts, axis=3)
+            jac_parts.append(J.reshape(blk.entries.shape)[blk.entries])
 
     def _row_scale(self, fam: str, kern) -> np.ndarray:
         if fam == "torque":
@@ -1358,23 +939,23 @@ class SipProblem:
 
     # -------------------------------------------------------------------- NlpProblem
     def objective(self, x):
-        return self._evaluate(x)[0]
+        return self.evaluation(x).f
 
     def gradient(self, x):
-        return self._evaluate(x)[1]
+        return self.evaluation(x).grad
 
     def constraints(self, x):
-        return self._evaluate(x)[2]
+        return self.evaluation(x).g
 
     def jacobian_values(self, x):
-        return self._evaluate(x)[3]
+        return self.evaluation(x).jac
 
     # -------------------------------------------------------------------- reporting
     def cost_terms(self, x) -> dict[str, float]:
         """The terms of eq. 6.1 at x: a ∫Στ², b ∫Σjerk², c T, their total, and T [s]."""
-        f = self._evaluate(x)[0]
-        return {"torque_term": self._terms["torque"], "jerk_term": self._terms["jerk"],
-                "duration_term": self._terms["duration"], "total": f,
+        d = self.evaluation(x)
+        return {"torque_term": d.terms["torque"], "jerk_term": d.terms["jerk"],
+                "duration_term": d.terms["duration"], "total": d.f,
                 "total_duration_s": float(np.sum(x[self.vars.durations]))}
 
     def approximation_remainder(self, x: np.ndarray, *, samples: int = 41) -> dict[str, dict]:
@@ -1430,20 +1011,6 @@ class SipProblem:
             label, coef = divmod(r, ncoef)
             info.update(name=f"{fam}/{labels[label]}", phase=k, interval=k * self.intervals_per_phase + jj,
                         coefficient=coef)
-        elif fam == "velocity":
-            c, d = divmod(off, len(labels))
-            info.update(name=f"velocity/{labels[d]}", control_point=c)
-        elif fam in ("collision", "collision_knot") and first == self.knot_first and self.knot_interval.size:
-            j = int(self.knot_interval[off])                # a knot row (the grid's collision rows are all knots)
-            info.update(name=f"{self.collision.names[int(self.knot_pair[off])]}@knot", interval=j,
-                        phase=j // self.intervals_per_phase, end=int(self.knot_tau[off]))
-        elif fam == "collision":
-            j = int(self.col_interval[off])
-            info.update(name=self.collision.names[int(self.col_pair[off])], interval=j,
-                        phase=j // self.intervals_per_phase, transition=bool(self.col_transition[off]))
-        elif fam == "region":
-            _, j0, _ = self.regions[off // 2]
-            info.update(name=f"region/{labels[off]}", interval=j0, phase=j0 // self.intervals_per_phase)
         else:                                                # a family of pipeline.sip.family's protocol
             info["name"] = f"{fam}/{labels[off]}"
             family = next(f for f, f_first in self.families if f_first == first)
@@ -1492,4 +1059,4 @@ class SipProblem:
     def invalidate_cache(self) -> None:
         """Forget the cached evaluation, so that the next value or derivative at any x runs the kernels again
         (a benchmark timing one full evaluation)."""
-        self._key = None
+        self._data = None

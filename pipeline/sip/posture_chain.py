@@ -1,0 +1,98 @@
+"""The chain rule from a function of the posture at one instant to the NLP variables.
+
+The posture at normalized time tau of interval j is q = N(T) P: the 4 cubic B-spline basis values N (which depend
+on the phase durations T through the knots) times the interval's 4 control points P[j..j+3]. A row s(q) there
+(a distance, a frame coordinate) depends on those control points of the DoFs that move it and on the durations of
+the interval's phase and its neighbours (the phases whose durations move its knots). :class:`PostureChain` maps
+ds/dq and d2s/dq2 to x:
+
+    ds/dx   = [N_c ds/dq_d  (c = 0..3, d supporting DoFs),  ds/dq . (P^T dN/dT)]
+    d2s/dx2 = Z^T H_q Z + [mixed: ds/dq . d2q/dP dT] + [ds/dq . d2q/dT2],   Z = dq/dx,
+
+with d2N/dT2 by central differences of the exact dN/dT (:meth:`PostureChain.basis_duration_hessian`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.trajectory.bspline import SplineLayout
+
+
+class PostureChain:
+    """The chain of the module docstring for one problem's variables (``variables``: its
+    :class:`~pipeline.sip.problem.VariableLayout`), ``num_phases`` K phases of ``intervals_per_phase`` m intervals
+    and a robot of ``nv`` velocity DoFs."""
+
+    def __init__(self, variables, *, num_phases: int, intervals_per_phase: int, nv: int):
+        self.vars = variables
+        self.K, self.m, self.nv = int(num_phases), int(intervals_per_phase), int(nv)
+        self._shifted_key: bytes | None = None
+        self._shifted: dict = {}
+
+    def local_durations(self, k: int) -> list[int]:
+        """The phases whose durations move the basis in phase k's intervals: its own and its neighbours."""
+        return [p for p in (k - 1, k, k + 1) if 0 <= p < self.K]
+
+    @staticmethod
+    def x_gradient(b, Pc, gq, dofs, tl) -> np.ndarray:
+        """ds/dx of s(q(interval, tau)) from ds/dq ``gq`` (nv,): the 4 control points of ``dofs`` (control-point
+        major), then the durations ``tl``; ``b`` the basis at (interval, tau), ``Pc`` its 4 control points."""
+        return np.concatenate([np.outer(b.N[0, 0], gq[dofs]).ravel(), (gq @ (Pc.T @ b.dN_dT[0, 0]))[tl]])
+
+    def point_hessian(self, plan, layout, j, tau, hessian_q, weight, gq, sup):
+        """Hessian in x of ``weight * s(q(x))`` for a function s of the posture q = q(interval j, tau) = N(T) P:
+        its curvature in q (``hessian_q(q)``, (nv, nv)) through dq/dx, the mixed control point / duration terms
+        (dN/dT) and the basis' curvature in the durations, both through ``gq`` = ds/dq (nv,) (before ``weight``);
+        ``sup``: the supporting DoFs (a mask over the free DoFs). Returns ``(idx, H, g)``: the x indices
+        (supporting control points, then the neighbouring phases' durations), the dense block and ds/dx in that
+        order."""
+        V, free = self.vars, self.vars.free_dofs
+        tl = self.local_durations(j // self.m)
+        dofs = free[sup[:free.size]]
+        b = layout.basis(j, np.array([tau]), 0)
+        Pc = plan.ctrl[b.ctrl]
+        Hq = hessian_q(b.N[0, 0] @ Pc)
+        L = 4 * dofs.size + len(tl)
+        Z = np.zeros((self.nv, L))
+        for c in range(4):
+            Z[dofs, c * dofs.size + np.arange(dofs.size)] = b.N[0, 0][c]
+        Z[:, 4 * dofs.size:] = Pc.T @ b.dN_dT[0, 0][:, tl]
+        g = self.x_gradient(b, Pc, gq, dofs, tl)
+        H = weight * (Z.T @ Hq @ Z)
+        # q = N(T) P: grad_q s . d2q/dP dT (mixed) and . d2q/dT2 (the basis' curvature in the durations)
+        M = weight * (b.dN_dT[0, 0][:, tl][:, None, :] * gq[dofs][None, :, None]).reshape(4 * dofs.size, -1)
+        H[:4 * dofs.size, 4 * dofs.size:] += M
+        H[4 * dofs.size:, :4 * dofs.size] += M.T
+        d2N = self.basis_duration_hessian(plan.durations, [j], tl, np.array([tau]), 0)[0, 0, 0]
+        H[4 * dofs.size:, 4 * dofs.size:] += weight * np.einsum("cKL,cv,v->KL", d2N, Pc, gq)
+        idx = np.concatenate([V.ctrl[j:j + 4][:, sup[:free.size]].ravel(), V.durations[tl]])
+        return idx, H, g
+
+    def point_hessian_indices(self, j: int, sup) -> np.ndarray:
+        """The x indices of :meth:`point_hessian`'s block for interval ``j`` and supporting DoFs ``sup``."""
+        free = self.vars.free_dofs
+        tl = self.local_durations(j // self.m)
+        return np.concatenate([self.vars.ctrl[j:j + 4][:, sup[:free.size]].ravel(), self.vars.durations[tl]])
+
+    def basis_duration_hessian(self, T, js, tl, taus, order: int, eps: float = 1e-6) -> np.ndarray:
+        """d2 N / dT_a dT_b for a, b in ``tl`` of the intervals ``js`` at normalized times ``taus``, orders 0..order:
+        (len(js), order + 1, len(taus), 4, nt, nt), by central differences of the exact dN_dT (step eps max(1,
+        T_b)). The shifted layouts are built once per duration vector T (the Hessian of one x asks for them from
+        every phase and collision entry)."""
+        key = T.tobytes()
+        if self._shifted_key != key:
+            self._shifted_key, self._shifted = key, {}
+        m = self.m
+        out = np.zeros((len(js), order + 1, len(taus), 4, len(tl), len(tl)))
+        for b_i, kb in enumerate(tl):
+            if kb not in self._shifted:
+                step = eps * max(1.0, T[kb])
+                lo_T, hi_T = T.copy(), T.copy()
+                lo_T[kb] -= step
+                hi_T[kb] += step
+                self._shifted[kb] = (SplineLayout(lo_T, m), SplineLayout(hi_T, m), step)
+            lo, hi, step = self._shifted[kb]
+            for jj, j in enumerate(js):
+                d = (hi.basis(int(j), taus, order).dN_dT - lo.basis(int(j), taus, order).dN_dT) / (2.0 * step)
+                out[jj, :, :, :, :, b_i] = d[..., tl]
+        return 0.5 * (out + np.swapaxes(out, -1, -2))
