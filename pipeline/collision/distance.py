@@ -486,46 +486,17 @@ class CollisionModel:
         self._active_now = mask.copy()
 
     # ------------------------------------------------------------------ interval minima
-    def interval_minima(self, P, layout: SplineLayout, *, intervals=None, pairs=None,
-                        gradients: bool = True) -> IntervalMinima:
-        """Minimum over each interval of every checked pair, see :class:`IntervalMinima` and the module doc.
-
-        ``P``: control points (n_ctrl, nv), columns in Pinocchio v order (here q order, nq == nv).
-        ``layout``: the spline layout (phase durations; its ``n_phases`` must be the scenario's).
-        ``intervals``, ``pairs``: optional subsets of interval indices and of pair indices (into
-        :attr:`names`) to evaluate; default all.
-        """
+    def _coarse_minima(self, C: np.ndarray, jsel: np.ndarray, chk: np.ndarray):
+        """The coarse pass of :meth:`interval_minima`: every checked pair's distance at ``samples`` equally spaced
+        tau of each selected interval (each configuration placed once: an interval's end is the next one's start),
+        ``C`` (J, 4, nv) the intervals' cubic coefficients in tau, ``jsel`` (Js,) the intervals, ``chk`` (Js,
+        n_pairs) the pairs checked there. Returns ``(taus, d_min, i_min, n_calls, n_conf)``: the sample times
+        (ns,), each (interval, pair)'s smallest sampled distance [m] and its sample index, (Js, n_pairs) each, and
+        the distance calls and configurations placed."""
         model, gm, gd = self.model, self.geometry_model, self.geometry_data
-        nv = model.nv
-        P = np.asarray(P, dtype=float)
-        if P.shape != (layout.n_ctrl, nv):
-            raise ValueError(f"control points must have shape ({layout.n_ctrl}, {nv}), got {P.shape}")
-        if layout.n_phases != self.scenario.num_phases:
-            raise ValueError(f"layout has {layout.n_phases} phases, scenario {self.scenario.name!r} has "
-                             f"{self.scenario.num_phases}")
-        if model.nq != nv:
-            raise ModelError("interval minima need a model with nq == nv (root='zyx')")
-        J_all, K, ns = layout.n_intervals, layout.n_phases, self.samples
-        jsel = np.arange(J_all) if intervals is None else np.unique(np.asarray(intervals, dtype=int))
-        if jsel.size and (jsel[0] < 0 or jsel[-1] >= J_all):
-            raise ValueError(f"interval indices must be in 0..{J_all - 1}, got {intervals!r}")
-
-        # Per-interval cubic coefficients in tau: q(j, tau) = sum_p tau^p C[j, p], basis N(j, tau) = V(tau) M[j].
-        b4 = layout.basis_all(_TAU4, 0)
-        M = np.einsum("pt,jtc->jpc", _V4_INV, b4.N[0])  # (J, 4 powers, 4 ctrl)
-        dM = np.einsum("pt,jtck->jpck", _V4_INV, b4.dN_dT[0])  # (J, 4, 4, K)
-        ctrl_all = b4.ctrl  # (J, 4)
-        C = np.einsum("jpc,jcv->jpv", M, P[ctrl_all])  # (J, 4, nv)
-
-        # ---- coarse sampling: unique sample times of the selected intervals
+        ns = self.samples
         taus = np.linspace(0.0, 1.0, ns)
         Vs = taus[:, None] ** np.arange(4)  # (ns, 4)
-        phase = np.asarray(layout.phase_of_interval(jsel))
-        chk = self.checked[phase].copy()  # (Js, n_pairs)
-        if pairs is not None:
-            psel = np.zeros(self.n_pairs, dtype=bool)
-            psel[np.asarray(pairs, dtype=int)] = True
-            chk &= psel[None, :]
         gid = (jsel[:, None] * (ns - 1) + np.arange(ns)[None, :])  # (Js, ns) global sample ids
         uniq, inv = np.unique(gid, return_inverse=True)
         inv = inv.reshape(gid.shape)
@@ -548,12 +519,119 @@ class CollisionModel:
             rows.append([r.min_distance for r in results])
         Dp = np.array(rows).reshape(uniq.size, self.n_primitive_pairs)
         Dp[~need_prim] = np.inf
-        n_calls = int(need_prim.sum())
-        n_conf = uniq.size
         Dbody = np.minimum.reduceat(Dp, self._start[:-1], axis=1)  # (U, n_pairs)
         Ds = Dbody[inv]  # (Js, ns, n_pairs)
         i_min = np.argmin(Ds, axis=1)  # (Js, n_pairs)
         d_min = np.take_along_axis(Ds, i_min[:, None, :], axis=1)[:, 0]  # (Js, n_pairs)
+        return taus, d_min, i_min, int(need_prim.sum()), uniq.size
+
+    def _distances_at(self, C: np.ndarray, aj: np.ndarray, ap: np.ndarray, idx: np.ndarray, x: np.ndarray):
+        """The distances of entries ``idx`` (interval ``aj[idx]``, pair ``ap[idx]``) at normalized times ``x``,
+        each (interval, tau) placed once; returns (values (len(idx),), distance calls, configurations)."""
+        model, gm, gd, data = self.model, self.geometry_model, self.geometry_data, self.data
+        place, distance, prims_of = pin.updateGeometryPlacements, pin.computeDistance, self._prims
+        groups, qs = _group_configurations(aj[idx], x, C)
+        pp = ap[idx].tolist()
+        out = [0.0] * idx.size
+        calls = 0
+        for members, qu in zip(groups, qs):
+            place(model, data, gm, gd, qu)
+            for e in members:
+                prims = prims_of[pp[e]]
+                if len(prims) == 1:
+                    out[e] = distance(gm, gd, prims[0]).min_distance
+                    calls += 1
+                else:
+                    out[e] = min(distance(gm, gd, k).min_distance for k in prims)
+                    calls += len(prims)
+        return np.array(out), calls, len(groups)
+
+    def _refine(self, C, aj, ap, lo, hi, tau0, value0, interior):
+        """The golden-section pass of :meth:`interval_minima` on the active entries (interval ``aj``, pair ``ap``):
+        each minimum searched in its bracket [``lo``, ``hi``] around the coarse argmin, then checked against the
+        coarse sample (``tau0``, ``value0``; :func:`a_posteriori`, ``interior``: the coarse argmin is not at an
+        interval end); an entry that fails the check (not unimodal) is searched in both half brackets. Returns
+        ``(tau, value, fallback, iterations, distance calls, configurations)``."""
+        counter = {"calls": 0, "conf": 0}
+
+        def probe(idx, x):
+            out, calls, conf = self._distances_at(C, aj, ap, idx, x)
+            counter["calls"] += calls
+            counter["conf"] += conf
+            return out
+
+        x_ref, f_ref, n_it = golden_section(probe, lo, hi, self.tau_tolerance)
+        x_fin, f_fin, fb = a_posteriori(x_ref, f_ref, tau0, value0, interior)
+        redo = np.nonzero(fb)[0]
+        if redo.size:  # not unimodal: search each half bracket on both sides of the kept sample
+            two = np.concatenate((redo, redo))
+            x2, f2, it2 = golden_section(lambda i, x: probe(two[i], x), np.concatenate((lo[redo], x_fin[redo])),
+                                         np.concatenate((x_fin[redo], hi[redo])), self.tau_tolerance)
+            n_it += it2
+            for i, e in enumerate(two):
+                if f2[i] < f_fin[e]:
+                    x_fin[e], f_fin[e] = x2[i], f2[i]
+        return x_fin, f_fin, fb, n_it, counter["calls"], counter["conf"]
+
+    def _witnesses_at(self, C, aj, ap, ta):
+        """Witnesses and Danskin gradients dd/dq of entries (interval ``aj``, pair ``ap``) at their argmins ``ta``:
+        returns (the :class:`_Witnesses`, gradients (m, nv), distance calls, configurations)."""
+        model, gm, gd, data = self.model, self.geometry_model, self.geometry_data, self.data
+        place, distance, prims_of = pin.updateGeometryPlacements, pin.computeDistance, self._prims
+        groups, qs = _group_configurations(aj, ta, C)
+        w = _Witnesses(self, ta.size, True)
+        pp = ap.tolist()
+        calls = 0
+        for members, qu in zip(groups, qs):
+            pin.computeJointJacobians(model, data, qu)  # also the joint placements
+            place(model, data, gm, gd)
+            cache: dict = {}
+            for e in members:
+                prims = prims_of[pp[e]]
+                dk = [distance(gm, gd, k).min_distance for k in prims]
+                calls += len(prims)
+                w.record(e, prims[dk.index(min(dk))], cache)
+        return w, w.gradient(), calls, len(groups)
+
+    def interval_minima(self, P, layout: SplineLayout, *, intervals=None, pairs=None,
+                        gradients: bool = True) -> IntervalMinima:
+        """Minimum over each interval of every checked pair, see :class:`IntervalMinima` and the module doc.
+
+        ``P``: control points (n_ctrl, nv), columns in Pinocchio v order (here q order, nq == nv).
+        ``layout``: the spline layout (phase durations; its ``n_phases`` must be the scenario's).
+        ``intervals``, ``pairs``: optional subsets of interval indices and of pair indices (into
+        :attr:`names`) to evaluate; default all.
+        """
+        model = self.model
+        nv = model.nv
+        P = np.asarray(P, dtype=float)
+        if P.shape != (layout.n_ctrl, nv):
+            raise ValueError(f"control points must have shape ({layout.n_ctrl}, {nv}), got {P.shape}")
+        if layout.n_phases != self.scenario.num_phases:
+            raise ValueError(f"layout has {layout.n_phases} phases, scenario {self.scenario.name!r} has "
+                             f"{self.scenario.num_phases}")
+        if model.nq != nv:
+            raise ModelError("interval minima need a model with nq == nv (root='zyx')")
+        J_all, K, ns = layout.n_intervals, layout.n_phases, self.samples
+        jsel = np.arange(J_all) if intervals is None else np.unique(np.asarray(intervals, dtype=int))
+        if jsel.size and (jsel[0] < 0 or jsel[-1] >= J_all):
+            raise ValueError(f"interval indices must be in 0..{J_all - 1}, got {intervals!r}")
+
+        # Per-interval cubic coefficients in tau: q(j, tau) = sum_p tau^p C[j, p], basis N(j, tau) = V(tau) M[j].
+        b4 = layout.basis_all(_TAU4, 0)
+        M = np.einsum("pt,jtc->jpc", _V4_INV, b4.N[0])  # (J, 4 powers, 4 ctrl)
+        dM = np.einsum("pt,jtck->jpck", _V4_INV, b4.dN_dT[0])  # (J, 4, 4, K)
+        ctrl_all = b4.ctrl  # (J, 4)
+        C = np.einsum("jpc,jcv->jpv", M, P[ctrl_all])  # (J, 4, nv)
+
+        # ---- coarse sampling: unique sample times of the selected intervals
+        phase = np.asarray(layout.phase_of_interval(jsel))
+        chk = self.checked[phase].copy()  # (Js, n_pairs)
+        if pairs is not None:
+            psel = np.zeros(self.n_pairs, dtype=bool)
+            psel[np.asarray(pairs, dtype=int)] = True
+            chk &= psel[None, :]
+        taus, d_min, i_min, n_calls, n_conf = self._coarse_minima(C, jsel, chk)
 
         # ---- entries
         er, ep = np.nonzero(chk)  # row in jsel, pair
@@ -575,46 +653,11 @@ class CollisionModel:
         aj, ap = ej[act], ep[act]
         lo = taus[np.maximum(i_s[act] - 1, 0)]
         hi = taus[np.minimum(i_s[act] + 1, ns - 1)]
-        counter = {"calls": 0, "conf": 0}
-
-        prims_of = self._prims
-        place, distance = pin.updateGeometryPlacements, pin.computeDistance
-
-        def probe(idx, x):
-            # distances of entries act[idx] at normalized times x; each unique (interval, tau) placed once
-            groups, qs = _group_configurations(aj[idx], x, C)
-            pp = ap[idx].tolist()
-            out = [0.0] * idx.size
-            calls = 0
-            for members, qu in zip(groups, qs):
-                place(model, data, gm, gd, qu)
-                for e in members:
-                    prims = prims_of[pp[e]]
-                    if len(prims) == 1:
-                        out[e] = distance(gm, gd, prims[0]).min_distance
-                        calls += 1
-                    else:
-                        out[e] = min(distance(gm, gd, k).min_distance for k in prims)
-                        calls += len(prims)
-            counter["calls"] += calls
-            counter["conf"] += len(groups)
-            return np.array(out)
-
-        x_ref, f_ref, n_it = golden_section(probe, lo, hi, self.tau_tolerance)
         interior = (i_s[act] > 0) & (i_s[act] < ns - 1)
-        x_fin, f_fin, fb = a_posteriori(x_ref, f_ref, tau[act], value[act], interior)
-        redo = np.nonzero(fb)[0]
-        if redo.size:  # not unimodal: search each half bracket on both sides of the kept sample
-            two = np.concatenate((redo, redo))
-            x2, f2, it2 = golden_section(lambda i, x: probe(two[i], x), np.concatenate((lo[redo], x_fin[redo])),
-                                         np.concatenate((x_fin[redo], hi[redo])), self.tau_tolerance)
-            n_it += it2
-            for i, e in enumerate(two):
-                if f2[i] < f_fin[e]:
-                    x_fin[e], f_fin[e] = x2[i], f2[i]
+        x_fin, f_fin, fb, n_it, calls, conf = self._refine(C, aj, ap, lo, hi, tau[act], value[act], interior)
         tau[act], value[act], fallback[act] = x_fin, f_fin, fb
-        n_calls += counter["calls"]
-        n_conf += counter["conf"]
+        n_calls += calls
+        n_conf += conf
 
         # ---- gradients at the argmins (Danskin)
         grad_ctrl = np.zeros((n, 4, nv))
@@ -624,20 +667,9 @@ class CollisionModel:
         ra, rb = np.zeros(n), np.zeros(n)
         if gradients and act.size:
             ta = tau[act]
-            groups, qs = _group_configurations(aj, ta, C)
-            w = _Witnesses(self, act.size, True)
-            pp = ap.tolist()
-            for members, qu in zip(groups, qs):
-                pin.computeJointJacobians(model, data, qu)  # also the joint placements
-                place(model, data, gm, gd)
-                cache: dict = {}
-                for e in members:
-                    prims = prims_of[pp[e]]
-                    dk = [distance(gm, gd, k).min_distance for k in prims]
-                    n_calls += len(prims)
-                    w.record(e, prims[dk.index(min(dk))], cache)
-            n_conf += len(groups)
-            g = w.gradient()  # (m, nv)
+            w, g, calls, conf = self._witnesses_at(C, aj, ap, ta)
+            n_calls += calls
+            n_conf += conf
             Va = ta[:, None] ** np.arange(4)  # (m, 4)
             N0 = np.einsum("mp,mpc->mc", Va, M[aj])  # (m, 4)
             dN0 = np.einsum("mp,mpck->mck", Va, dM[aj])  # (m, 4, K)
