@@ -47,7 +47,8 @@ def test_fixed_components_get_rate_rows_bounded_by_the_velocity_limit(shift):
     (in cm/s, the rows' scale), the scenario's ``contact_velocity_limit``; the paper's equality form has none."""
     import dataclasses
 
-    from pipeline.sip.problem import CONTACT_SCALE, SipOptions, SipProblem
+    from pipeline.sip.dynamics_rows import CONTACT_SCALE
+    from pipeline.sip.problem import SipOptions, SipProblem
 
     sc, robot, plan, prob = shift
     fixed_rate, _ = _rate_rows(prob)

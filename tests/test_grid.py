@@ -59,7 +59,7 @@ def test_grid_rows_are_the_constraints_at_the_knots(grid_problem):
     g = prob.constraints(x)
     blk = prob.blocks[("torque", 0)]
     ev = (prob.evaluation(x).kernel[0].torque.value.reshape(m, prob.tau.size, -1)
-          * prob._row_scale("torque", prob.kernels[0]))
+          * prob.dynamics._row_scale("torque", prob.kernels[0]))
     assert g[blk.rows[0, 0]] == pytest.approx(ev[0, 0, 0]) and g[blk.rows[0, 1]] == pytest.approx(ev[0, -1, 0])
     assert blk.rows[1, 0] == -1 and g[blk.rows[1, 1]] == pytest.approx(ev[1, -1, 0])
 

@@ -139,7 +139,7 @@ def test_held_constant_components_rows_and_their_variables(sit_on_chair):
     the control points and durations matches central differences; a hold moved by 1 mm violates its rows (a
     planted drift is caught); the holds survive unpack/pack and a plan file."""
     from pipeline.trajectory.plan import held_components
-    from pipeline.sip.problem import CONTACT_SCALE
+    from pipeline.sip.dynamics_rows import CONTACT_SCALE
 
     sc, robot, plan, prob = sit_on_chair
     held = held_components(sc)

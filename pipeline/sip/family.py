@@ -22,8 +22,8 @@ the caller's (``families=``, placed after its own rows and before the ``rest`` r
   Gauss-Newton Hessian mode neglects constraint curvature, this one's too.
 
 The problem's rows are families of this kind, except the kernel-based ones (torque, friction, contact and the cost,
-which share one evaluation of the dynamics per sample), still built into
-:class:`~pipeline.sip.problem.SipProblem`: :class:`pipeline.sip.velocity.JointVelocity`, the collision rows
+which share one evaluation of the dynamics per sample and one Hessian block per interval:
+:class:`pipeline.sip.dynamics_rows.DynamicsRows`): :class:`pipeline.sip.velocity.JointVelocity`, the collision rows
 (:mod:`pipeline.sip.collision_rows`), :class:`pipeline.sip.region.ContactRegions` and, here, the linear
 :class:`LoadTransfer` and :class:`EndAtRest`. New families are written against this protocol
 (:class:`TotalDuration` is the smallest example, and the tests' toy family).

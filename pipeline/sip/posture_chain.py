@@ -18,6 +18,17 @@ import numpy as np
 from pipeline.trajectory.bspline import SplineLayout
 
 
+def supporting_dofs(model, free_dofs: np.ndarray, joints) -> np.ndarray:
+    """(nf,) bool over ``free_dofs``: the DoFs that move any of ``joints`` (Pinocchio joint ids of ``model``; 0, the
+    universe, has none)."""
+    from pipeline.model.dynamics import _support_mask
+
+    sup = np.zeros(model.nv, dtype=bool)
+    for j in joints:
+        sup |= _support_mask(model, int(j)).astype(bool)
+    return sup[np.asarray(free_dofs)]
+
+
 class PostureChain:
     """The chain of the module docstring for one problem's variables (``variables``: its
     :class:`~pipeline.sip.problem.VariableLayout`), ``num_phases`` K phases of ``intervals_per_phase`` m intervals
