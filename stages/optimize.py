@@ -133,6 +133,48 @@ def run(ctx: StageContext) -> dict:
     return optimize(ctx, "sip", ctx.out_dir)
 
 
+def _start_point(ctx, attempt: Path, out: Path, made_by: str):
+    """The plan to start from instead of the import's, and its path: the latest checkpoint with ``--resume`` (the
+    attempt's, else the promoted one), the ``--warm-start`` plan (a file, or an optimize directory holding
+    plan.npz), else (None, None). A missing or unfit file is an :class:`~pipeline.errors.ArtifactError`."""
+    from pipeline.trajectory.plan import Plan
+
+    opts = ctx.options
+    start_from = None
+    warm_start = getattr(opts, "warm_start", None)
+    if opts.resume:
+        start_from = next((p for p in (attempt / "checkpoint.npz", out / "checkpoint.npz") if p.exists()), None)
+        if start_from is None:
+            raise ArtifactError(f"--resume: no checkpoint in {attempt} or {out}; run without --resume first")
+    elif warm_start:
+        start_from = Path(warm_start)
+        if start_from.is_dir():
+            start_from = start_from / "plan.npz"
+        if not start_from.is_file():
+            raise ArtifactError(f"--warm-start {warm_start}: no such plan file (give a plan.npz or an optimize "
+                                "directory holding one)")
+    if start_from is None:
+        return None, None
+    resumed = Plan.load(start_from, producer=made_by)
+    resumed.check_fits(ctx.scenario, path=start_from, producer=made_by)
+    return start_from, resumed
+
+
+def _unconverged(result, summary: dict, plan_path: Path, constr_viol_tol: float, kept_note: str) -> Exception:
+    """The error of a solve that did not converge: :class:`~pipeline.errors.NotConverged` if its best iterate is
+    feasible (within ``constr_viol_tol``), else :class:`~pipeline.errors.SolverError` naming the worst rows."""
+    why = f"stopped by {result.stopped_by}" if result.stopped_by else f"IPOPT {result.status}"
+    if summary["max_violation"] <= constr_viol_tol:
+        return NotConverged(f"{why} after {result.iterations} iterations; best iterate feasible (max violation "
+                            f"{summary['max_violation']:.1e}), not proven optimal, in {plan_path} "
+                            f"(resume with --resume){kept_note}")
+    worst = "; ".join(f"{w['name']} (phase {w.get('phase', '-')}, t {w.get('t_start', 0):.2f}-"
+                      f"{w.get('t_end', 0):.2f} s) by {w['violation_scaled']:.2e}"
+                      for w in summary["worst_constraints"][:3]) or "none"
+    return SolverError(f"{why} after {result.iterations} iterations; worst constraints: {worst}; best iterate "
+                       f"in {plan_path} (resume with --resume){kept_note}")
+
+
 def optimize(ctx, discretization: str, out: Path) -> dict:
     """Solve the NLP of ``discretization`` ("sip" or "grid", :class:`pipeline.sip.problem.SipOptions`) from the import
     plan (:class:`pipeline.sip.solve.PlanSolver`) and write the artifacts: in ``out/attempt/`` while solving, then
@@ -154,22 +196,7 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
         raise ArtifactError(f"no initial plan at {init_path}: run `{stage_command(ctx, 'import')}` first")
     initial = Plan.load(init_path, producer=stage_command(ctx, "import"))
     initial.check_fits(sc, path=init_path, producer=stage_command(ctx, "import"))
-    resumed = start_from = None
-    warm_start = getattr(opts, "warm_start", None)
-    if opts.resume:                                  # read before the problem is built: a bad file costs nothing
-        start_from = next((p for p in (attempt / "checkpoint.npz", out / "checkpoint.npz") if p.exists()), None)
-        if start_from is None:
-            raise ArtifactError(f"--resume: no checkpoint in {attempt} or {out}; run without --resume first")
-    elif warm_start:
-        start_from = Path(warm_start)
-        if start_from.is_dir():
-            start_from = start_from / "plan.npz"
-        if not start_from.is_file():
-            raise ArtifactError(f"--warm-start {warm_start}: no such plan file (give a plan.npz or an optimize "
-                             "directory holding one)")
-    if start_from is not None:
-        resumed = Plan.load(start_from, producer=made_by)
-        resumed.check_fits(sc, path=start_from, producer=made_by)
+    start_from, resumed = _start_point(ctx, attempt, out, made_by)   # read before the problem is built
     kept = None if getattr(opts, "force", False) else converged_plan(out)
     robot = load_robot(sc.robot)
     solver = PlanSolver(sc, robot, initial, SipOptions(discretization=discretization, friction_form=opts.friction,
@@ -229,17 +256,8 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
           f"{summary['objective']['total']:.4g}, max violation {summary['max_violation']:.2e}, total duration "
           f"{plan.durations.sum():.2f} s -> {where}")
     if not result.success:
-        worst = "; ".join(f"{w['name']} (phase {w.get('phase', '-')}, t {w.get('t_start', 0):.2f}-"
-                          f"{w.get('t_end', 0):.2f} s) by {w['violation_scaled']:.2e}"
-                          for w in summary["worst_constraints"][:3]) or "none"
-        why = f"stopped by {result.stopped_by}" if result.stopped_by else f"IPOPT {result.status}"
         kept_note = (f"; the converged plan {out / 'plan.npz'} ({kept['status']}) is kept, this attempt is in "
                      f"{attempt} (--force replaces the plan)" if keep_old else "")
-        if summary["max_violation"] <= opts.constr_viol_tol:
-            raise NotConverged(f"{why} after {result.iterations} iterations; best iterate feasible (max violation "
-                               f"{summary['max_violation']:.1e}), not proven optimal, in {where / 'plan.npz'} "
-                               f"(resume with --resume){kept_note}")
-        raise SolverError(f"{why} after {result.iterations} iterations; worst constraints: {worst}; best iterate "
-                          f"in {where / 'plan.npz'} (resume with --resume){kept_note}")
+        raise _unconverged(result, summary, where / "plan.npz", opts.constr_viol_tol, kept_note)
     return {k: summary[k] for k in ("status", "success", "iterations", "wall_time_s", "n_variables",
                                     "n_constraints", "max_violation")}

@@ -43,8 +43,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pipeline import GRAVITY
-from pipeline.errors import McsipError, SimulationError
+from pipeline.errors import McsipError
 from pipeline.report.plots import plot_forces, render_video
 from pipeline.sim.admittance import CONTROLLERS
 from stages.common import bounded, option, trajectory_path
@@ -91,10 +90,10 @@ def run(ctx: StageContext) -> dict:
     from pipeline.sim.admittance import AdmittanceGains, check_controller
     from pipeline.artifacts import atomic_write_json, atomic_write_npz
     from pipeline.errors import FidelityError
-    from pipeline.sim.fidelity import GATE, failure_summary, fidelity_verdict
-    from pipeline.sim.mjscene import ContactSettings, build_scene
-    from pipeline.sim.simulation import (Bounds, SimulationDiverged, compare_runs, evaluate, final_summary,
-                                     load_reference, plan_contact_gaps, settings_dict, simulate)
+    from pipeline.sim.fidelity import GATE, failure_summary
+    from pipeline.sim.mjscene import ContactSettings
+    from pipeline.sim.replay import replay_plan
+    from pipeline.sim.simulation import Bounds, compare_runs, load_reference, settings_dict
     from robots import robot_spec
     from robots.mjcf import TIMESTEP
 
@@ -114,57 +113,20 @@ def run(ctx: StageContext) -> dict:
     bounds, contact = Bounds(), ContactSettings()
     # before the runs: a diverged run's recording has its reference next to it
     atomic_write_npz(out / "reference.npz", **_reference_arrays(ref, hold=hold, bounds=bounds))
-    torque_limit = np.array([spec.joint(j).torque for j in spec.joint_names])
 
-    results, recordings, placement = {}, {}, None
-    for ankles in runs:
-        model, index = build_scene(scenario, rigid_ankles=ankles == "rigid", contact=contact, timestep=TIMESTEP)
-        total_mass = float(model.body_subtreemass[model.body(spec.root_link).id])   # the robot only, no environment
-        if placement is None:    # a property of the plan: the same in both scenes (bushes undeflected)
-            placement = plan_contact_gaps(model, index, ref, bounds=bounds)
-            for st in placement["unreachable"]:
-                print(f"[simulate] WARNING plan: {st['surface']} planned in contact {st['t_start']:.2f}-"
-                      f"{st['t_end']:.2f} s, but its pad is {st['max_gap_mm'] / 1e3:.3f} m from the nearest "
-                      f"environment body ({st['nearest']}) at {st['t_worst']:.2f} s: the simulated robot cannot "
-                      f"lean on it", flush=True)
-        print(f"[simulate] {ankles} ankles, {controller_name}: {ref.t[-1]:.2f} s "
-              f"({ref.duration:.2f} s plan + {hold:g} s hold)", flush=True)
-
-        def progress(t, T, wall, _a=ankles):
-            print(f"[simulate]   {_a}: {t:.1f} / {T:.1f} s ({t / max(wall, 1e-9):.0f}x real time)", flush=True)
-
-        try:
-            rec = simulate(model, index, ref, feedforward=feedforward, bounds=bounds, progress=progress,
-                           controller=controller, scenario=scenario, gains=gains)
-        except SimulationDiverged as exc:
-            kept = atomic_write_npz(out / f"{ankles}.npz", **exc.recording.arrays())
-            raise SimulationError(f"{ankles} ankles: {exc}; recording in {kept}") from None
-        atomic_write_npz(out / f"{ankles}.npz", **rec.arrays())
-        results[ankles] = evaluate(ref, rec, total_mass=total_mass, torque_limit=torque_limit, bounds=bounds)
-        results[ankles]["fidelity"] = fidelity_verdict(ref, rec, scenario, spec, weight=total_mass * GRAVITY,
-                                                       controller=controller_name)
-        recordings[ankles] = (model, rec)
-        m = results[ankles]
-        balance = f"FELL at {m['fall_time_s']:.2f} s" if m["fell"] else "stayed up"
-        seated = {True: ", seated", False: ", NOT seated", None: ""}[m["seated"]]
-        hops = sum(h["hops"] for h in m["events"]["hops"])
-        released = ", ".join(f"{r['surface']} {r['t_release']:.2f} s" for r in m["events"]["released_while_planned"])
-        forces = ", ".join(f"{k} {f['fz_rms_error_N']:.0f} N" for k, f in m["contact_forces"].items())
-        print(f"[simulate]   {ankles}: {balance}{seated}, final contacts held {final_summary(m)}, "
-              f"{m['real_time_factor']:.0f}x real time, joint RMS error {1e3 * m['tracking']['joint_rms_rad']:.1f} "
-              f"mrad", flush=True)
-        print(f"[simulate]   {ankles}: hops at contact creation {hops}; released while planned: {released or 'none'}; "
-              f"vertical force RMS error: {forces}", flush=True)
-        fid = m["fidelity"]
-        print(f"[simulate]   {ankles}: fidelity {'PASS' if fid['pass'] else 'FAIL'}"
-              + ("" if fid["pass"] else f": {failure_summary(fid)}"), flush=True)
+    replay = replay_plan(scenario, spec, ref, runs=runs, controller=controller, controller_name=controller_name,
+                         feedforward=feedforward, gains=gains, bounds=bounds, contact=contact, timestep=TIMESTEP,
+                         hold=hold, save=lambda a, rec: atomic_write_npz(out / f"{a}.npz", **rec.arrays()),
+                         echo=lambda line: print(f"[simulate] {line}", flush=True))
+    results = {a: r.metrics for a, r in replay.runs.items()}
 
     artifacts = {"reference": "reference.npz"} | {ankles: f"{ankles}.npz" for ankles in runs}
     if not option(ctx, "no_video", False):
-        for ankles, (model, rec) in recordings.items():
-            video = render_video(model, rec, out / f"video_{ankles}")
+        for ankles, r in replay.runs.items():
+            video = render_video(r.model, r.recording, out / f"video_{ankles}")
             artifacts[f"video_{ankles}"] = video.name if isinstance(video, Path) else video
-    artifacts["plot"] = plot_forces(out / "forces.png", ref, {a: r for a, (_, r) in recordings.items()}, spec).name
+    artifacts["plot"] = plot_forces(out / "forces.png", ref, {a: r.recording for a, r in replay.runs.items()},
+                                    spec).name
     doc = {
         "scenario": scenario.name,
         "trajectory": str(source),
@@ -180,8 +142,8 @@ def run(ctx: StageContext) -> dict:
                         friction_not_simulated={c.name: c.friction for c in scenario.contacts.values()
                                                 if c.friction != scenario.environment[c.env].friction}),
         "bounds": settings_dict(bounds),
-        "plan_contacts": placement,
-        "robot_mass_kg": round(total_mass, 4),
+        "plan_contacts": replay.placement,
+        "robot_mass_kg": round(replay.total_mass, 4),
         "artifacts": artifacts,
         "fidelity": _fidelity_section(results, gated=GATE and not option(ctx, "no_fidelity_gate", False)),
         "runs": results,
