@@ -36,6 +36,7 @@ Pure computation on arrays: the inputs can be fabricated (tests).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -105,6 +106,24 @@ def planned_contacts(scenario, phase_start: np.ndarray, t: np.ndarray, surfaces)
     return table[phase]
 
 
+class _Series(NamedTuple):
+    """What the criteria of :func:`fidelity_verdict` read, on the recording's n samples."""
+
+    c: Criteria                  # the thresholds
+    W: float                     # m g [N]
+    dt: float                    # [s]
+    n: int
+    t: np.ndarray                # (n,) [s]
+    surfaces: tuple              # (ns,) the robot's contact surfaces
+    contact: np.ndarray          # (n, ns) index of the planned contact on each surface (scenario order), -1: none
+    f_plan: np.ndarray           # (n, ns, 3) planned surface forces [N], world
+    load_plan: np.ndarray        # (n, ns) planned normal loads [N]
+    load_sim: np.ndarray         # (n, ns) simulated normal loads [N]
+    feet: list                   # the foot surfaces
+    in_plan: np.ndarray          # (n,) the samples of the plan's span
+    held: list                   # per planned contact: (name, its scenario entry, its surface's column, (n,) span)
+
+
 def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Criteria = Criteria(),
                      controller: str = "joint PD") -> dict:
     """The verdict of one replay (see the module docstring); JSON-able.
@@ -134,20 +153,39 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
         load_plan[sel] = f_plan[sel] @ ct.target.rotation()[:, 2]
     load_sim = np.asarray(rec.normal_force, dtype=float)[:n]                         # (n, ns)
     feet = [f for f in feet_of(spec) if f in surfaces]
+    # (contact, its scenario entry, its surface's column, the samples where it is planned) of every planned contact
+    held = [(name, ct, surfaces.index(ct.surface), contact[:, surfaces.index(ct.surface)] == cid[name])
+            for name, ct in scenario.contacts.items()]
+    held = [h for h in held if h[3].any()]
+    s = _Series(c, W, dt, n, t, surfaces, contact, f_plan, load_plan, load_sim, feet, in_plan, held)
+    crit = {"foot_force_rms": _foot_force_rms(s, rec), "no_unplanned_load": _no_unplanned_load(s, rec, scenario),
+            "contacts_carry_load": _contacts_carry_load(s), "no_foot_hop": _no_foot_hop(s)}
 
-    # 1. foot vertical force RMS error over the plan's span
+    failing = [k for k in CRITERIA if not crit[k]["pass"]]
+    return {"pass": covered and not failing, "failing": failing, "controller": controller,
+            "covered": {"pass": covered, "plan_s": _r(ref.duration, 4), "recorded_s": _r(n * dt, 4)},
+            "weight_N": _r(W), "criteria": crit, "thresholds": asdict(c)}
+
+
+def _foot_force_rms(s: _Series, rec) -> dict:
+    """Criterion 1: each foot's vertical force RMS error, planned vs simulated, over the plan's span."""
+    c, W, n, surfaces, f_plan, feet, in_plan = s.c, s.W, s.n, s.surfaces, s.f_plan, s.feet, s.in_plan
     rms = {}
     for f in feet:
         i = surfaces.index(f)
         err = np.asarray(rec.wrench, dtype=float)[:n][in_plan, i, 2] - f_plan[in_plan, i, 2]
         e = float(np.sqrt(np.mean(err ** 2))) if err.size else 0.0
         rms[f] = {"rms_error_N": _r(e), "rms_error_weight_pct": _r(100 * e / W), "pass": e <= c.foot_force_rms * W}
-    crit = {"foot_force_rms": {
-        "pass": all(r["pass"] for r in rms.values()),
-        "limit": f"vertical force RMS error of each foot over the plan <= {100 * c.foot_force_rms:g} % m g",
-        "limit_N": _r(c.foot_force_rms * W), "feet": rms}}
+    return {"pass": all(r["pass"] for r in rms.values()),
+            "limit": f"vertical force RMS error of each foot over the plan <= {100 * c.foot_force_rms:g} % m g",
+            "limit_N": _r(c.foot_force_rms * W), "feet": rms}
 
-    # 2. no unplanned load: (a) bodies not in a planned contact, (b) contact peaks
+
+def _no_unplanned_load(s: _Series, rec, scenario) -> dict:
+    """Criterion 2: (a) the time bodies not in a planned contact carry load, (b) each contact's peak against its
+    planned peak."""
+    c, W, dt, n, t = s.c, s.W, s.dt, s.n, s.t
+    surfaces, contact, load_plan, load_sim, held = s.surfaces, s.contact, s.load_plan, s.load_sim, s.held
     thr = c.unplanned_load * W
     loaded_any = np.zeros(n, dtype=bool)
     bodies = {}
@@ -169,19 +207,16 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
             loaded_any |= on
     unplanned_s = _r(loaded_any.sum() * dt, 4)
     peaks = {}
-    # (contact, its scenario entry, its surface's column, the samples where it is planned) of every planned contact
-    held = [(name, ct, surfaces.index(ct.surface), contact[:, surfaces.index(ct.surface)] == cid[name])
-            for name, ct in scenario.contacts.items()]
-    held = [h for h in held if h[3].any()]
     for name, ct, i, span in held:
         planned_peak = float(load_plan[span, i].max())
         k = int(np.flatnonzero(span)[np.argmax(load_sim[span, i])])
         limit = c.peak_factor * planned_peak + c.peak_margin * W
-        peaks[name] = {"surface": ct.surface, "planned_peak_N": _r(planned_peak), "simulated_peak_N": _r(load_sim[k, i]),
+        peaks[name] = {"surface": ct.surface, "planned_peak_N": _r(planned_peak),
+                       "simulated_peak_N": _r(load_sim[k, i]),
                        "t_peak": _r(t[k], 4), "limit_N": _r(limit), "pass": bool(load_sim[k, i] <= limit)}
     unplanned_pass = unplanned_s <= c.unplanned_time + 1e-12
     peaks_pass = all(p["pass"] for p in peaks.values())
-    crit["no_unplanned_load"] = {
+    return {
         "pass": unplanned_pass and peaks_pass,
         "limit": (f"bodies not in a planned contact loaded > {100 * c.unplanned_load:g} % m g for <= "
                   f"{1e3 * c.unplanned_time:g} ms in all; each contact's peak <= {c.peak_factor:g} x planned peak "
@@ -190,7 +225,10 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
         "threshold_N": _r(thr), "limit_s": c.unplanned_time, "bodies": bodies, "peaks": peaks,
         "peaks_pass": peaks_pass}
 
-    # 3. every planned contact carries load while its planned load is significant
+
+def _contacts_carry_load(s: _Series) -> dict:
+    """Criterion 3: every planned contact carries load while its planned load is significant."""
+    c, W, dt, load_plan, load_sim, held = s.c, s.W, s.dt, s.load_plan, s.load_sim, s.held
     carry = {}
     for name, ct, i, span in held:
         need = span & (load_plan[:, i] > c.carry_planned * W)
@@ -201,13 +239,16 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
                        "carried_fraction": None if frac is None else _r(frac, 4),
                        "unloaded_s": _r((need & ~got).sum() * dt, 4), "unloaded_stretches": len(lost),
                        "pass": frac is None or frac >= c.carry_fraction}
-    crit["contacts_carry_load"] = {
+    return {
         "pass": all(x["pass"] for x in carry.values()),
         "limit": (f"each contact carries > {100 * c.carry_load:g} % m g during >= {100 * c.carry_fraction:g} % of the "
                   f"time its planned load exceeds {100 * c.carry_planned:g} % m g"),
         "contacts": carry}
 
-    # 4. no foot hop
+
+def _no_foot_hop(s: _Series) -> dict:
+    """Criterion 4: a loaded foot does not drop its load for long."""
+    c, W, dt, t, surfaces, load_plan, load_sim, feet = s.c, s.W, s.dt, s.t, s.surfaces, s.load_plan, s.load_sim, s.feet
     hops = {}
     for f in feet:
         i = surfaces.index(f)
@@ -218,16 +259,11 @@ def fidelity_verdict(ref, rec, scenario, spec, *, weight: float, criteria: Crite
         hops[f] = {"longest_drop_s": _r(long_s, 4), "t_longest": None if longest is None else _r(t[longest[0]], 4),
                    "drops_over_limit": sum((b - a) * dt > c.hop_time + 1e-12 for a, b in stretches),
                    "dropped_s": _r(drop.sum() * dt, 4), "pass": long_s <= c.hop_time + 1e-12}
-    crit["no_foot_hop"] = {
+    return {
         "pass": all(h["pass"] for h in hops.values()),
         "limit": (f"a foot planned with > {100 * c.hop_planned:g} % m g does not drop below {100 * c.hop_floor:g} % "
                   f"m g for more than {1e3 * c.hop_time:g} ms"),
         "feet": hops}
-
-    failing = [k for k in CRITERIA if not crit[k]["pass"]]
-    return {"pass": covered and not failing, "failing": failing, "controller": controller,
-            "covered": {"pass": covered, "plan_s": _r(ref.duration, 4), "recorded_s": _r(n * dt, 4)},
-            "weight_N": _r(W), "criteria": crit, "thresholds": asdict(c)}
 
 
 def failure_summary(verdict: dict) -> str:
