@@ -174,3 +174,55 @@ def test_a_warm_start_from_a_solution_ends_within_a_few_iterations(tmp_path):
     again = solve_sip(p, cold.x, warmup_iter=3, tol=1e-8, constr_viol_tol=1e-8)
     assert again.iterations > hot.iterations
     assert WarmStart.load(path, p.n + 1, p.m) is None and WarmStart.load(tmp_path / "none.npz", p.n, p.m) is None
+
+
+def test_certify_accepts_a_kkt_point_and_refuses_others():
+    """certify (IPOPT's optimality test alone, max_iter 0): HS071's solution with its multipliers passes
+    (Solve_Succeeded, 0 iterations, the same point); the same multipliers at a point 1e-3 away, and the solution
+    with zero multipliers, do not (IPOPT would have to iterate)."""
+    from pipeline.sip.solve import certify, ipopt_options, solve_sip
+
+    p = HS071Exact()
+    sol = solve_sip(p, np.array([1.0, 5.0, 5.0, 1.0]), warmup_iter=3, tol=1e-8, constr_viol_tol=1e-8)
+    assert sol.success
+    opts = ipopt_options(max_iter=0, tol=1e-6, constr_viol_tol=1e-8, hessian="exact")
+    ok = certify(p, sol.x, sol.lam_g, sol.lam_x, options=opts, constr_viol_tol=1e-8)
+    assert ok.success and ok.status == "Solve_Succeeded" and ok.iterations == 0
+    np.testing.assert_allclose(ok.x, sol.x, rtol=0, atol=1e-7)
+    off = certify(p, sol.x + np.array([1e-3, -1e-3, 1e-3, 0.0]), sol.lam_g, sol.lam_x, options=opts,
+                  constr_viol_tol=1e-8)
+    assert not off.success and off.status == "Maximum_Iterations_Exceeded"
+    blind = certify(p, sol.x, np.zeros(p.m), np.zeros(p.n), options=opts, constr_viol_tol=1e-8)
+    assert not blind.success
+
+
+def test_an_unconverged_run_whose_best_feasible_iterate_is_a_kkt_point_ends_certified():
+    """solve_sip's last step after an exact run stopped unconverged: a best feasible iterate that passes certify
+    (here HS071's solution and multipliers planted as the best iterate of a 2-iteration run) becomes the result,
+    Solve_Succeeded, with a 'certify' stage record; a best iterate that is not a KKT point leaves the result as it
+    was (its record says so); an interrupted run is not certified."""
+    from pipeline.sip.solve import _certified, ipopt_options, solve_sip
+
+    p = HS071Exact()
+    sol = solve_sip(p, np.array([1.0, 5.0, 5.0, 1.0]), warmup_iter=3, tol=1e-8, constr_viol_tol=1e-8)
+
+    def opts(h, n):
+        return ipopt_options(max_iter=n, tol=1e-6, constr_viol_tol=1e-8, hessian=h)
+
+    def stopped(best_x, lam_g, lam_x, stopped_by=None):
+        r = solve(p, np.array([1.0, 5.0, 5.0, 1.0]), options={"max_iter": 2})
+        assert not r.success and r.status == "Maximum_Iterations_Exceeded"
+        r.best_x, r.best_violation, r.best_lam_g, r.best_lam_x = best_x, 0.0, lam_g, lam_x
+        r.stopped_by, r.stages = stopped_by, [{"name": "exact"}]
+        return r
+
+    good = _certified(p, stopped(sol.x, sol.lam_g, sol.lam_x), opts, 1e-8, None)
+    assert good.success and good.status == "Solve_Succeeded" and good.f == pytest.approx(sol.f, rel=1e-9)
+    assert [s["name"] for s in good.stages] == ["exact", "certify the best feasible iterate"]
+    np.testing.assert_allclose(good.x, sol.x, rtol=0, atol=1e-7)
+    bad = _certified(p, stopped(sol.x + 1e-3, sol.lam_g, sol.lam_x), opts, 1e-8, None)
+    assert not bad.success and bad.status == "Maximum_Iterations_Exceeded"
+    assert bad.stages[-1]["name"] == "certify the best feasible iterate"
+    assert bad.stages[-1]["status"] != "Solve_Succeeded"
+    stop = _certified(p, stopped(sol.x, sol.lam_g, sol.lam_x, "interrupt"), opts, 1e-8, None)
+    assert not stop.success and [s["name"] for s in stop.stages] == ["exact"]

@@ -151,7 +151,10 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
     not reach (it misses the curvature of the rows). Should that run fail otherwise than on a limit
     (:data:`NO_RETRY_STATUSES`), it is run once more from the L-BFGS iterate with IPOPT's adaptive barrier update
     (``notice(message)`` says so). A run that ends on IPOPT's acceptable level returns its best feasible iterate
-    (violation <= ``constr_viol_tol``) as a success.
+    (violation <= ``constr_viol_tol``) as a success. An exact-Hessian run that ends unconverged otherwise (its
+    iteration limit, the time budget, a failure; not Ctrl-C) has its best feasible iterate tested by
+    :func:`certify` with that iterate's multipliers: one evaluation, and ``Solve_Succeeded`` at that iterate if it
+    passes IPOPT's optimality test.
 
     ``warm`` (exact Hessian only): the multipliers of an earlier solve (:class:`WarmStart`, e.g. of the
     checkpoint ``x0`` comes from): one exact-Hessian run from ``x0`` and them, no warm-up, at the barrier
@@ -198,7 +201,8 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
                     lam_g0=warm.lam_g, lam_x0=warm.lam_x)
         hot.stages = [stage_record("exact, warm start", hot)]
         if hot.success or hot.stopped_by is not None or hot.status in NO_RETRY_STATUSES:
-            return _acceptable_as_success(problem, hot, constr_viol_tol)
+            hot = _acceptable_as_success(problem, hot, constr_viol_tol)
+            return _certified(problem, hot, opts, constr_viol_tol, notice)
         if notice is not None:
             notice(f"the warm-started exact run ended with {hot.status} after {hot.iterations} iterations; "
                    "starting over from the same point without its multipliers")
@@ -223,6 +227,44 @@ def _acceptable_as_success(problem, result: IpoptResult, constr_viol_tol: float)
         result.x, result.f, result.g = xb, problem.objective(xb), problem.constraints(xb)
         result.max_violation = result.best_violation
         result.success = True
+    return result
+
+
+def certify(problem, x: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray, *, options: dict,
+            constr_viol_tol: float) -> IpoptResult:
+    """IPOPT's optimality test at (``x``, ``lam_g``, ``lam_x``) alone: a warm-started run with ``max_iter`` 0 from
+    that point and those multipliers (``options``: the exact-Hessian run's, :data:`WARM_START_OPTIONS`, the barrier
+    parameter they sit at). IPOPT evaluates the point (its slacks set from g(x)) and ends ``Solve_Succeeded`` only
+    if its scaled KKT error (dual infeasibility, complementarity, constraint violation) is within ``tol``, else
+    ``Maximum_Iterations_Exceeded``. Why: a run's best feasible iterate can satisfy the KKT conditions while
+    IPOPT's own iterate (its slacks apart from g(x), its barrier parameter) does not show it, and the run goes on
+    alternating around it (sit_on_chair, docs/decisions.md)."""
+    warm = WarmStart(np.asarray(lam_g, dtype=float), np.asarray(lam_x, dtype=float))
+    o = dict(options) | WARM_START_OPTIONS | {"max_iter": 0, "mu_init": warm.barrier(problem, x)}
+    return solve(problem, x, options=o, feasibility_tol=constr_viol_tol, lam_g0=warm.lam_g, lam_x0=warm.lam_x)
+
+
+def _certified(problem, result: IpoptResult, opts, constr_viol_tol: float, notice) -> IpoptResult:
+    """``result`` of an exact-Hessian run that did not converge (a limit, the time budget, a failure; not Ctrl-C):
+    if its best feasible iterate passes :func:`certify` with its multipliers, that iterate as a success
+    (``Solve_Succeeded``); else ``result`` unchanged. Either way a stage record of the check is appended."""
+    if (result.success or result.stopped_by == "interrupt" or result.best_lam_g is None
+            or result.best_violation > constr_viol_tol):
+        return result
+    check = certify(problem, result.best_x, result.best_lam_g, result.best_lam_x, options=opts("exact", 0),
+                    constr_viol_tol=constr_viol_tol)
+    record = stage_record("certify the best feasible iterate", check)
+    result.stages = list(getattr(result, "stages", None) or []) + [record]
+    if not check.success:
+        return result
+    if notice is not None:
+        notice(f"the run ended with {result.status}; its best feasible iterate satisfies IPOPT's optimality test "
+               f"(objective {check.f:.6g})")
+    result.x, result.f, result.g, result.best_x = check.x, check.f, check.g, check.x
+    result.lam_g, result.lam_x = check.lam_g, check.lam_x
+    result.best_lam_g, result.best_lam_x = check.lam_g, check.lam_x
+    result.max_violation, result.status = check.max_violation, check.status
+    result.success, result.stopped_by = True, None
     return result
 
 
@@ -253,9 +295,10 @@ def _cold_solve(problem, x0, hessian, warmup_iter, max_iter, opts, prog, remaini
         retry.history = second.history + retry.history
         second = retry
     second = _acceptable_as_success(problem, second, constr_viol_tol)
+    second.stages = stages
+    second = _certified(problem, second, opts, constr_viol_tol, notice)
     second.iterations += first.iterations
     second.history = first.history + second.history
-    second.stages = stages
     return second
 
 
