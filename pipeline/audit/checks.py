@@ -104,7 +104,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -114,6 +114,11 @@ from pipeline.model.contact import share_weights
 from pipeline.errors import ArtifactError, InfeasibleError, McsipError
 from pipeline.trajectory.plan import plan_share
 from pipeline.scenario.schema import POSE_COMPONENTS
+
+if TYPE_CHECKING:
+    from pipeline.trajectory.plan import Plan
+    from pipeline.scenario.schema import Scenario
+    from pipeline.model.robot import RobotModel
 
 #: Constraint families, in report order.
 FAMILIES = ("joint_position", "joint_velocity", "torque", "friction", "contact_position", "contact_orientation",
@@ -550,7 +555,8 @@ def violation_stretches(series: Series, samples: Samples, layout, grid_times: np
 
 
 # ------------------------------------------------------------------------------------------------ the audit
-def audit_plan(plan, scenario, robot, *, rate: float = 1000.0, tolerances: Tolerances | None = None,
+def audit_plan(plan: Plan, scenario: Scenario, robot: RobotModel, *, rate: float = 1000.0,
+               tolerances: Tolerances | None = None,
                exact_distances: bool = False, distance_slack: float = 0.02,
                transition_window: float | None = None, force_jump_limit: float = FORCE_JUMP_LIMIT,
                gating: dict | None = None) -> AuditResult:

@@ -48,7 +48,7 @@ argmin's own motion with the parameters (an interior interval minimum) is added 
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import coal
 import numpy as np
@@ -56,6 +56,10 @@ import pinocchio as pin
 
 from pipeline.trajectory.bspline import SplineLayout
 from pipeline.errors import ModelError, ScenarioError, unknown_name_message
+
+if TYPE_CHECKING:
+    from pipeline.scenario.schema import Scenario
+    from pipeline.model.robot import RobotModel
 
 #: Prefix of every collision constraint name, e.g. "collision/r_thigh-chair_seat".
 NAME_PREFIX = "collision/"
@@ -250,7 +254,8 @@ class CollisionModel:
     is smooth. The optimizer uses it; :attr:`parent` maps each pair to the scenario's body pair.
     """
 
-    def __init__(self, robot, scenario, *, samples: int | None = None, activation_distance: float | None = None,
+    def __init__(self, robot: RobotModel, scenario: Scenario, *, samples: int | None = None,
+                 activation_distance: float | None = None,
                  tau_tolerance: float = 1e-3, gjk_tolerance: float = 1e-11, epa_tolerance: float = 1e-9,
                  split_ground: bool = False):
         if scenario.robot != robot.spec.name:

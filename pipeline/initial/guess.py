@@ -21,7 +21,7 @@ as the optimizer's constant-velocity residuals then keep it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -31,6 +31,10 @@ from pipeline.model.contact import PhaseContacts
 from pipeline.model.dynamics import DynamicsKernel
 from pipeline.trajectory.plan import Plan, initial_shares
 from pipeline.initial.stance import held_contact
+
+if TYPE_CHECKING:
+    from pipeline.scenario.schema import Scenario
+    from pipeline.model.robot import RobotModel
 
 
 class GuessReport(NamedTuple):
@@ -214,7 +218,8 @@ def perturbed_start(robot, scenario, plan: Plan, perturbation: StartPerturbation
                 beta=initial_shares(sc), meta=dict(plan.meta, start_seed=perturbation.seed))
 
 
-def initial_plan(robot, scenario, settings: GuessSettings | None = None, *, progress=None) -> InitialGuess:
+def initial_plan(robot: RobotModel, scenario: Scenario, settings: GuessSettings | None = None, *,
+                 progress=None) -> InitialGuess:
     """The import stage's plan: stance postures (:func:`pipeline.initial.stance.solve_stances`), TOPP-RA durations
     (:func:`pipeline.trajectory.timing.initial_durations`; a duration given in the scenario wins), contact-consistent
     control points (:func:`contact_consistent_ctrl`), beta = 1."""

@@ -52,13 +52,16 @@ coefficients p, whichever the parametrization).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from pipeline.model.contact import SHARES, PhaseContacts, contact_residuals, friction_values, share_weights, skew
 from pipeline.errors import InfeasibleError, unknown_name_message
+
+if TYPE_CHECKING:
+    from pipeline.model.robot import RobotModel
 
 
 #: Families of :class:`IntervalEval`, in its field order.
@@ -237,7 +240,7 @@ class DynamicsKernel:
     :class:`~pipeline.model.contact.PhaseContacts`. Holds its own Pinocchio data (not thread-safe).
     """
 
-    def __init__(self, robot, contacts: PhaseContacts, *, share: str = "beta"):
+    def __init__(self, robot: RobotModel, contacts: PhaseContacts, *, share: str = "beta"):
         if robot.root != "zyx":
             raise ValueError(f"DynamicsKernel needs the 'zyx' root model, got {robot.root!r}")
         if share not in SHARES:

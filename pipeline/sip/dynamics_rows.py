@@ -48,16 +48,21 @@ kernel's second derivatives from its CasADi mirror, :mod:`pipeline.sip.second_or
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from pipeline import GRAVITY
 from pipeline.sip.cost import MotionCost
 from pipeline.sip.interval_bounds import interval_polynomial
-from pipeline.sip.posture_chain import supporting_dofs
+from pipeline.sip.posture_chain import PostureChain, supporting_dofs
 from pipeline.trajectory.bspline import SplineLayout
 from pipeline.trajectory.plan import phase_kernels
+
+if TYPE_CHECKING:
+    from pipeline.scenario.schema import Scenario
+    from pipeline.model.robot import RobotModel
+    from pipeline.sip.problem import SipOptions, VariableLayout
 
 CONTACT_SCALE = 100.0      # residual rows in cm (and 0.01 rad)
 ROW_FAMILIES = ("torque", "friction", "contact")
@@ -86,7 +91,8 @@ class DynamicsRows:
     ``variables`` its :class:`~pipeline.sip.problem.VariableLayout`, ``chain`` its posture chain, ``held`` /
     ``hold_of`` its held constant components and their variables; the rows start at row ``first_row``."""
 
-    def __init__(self, scenario, robot, options, variables, chain, held, hold_of, *, first_row: int = 0):
+    def __init__(self, scenario: Scenario, robot: RobotModel, options: SipOptions, variables: VariableLayout,
+                 chain: PostureChain, held: list, hold_of: dict, *, first_row: int = 0):
         sc = scenario
         self.scenario, self.robot, self.options = scenario, robot, options
         self.vars, self.chain, self.held, self.hold_of = variables, chain, held, hold_of

@@ -17,13 +17,17 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from pipeline.sip.ipopt import IpoptResult, solve
 from pipeline.trajectory.plan import Plan
 from pipeline.sip.problem import SipOptions, SipProblem
+
+if TYPE_CHECKING:
+    from pipeline.scenario.schema import Scenario
+    from pipeline.model.robot import RobotModel
 
 #: Iterations between two checkpoints of the best iterate (:meth:`PlanSolver.solve`).
 CHECKPOINT_EVERY = 10
@@ -135,7 +139,8 @@ NO_RETRY_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Maximum_I
                      "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded", "Invalid_Number_Detected")
 
 
-def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max_iter: int = 1000, tol: float = 1e-4,
+def solve_sip(problem: SipProblem, x0: np.ndarray, *, hessian: str = "exact", warmup_iter: int = 60,
+              max_iter: int = 1000, tol: float = 1e-4,
               constr_viol_tol: float = 1e-5, time_budget: float | None = None, progress=None, log_file=None,
               notice=None, warm: WarmStart | None = None) -> IpoptResult:
     """Solve the SIP with IPOPT from ``x0`` (n,): one run with ``hessian`` ("lbfgs", "gauss-newton", or "exact"
@@ -222,7 +227,8 @@ def solve_sip(problem, x0, *, hessian: str = "exact", warmup_iter: int = 60, max
 def _acceptable_as_success(problem, result: IpoptResult, constr_viol_tol: float) -> IpoptResult:
     """A run that ended on IPOPT's acceptable level with a feasible best iterate returns that iterate as a success
     (see :func:`ipopt_options`)."""
-    if result.status == "Solved_To_Acceptable_Level" and not result.success and result.best_violation <= constr_viol_tol:
+    if (result.status == "Solved_To_Acceptable_Level" and not result.success
+            and result.best_violation <= constr_viol_tol):
         xb = result.best_x
         result.x, result.f, result.g = xb, problem.objective(xb), problem.constraints(xb)
         result.max_violation = result.best_violation
@@ -380,7 +386,8 @@ class PlanSolver:
     """The SIP of ``scenario`` for ``robot`` (``options``: :class:`pipeline.sip.problem.SipOptions`), built around the
     initial plan ``initial`` and started from ``start`` (a checkpoint's plan; None: ``initial``)."""
 
-    def __init__(self, scenario, robot, initial: Plan, options: SipOptions, *, start: Plan | None = None):
+    def __init__(self, scenario: Scenario, robot: RobotModel, initial: Plan, options: SipOptions, *,
+                 start: Plan | None = None):
         t_build = time.perf_counter()
         self.scenario = scenario
         self.problem = SipProblem(scenario, robot, initial, options)

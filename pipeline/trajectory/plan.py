@@ -24,6 +24,8 @@ Plan contents (all SI):
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +35,10 @@ import numpy as np
 from pipeline.artifacts import atomic_write_npz, broken_artifact, read_npz
 from pipeline.trajectory.bspline import SplineLayout
 from pipeline.errors import ArtifactError
+
+if TYPE_CHECKING:
+    from pipeline.scenario.schema import Scenario
+    from pipeline.model.robot import RobotModel
 
 
 #: The arrays of a plan file (:meth:`Plan.save`).
@@ -144,7 +150,7 @@ class Plan:
                             f"rerun `{producer}`")
 
 
-def phase_kernels(scenario, robot, *, friction_form: str = "cone", fixed_rates: bool = False,
+def phase_kernels(scenario: Scenario, robot: RobotModel, *, friction_form: str = "cone", fixed_rates: bool = False,
                   hold_constants: bool = False):
     """One :class:`~pipeline.model.dynamics.DynamicsKernel` per phase, with the scenario's contacts (``fixed_rates``:
     rate rows for their fixed components too, ``hold_constants``: position rows for their constant ones,
@@ -296,7 +302,8 @@ def zyx_to_freeflyer(robot, ff_robot, q, v, a):
 EXPORT_CHUNK = 1000
 
 
-def export_trajectory(plan: Plan, scenario, robot, *, rate: float = 1000.0) -> dict[str, np.ndarray]:
+def export_trajectory(plan: Plan, scenario: Scenario, robot: RobotModel, *, rate: float = 1000.0) -> dict[str,
+                      np.ndarray]:
     """Sample a plan at ``rate`` [Hz] with torques and contact forces (the ``trajectory.npz`` contents).
 
     Keys: ``t`` (N,) [s]; ``q`` (N, 37) free-flyer configuration of the written URDF (xyz + quaternion xyzw);
