@@ -291,6 +291,37 @@ def _stats(solver) -> dict:
         return {}
 
 
+def _constraint_function(problem: NlpProblem) -> "_Fun":
+    """g(x) and its sparse Jacobian as a CasADi callback: the problem's triplets sorted once into CasADi's
+    column-major order, the values permuted at every call. Duplicate (row, col) entries are refused."""
+    n, m = problem.n, problem.m
+    rows, cols = (np.asarray(a, dtype=np.int64) for a in problem.jacobian_structure())
+    order = np.lexsort((rows, cols))
+    key = cols[order] * max(m, 1) + rows[order]
+    if np.any(np.diff(key) == 0):
+        raise ValueError("jacobian_structure has duplicate (row, col) entries")
+    sp_g = ca.Sparsity.triplet(m, n, rows[order].tolist(), cols[order].tolist())
+    assert sp_g.nnz() == len(rows)
+    return _Fun("g", n, m, problem.constraints, lambda x: np.asarray(problem.jacobian_values(x))[order], sp_g)
+
+
+def _objective_function(problem: NlpProblem) -> "_Fun":
+    """f(x) and its (dense) gradient as a CasADi callback."""
+    return _Fun("f", problem.n, 1, lambda x: problem.objective(x), lambda x: problem.gradient(x),
+                ca.Sparsity.dense(1, problem.n))
+
+
+def _hessian_function(problem: NlpProblem) -> "_Hess":
+    """The problem's Hessian of the Lagrangian (upper triangle, sorted column-major once) as a CasADi callback."""
+    n, m = problem.n, problem.m
+    hr, hc = (np.asarray(a, dtype=np.int64) for a in problem.hessian_structure())
+    if np.any(hr > hc):
+        raise ValueError("hessian_structure must be the upper triangle (row <= col)")
+    h_order = np.lexsort((hr, hc))
+    sp_h = ca.Sparsity.triplet(n, n, hr[h_order].tolist(), hc[h_order].tolist())
+    return _Hess(n, m, lambda xx, lf, lg: np.asarray(problem.hessian_values(xx, lf, lg))[h_order], sp_h)
+
+
 def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, time_budget: float | None = None,
           progress: Callable[[dict], None] | None = None, feasibility_tol: float = 1e-6,
           lam_g0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
@@ -303,19 +334,7 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     iteration (a second Ctrl-C at once): the result then has ``stopped_by="interrupt"``.
     """
     n, m = problem.n, problem.m
-    rows, cols = problem.jacobian_structure()
-    rows = np.asarray(rows, dtype=np.int64)
-    cols = np.asarray(cols, dtype=np.int64)
-    # CasADi stores nonzeros column-major: sort the triplets once and permute the values at every call.
-    order = np.lexsort((rows, cols))
-    key = cols[order] * max(m, 1) + rows[order]
-    if np.any(np.diff(key) == 0):
-        raise ValueError("jacobian_structure has duplicate (row, col) entries")
-    sp_g = ca.Sparsity.triplet(m, n, rows[order].tolist(), cols[order].tolist())
-    assert sp_g.nnz() == len(rows)
-
-    g_fun = _Fun("g", n, m, problem.constraints, lambda x: np.asarray(problem.jacobian_values(x))[order], sp_g)
-    f_fun = _Fun("f", n, 1, lambda x: problem.objective(x), lambda x: problem.gradient(x), ca.Sparsity.dense(1, n))
+    g_fun, f_fun = _constraint_function(problem), _objective_function(problem)
 
     t0 = time.perf_counter()
     best = {"x": np.array(x0, dtype=float), "violation": math.inf, "f": math.inf, "lam_g": None, "lam_x": None}
@@ -354,15 +373,8 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
 
     it_cb = _Iteration(n, m, on_iterate)
     x = ca.MX.sym("x", n)
-    hess_cb = None
     wants = getattr(problem, "provides_hessian", hasattr(problem, "hessian_structure"))
-    if wants and use_problem_hessian is not False:
-        hr, hc = (np.asarray(a, dtype=np.int64) for a in problem.hessian_structure())
-        if np.any(hr > hc):
-            raise ValueError("hessian_structure must be the upper triangle (row <= col)")
-        h_order = np.lexsort((hr, hc))
-        sp_h = ca.Sparsity.triplet(n, n, hr[h_order].tolist(), hc[h_order].tolist())
-        hess_cb = _Hess(n, m, lambda xx, lf, lg: np.asarray(problem.hessian_values(xx, lf, lg))[h_order], sp_h)
+    hess_cb = _hessian_function(problem) if wants and use_problem_hessian is not False else None
     opts = {"ipopt.hessian_approximation": "exact" if hess_cb is not None else "limited-memory",
             "ipopt.print_level": 0, "print_time": False,
             "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": feasibility_tol,
@@ -385,6 +397,15 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     except RuntimeError as exc:  # a Python error inside a callback surfaces here
         raise SolverError(f"IPOPT stopped on an evaluation error: {exc}") from exc
     wall = time.perf_counter() - t0
+    return _result(problem, solver, sol, best, history, wall, callback_time[0], stop_reason["why"],
+                   stop.requested, feasibility_tol)
+
+
+def _result(problem: NlpProblem, solver, sol, best: dict, history: list, wall: float, callback_s: float,
+            stopped_by: str | None, stop_requested: bool, feasibility_tol: float) -> IpoptResult:
+    """The :class:`IpoptResult` of a run: IPOPT's solution ``sol`` (None when Ctrl-C ended it inside IPOPT: the best
+    iterate then), its status and statistics; ``best`` the best iterate seen by the iteration callback."""
+    n, m = problem.n, problem.m
     if sol is None:
         xs = best["x"]
         g = problem.constraints(xs)
@@ -394,19 +415,20 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
                            max_violation=violation(problem, xs, g), best_x=best["x"],
                            best_violation=best["violation"], stopped_by="interrupt", history=history,
                            best_lam_g=best["lam_g"], best_lam_x=best["lam_x"],
-                           timings=evaluation_timings(_stats(solver), wall, callback_time[0]))
+                           timings=evaluation_timings(_stats(solver), wall, callback_s))
     stats = solver.stats()
     xs = np.array(sol["x"]).ravel()
     g = np.array(sol["g"]).ravel()
     viol = violation(problem, xs, g)
     status = str(stats.get("return_status", "unknown"))
-    if stop.requested and status not in SUCCESS_STATUSES:   # Ctrl-C after the last iteration callback
-        stop_reason["why"] = "interrupt"
-    if status == "User_Requested_Stop" and stop_reason["why"] is None:
-        stop_reason["why"] = "interrupt"
+    if stop_requested and status not in SUCCESS_STATUSES:   # Ctrl-C after the last iteration callback
+        stopped_by = "interrupt"
+    if status == "User_Requested_Stop" and stopped_by is None:
+        stopped_by = "interrupt"
     return IpoptResult(x=xs, f=float(sol["f"]), g=g, lam_g=np.array(sol["lam_g"]).ravel(),
                        lam_x=np.array(sol["lam_x"]).ravel(), status=status,
                        success=status in SUCCESS_STATUSES and viol <= 10 * feasibility_tol,
                        iterations=int(stats.get("iter_count", len(history))), wall_time_s=wall, max_violation=viol,
-                       best_x=best["x"], best_violation=best["violation"], stopped_by=stop_reason["why"],
-                       history=history, best_lam_g=best["lam_g"], best_lam_x=best["lam_x"], timings=evaluation_timings(stats, wall, callback_time[0]))
+                       best_x=best["x"], best_violation=best["violation"], stopped_by=stopped_by,
+                       history=history, best_lam_g=best["lam_g"], best_lam_x=best["lam_x"],
+                       timings=evaluation_timings(stats, wall, callback_s))
