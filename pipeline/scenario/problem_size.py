@@ -247,6 +247,61 @@ def _knots(checked: list[bool], K: int, m: int) -> int:
     return have + runs
 
 
+def _collision_rows(scenario, rc, rows: dict, nnz: dict, free_support, is_sip: bool):
+    """The collision and collision_knot rows and nonzeros (added to ``rows`` and ``nnz``), with the pairs as
+    SipProblem's CollisionModel(split_ground=True) expands them. Returns (interval-minimum entries, knot rows,
+    primitive pairs after the ground split, primitive pairs)."""
+    K, m = scenario.num_phases, scenario.sip.intervals_per_phase
+    # (body pair, count, support, robot-environment)
+    col = scenario.collision
+    pairs = []
+    primitive_pairs = 0
+    for a, b in col.robot_environment:
+        split = scenario.body(b).is_ground()
+        count = 2 * rc.body_capsules[a] if split else 1
+        sup = free_support(set().union(*(rc.link_support[lk] for lk in rc.body_links[a])))
+        pairs.append(((a, b), count, sup, True))
+        primitive_pairs += count if split else rc.body_capsules[a]
+    for a, b in col.self_pairs:
+        joints = set().union(*(rc.link_support[lk] for lk in rc.body_links[a] + rc.body_links[b]))
+        pairs.append(((a, b), 1, free_support(joints), False))
+        primitive_pairs += rc.body_capsules[a] * rc.body_capsules[b]
+    checked_env = [set(scenario.robot_environment_pairs(k)) for k in range(K)]
+    entries = knots = 0
+    n_split = 0
+    for pair, count, sup, env in pairs:
+        checked = [(pair in checked_env[k]) if env else True for k in range(K)]
+        e = m * sum(checked) * count if is_sip else 0     # the grid: no interval minima
+        entries += e
+        rows["collision"] += e
+        nnz["collision"] += e * (4 * sup + K)
+        n_split += count
+        kn = _knots(checked, K, m) * count
+        knots += kn
+        family = "collision_knot" if is_sip else "collision"   # the grid's collision rows are the knots'
+        rows[family] += kn
+        nnz[family] += kn * (4 * sup + K)
+    return entries, knots, n_split, primitive_pairs
+
+
+def _hessian_nonzeros(scenario, J: int, nf: int, holds: int) -> int:
+    """The exact count of the Hessian pattern's upper triangle (see the module docstring): the control points'
+    bands, the shares' blocks, the durations' and the hold variables' diagonal."""
+    K, m = scenario.num_phases, scenario.sip.intervals_per_phase
+    n_ctrl = J + 3
+    h = sum((n_ctrl - d) * (nf * (nf + 1) // 2 if d == 0 else nf * nf) for d in range(4) if n_ctrl > d)
+    for k in range(K):
+        nc = len(scenario.phases[k].contacts)
+        t = len([p for p in (k - 1, k, k + 1) if 0 <= p < K])
+        h += (m + 3) * nf * 2 * nc + nc * (2 * nc + 1) + 2 * nc * t
+    for lk in range(K):
+        lo, hi = max(lk - 1, 0), min(lk + 1, K - 1)
+        h += ((hi + 1) * m + 3 - lo * m) * nf
+    h += sum(max(K - d, 0) for d in range(3))
+    h += holds                                          # the diagonal of the hold variables (linear rows: zero)
+    return h
+
+
 def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form: str = "tolerance",
                           friction_form: str = "cone", hessian: str = "exact") -> ProblemSize:
     """Sizes of the SIP of ``scenario`` for these options (the defaults of ``mcsip optimize``); see the module
@@ -321,35 +376,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
     rows["velocity"] = (J + 2) * nvel
     nnz["velocity"] = rows["velocity"] * (2 + K)
 
-    # collision pairs as SipProblem's CollisionModel(split_ground=True) expands them: (body pair, count, support)
-    col = scenario.collision
-    pairs = []
-    primitive_pairs = 0
-    for a, b in col.robot_environment:
-        split = scenario.body(b).is_ground()
-        count = 2 * rc.body_capsules[a] if split else 1
-        sup = free_support(set().union(*(rc.link_support[lk] for lk in rc.body_links[a])))
-        pairs.append(((a, b), count, sup, True))
-        primitive_pairs += count if split else rc.body_capsules[a]
-    for a, b in col.self_pairs:
-        joints = set().union(*(rc.link_support[lk] for lk in rc.body_links[a] + rc.body_links[b]))
-        pairs.append(((a, b), 1, free_support(joints), False))
-        primitive_pairs += rc.body_capsules[a] * rc.body_capsules[b]
-    checked_env = [set(scenario.robot_environment_pairs(k)) for k in range(K)]
-    entries = knots = 0
-    n_split = 0
-    for pair, count, sup, env in pairs:
-        checked = [(pair in checked_env[k]) if env else True for k in range(K)]
-        e = m * sum(checked) * count if is_sip else 0     # the grid: no interval minima
-        entries += e
-        rows["collision"] += e
-        nnz["collision"] += e * (4 * sup + K)
-        n_split += count
-        kn = _knots(checked, K, m) * count
-        knots += kn
-        family = "collision_knot" if is_sip else "collision"   # the grid's collision rows are the knots'
-        rows[family] += kn
-        nnz[family] += kn * (4 * sup + K)
+    entries, knots, n_split, primitive_pairs = _collision_rows(scenario, rc, rows, nnz, free_support, is_sip)
     for c in scenario.contacts.values():
         if not ("x" in c.fixed and "y" in c.fixed) and scenario.body(c.env).shape == "box":
             rows["region"] += 2
@@ -367,18 +394,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
     rows = {f: v for f, v in rows.items() if v or f in ("velocity", "collision", "rest")}
     nnz = {f: nnz[f] for f in rows}
 
-    # Hessian pattern (exact count, see the module docstring)
-    n_ctrl = J + 3
-    h = sum((n_ctrl - d) * (nf * (nf + 1) // 2 if d == 0 else nf * nf) for d in range(4) if n_ctrl > d)
-    for k in range(K):
-        nc = len(scenario.phases[k].contacts)
-        t = len([p for p in (k - 1, k, k + 1) if 0 <= p < K])
-        h += (m + 3) * nf * 2 * nc + nc * (2 * nc + 1) + 2 * nc * t
-    for lk in range(K):
-        lo, hi = max(lk - 1, 0), min(lk + 1, K - 1)
-        h += ((hi + 1) * m + 3 - lo * m) * nf
-    h += sum(max(K - d, 0) for d in range(3))
-    h += holds                                          # the diagonal of the hold variables (linear rows: zero)
+    h = _hessian_nonzeros(scenario, J, nf, holds)
 
     memory = dict.fromkeys(MEMORY_ITEMS, 0)
     memory["base"] = _BASE_BYTES
@@ -402,7 +418,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
     motion = math.ceil(K * scenario.duration_bounds[1] * TRAJECTORY_RATE) + 1
     points = sum(len(c.points) for c in scenario.contacts.values())
     memory["trajectory"] = 8 * (chunk * (3 * largest_phase_rows + 32 * nv) + motion * (6 * nv + nj + 4 * points + 96))
-    memory["guess"] = 32 * n_ctrl ** 2
+    memory["guess"] = 32 * (J + 3) ** 2                  # n_ctrl^2
     options = {"discretization": discretization, "contact_form": contact_form, "friction_form": friction_form,
                "hessian": hessian}
     return ProblemSize(options=options, variables=variables, rows=rows, nonzeros=nnz, hessian_nonzeros=h,
