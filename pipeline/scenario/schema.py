@@ -762,47 +762,17 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
     contacts = {n: _parse_contact(node, n, info, environment) for n, node in contact_nodes.items()}
     if not contacts:
         top["contacts"].fail("expected at least one contact definition")
-    duration_bounds = (0.2, 5.0)
-    if "duration_bounds" in top:
-        node = top["duration_bounds"]
-        lo, hi = node.vector(2, unit="s")
-        if not 0 < lo < hi <= MAX_PHASE_DURATION:
-            node.fail(f"expected [min, max] with 0 < min < max <= {MAX_PHASE_DURATION:g} [s]; got {_show(node.value)}")
-        duration_bounds = (lo, hi)
+    duration_bounds = _parse_duration_bounds(top["duration_bounds"]) if "duration_bounds" in top else (0.2, 5.0)
     phases = _parse_phases(top["phases"], contacts, duration_bounds, robot=robot)
-    contact_velocity_limit = Scenario.contact_velocity_limit
-    if "contact_velocity_limit" in top:
-        node = top["contact_velocity_limit"]
-        lin, ang = node.vector(2, unit="m/s, rad/s")
-        if not (lin > 0 and ang > 0):
-            node.fail(f"expected [linear, angular] > 0 [m/s, rad/s]; got {_show(node.value)}")
-        contact_velocity_limit = (lin, ang)
+    contact_velocity_limit = (_parse_contact_velocity_limit(top["contact_velocity_limit"])
+                              if "contact_velocity_limit" in top else Scenario.contact_velocity_limit)
     used = {c for p in phases for c in p.contacts}
     for cname, cnode in contact_nodes.items():
         if cname not in used:
             cnode.fail(f"contact {cname!r} is defined but used in no phase; remove it or list it in a phase")
 
     joint_names = tuple(info.joint_names)
-    initial = {j: float(info.half_sitting.get(j, 0.0)) for j in joint_names}
-    if "initial_posture" in top:
-        node = top["initial_posture"]
-        if isinstance(node.value, str):
-            if node.value not in NAMED_POSTURES:
-                node.fail(_unknown("posture", node.value, NAMED_POSTURES) + "; or give a mapping joint -> angle [rad]")
-        elif isinstance(node.value, dict):
-            from robots import robot_spec
-
-            spec = robot_spec(robot)
-            for joint, jn in node.mapping(optional=joint_names).items():
-                value = jn.number(unit="rad")
-                lo, hi = spec.joint(joint).lower, spec.joint(joint).upper
-                if not lo <= value <= hi:
-                    jn.fail(f"{joint} = {value:g} rad is outside its limits [{lo:.4g}, {hi:.4g}] rad")
-                initial[joint] = value
-        else:
-            node.fail(
-                f"expected {' or '.join(NAMED_POSTURES)} or a mapping joint -> angle [rad] overriding it; {node._got()}"
-            )
+    initial = _parse_initial_posture(top.get("initial_posture"), robot, info)
 
     joint_bounds = _parse_joint_bounds(top["joint_bounds"], robot, initial) if "joint_bounds" in top else {}
 
@@ -844,6 +814,49 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         source=source,
         surface_bodies=surface_bodies,
     )
+
+
+def _parse_duration_bounds(node: _Node) -> tuple[float, float]:
+    """``duration_bounds``: [min, max] of every phase's duration [s], 0 < min < max <= MAX_PHASE_DURATION."""
+    lo, hi = node.vector(2, unit="s")
+    if not 0 < lo < hi <= MAX_PHASE_DURATION:
+        node.fail(f"expected [min, max] with 0 < min < max <= {MAX_PHASE_DURATION:g} [s]; got {_show(node.value)}")
+    return lo, hi
+
+
+def _parse_contact_velocity_limit(node: _Node) -> tuple[float, float]:
+    """``contact_velocity_limit``: [linear, angular] > 0 [m/s, rad/s]."""
+    lin, ang = node.vector(2, unit="m/s, rad/s")
+    if not (lin > 0 and ang > 0):
+        node.fail(f"expected [linear, angular] > 0 [m/s, rad/s]; got {_show(node.value)}")
+    return lin, ang
+
+
+def _parse_initial_posture(node: _Node | None, robot: str, info) -> dict[str, float]:
+    """``initial_posture``: joint -> angle [rad]; a named posture (:data:`NAMED_POSTURES`), or a mapping of joints
+    overriding it, each within the joint's limits. Absent (None): the robot's half-sitting posture."""
+    joint_names = tuple(info.joint_names)
+    initial = {j: float(info.half_sitting.get(j, 0.0)) for j in joint_names}
+    if node is None:
+        return initial
+    if isinstance(node.value, str):
+        if node.value not in NAMED_POSTURES:
+            node.fail(_unknown("posture", node.value, NAMED_POSTURES) + "; or give a mapping joint -> angle [rad]")
+    elif isinstance(node.value, dict):
+        from robots import robot_spec
+
+        spec = robot_spec(robot)
+        for joint, jn in node.mapping(optional=joint_names).items():
+            value = jn.number(unit="rad")
+            lo, hi = spec.joint(joint).lower, spec.joint(joint).upper
+            if not lo <= value <= hi:
+                jn.fail(f"{joint} = {value:g} rad is outside its limits [{lo:.4g}, {hi:.4g}] rad")
+            initial[joint] = value
+    else:
+        node.fail(
+            f"expected {' or '.join(NAMED_POSTURES)} or a mapping joint -> angle [rad] overriding it; {node._got()}"
+        )
+    return initial
 
 
 def _parse_joint_bounds(node: _Node, robot: str, initial: dict[str, float]) -> dict[str, tuple[float, float]]:
