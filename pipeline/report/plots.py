@@ -45,12 +45,18 @@ def _phases(ax, result) -> None:
 
 def write_audit_plots(result, scenario, robot, out_dir: Path, *, title: str) -> list[Path]:
     """The five PNG plots of an audit (matplotlib, Agg canvas, no pyplot state); return their paths."""
+    paths = []
+    for name, plot in (("torques", _plot_torques), ("friction", _plot_friction), ("distances", _plot_distances),
+                       ("contact_forces", _plot_contact_forces), ("knee_torques", _plot_knee_torques)):
+        paths.append(out_dir / f"{name}.png")
+        _save(plot(result, scenario, robot, result.samples.t, title), paths[-1])
+    return paths
+
+
+def _plot_torques(result, scenario, robot, t: np.ndarray, title: str):
+    """Every joint's |tau| / tau_max over time, the six closest to their limit named."""
     from matplotlib.figure import Figure
 
-    t = result.samples.t
-    paths = []
-
-    # torques against their limits
     fig = Figure(figsize=(10, 5))
     ax = fig.add_subplot()
     ratio = np.abs(result.torque) / result.torque_limit                  # (n, 30)
@@ -65,10 +71,13 @@ def write_audit_plots(result, scenario, robot, out_dir: Path, *, title: str) -> 
     ax.set(xlabel="t [s]", ylabel="|tau| / tau_max", title=f"Joint torques against their limits ({title})",
            ylim=(0, max(1.1, 1.05 * float(ratio.max()))))
     ax.legend(loc="upper right", fontsize=8, ncol=2)
-    paths.append(out_dir / "torques.png")
-    _save(fig, paths[-1])
+    return fig
 
-    # friction margins per contact (min over its points)
+
+def _plot_friction(result, scenario, robot, t: np.ndarray, title: str):
+    """Per contact, the worst point's friction margin mu Fn - |Ft| and normal force Fn."""
+    from matplotlib.figure import Figure
+
     fr = result.series["friction"]
     fig = Figure(figsize=(10, 6))
     ax1, ax2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2, sharex=None)
@@ -87,10 +96,13 @@ def write_audit_plots(result, scenario, robot, out_dir: Path, *, title: str) -> 
         ax.legend(loc="upper right", fontsize=7, ncol=4)
     ax1.set_title(f"Friction margins per contact, worst point ({title})")
     ax2.set_xlabel("t [s]")
-    paths.append(out_dir / "friction.png")
-    _save(fig, paths[-1])
+    return fig
 
-    # distances (Fig. 7): the closest robot-environment and self pairs
+
+def _plot_distances(result, scenario, robot, t: np.ndarray, title: str):
+    """The five closest robot-environment and self-collision pairs (paper Fig. 7), with their margins."""
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(10, 7))
     margin = result.series["collision"].margin                           # (n, n_pairs), NaN where unchecked
     worst = np.array([np.nanmin(margin[:, p]) if np.isfinite(margin[:, p]).any() else np.inf
@@ -116,10 +128,13 @@ def write_audit_plots(result, scenario, robot, out_dir: Path, *, title: str) -> 
                title=f"Closest {what} pairs ({title}); dotted: lower bound, fcl not needed")
         ax.legend(loc="upper right", fontsize=7, ncol=3)
     fig.axes[-1].set_xlabel("t [s]")
-    paths.append(out_dir / "distances.png")
-    _save(fig, paths[-1])
+    return fig
 
-    # contact forces per surface (Fig. 5)
+
+def _plot_contact_forces(result, scenario, robot, t: np.ndarray, title: str):
+    """The world-frame force on each contact surface, summed over its points (paper Fig. 5)."""
+    from matplotlib.figure import Figure
+
     surfaces = list(dict.fromkeys(result.point_surface))
     surfaces.sort(key=lambda s: (not s.endswith("sole"), s))
     fig = Figure(figsize=(10, 2.4 * max(1, len(surfaces))))
@@ -134,10 +149,13 @@ def write_audit_plots(result, scenario, robot, out_dir: Path, *, title: str) -> 
         ax.legend(loc="upper right", fontsize=7, ncol=3)
     fig.axes[0].set_title(f"Contact forces per surface, world frame ({title})")
     fig.axes[-1].set_xlabel("t [s]")
-    paths.append(out_dir / "contact_forces.png")
-    _save(fig, paths[-1])
+    return fig
 
-    # knee torques (Fig. 6)
+
+def _plot_knee_torques(result, scenario, robot, t: np.ndarray, title: str):
+    """The knee torques with their limits (paper Fig. 6)."""
+    from matplotlib.figure import Figure
+
     knees = [j for j in reversed(robot.spec.knee_joints) if j in result.joint_names]    # left, right
     fig = Figure(figsize=(10, 2.8 * max(1, len(knees))))
     for i, jname in enumerate(knees):
@@ -151,9 +169,7 @@ def write_audit_plots(result, scenario, robot, out_dir: Path, *, title: str) -> 
     if fig.axes:
         fig.axes[0].set_title(f"Knee torques, limits dashed ({title})")
         fig.axes[-1].set_xlabel("t [s]")
-    paths.append(out_dir / "knee_torques.png")
-    _save(fig, paths[-1])
-    return paths
+    return fig
 
 
 # ---------------------------------------------------------------------------------------------------- replay
