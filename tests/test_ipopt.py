@@ -196,12 +196,13 @@ def test_certify_accepts_a_kkt_point_and_refuses_others():
     assert not blind.success
 
 
-def test_an_unconverged_run_whose_best_feasible_iterate_is_a_kkt_point_ends_certified():
-    """solve_sip's last step after an exact run stopped unconverged: a best feasible iterate that passes certify
-    (here HS071's solution and multipliers planted as the best iterate of a 2-iteration run) becomes the result,
-    Solve_Succeeded, with a 'certify' stage record; a best iterate that is not a KKT point leaves the result as it
-    was (its record says so); an interrupted run is not certified."""
-    from pipeline.sip.solve import _certified, ipopt_options, solve_sip
+def test_an_unconverged_exact_run_is_restarted_from_its_best_feasible_iterate():
+    """solve_sip's last step after an exact run stopped unconverged (_polish): a warm restart from the run's best
+    feasible iterate and its multipliers. Planted as the best iterate of a 2-iteration run: HS071's solution and
+    multipliers pass at once (0 iterations: IPOPT's test alone); a point 1e-3 away with 0 iterations left does not,
+    and with 10 it converges to the solution; an interrupted run is left alone. The result carries the iterations
+    and stage records of both runs."""
+    from pipeline.sip.solve import _polish, ipopt_options, solve_sip
 
     p = HS071Exact()
     sol = solve_sip(p, np.array([1.0, 5.0, 5.0, 1.0]), warmup_iter=3, tol=1e-8, constr_viol_tol=1e-8)
@@ -209,20 +210,27 @@ def test_an_unconverged_run_whose_best_feasible_iterate_is_a_kkt_point_ends_cert
     def opts(h, n):
         return ipopt_options(max_iter=n, tol=1e-6, constr_viol_tol=1e-8, hessian=h)
 
-    def stopped(best_x, lam_g, lam_x, stopped_by=None):
+    def stopped(best_x, stopped_by=None):
         r = solve(p, np.array([1.0, 5.0, 5.0, 1.0]), options={"max_iter": 2})
         assert not r.success and r.status == "Maximum_Iterations_Exceeded"
-        r.best_x, r.best_violation, r.best_lam_g, r.best_lam_x = best_x, 0.0, lam_g, lam_x
+        r.best_x, r.best_violation, r.best_lam_g, r.best_lam_x = best_x, 0.0, sol.lam_g, sol.lam_x
         r.stopped_by, r.stages = stopped_by, [{"name": "exact"}]
         return r
 
-    good = _certified(p, stopped(sol.x, sol.lam_g, sol.lam_x), opts, 1e-8, None)
+    def polish(r, n):
+        return _polish(p, r, iterations=n, opts=opts, prog=lambda rec: None, remaining=lambda: None,
+                       constr_viol_tol=1e-8, notice=None)
+
+    good = polish(stopped(sol.x), 0)
     assert good.success and good.status == "Solve_Succeeded" and good.f == pytest.approx(sol.f, rel=1e-9)
-    assert [s["name"] for s in good.stages] == ["exact", "certify the best feasible iterate"]
+    assert [s["name"] for s in good.stages] == ["exact", "exact, from the best feasible iterate"]
+    assert good.iterations == 2 and len(good.history) >= 2
     np.testing.assert_allclose(good.x, sol.x, rtol=0, atol=1e-7)
-    bad = _certified(p, stopped(sol.x + 1e-3, sol.lam_g, sol.lam_x), opts, 1e-8, None)
+    off = sol.x + np.array([1e-3, -1e-3, 1e-3, 0.0])
+    bad = polish(stopped(off), 0)
     assert not bad.success and bad.status == "Maximum_Iterations_Exceeded"
-    assert bad.stages[-1]["name"] == "certify the best feasible iterate"
-    assert bad.stages[-1]["status"] != "Solve_Succeeded"
-    stop = _certified(p, stopped(sol.x, sol.lam_g, sol.lam_x, "interrupt"), opts, 1e-8, None)
+    assert bad.stages[-1]["name"] == "exact, from the best feasible iterate"
+    fixed = polish(stopped(off), 10)
+    assert fixed.success and fixed.f == pytest.approx(sol.f, rel=1e-7) and 2 < fixed.iterations <= 12
+    stop = polish(stopped(sol.x, "interrupt"), 10)
     assert not stop.success and [s["name"] for s in stop.stages] == ["exact"]

@@ -132,6 +132,10 @@ WARM_START_OPTIONS = {"warm_start_init_point": "yes", "warm_start_bound_push": 1
                       "warm_start_mult_bound_push": 1e-9}
 
 
+#: Iterations kept from an exact-Hessian run's budget for its warm restart from the best feasible iterate
+#: (:func:`_polish`): at most this many, and at most a quarter of what the run has.
+POLISH_ITER = 20
+
 #: IPOPT statuses of the exact-Hessian run after which :func:`solve_sip` does not retry with the adaptive barrier
 #: update: success, the caller's limits, and a failed evaluation (which the retry would meet again). The time
 #: budget and Ctrl-C are the result's ``stopped_by``.
@@ -157,9 +161,8 @@ def solve_sip(problem: SipProblem, x0: np.ndarray, *, hessian: str = "exact", wa
     (:data:`NO_RETRY_STATUSES`), it is run once more from the L-BFGS iterate with IPOPT's adaptive barrier update
     (``notice(message)`` says so). A run that ends on IPOPT's acceptable level returns its best feasible iterate
     (violation <= ``constr_viol_tol``) as a success. An exact-Hessian run that ends unconverged otherwise (its
-    iteration limit, the time budget, a failure; not Ctrl-C) has its best feasible iterate tested by
-    :func:`certify` with that iterate's multipliers: one evaluation, and ``Solve_Succeeded`` at that iterate if it
-    passes IPOPT's optimality test.
+    iteration limit, the time budget, a failure; not Ctrl-C) is restarted warm from its best feasible iterate and
+    that iterate's multipliers for the iterations kept for it (:data:`POLISH_ITER`, :func:`_polish`).
 
     ``warm`` (exact Hessian only): the multipliers of an earlier solve (:class:`WarmStart`, e.g. of the
     checkpoint ``x0`` comes from): one exact-Hessian run from ``x0`` and them, no warm-up, at the barrier
@@ -190,7 +193,8 @@ def solve_sip(problem: SipProblem, x0: np.ndarray, *, hessian: str = "exact", wa
         # the exact-Hessian run, warm from the L-BFGS run ``first`` (its iterate and multipliers), after ``done``
         # iterations of the cold solve
         offset["iter"] = offset["base"] + done + 1
-        o = opts("exact", max(max_iter - done, 1), barrier)
+        left = max(max_iter - done, 1)
+        o = opts("exact", max(left - min(POLISH_ITER, left // 4), 1), barrier)
         o.update({"warm_start_init_point": "yes", "mu_init": 1e-3, "warm_start_bound_push": 1e-6,
                   "warm_start_mult_bound_push": 1e-6})
         return solve(problem, first.x, options=o, time_budget=remaining(), progress=prog,
@@ -201,13 +205,18 @@ def solve_sip(problem: SipProblem, x0: np.ndarray, *, hessian: str = "exact", wa
 
     before = None                               # a failed warm-started run, reported before the cold ones
     if warm is not None and hessian == "exact":
-        o = opts("exact", max_iter) | WARM_START_OPTIONS | {"mu_init": warm.barrier(problem, x0)}
+        reserve = min(POLISH_ITER, max_iter // 4)
+        o = opts("exact", max(max_iter - reserve, 1)) | WARM_START_OPTIONS | {"mu_init": warm.barrier(problem, x0)}
         hot = solve(problem, x0, options=o, time_budget=remaining(), progress=prog, feasibility_tol=constr_viol_tol,
                     lam_g0=warm.lam_g, lam_x0=warm.lam_x)
         hot.stages = [stage_record("exact, warm start", hot)]
         if hot.success or hot.stopped_by is not None or hot.status in NO_RETRY_STATUSES:
             hot = _acceptable_as_success(problem, hot, constr_viol_tol)
-            return _certified(problem, hot, opts, constr_viol_tol, notice)
+            offset["iter"] = offset["base"] + hot.iterations + 1
+            hot = _polish(problem, hot, iterations=max_iter - hot.iterations, opts=opts, prog=prog,
+                          remaining=remaining, constr_viol_tol=constr_viol_tol, notice=notice)
+            hot.wall_time_s = time.perf_counter() - t0
+            return hot
         if notice is not None:
             notice(f"the warm-started exact run ended with {hot.status} after {hot.iterations} iterations; "
                    "starting over from the same point without its multipliers")
@@ -250,28 +259,38 @@ def certify(problem, x: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray, *, opt
     return solve(problem, x, options=o, feasibility_tol=constr_viol_tol, lam_g0=warm.lam_g, lam_x0=warm.lam_x)
 
 
-def _certified(problem, result: IpoptResult, opts, constr_viol_tol: float, notice) -> IpoptResult:
-    """``result`` of an exact-Hessian run that did not converge (a limit, the time budget, a failure; not Ctrl-C):
-    if its best feasible iterate passes :func:`certify` with its multipliers, that iterate as a success
-    (``Solve_Succeeded``); else ``result`` unchanged. Either way a stage record of the check is appended."""
+def _polish(problem, result: IpoptResult, *, iterations: int, opts, prog, remaining, constr_viol_tol: float,
+            notice) -> IpoptResult:
+    """After an exact-Hessian run that ended unconverged (its iteration limit, the time budget, a failure; not
+    Ctrl-C): a warm restart from its best feasible iterate and that iterate's multipliers, at the barrier parameter
+    they sit at (:meth:`WarmStart.barrier`), for up to ``iterations`` more (0: IPOPT's optimality test alone,
+    :func:`certify`). Why: near a solution the exact run can alternate around it for hundreds of iterations while
+    IPOPT's own iterate (its slacks apart from g(x), a barrier problem not yet solved) does not pass the test; the
+    restart sets the slacks from g(x) and tests, then converges within a few iterations (sit_on_chair,
+    docs/decisions.md). Returns the restart's result if it converged or ended at a better feasible iterate (the
+    iterations, history and stage records of both), else ``result`` with the restart's record appended."""
     if (result.success or result.stopped_by == "interrupt" or result.best_lam_g is None
             or result.best_violation > constr_viol_tol):
         return result
-    check = certify(problem, result.best_x, result.best_lam_g, result.best_lam_x, options=opts("exact", 0),
-                    constr_viol_tol=constr_viol_tol)
-    record = stage_record("certify the best feasible iterate", check)
-    result.stages = list(getattr(result, "stages", None) or []) + [record]
-    if not check.success:
+    warm = WarmStart(result.best_lam_g, result.best_lam_x)
+    o = opts("exact", max(iterations, 0)) | WARM_START_OPTIONS | {"mu_init": warm.barrier(problem, result.best_x)}
+    again = solve(problem, result.best_x, options=o, time_budget=remaining(), progress=prog,
+                  feasibility_tol=constr_viol_tol, lam_g0=warm.lam_g, lam_x0=warm.lam_x)
+    again = _acceptable_as_success(problem, again, constr_viol_tol)
+    stages = list(result.stages or []) + [stage_record("exact, from the best feasible iterate", again)]
+    better = (again.best_violation <= constr_viol_tol
+              and problem.objective(again.best_x) < problem.objective(result.best_x))
+    if not (again.success or better):
+        result.stages, result.iterations = stages, result.iterations + again.iterations
+        result.history = result.history + again.history
         return result
-    if notice is not None:
-        notice(f"the run ended with {result.status}; its best feasible iterate satisfies IPOPT's optimality test "
-               f"(objective {check.f:.6g})")
-    result.x, result.f, result.g, result.best_x = check.x, check.f, check.g, check.x
-    result.lam_g, result.lam_x = check.lam_g, check.lam_x
-    result.best_lam_g, result.best_lam_x = check.lam_g, check.lam_x
-    result.max_violation, result.status = check.max_violation, check.status
-    result.success, result.stopped_by = True, None
-    return result
+    if again.success and notice is not None:
+        notice(f"the exact run ended with {result.status}; from its best feasible iterate and multipliers, "
+               f"{again.status} after {again.iterations} more iterations")
+    again.iterations += result.iterations
+    again.history = result.history + again.history
+    again.stages = stages
+    return again
 
 
 def _cold_solve(problem, x0, hessian, warmup_iter, max_iter, opts, prog, remaining, exact_from_warmup,
@@ -302,7 +321,9 @@ def _cold_solve(problem, x0, hessian, warmup_iter, max_iter, opts, prog, remaini
         second = retry
     second = _acceptable_as_success(problem, second, constr_viol_tol)
     second.stages = stages
-    second = _certified(problem, second, opts, constr_viol_tol, notice)
+    offset["iter"] = offset["base"] + first.iterations + second.iterations + 1
+    second = _polish(problem, second, iterations=max_iter - first.iterations - second.iterations, opts=opts,
+                     prog=prog, remaining=remaining, constr_viol_tol=constr_viol_tol, notice=notice)
     second.iterations += first.iterations
     second.history = first.history + second.history
     return second
