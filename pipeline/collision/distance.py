@@ -274,27 +274,9 @@ class CollisionModel:
         self.tau_tolerance = float(tau_tolerance)
 
         gm = pin.GeometryModel()
-        body_geoms: dict[str, list[int]] = {}
-        for cap in robot.spec.capsules:
-            fid = robot.frame_id(cap.link)
-            frame = self.model.frames[fid]
-            local = _segment_frame(cap.p_from, cap.p_to)
-            geoms = body_geoms.setdefault(cap.body, [])
-            obj = pin.GeometryObject(f"{cap.body}/{len(geoms)}", frame.parentJoint, fid, frame.placement * local,
-                                     coal.Capsule(cap.radius, cap.length))
-            geoms.append(gm.addGeometryObject(obj))
+        body_geoms = self._robot_geometry(gm)
         robot_bodies = tuple(body_geoms)
-        for name, env in scenario.environment.items():
-            if name in body_geoms:
-                raise ScenarioError(f"environment body {name!r} has the name of a robot collision body")
-            if env.shape == "box":
-                shape = coal.Box(*env.size)
-            elif env.shape == "cylinder":
-                shape = coal.Cylinder(env.radius, env.length)
-            else:
-                raise ScenarioError(unknown_name_message("environment shape", env.shape, ("box", "cylinder")))
-            obj = pin.GeometryObject(f"{name}/0", 0, 0, pin.SE3(env.pose.rotation(), env.pose.translation()), shape)
-            body_geoms[name] = [gm.addGeometryObject(obj)]
+        self._environment_geometry(gm, body_geoms)
 
         col = scenario.collision
         body_pairs = tuple(col.robot_environment) + tuple(col.self_pairs)
@@ -309,15 +291,7 @@ class CollisionModel:
             split = split_ground and idx < n_env and is_ground(scenario.environment[b])
             if split:
                 if a not in spheres:
-                    spheres[a] = []
-                    for cap in (c for c in robot.spec.capsules if c.body == a):
-                        fid = robot.frame_id(cap.link)
-                        frame = self.model.frames[fid]
-                        for end in (cap.p_from, cap.p_to):
-                            obj = pin.GeometryObject(f"{a}/end{len(spheres[a])}", frame.parentJoint, fid,
-                                                     frame.placement * pin.SE3(np.eye(3), np.array(end, dtype=float)),
-                                                     coal.Sphere(cap.radius))
-                            spheres[a].append(gm.addGeometryObject(obj))
+                    spheres[a] = self._end_spheres(gm, a)
                 groups = [[g] for g in spheres[a]]
             else:
                 groups = [body_geoms[a]]
@@ -367,6 +341,49 @@ class CollisionModel:
         self.checked = checked[:, self.parent]
         self._active_now = np.ones(self.n_primitive_pairs, dtype=bool)
         self._prim_to_pair = np.repeat(np.arange(self.n_pairs), np.diff(self._start))
+
+    def _robot_geometry(self, gm) -> dict[str, list[int]]:
+        """Add the robot's collision capsules (the robot file's, each on its link's frame, its segment along the
+        local z axis) to ``gm``; returns body -> geometry ids."""
+        body_geoms: dict[str, list[int]] = {}
+        for cap in self.robot.spec.capsules:
+            fid = self.robot.frame_id(cap.link)
+            frame = self.model.frames[fid]
+            local = _segment_frame(cap.p_from, cap.p_to)
+            geoms = body_geoms.setdefault(cap.body, [])
+            obj = pin.GeometryObject(f"{cap.body}/{len(geoms)}", frame.parentJoint, fid, frame.placement * local,
+                                     coal.Capsule(cap.radius, cap.length))
+            geoms.append(gm.addGeometryObject(obj))
+        return body_geoms
+
+    def _environment_geometry(self, gm, body_geoms: dict[str, list[int]]) -> None:
+        """Add the scenario's environment bodies (boxes, cylinders, fixed in the world) to ``gm`` and
+        ``body_geoms``."""
+        for name, env in self.scenario.environment.items():
+            if name in body_geoms:
+                raise ScenarioError(f"environment body {name!r} has the name of a robot collision body")
+            if env.shape == "box":
+                shape = coal.Box(*env.size)
+            elif env.shape == "cylinder":
+                shape = coal.Cylinder(env.radius, env.length)
+            else:
+                raise ScenarioError(unknown_name_message("environment shape", env.shape, ("box", "cylinder")))
+            obj = pin.GeometryObject(f"{name}/0", 0, 0, pin.SE3(env.pose.rotation(), env.pose.translation()), shape)
+            body_geoms[name] = [gm.addGeometryObject(obj)]
+
+    def _end_spheres(self, gm, body: str) -> list[int]:
+        """Add a sphere at each end of ``body``'s capsules (their radius) to ``gm``: a body against the ground
+        checked end by end (``split_ground``); returns their geometry ids."""
+        ids: list[int] = []
+        for cap in (c for c in self.robot.spec.capsules if c.body == body):
+            fid = self.robot.frame_id(cap.link)
+            frame = self.model.frames[fid]
+            for end in (cap.p_from, cap.p_to):
+                obj = pin.GeometryObject(f"{body}/end{len(ids)}", frame.parentJoint, fid,
+                                         frame.placement * pin.SE3(np.eye(3), np.array(end, dtype=float)),
+                                         coal.Sphere(cap.radius))
+                ids.append(gm.addGeometryObject(obj))
+        return ids
 
     # ------------------------------------------------------------------ one configuration
     def pair_distances(self, q, *, gradients: bool = False) -> PairDistances:
