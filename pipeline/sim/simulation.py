@@ -492,16 +492,7 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     ctrl = pd_control(ref.q, ref.v, kp, kv, ref.tau if feedforward else None)      # (n, nu)
     n, dt = ref.n, ref.dt
     if presettle > 0 and np.abs(ref.v[0]).max() < 1e-3 and np.abs(ref.base_velocity).max() < 1e-3:
-        d.ctrl[:] = ctrl[0]
-        for k in range(int(round(presettle / dt))):
-            if ctl is not None:      # the stabilizer is on while the robot stands before the motion
-                d.ctrl[:] = ctrl[0] + ctl.offsets(d, 0)
-            mujoco.mj_step(model, d)
-            if d.time < (k + 0.5) * dt:   # MuJoCo reset the data: it found a bad state
-                raise SimulationDiverged(
-                    f"simulation diverged while standing at the plan's first state, {presettle - k * dt:.3f} s "
-                    f"before t = 0 (MuJoCo rejected the state)", _empty_recording(model, index, ref, feedforward))
-        d.time = 0.0
+        _stand(model, index, ref, d, ctrl[0], ctl, presettle, feedforward)
     mujoco.mj_forward(model, d)
     ref_quat_wxyz = ref.base_quat[:, [3, 0, 1, 2]]
     r = index.root_qpos
@@ -569,6 +560,25 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     if diverged:
         raise SimulationDiverged(f"simulation diverged: {diverged}; kept {k_end} samples ({k_end * dt:.3f} s)", rec)
     return rec
+
+
+def _stand(model, index, ref: Reference, d, ctrl0: np.ndarray, ctl, duration: float, feedforward: bool) -> None:
+    """Stand ``duration`` [s] tracking the plan's first state (``ctrl0``, plus the stabilizer's offsets if ``ctl``:
+    it is on while the robot stands before the motion), then set the clock to 0. :class:`SimulationDiverged`
+    (with an empty recording) if MuJoCo rejects the state."""
+    import mujoco
+
+    dt = ref.dt
+    d.ctrl[:] = ctrl0
+    for k in range(int(round(duration / dt))):
+        if ctl is not None:
+            d.ctrl[:] = ctrl0 + ctl.offsets(d, 0)
+        mujoco.mj_step(model, d)
+        if d.time < (k + 0.5) * dt:   # MuJoCo reset the data: it found a bad state
+            raise SimulationDiverged(
+                f"simulation diverged while standing at the plan's first state, {duration - k * dt:.3f} s "
+                f"before t = 0 (MuJoCo rejected the state)", _empty_recording(model, index, ref, feedforward))
+    d.time = 0.0
 
 
 def _empty_recording(model, index, ref, feedforward) -> Recording:
