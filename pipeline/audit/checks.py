@@ -624,11 +624,7 @@ def audit_plan(plan: Plan, scenario: Scenario, robot: RobotModel, *, rate: float
 
     instant = S._replace(weight=np.zeros_like(S.weight))              # a force jump lasts no time
     families = {f: summarize(out[f], instant if f == "force_jump" else S) for f in FAMILIES}
-    grid = plan.meta.get("constraint_grid") if isinstance(plan.meta, dict) else None
-    if grid is not None:
-        grid_times, grid_source = np.asarray(grid, dtype=float).reshape(-1), "plan.meta"
-    else:
-        grid_times, grid_source = np.concatenate((layout.interval_start, [layout.total_time])), "knots"
+    grid_times, grid_source = _constraint_grid(plan, layout)
     violations = [v for f in FAMILIES
                   for v in violation_stretches(out[f], instant if f == "force_jump" else S, layout, grid_times)]
     n_env = len(scenario.collision.robot_environment)
@@ -656,6 +652,15 @@ def audit_plan(plan: Plan, scenario: Scenario, robot: RobotModel, *, rate: float
                                       "contacts": vel_details},
                  "force_jump": {"limit_N": jump_limit, "limit_fraction_of_weight": float(force_jump_limit),
                                 "contacts": jump_details}})
+
+
+def _constraint_grid(plan: Plan, layout) -> tuple[np.ndarray, str]:
+    """The times [s] at which the plan's own constraints were imposed, to say whether a violation is on them or
+    between them, and where that came from: the plan's ``constraint_grid`` (a grid transcription), else its knots."""
+    grid = plan.meta.get("constraint_grid") if isinstance(plan.meta, dict) else None
+    if grid is not None:
+        return np.asarray(grid, dtype=float).reshape(-1), "plan.meta"
+    return np.concatenate((layout.interval_start, [layout.total_time])), "knots"
 
 
 def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
@@ -729,26 +734,13 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
             out["surface_R"][c.name][sel], out["surface_p"][c.name][sel] = Rs[:, i], ps[:, i]
             out["surface_v"][c.name][sel] = Vs[:, i]
 
-        # Appendix A about the centre of mass: F = W^-1 G^T Psi^-1 w
+        # Appendix A about the centre of mass
         gamma = share_weights(plan.beta_at(k, S.tau[sel]), plan_share(scenario))[0]   # (m_k, nc) weights
         point_c = np.repeat(np.arange(len(pcs)), [len(c.points) for c in pcs])
         Re = np.array([c.target.rotation() for c in pcs])[point_c]         # (np, 3, 3) z = contact normal
-        alpha = np.array([c.alpha for c in pcs])[point_c]
         mu = np.array([c.friction for c in pcs])[point_c]
-        diag = np.stack((1.0 / alpha, 1.0 / alpha, np.ones(npt)), axis=-1)   # (np, 3)
-        Winv = np.einsum("pij,pj,pkj->pik", Re, diag, Re)[None] * gamma[:, point_c, None, None]  # (m_k, np, 3, 3)
-        G = np.zeros((m_k, npt, 6, 3))                                     # G_i = [I ; [p_i - c]x]
-        G[:, :, :3, :] = np.eye(3)
-        G[:, :, 3:, :] = _skew(P - com[:, None, :])
-        GW = G @ Winv                                                      # (m_k, np, 6, 3)
-        Psi = np.einsum("npij,npkj->nik", GW, G)                           # (m_k, 6, 6)
         w = np.concatenate((dh[:, :3] - mass * g_vec, dh[:, 3:]), axis=1)  # (m_k, 6) wrench about c, world
-        try:
-            lam = np.linalg.solve(Psi, w[..., None])[..., 0]               # (m_k, 6)
-        except np.linalg.LinAlgError:
-            raise InfeasibleError(f"phase {k}: the contacts {[c.name for c in pcs]} cannot carry an arbitrary "
-                                  f"wrench (singular Psi)") from None
-        F = np.einsum("npij,ni->npj", GW, lam)                             # (m_k, np, 3) = W^-1 G^T lambda
+        F = _point_forces(pcs, gamma[:, point_c], Re, P - com[:, None, :], w, phase=k)
         tau_full = D - np.einsum("npiv,npi->nv", J, F)                     # (m_k, nv) rnea - sum J^T F
         out["tau"][sel] = tau_full[:, vi]
         out["base_residual"] = max(out["base_residual"], float(np.abs(tau_full[:, :6]).max()))
@@ -760,6 +752,31 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
         out["friction"][np.ix_(sel, [2 * c + 1 for c in cols])] = mu * Fl[..., 2] - np.hypot(Fl[..., 0],
                                                                                                Fl[..., 1])
     return out
+
+
+def _point_forces(pcs, gamma: np.ndarray, Re: np.ndarray, r: np.ndarray, w: np.ndarray, *, phase: int) -> np.ndarray:
+    """The contact point forces of Appendix A, re-derived for the audit (no code shared with the planner's
+    kernel): F = W^-1 G^T Psi^-1 w, Psi = sum_i G_i W_i^-1 G_i^T, G_i = [I ; [r_i]x], W_i^-1 = gamma_c R_e diag(1 /
+    alpha, 1 / alpha, 1) R_e^T, about the centre of mass. ``pcs`` the phase's contacts, ``gamma`` (m, np) each
+    point's contact weight, ``Re`` (np, 3, 3) each point's environment frame (z: the contact normal), ``r`` (m,
+    np, 3) the points relative to the centre of mass [m], ``w`` (m, 6) the wrench the contacts must supply about
+    it [N, N.m], world. Returns F (m, np, 3) [N], world."""
+    npt = Re.shape[0]
+    point_c = np.repeat(np.arange(len(pcs)), [len(c.points) for c in pcs])
+    alpha = np.array([c.alpha for c in pcs])[point_c]
+    diag = np.stack((1.0 / alpha, 1.0 / alpha, np.ones(npt)), axis=-1)   # (np, 3)
+    Winv = np.einsum("pij,pj,pkj->pik", Re, diag, Re)[None] * gamma[:, :, None, None]  # (m, np, 3, 3)
+    G = np.zeros((r.shape[0], npt, 6, 3))                              # G_i = [I ; [r_i]x]
+    G[:, :, :3, :] = np.eye(3)
+    G[:, :, 3:, :] = _skew(r)
+    GW = G @ Winv                                                      # (m, np, 6, 3)
+    Psi = np.einsum("npij,npkj->nik", GW, G)                           # (m, 6, 6)
+    try:
+        lam = np.linalg.solve(Psi, w[..., None])[..., 0]               # (m, 6)
+    except np.linalg.LinAlgError:
+        raise InfeasibleError(f"phase {phase}: the contacts {[c.name for c in pcs]} cannot carry an arbitrary "
+                              f"wrench (singular Psi)") from None
+    return np.einsum("npij,ni->npj", GW, lam)                          # (m, np, 3) = W^-1 G^T lambda
 
 
 def _distances(spec, scenario, fd, H, req, *, exact: bool, slack: float):
