@@ -184,30 +184,7 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
             raise ArtifactError(f"trajectory {path}: {key} holds non-finite values")
 
     # Contact points -> robot surfaces.
-    point_names = tuple(str(p) for p in raw["contact_points"])
-    of_frame = {p.name: s.name for s in spec.surfaces for p in s.points}
-    surfaces = tuple(s.name for s in spec.surfaces)
-    cols = []
-    for p in point_names:
-        contact, _, frame = p.partition(".")
-        if frame not in of_frame:
-            raise ArtifactError(f"trajectory {path}: contact point {p!r} is not a contact point of robot "
-                                f"{spec.name!r} (valid frames: {', '.join(sorted(of_frame))})")
-        if scenario is not None and contact not in scenario.contacts:
-            raise ArtifactError(f"trajectory {path} has contact {contact!r}, which scenario {scenario.name!r} "
-                                f"does not define (contacts: {', '.join(scenario.contacts)}): rerun "
-                                f"`{producer}`")
-        cols.append(surfaces.index(of_frame[frame]))
-    forces = np.asarray(raw["contact_forces"], dtype=float)          # (N, P, 3)
-    active = np.asarray(raw["contact_active"], dtype=bool)           # (N, P)
-    if forces.shape != (N, len(point_names), 3) or active.shape != (N, len(point_names)):
-        raise ArtifactError(f"trajectory {path}: contact_forces / contact_active shapes {forces.shape} / "
-                            f"{active.shape} do not match {N} samples and {len(point_names)} points")
-    ns = len(surfaces)
-    M = np.zeros((len(point_names), ns))
-    M[np.arange(len(point_names)), cols] = 1.0
-    surf_force = np.einsum("npk,ps->nsk", forces, M)                   # (N, ns, 3)
-    surf_active = (active.astype(float) @ M) > 0                       # (N, ns)
+    point_names, surfaces, forces, surf_force, surf_active = _surface_forces(raw, spec, scenario, path, producer, N)
 
     # Resample on the simulation grid; hold the final state.
     T = float(t[-1])
@@ -234,6 +211,37 @@ def load_reference(path: Path, spec, *, dt: float, hold: float = 0.0, scenario=N
         point_names=point_names, point_force=forces[0], phase_start=np.asarray(raw["phase_start"], dtype=float),
         phase_contacts=phase_contacts, point_forces=_interp(tg, t, forces), knee_joints=spec.knee_joints,
         leg_joints=spec.leg_joints, seat_surfaces=spec.seat_surfaces)
+
+
+def _surface_forces(raw, spec, scenario, path, producer: str, N: int):
+    """The trajectory's contact points mapped to the robot's surfaces: ``(point_names, surfaces, forces (N, P, 3),
+    surface forces (N, ns, 3) [N] world, surface active (N, ns))``; an :class:`ArtifactError` for a point the robot
+    does not have, a contact the scenario does not define, or arrays of the wrong shape."""
+    point_names = tuple(str(p) for p in raw["contact_points"])
+    of_frame = {p.name: s.name for s in spec.surfaces for p in s.points}
+    surfaces = tuple(s.name for s in spec.surfaces)
+    cols = []
+    for p in point_names:
+        contact, _, frame = p.partition(".")
+        if frame not in of_frame:
+            raise ArtifactError(f"trajectory {path}: contact point {p!r} is not a contact point of robot "
+                                f"{spec.name!r} (valid frames: {', '.join(sorted(of_frame))})")
+        if scenario is not None and contact not in scenario.contacts:
+            raise ArtifactError(f"trajectory {path} has contact {contact!r}, which scenario {scenario.name!r} "
+                                f"does not define (contacts: {', '.join(scenario.contacts)}): rerun "
+                                f"`{producer}`")
+        cols.append(surfaces.index(of_frame[frame]))
+    forces = np.asarray(raw["contact_forces"], dtype=float)          # (N, P, 3)
+    active = np.asarray(raw["contact_active"], dtype=bool)           # (N, P)
+    if forces.shape != (N, len(point_names), 3) or active.shape != (N, len(point_names)):
+        raise ArtifactError(f"trajectory {path}: contact_forces / contact_active shapes {forces.shape} / "
+                            f"{active.shape} do not match {N} samples and {len(point_names)} points")
+    ns = len(surfaces)
+    M = np.zeros((len(point_names), ns))
+    M[np.arange(len(point_names)), cols] = 1.0
+    surf_force = np.einsum("npk,ps->nsk", forces, M)                   # (N, ns, 3)
+    surf_active = (active.astype(float) @ M) > 0                       # (N, ns)
+    return point_names, surfaces, forces, surf_force, surf_active
 
 
 def _quat_to_matrix(wxyz: np.ndarray) -> np.ndarray:
