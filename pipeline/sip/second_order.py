@@ -125,6 +125,65 @@ def _vee_skew_part(R):
     return 0.5 * ca.vertcat(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
 
 
+def _rnea_graph(model, q, v, a):
+    """Pinocchio's RNEA as a CasADi SX graph at the world origin (spatial vectors [linear; angular], world frame):
+    ``(D, V, S, oR, op)`` with D (nv,) the generalized forces rnea(q, v, a), V the joints' spatial velocities,
+    S their motion subspaces and oR, op their placements (world), per joint."""
+    nj, nv = model.njoints, model.nv
+    oR, op, S = _kinematics(model, q)
+    V, A, f = [None] * nj, [None] * nj, [None] * nj
+    V[0] = ca.SX.zeros(6)
+    A[0] = ca.vertcat(-ca.DM(model.gravity.linear), ca.DM.zeros(3))
+    for i in range(1, nj):
+        par, iv, R, p = model.parents[i], model.joints[i].idx_v, oR[i], op[i]
+        V[i] = V[par] + S[i] * v[iv]
+        w_, u_ = V[i][3:], V[i][:3]
+        VxS = ca.vertcat(ca.cross(w_, S[i][:3]) + ca.cross(u_, S[i][3:]), ca.cross(w_, S[i][3:]))
+        A[i] = A[par] + S[i] * a[iv] + VxS * v[iv]
+        I = model.inertias[i]
+        m, c = float(I.mass), R @ ca.DM(I.lever) + p
+        Ic = R @ ca.DM(I.inertia) @ R.T
+        cx = ca.skew(c)
+        I6 = ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -m * cx), ca.horzcat(m * cx, Ic - m * cx @ cx))
+        h = I6 @ V[i]
+        f[i] = I6 @ A[i] + ca.vertcat(ca.cross(w_, h[:3]), ca.cross(u_, h[:3]) + ca.cross(w_, h[3:]))
+    D = [None] * nv
+    for i in range(nj - 1, 0, -1):
+        D[model.joints[i].idx_v] = ca.dot(S[i], f[i])
+        par = model.parents[i]
+        if par > 0:
+            f[par] = f[par] + f[i]
+    D = ca.vertcat(*D)
+    return D, V, S, oR, op
+
+
+def _residual_graph(contacts, pf, Rf, V, jf, npt: int):
+    """The contact residual rows (in the order of ``contacts.residual_blocks``: positions, orientations, linear and
+    angular rates of the surface frames) as a CasADi SX graph, from the frames' positions ``pf`` and rotations
+    ``Rf`` (points first, then the ``npt``-th on: surface frames), the joints' spatial velocities ``V`` and each
+    frame's joint ``jf``. Returns (rows (nr,), nr)."""
+    nr = sum(b[0].size for b in contacts.residual_blocks)
+    res = [None] * nr
+    for blk, (rows, cis, comps) in enumerate(contacts.residual_blocks):
+        for row, ci, comp in zip(rows, cis, comps):
+            ci, comp = int(ci), int(comp)
+            RtT = ca.DM(contacts.target_rotation_T[ci])
+            s = npt + ci
+            if blk == 0:
+                e = RtT @ (pf[s] - ca.DM(contacts.target_position[ci]))
+            elif blk == 1:
+                wv = _vee_skew_part(RtT @ Rf[s])
+                e = (1.0 + ca.dot(wv, wv) / 6.0) * wv
+            elif blk == 2:
+                Vj = V[jf[s]]
+                e = RtT @ (Vj[:3] + ca.cross(Vj[3:], pf[s]))
+            else:
+                e = RtT @ V[jf[s]][3:]
+            res[int(row)] = e[comp]
+    res = ca.vertcat(*res) if nr else ca.SX(0, 1)
+    return res, nr
+
+
 class SampleHessian:
     """Per-sample Hessian of the phase kernel's weighted outputs (see the module docstring).
 
@@ -143,31 +202,7 @@ class SampleHessian:
         z = ca.SX.sym("z", self.nz)
         q, v, a, beta = z[:nv], z[nv:2 * nv], z[2 * nv:3 * nv], z[3 * nv:]
         # ---- kinematics and RNEA at the world origin
-        nj = model.njoints
-        oR, op, S = _kinematics(model, q)
-        V, A, f = [None] * nj, [None] * nj, [None] * nj
-        V[0] = ca.SX.zeros(6)
-        A[0] = ca.vertcat(-ca.DM(model.gravity.linear), ca.DM.zeros(3))
-        for i in range(1, nj):
-            par, iv, R, p = model.parents[i], model.joints[i].idx_v, oR[i], op[i]
-            V[i] = V[par] + S[i] * v[iv]
-            w_, u_ = V[i][3:], V[i][:3]
-            VxS = ca.vertcat(ca.cross(w_, S[i][:3]) + ca.cross(u_, S[i][3:]), ca.cross(w_, S[i][3:]))
-            A[i] = A[par] + S[i] * a[iv] + VxS * v[iv]
-            I = model.inertias[i]
-            m, c = float(I.mass), R @ ca.DM(I.lever) + p
-            Ic = R @ ca.DM(I.inertia) @ R.T
-            cx = ca.skew(c)
-            I6 = ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -m * cx), ca.horzcat(m * cx, Ic - m * cx @ cx))
-            h = I6 @ V[i]
-            f[i] = I6 @ A[i] + ca.vertcat(ca.cross(w_, h[:3]), ca.cross(u_, h[:3]) + ca.cross(w_, h[3:]))
-        D = [None] * nv
-        for i in range(nj - 1, 0, -1):
-            D[model.joints[i].idx_v] = ca.dot(S[i], f[i])
-            par = model.parents[i]
-            if par > 0:
-                f[par] = f[par] + f[i]
-        D = ca.vertcat(*D)
+        D, V, S, oR, op = _rnea_graph(model, q, v, a)
         # ---- frames: contact points, then surface frames
         names = [pt for ct in contacts.contacts for pt in ct.points] + [ct.frame for ct in contacts.contacts]
         pf, Rf, jf = [], [], []
@@ -215,25 +250,7 @@ class SampleHessian:
                 fric += [Fl[0] - mp * Fl[2], -Fl[0] - mp * Fl[2], Fl[1] - mp * Fl[2], -Fl[1] - mp * Fl[2]]
         fric = ca.vertcat(*fric)
         # ---- contact residuals, rows as contacts.residual_blocks
-        nr = sum(b[0].size for b in contacts.residual_blocks)
-        res = [None] * nr
-        for blk, (rows, cis, comps) in enumerate(contacts.residual_blocks):
-            for row, ci, comp in zip(rows, cis, comps):
-                ci, comp = int(ci), int(comp)
-                RtT = ca.DM(contacts.target_rotation_T[ci])
-                s = npt + ci
-                if blk == 0:
-                    e = RtT @ (pf[s] - ca.DM(contacts.target_position[ci]))
-                elif blk == 1:
-                    wv = _vee_skew_part(RtT @ Rf[s])
-                    e = (1.0 + ca.dot(wv, wv) / 6.0) * wv
-                elif blk == 2:
-                    Vj = V[jf[s]]
-                    e = RtT @ (Vj[:3] + ca.cross(Vj[3:], pf[s]))
-                else:
-                    e = RtT @ V[jf[s]][3:]
-                res[int(row)] = e[comp]
-        res = ca.vertcat(*res) if nr else ca.SX(0, 1)
+        res, nr = _residual_graph(contacts, pf, Rf, V, jf, npt)
         self.n_fric, self.n_res, self.n_force = fric.numel(), res.numel(), 3 * npt
         Fv, Ffv = ca.vertcat(*F), ca.vertcat(*Ff)
         mt = ca.SX.sym("mu_tau", tau.numel())
