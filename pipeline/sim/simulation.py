@@ -508,8 +508,7 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     qvel = np.empty((n, model.nv))
     tau = np.empty((n, model.nu))
     sites = np.empty((n, len(index.surfaces), 3))
-    con_step, con_geom, con_frame, con_f, con_pos, con_dist = [], [], [], [], [], []
-    ar3 = np.arange(3)
+    contacts = ([], [], [], [], [], [])     # per step with contacts: step, geoms, frames, forces, positions, depths
     bad = [getattr(mujoco.mjtWarning, w) for w in _BAD]     # indices in d.warning
     fall_at, stop_reason, diverged = None, "", None
     offsets = None if ctl is None else np.zeros((n, len(index.surfaces), 3))
@@ -527,15 +526,7 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
         mujoco.mj_step(model, d)
         tau[k] = d.actuator_force
         sites[k] = d.site_xpos[index.surface_site]
-        nc = d.ncon
-        if nc:
-            con = d.contact
-            con_step.append(np.full(nc, k))
-            con_geom.append(con.geom.copy())
-            con_frame.append(con.frame.copy())
-            con_f.append(d.efc_force[con.efc_address[:, None] + ar3])
-            con_pos.append(con.pos.copy())
-            con_dist.append(con.dist.copy())
+        _log_contacts(d, k, contacts)
         if d.time < (k + 0.5) * dt:   # MuJoCo reset the data: it found a bad state
             cause = next((_BAD[w] for w, i in zip(_BAD, bad) if d.warning[i].number > 0), "state")
             diverged = f"MuJoCo rejected the state (bad {cause}: non-finite or huge) at t = {k * dt:.3f} s"
@@ -561,13 +552,28 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
             next_report += progress_every
     wall = time.perf_counter() - t_wall
     rec = _assemble(model, index, ref, k_end, qpos, qvel, tau, sites,
-                    (con_step, con_geom, con_frame, con_f, con_pos, con_dist), feedforward, wall,
+                    contacts, feedforward, wall,
                     completed=k_end == n, stop_reason=diverged or stop_reason)
     rec.controller = controller
     rec.offsets = None if offsets is None else offsets[:k_end].copy()
     if diverged:
         raise SimulationDiverged(f"simulation diverged: {diverged}; kept {k_end} samples ({k_end * dt:.3f} s)", rec)
     return rec
+
+
+def _log_contacts(d, k: int, log: tuple) -> None:
+    """Append step ``k``'s MuJoCo contacts (if any) to ``log`` (step, geom pairs, contact frames, forces in the
+    contact frame, positions, distances: lists of arrays, :func:`_assemble` reads them)."""
+    nc = d.ncon
+    if nc:
+        con = d.contact
+        step, geom, frame, force, pos, dist = log
+        step.append(np.full(nc, k))
+        geom.append(con.geom.copy())
+        frame.append(con.frame.copy())
+        force.append(d.efc_force[con.efc_address[:, None] + np.arange(3)])
+        pos.append(con.pos.copy())
+        dist.append(con.dist.copy())
 
 
 def _stand(model, index, ref: Reference, d, ctrl0: np.ndarray, ctl, duration: float, feedforward: bool) -> None:
