@@ -105,12 +105,16 @@ class _CollisionFamily:
     """What the two collision families share: the collision model, the posture chain, the saturation, the
     supporting-DoF masks and the curvature of a list of rows."""
 
-    def __init__(self, collision, chain: PostureChain, *, activation: float, blend: float, scale: float,
-                 pair_support: np.ndarray, model):
+    def __init__(self, collision, chain: PostureChain, *, interval, pair, lower, activation: float, blend: float,
+                 scale: float, pair_support: np.ndarray, model):
         self.collision, self.chain, self.model = collision, chain, model
+        self.interval = np.asarray(interval, dtype=int)          # (r,) each row's interval
+        self.pair = np.asarray(pair, dtype=int)                  # (r,) each row's pair
+        self.lower = np.asarray(lower, dtype=float)              # (r,) [m] each row's lower bound
         self.activation, self.blend, self.scale = float(activation), float(blend), float(scale)
         self.constant = self.activation - 0.5 * self.blend        # the row of an entry beyond the activation distance
         self.pair_support = np.asarray(pair_support, dtype=bool)  # (n_pairs, nf) free DoFs moving either body
+        self._mask = self.mask(self.pair)
         self._point_hessian = None
 
     def saturate(self, d):
@@ -121,6 +125,15 @@ class _CollisionFamily:
         duration."""
         m = self.pair_support[np.asarray(pairs, dtype=int)]
         return np.concatenate([np.tile(m, (1, 4)), np.ones((m.shape[0], self.chain.K), dtype=bool)], axis=1)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.lower * self.scale, np.full(self.pair.size, np.inf)
+
+    def jacobian_structure(self, variables):
+        return self._pattern(variables, self.interval, self._mask)
+
+    def hessian_structure(self, variables):
+        return self._envelope(self.interval)
 
     def _pattern(self, variables, intervals: np.ndarray, mask: np.ndarray):
         """(rows, cols) of rows on ``intervals`` (n,) with pattern ``mask`` (n, 4 nf + K)."""
@@ -231,27 +244,17 @@ class CollisionMinima(_CollisionFamily):
 
     def __init__(self, collision, chain, *, interval, pair, transition, lower, activation, blend, scale,
                  pair_support, model):
-        super().__init__(collision, chain, activation=activation, blend=blend, scale=scale,
-                         pair_support=pair_support, model=model)
-        self.interval = np.asarray(interval, dtype=int)
-        self.pair = np.asarray(pair, dtype=int)
+        super().__init__(collision, chain, interval=interval, pair=pair, lower=lower, activation=activation,
+                         blend=blend, scale=scale, pair_support=pair_support, model=model)
         self.transition = np.asarray(transition, dtype=bool)
-        self.lower = np.asarray(lower, dtype=float)
-        self._mask = self.mask(self.pair)
 
     def labels(self) -> tuple[str, ...]:
         return tuple(self.collision.names[int(p)] for p in self.pair)
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.lower * self.scale, np.full(self.pair.size, np.inf)
 
     def describe(self, offset: int) -> dict:
         j = int(self.interval[offset])
         return {"name": self.collision.names[int(self.pair[offset])], "interval": j, "phase": j // self.chain.m,
                 "transition": bool(self.transition[offset])}
-
-    def jacobian_structure(self, variables):
-        return self._pattern(variables, self.interval, self._mask)
 
     def _compute(self, at: FamilyInput):
         """The interval minima (:meth:`pipeline.collision.distance.CollisionModel.interval_minima`) at ``at``."""
@@ -273,9 +276,6 @@ class CollisionMinima(_CollisionFamily):
         jac = np.concatenate([gc.reshape(gv.size, -1), gT], axis=1)[self._mask]
         return gv * self.scale, jac * self.scale
 
-    def hessian_structure(self, variables):
-        return self._envelope(self.interval)
-
     def hessian_entries(self, at: FamilyInput, lam: np.ndarray):
         mins = self.state(at)
         lam_c = np.asarray(lam, dtype=float) * self.scale
@@ -293,28 +293,18 @@ class CollisionKnots(_CollisionFamily):
 
     def __init__(self, collision, chain, *, interval, tau, pair, lower, activation, blend, scale, pair_support,
                  model, name: str = "collision_knot"):
-        super().__init__(collision, chain, activation=activation, blend=blend, scale=scale,
-                         pair_support=pair_support, model=model)
+        super().__init__(collision, chain, interval=interval, pair=pair, lower=lower, activation=activation,
+                         blend=blend, scale=scale, pair_support=pair_support, model=model)
         self.name = name
-        self.interval = np.asarray(interval, dtype=int)
         self.tau = np.asarray(tau, dtype=float)
-        self.pair = np.asarray(pair, dtype=int)
-        self.lower = np.asarray(lower, dtype=float)
-        self._mask = self.mask(self.pair)
 
     def labels(self) -> tuple[str, ...]:
         return tuple(f"{self.collision.names[int(p)]}@knot" for p in self.pair)
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.lower * self.scale, np.full(self.pair.size, np.inf)
 
     def describe(self, offset: int) -> dict:
         j = int(self.interval[offset])
         return {"name": f"{self.collision.names[int(self.pair[offset])]}@knot", "interval": j,
                 "phase": j // self.chain.m, "end": int(self.tau[offset])}
-
-    def jacobian_structure(self, variables):
-        return self._pattern(variables, self.interval, self._mask)
 
     def _compute(self, at: FamilyInput) -> "KnotDistances":
         P = at.plan.ctrl
@@ -349,9 +339,6 @@ class CollisionKnots(_CollisionFamily):
         gc, gT = kd.grad_ctrl * dsat[:, None, None], kd.grad_durations * dsat[:, None]
         jac = np.concatenate([gc[..., free].reshape(sat.size, -1), gT], axis=1)[self._mask]
         return sat * self.scale, jac * self.scale
-
-    def hessian_structure(self, variables):
-        return self._envelope(self.interval)
 
     def hessian_entries(self, at: FamilyInput, lam: np.ndarray):
         kd = self.state(at)

@@ -57,7 +57,7 @@ class PostureChain:
         ``sup``: the supporting DoFs (a mask over the free DoFs). Returns ``(idx, H, g)``: the x indices
         (supporting control points, then the neighbouring phases' durations), the dense block and ds/dx in that
         order."""
-        V, free = self.vars, self.vars.free_dofs
+        free = self.vars.free_dofs
         tl = self.local_durations(j // self.m)
         dofs = free[sup[:free.size]]
         b = layout.basis(j, np.array([tau]), 0)
@@ -76,8 +76,7 @@ class PostureChain:
         H[4 * dofs.size:, :4 * dofs.size] += M.T
         d2N = self.basis_duration_hessian(plan.durations, [j], tl, np.array([tau]), 0)[0, 0, 0]
         H[4 * dofs.size:, 4 * dofs.size:] += weight * np.einsum("cKL,cv,v->KL", d2N, Pc, gq)
-        idx = np.concatenate([V.ctrl[j:j + 4][:, sup[:free.size]].ravel(), V.durations[tl]])
-        return idx, H, g
+        return self.point_hessian_indices(j, sup), H, g
 
     def point_hessian_indices(self, j: int, sup) -> np.ndarray:
         """The x indices of :meth:`point_hessian`'s block for interval ``j`` and supporting DoFs ``sup``."""

@@ -218,6 +218,7 @@ class SipProblem:
         self.m_rows = dyn.m_rows
         # velocity (pipeline.sip.velocity): the derivative control points of the actuated free joints
         self.families: list[tuple[ConstraintFamily, int]] = []      # (family, first row), in row order
+        self._family_rows: list[int] = []                            # each family's number of rows
         vel_dofs = [int(d) for d in free if int(d) in joint_of_v]
         self._add_family(JointVelocity(vel_dofs, [robot.velocity_limit[joint_of_v[d]] for d in vel_dofs],
                                        [robot.joint_names[joint_of_v[d]] for d in vel_dofs], num_phases=K,
@@ -251,6 +252,11 @@ class SipProblem:
         self.g_ub = np.concatenate(self._rows_ub)
         self._structure = self._build_structure()
         self._hess_structure, self._hess_map = self._build_hessian_structure()
+        # each family's fixed curvature entries as positions in the pattern (None: it gives entries per iterate)
+        self._family_hess_pos = [None if hasattr(fam, "hessian_entries")
+                                 else self._hess_index(*(np.asarray(a, dtype=int)
+                                                         for a in fam.hessian_structure(self.vars)))
+                                 for fam, _ in self.families]
         self._data: SipData | None = None                 # the last iterate's evaluation
 
     def _build_variables(self) -> None:
@@ -381,6 +387,7 @@ class SipProblem:
         self._rows_ub.append(hi)
         self._row_info.append((fam.name, -1, labels, None, self.m_rows))
         self.families.append((fam, self.m_rows))
+        self._family_rows.append(len(labels))
         self.m_rows += len(labels)
 
     def _share_links(self) -> list[tuple[int, str, int, int]]:
@@ -464,31 +471,28 @@ class SipProblem:
             lam = np.asarray(lam_g, dtype=float)
             blocks = self.exact_hessian_blocks(x, obj_factor, lam)
             out = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
-            r, c, v = self._family_hessian(x, lam)
-            np.add.at(out, self._hess_index(r, c), v)
+            pos, v = self._family_hessian(x, lam)
+            np.add.at(out, pos, v)
             return out
         blocks = self.evaluation(x).gauss_newton
         vals = np.bincount(self._hess_map, weights=blocks, minlength=self._hess_structure[0].size)
         return obj_factor * vals
 
     def _family_hessian(self, x, lam):
-        """Curvature of the families (:mod:`pipeline.sip.family`), in row order: (rows, cols, values)."""
-        rows, cols, vals = [np.zeros(0, dtype=int)], [np.zeros(0, dtype=int)], [np.zeros(0)]
+        """Curvature of the families (:mod:`pipeline.sip.family`), in row order: (positions in
+        :meth:`hessian_structure`, values)."""
+        pos, vals = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
         if self.families:
             at = self.evaluation(x).at
-            for fam, first in self.families:
-                if hasattr(fam, "hessian_entries"):             # entries inside its declared envelope
-                    hr, hc, hv = fam.hessian_entries(at, lam[first: first + len(fam.labels())])
-                    rows.append(np.asarray(hr, dtype=int))
-                    cols.append(np.asarray(hc, dtype=int))
+            for (fam, first), nr, fixed in zip(self.families, self._family_rows, self._family_hess_pos):
+                if fixed is None:                              # entries inside its declared envelope
+                    hr, hc, hv = fam.hessian_entries(at, lam[first: first + nr])
+                    pos.append(self._hess_index(np.asarray(hr, dtype=int), np.asarray(hc, dtype=int)))
                     vals.append(np.asarray(hv, dtype=float))
-                    continue
-                hr, hc = fam.hessian_structure(self.vars)
-                if len(hr):
-                    rows.append(np.asarray(hr, dtype=int))
-                    cols.append(np.asarray(hc, dtype=int))
-                    vals.append(np.asarray(fam.hessian(at, lam[first: first + len(fam.labels())]), dtype=float))
-        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+                elif fixed.size:
+                    pos.append(fixed)
+                    vals.append(np.asarray(fam.hessian(at, lam[first: first + nr]), dtype=float))
+        return np.concatenate(pos), np.concatenate(vals)
 
     def _hess_index(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Positions in :meth:`hessian_structure` of the entries (rows, cols) (either triangle)."""

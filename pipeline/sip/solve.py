@@ -108,6 +108,11 @@ class WarmStart:
             return None
         return cls(lam_g.astype(float), lam_x.astype(float))
 
+    def ipopt_options(self, problem, x: np.ndarray) -> dict:
+        """The IPOPT options of a run warm-started from ``x`` and these multipliers: :data:`WARM_START_OPTIONS`
+        and ``mu_init`` at the barrier parameter they sit at (:meth:`barrier`)."""
+        return WARM_START_OPTIONS | {"mu_init": self.barrier(problem, x)}
+
     def barrier(self, problem, x: np.ndarray) -> float:
         """An estimate of the barrier parameter mu at which these multipliers and ``x`` (n,) sit: the median,
         over the rows and variables with a finite bound on the side their multiplier points to, of |multiplier|
@@ -206,7 +211,7 @@ def solve_sip(problem: SipProblem, x0: np.ndarray, *, hessian: str = "exact", wa
     before = None                               # a failed warm-started run, reported before the cold ones
     if warm is not None and hessian == "exact":
         reserve = min(POLISH_ITER, max_iter // 4)
-        o = opts("exact", max(max_iter - reserve, 1)) | WARM_START_OPTIONS | {"mu_init": warm.barrier(problem, x0)}
+        o = opts("exact", max(max_iter - reserve, 1)) | warm.ipopt_options(problem, x0)
         hot = solve(problem, x0, options=o, time_budget=remaining(), progress=prog, feasibility_tol=constr_viol_tol,
                     lam_g0=warm.lam_g, lam_x0=warm.lam_x)
         hot.stages = [stage_record("exact, warm start", hot)]
@@ -255,7 +260,7 @@ def certify(problem, x: np.ndarray, lam_g: np.ndarray, lam_x: np.ndarray, *, opt
     IPOPT's own iterate (its slacks apart from g(x), its barrier parameter) does not show it, and the run goes on
     alternating around it (sit_on_chair, docs/decisions.md)."""
     warm = WarmStart(np.asarray(lam_g, dtype=float), np.asarray(lam_x, dtype=float))
-    o = dict(options) | WARM_START_OPTIONS | {"max_iter": 0, "mu_init": warm.barrier(problem, x)}
+    o = dict(options) | warm.ipopt_options(problem, x) | {"max_iter": 0}
     return solve(problem, x, options=o, feasibility_tol=constr_viol_tol, lam_g0=warm.lam_g, lam_x0=warm.lam_x)
 
 
@@ -273,7 +278,7 @@ def _polish(problem, result: IpoptResult, *, iterations: int, opts, prog, remain
             or result.best_violation > constr_viol_tol):
         return result
     warm = WarmStart(result.best_lam_g, result.best_lam_x)
-    o = opts("exact", max(iterations, 0)) | WARM_START_OPTIONS | {"mu_init": warm.barrier(problem, result.best_x)}
+    o = opts("exact", max(iterations, 0)) | warm.ipopt_options(problem, result.best_x)
     again = solve(problem, result.best_x, options=o, time_budget=remaining(), progress=prog,
                   feasibility_tol=constr_viol_tol, lam_g0=warm.lam_g, lam_x0=warm.lam_x)
     again = _acceptable_as_success(problem, again, constr_viol_tol)
