@@ -11,6 +11,7 @@ A constraint family of :mod:`pipeline.sip.family`'s protocol.
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from pipeline.scenario.region import REGION_MARGIN
 from pipeline.sip.family import FamilyInput
@@ -27,12 +28,9 @@ class ContactRegions:
     name = "region"
 
     def __init__(self, regions, model, chain: PostureChain, *, scale: float):
-        import pinocchio as pin
-
         self.regions = list(regions)
         self.model, self.chain, self.scale = model, chain, float(scale)
         self._data = model.createData()
-        self._pin = pin
         self._point_hessian = None
         self._all = np.ones(chain.vars.free_dofs.size, dtype=bool)       # every free DoF may move a frame point
 
@@ -64,7 +62,6 @@ class ContactRegions:
     def _frame_jacobian(self, q, reg, fid) -> np.ndarray:
         """A = the region's axes (2, 3) times the frame origin's translation Jacobian in q, (2, nv) (1-DoF root
         joints: v = dq/dt); leaves the frame placements of ``q`` in the data."""
-        pin = self._pin
         pin.computeJointJacobians(self.model, self._data, q)
         pin.updateFramePlacements(self.model, self._data)
         return reg.axes @ pin.getFrameJacobian(self.model, self._data, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
@@ -99,7 +96,6 @@ class ContactRegions:
 
     def _frame_point_hessian(self, q, fid, direction) -> np.ndarray:
         """Hessian in q (nv, nv) of ``direction . p`` for the origin p of frame ``fid``."""
-        pin = self._pin
         pin.framesForwardKinematics(self.model, self._data, q)
         joint = int(self.model.frames[fid].parentJoint)
         return self._point_hessian(joint, q, self._data.oMi[joint].actInv(self._data.oMf[fid].translation),
