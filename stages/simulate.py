@@ -89,11 +89,9 @@ def run(ctx: StageContext) -> dict:
     default_gl_backend()     # before MuJoCo is imported: the videos render offscreen
     from pipeline.sim.admittance import AdmittanceGains, check_controller
     from pipeline.artifacts import atomic_write_json, atomic_write_npz
-    from pipeline.errors import FidelityError
-    from pipeline.sim.fidelity import GATE, failure_summary
     from pipeline.sim.mjscene import ContactSettings
     from pipeline.sim.replay import replay_plan
-    from pipeline.sim.simulation import Bounds, compare_runs, load_reference, settings_dict
+    from pipeline.sim.simulation import Bounds, load_reference
     from robots import robot_spec
     from robots.mjcf import TIMESTEP
 
@@ -120,6 +118,23 @@ def run(ctx: StageContext) -> dict:
                          echo=lambda line: print(f"[simulate] {line}", flush=True))
     results = {a: r.metrics for a, r in replay.runs.items()}
 
+    artifacts = _write_media(ctx, out, ref, replay, runs, spec)
+    doc = _simulate_doc(ctx, scenario, source, ref, replay, results, artifacts, hold=hold, feedforward=feedforward,
+                        controller=controller, controller_name=controller_name, gains=gains, bounds=bounds,
+                        contact=contact)
+    if len(results) == 2:
+        for line in doc["differences"]:
+            print(f"[simulate] {line}")
+    atomic_write_json(out / "simulate.json", doc)
+    fid = doc["fidelity"]
+    _gate(fid, out)
+    return {"runs": {a: _summary(m) for a, m in results.items()}, "differences": doc.get("differences", []),
+            "fidelity": {"run": fid["run"], "pass": fid["pass"], "failing": fid["failing"], "gated": fid["gated"]}}
+
+
+def _write_media(ctx: StageContext, out: Path, ref, replay, runs: tuple[str, ...], spec) -> dict[str, str]:
+    """The videos (unless ``--no-video``) and ``forces.png``; returns ``simulate.json``'s ``artifacts``: file
+    names by role, the recordings included."""
     artifacts = {"reference": "reference.npz"} | {ankles: f"{ankles}.npz" for ankles in runs}
     if not option(ctx, "no_video", False):
         for ankles, r in replay.runs.items():
@@ -127,6 +142,17 @@ def run(ctx: StageContext) -> dict:
             artifacts[f"video_{ankles}"] = video.name if isinstance(video, Path) else video
     artifacts["plot"] = plot_forces(out / "forces.png", ref, {a: r.recording for a, r in replay.runs.items()},
                                     spec).name
+    return artifacts
+
+
+def _simulate_doc(ctx: StageContext, scenario, source: Path, ref, replay, results: dict, artifacts: dict, *,
+                  hold: float, feedforward: bool, controller: str, controller_name: str, gains, bounds,
+                  contact) -> dict:
+    """``simulate.json`` (the module docstring lists its keys)."""
+    from pipeline.sim.fidelity import GATE
+    from pipeline.sim.simulation import compare_runs, settings_dict
+    from robots.mjcf import TIMESTEP
+
     doc = {
         "scenario": scenario.name,
         "trajectory": str(source),
@@ -150,18 +176,21 @@ def run(ctx: StageContext) -> dict:
     }
     if len(results) == 2:
         doc["differences"] = compare_runs(results["flexible"], results["rigid"])
-        for line in doc["differences"]:
-            print(f"[simulate] {line}")
-    atomic_write_json(out / "simulate.json", doc)
-    fid = doc["fidelity"]
+    return doc
+
+
+def _gate(fid: dict, out: Path) -> None:
+    """:class:`pipeline.errors.FidelityError` (exit 5) if the flexible-ankle verdict ``fid`` fails and gates; a
+    warning if it fails with the gate off."""
+    from pipeline.errors import FidelityError
+    from pipeline.sim.fidelity import failure_summary
+
     if fid["run"] is not None and not fid["pass"]:
         msg = (f"the {fid['run']}-ankle replay ({fid['controller']}) does not execute the plan as planned: "
                f"{failure_summary(fid)}; details in {out / 'simulate.json'} (fidelity)")
         if fid["gated"]:
             raise FidelityError(msg, fid)
         print(f"[simulate] WARNING (fidelity gate off): {msg}", flush=True)
-    return {"runs": {a: _summary(m) for a, m in results.items()}, "differences": doc.get("differences", []),
-            "fidelity": {"run": fid["run"], "pass": fid["pass"], "failing": fid["failing"], "gated": fid["gated"]}}
 
 
 def _reference_arrays(ref, *, hold: float, bounds) -> dict[str, np.ndarray]:

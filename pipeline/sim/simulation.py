@@ -487,23 +487,13 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
     import mujoco
 
     from pipeline.sim.admittance import AdmittanceGains, make_controller
-    from robots.mjcf import pd_control
 
     if abs(model.opt.timestep - ref.dt) > 1e-12:
         raise ValueError(f"reference step {ref.dt} s differs from the model's {model.opt.timestep} s")
     ctl = make_controller(controller, model, index, ref, scenario=scenario,
                           gains=AdmittanceGains() if gains is None else gains)
-    d = mujoco.MjData(model)
-    d.qpos[:], d.qvel[:] = initial_state(model, index, ref, feedforward=feedforward)
-    kp = model.actuator_gainprm[:, 0].copy()
-    kv = -model.actuator_biasprm[:, 2].copy()
-    ctrl = pd_control(ref.q, ref.v, kp, kv, ref.tau if feedforward else None)      # (n, nu)
+    d, ctrl = _start(model, index, ref, ctl, feedforward=feedforward, presettle=presettle)
     n, dt = ref.n, ref.dt
-    if presettle > 0 and np.abs(ref.v[0]).max() < 1e-3 and np.abs(ref.base_velocity).max() < 1e-3:
-        _stand(model, index, ref, d, ctrl[0], ctl, presettle, feedforward)
-    mujoco.mj_forward(model, d)
-    ref_quat_wxyz = ref.base_quat[:, [3, 0, 1, 2]]
-    r = index.root_qpos
     qpos = np.empty((n, model.nq))
     qvel = np.empty((n, model.nv))
     tau = np.empty((n, model.nu))
@@ -527,38 +517,77 @@ def simulate(model, index, ref: Reference, *, feedforward: bool = False, bounds:
         tau[k] = d.actuator_force
         sites[k] = d.site_xpos[index.surface_site]
         _log_contacts(d, k, contacts)
-        if d.time < (k + 0.5) * dt:   # MuJoCo reset the data: it found a bad state
-            cause = next((_BAD[w] for w, i in zip(_BAD, bad) if d.warning[i].number > 0), "state")
-            diverged = f"MuJoCo rejected the state (bad {cause}: non-finite or huge) at t = {k * dt:.3f} s"
+        diverged = _rejected(d, k, dt, bad)
+        if diverged:
             k_end = k
             break
         if k % 20 == 0:
-            speed = np.abs(d.qvel).max()
-            if not np.isfinite(speed) or speed > max_speed:
-                diverged = f"speeds reached {speed:.3g} (> {max_speed:g} m/s or rad/s) at t = {(k + 1) * dt:.3f} s"
+            diverged = _too_fast(d, k, dt, max_speed)
+            if diverged:
                 k_end = k + 1
                 break
-            if fall_at is None:
-                z_err = ref.base_xyz[k + 1 if k + 1 < n else k, 2] - d.qpos[r + 2]
-                tilt = _tilt_deg(d.qpos[r + 3:r + 7], ref_quat_wxyz[min(k + 1, n - 1)])
-                if z_err > bounds.fall_height or tilt > bounds.fall_tilt_deg:
-                    fall_at = (k + 1) * dt
-            elif (k + 1) * dt >= fall_at + bounds.after_fall:
+            if fall_at is None and _fallen(ref, index, d, k, bounds):
+                fall_at = (k + 1) * dt
+            elif fall_at is not None and (k + 1) * dt >= fall_at + bounds.after_fall:
                 k_end = k + 1
                 stop_reason = f"stopped {bounds.after_fall} s after the fall at t = {fall_at:.3f} s"
                 break
         if progress is not None and (k + 1) * dt >= next_report:
             progress((k + 1) * dt, ref.t[-1], time.perf_counter() - t_wall)
             next_report += progress_every
-    wall = time.perf_counter() - t_wall
-    rec = _assemble(model, index, ref, k_end, qpos, qvel, tau, sites,
-                    contacts, feedforward, wall,
-                    completed=k_end == n, stop_reason=diverged or stop_reason)
+    rec = _assemble(model, index, ref, k_end, qpos, qvel, tau, sites, contacts, feedforward,
+                    time.perf_counter() - t_wall, completed=k_end == n, stop_reason=diverged or stop_reason)
     rec.controller = controller
     rec.offsets = None if offsets is None else offsets[:k_end].copy()
     if diverged:
         raise SimulationDiverged(f"simulation diverged: {diverged}; kept {k_end} samples ({k_end * dt:.3f} s)", rec)
     return rec
+
+
+def _start(model, index, ref: Reference, ctl, *, feedforward: bool, presettle: float) -> tuple[object, np.ndarray]:
+    """``(data, ctrl)``: MuJoCo data at the replay's first state (:func:`initial_state`; stood on for
+    ``presettle`` [s] by :func:`_stand` if the plan starts at rest, speeds < 1e-3) and the joint PD controls of
+    every sample, (n, nu) (:func:`robots.mjcf.pd_control`; with the planned torques if ``feedforward``)."""
+    import mujoco
+
+    from robots.mjcf import pd_control
+
+    d = mujoco.MjData(model)
+    d.qpos[:], d.qvel[:] = initial_state(model, index, ref, feedforward=feedforward)
+    kp = model.actuator_gainprm[:, 0].copy()
+    kv = -model.actuator_biasprm[:, 2].copy()
+    ctrl = pd_control(ref.q, ref.v, kp, kv, ref.tau if feedforward else None)      # (n, nu)
+    if presettle > 0 and np.abs(ref.v[0]).max() < 1e-3 and np.abs(ref.base_velocity).max() < 1e-3:
+        _stand(model, index, ref, d, ctrl[0], ctl, presettle, feedforward)
+    mujoco.mj_forward(model, d)
+    return d, ctrl
+
+
+def _rejected(d, k: int, dt: float, bad: list) -> str | None:
+    """Why MuJoCo reset the data during step ``k`` (its clock went back: it found a bad position, velocity or
+    acceleration; ``bad`` the indices of those warnings in ``d.warning``), or None if it did not."""
+    if d.time >= (k + 0.5) * dt:
+        return None
+    cause = next((_BAD[w] for w, i in zip(_BAD, bad) if d.warning[i].number > 0), "state")
+    return f"MuJoCo rejected the state (bad {cause}: non-finite or huge) at t = {k * dt:.3f} s"
+
+
+def _too_fast(d, k: int, dt: float, max_speed: float) -> str | None:
+    """Why the state after step ``k`` is a divergence (a speed non-finite or above ``max_speed`` [m/s or rad/s]),
+    or None."""
+    speed = np.abs(d.qvel).max()
+    if np.isfinite(speed) and speed <= max_speed:
+        return None
+    return f"speeds reached {speed:.3g} (> {max_speed:g} m/s or rad/s) at t = {(k + 1) * dt:.3f} s"
+
+
+def _fallen(ref: Reference, index, d, k: int, bounds: Bounds) -> bool:
+    """The robot has fallen after step ``k``: its waist more than ``bounds.fall_height`` [m] below the plan's
+    (at the next sample) or tilted more than ``bounds.fall_tilt_deg`` from it."""
+    n, r = ref.n, index.root_qpos
+    z_err = ref.base_xyz[k + 1 if k + 1 < n else k, 2] - d.qpos[r + 2]
+    tilt = _tilt_deg(d.qpos[r + 3:r + 7], ref.base_quat[min(k + 1, n - 1), [3, 0, 1, 2]])     # xyzw -> wxyz
+    return bool(z_err > bounds.fall_height or tilt > bounds.fall_tilt_deg)
 
 
 def _log_contacts(d, k: int, log: tuple) -> None:
@@ -724,34 +753,8 @@ def compare_events(ref: Reference, rec: Recording, bounds: Bounds = Bounds()) ->
         t_sim = simulated[best]["t"]
         matched.append({"surface": e["surface"], "kind": e["kind"], "t_planned": e["t"], "t_simulated": t_sim,
                         "delay_s": round(t_sim - e["t"], 4)})
-        # bounces: pairs of unmatched events right after, before the surface's next planned event
-        t_next = min((p["t"] for p in planned if p["surface"] == e["surface"] and p["t"] > e["t"]), default=np.inf)
-        until = min(t_sim + bounds.hop_window, t_next)
-        after = [j for j, s in enumerate(simulated) if not used[j] and s["surface"] == e["surface"]
-                 and t_sim < s["t"] < until]
-        pairs = [(after[i], after[i + 1]) for i in range(0, len(after) - 1, 2)]
-        i_s = rec.surfaces.index(e["surface"])
-        k_touch = min(int(round(t_sim / dt)), n - 1)
-        count, chatter, duration, lift, peak = 0, 0, 0.0, 0.0, 0.0
-        for a, b in pairs:
-            used[a] = used[b] = True
-            ka, kb = int(round(simulated[a]["t"] / dt)), int(round(simulated[b]["t"] / dt))
-            if e["kind"] == "creation":
-                rise = float(np.max(rec.surface_xyz[ka:kb + 1, i_s, 2] - rec.surface_xyz[k_touch, i_s, 2]))
-                if rise < bounds.hop_lift:      # the force dipped under the threshold, the surface stayed put
-                    chatter += 1
-                    continue
-                lift = max(lift, rise)
-            else:
-                peak = max(peak, float(np.max(rec.normal_force[ka:kb + 1, i_s])))
-            count += 1
-            duration += simulated[b]["t"] - simulated[a]["t"]
-        if e["kind"] == "creation":
-            hops.append({"surface": e["surface"], "t_planned": e["t"], "t_touchdown": t_sim, "hops": count,
-                         "flight_s": round(duration, 4), "max_lift_mm": round(1e3 * lift, 3), "chatter": chatter})
-        else:
-            retouches.append({"surface": e["surface"], "t_planned": e["t"], "t_release": t_sim,
-                              "retouches": count, "contact_s": round(duration, 4), "max_force_N": round(peak, 2)})
+        bounce = _bounces(e, t_sim, planned, simulated, used, rec, dt, bounds)
+        (hops if e["kind"] == "creation" else retouches).append(bounce)
     extra = [s for j, s in enumerate(simulated) if not used[j]]
     released = []
     for s in extra:
@@ -760,14 +763,58 @@ def compare_events(ref: Reference, rec: Recording, bounds: Bounds = Bounds()) ->
             back = next((c["t"] for c in extra if c["surface"] == s["surface"] and c["kind"] == "creation"
                          and c["t"] > s["t"]), None)
             released.append({"surface": s["surface"], "t_release": s["t"], "t_recontact": back})
-    end = {}
+    return {"planned": planned, "simulated": simulated, "matched": matched, "missing": missing, "extra": extra,
+            "hops": hops, "retouches": retouches, "released_while_planned": released,
+            "end": _end_states(ref, rec, sim_iv)}
+
+
+def _bounces(e: dict, t_sim: float, planned: list[dict], simulated: list[dict], used: list[bool], rec: Recording,
+             dt: float, bounds: Bounds) -> dict:
+    """The bounces after the planned event ``e``, matched to the simulated one at ``t_sim`` [s]: the pairs of
+    unmatched simulated events of its surface within ``bounds.hop_window`` after it and before the surface's next
+    planned event (marked in ``used``). After a creation: hops (flight time, largest lift of the surface above
+    its touchdown height) or chatter (a lift under ``bounds.hop_lift``); after a release: retouches (time in
+    contact, largest normal force)."""
+    n = rec.n
+    t_next = min((p["t"] for p in planned if p["surface"] == e["surface"] and p["t"] > e["t"]), default=np.inf)
+    until = min(t_sim + bounds.hop_window, t_next)
+    after = [j for j, s in enumerate(simulated) if not used[j] and s["surface"] == e["surface"]
+             and t_sim < s["t"] < until]
+    pairs = [(after[i], after[i + 1]) for i in range(0, len(after) - 1, 2)]
+    i_s = rec.surfaces.index(e["surface"])
+    k_touch = min(int(round(t_sim / dt)), n - 1)
+    count, chatter, duration, lift, peak = 0, 0, 0.0, 0.0, 0.0
+    for a, b in pairs:
+        used[a] = used[b] = True
+        ka, kb = int(round(simulated[a]["t"] / dt)), int(round(simulated[b]["t"] / dt))
+        if e["kind"] == "creation":
+            rise = float(np.max(rec.surface_xyz[ka:kb + 1, i_s, 2] - rec.surface_xyz[k_touch, i_s, 2]))
+            if rise < bounds.hop_lift:      # the force dipped under the threshold, the surface stayed put
+                chatter += 1
+                continue
+            lift = max(lift, rise)
+        else:
+            peak = max(peak, float(np.max(rec.normal_force[ka:kb + 1, i_s])))
+        count += 1
+        duration += simulated[b]["t"] - simulated[a]["t"]
+    if e["kind"] == "creation":
+        return {"surface": e["surface"], "t_planned": e["t"], "t_touchdown": t_sim, "hops": count,
+                "flight_s": round(duration, 4), "max_lift_mm": round(1e3 * lift, 3), "chatter": chatter}
+    return {"surface": e["surface"], "t_planned": e["t"], "t_release": t_sim,
+            "retouches": count, "contact_s": round(duration, 4), "max_force_N": round(peak, 2)}
+
+
+def _end_states(ref: Reference, rec: Recording, sim_iv: dict[str, list[tuple[int, int]]]) -> dict:
+    """For each surface planned or simulated in contact at the last sample: both states and the time [s] of its
+    last simulated release (None if it is still in contact or never touched); ``sim_iv`` the simulated contact
+    intervals per surface (sample ranges)."""
+    n, end = rec.n, {}
     for i, s in enumerate(rec.surfaces):
         planned_end, sim_end = bool(ref.active[n - 1, i]), bool(sim_iv[s] and sim_iv[s][-1][1] == n)
         if planned_end or sim_end:
-            last_release = None if sim_end or not sim_iv[s] else round(float(t[sim_iv[s][-1][1]]), 4)
+            last_release = None if sim_end or not sim_iv[s] else round(float(rec.t[sim_iv[s][-1][1]]), 4)
             end[s] = {"planned": planned_end, "simulated": sim_end, "released_at_s": last_release}
-    return {"planned": planned, "simulated": simulated, "matched": matched, "missing": missing, "extra": extra,
-            "hops": hops, "retouches": retouches, "released_while_planned": released, "end": end}
+    return end
 
 
 def final_contacts(ref: Reference, rec: Recording, bounds: Bounds = Bounds()) -> dict:
@@ -850,11 +897,36 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
     tilt = _tilt_deg(rec.base_quat, ref.base_quat[:n])
     fell_mask = (z_err > bounds.fall_height) | (tilt > bounds.fall_tilt_deg)
     fall_time = float(rec.t[np.argmax(fell_mask)]) if fell_mask.any() else None
+    tracking = _tracking_metrics(ref, rec, sel, tilt)
+    forces, total = _force_metrics(ref, rec, sel, weight, bounds)
+    knee, torque = _torque_metrics(ref, rec, sel, torque_limit)
+    unplanned = _unplanned_body_contacts(ref, rec, bounds)
+    final = final_contacts(ref, rec, bounds)
+    seated, ended = end_verdicts(final, completed=rec.completed, fell=fall_time is not None,
+                                 seat_surfaces=ref.seat_surfaces)
+    return {
+        "ankles": rec.ankles, "feedforward": rec.feedforward, "controller": rec.controller,
+        "fell": fall_time is not None, "fall_time_s": fall_time,
+        "seated": seated, "ended_in_planned_contacts": ended, "final_contacts": final,
+        "completed": rec.completed, "stop_reason": rec.stop_reason, "simulated_s": round(float(rec.t[-1]), 4),
+        "max_height_drop_m": round(float(max(z_err.max(), 0.0)), 5), "max_tilt_deg": round(float(tilt.max()), 4),
+        "final_base_xyz": [round(float(x), 5) for x in rec.base_xyz[-1]],
+        "wall_time_s": round(rec.wall_time, 3),
+        "real_time_factor": round(float(rec.t[-1] + ref.dt) / max(rec.wall_time, 1e-9), 2),
+        "max_penetration_mm": round(float(1e3 * rec.penetration.max()), 3),
+        "tracking": tracking, "contact_forces": forces, "total_vertical_force": total, "knee_torque": knee,
+        "torque": torque, "events": compare_events(ref, rec, bounds), "unplanned_contacts": unplanned,
+    }
 
+
+def _tracking_metrics(ref: Reference, rec: Recording, sel: np.ndarray, tilt: np.ndarray) -> dict:
+    """Joint [rad] and waist [m, deg] tracking errors over the samples ``sel`` (bool, (n,)); ``tilt`` (n,) [deg]
+    the waist's orientation error of every sample."""
+    n = rec.n
     qerr = rec.joint_q - ref.q[:n]
     jmax = np.abs(qerr[sel]).max(axis=0)
     perr = np.linalg.norm(rec.base_xyz - ref.base_xyz[:n], axis=1)
-    tracking = {
+    return {
         "joint_rms_rad": round(float(_rms(qerr[sel])), 6),
         "joint_max_rad": round(float(jmax.max()), 6),
         "joint_max_name": ref.joint_names[int(np.argmax(jmax))],
@@ -865,6 +937,13 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
         "base_orientation_max_deg": round(float(tilt[sel].max()), 4),
     }
 
+
+def _force_metrics(ref: Reference, rec: Recording, sel: np.ndarray, weight: float,
+                   bounds: Bounds) -> tuple[dict, dict]:
+    """``(per surface, total)`` contact-force errors over the samples ``sel``: per surface planned or touched
+    (normal force > ``bounds.contact_force``), the vertical error RMS / max [N] and RMS in % of ``weight`` [N],
+    the 3-D error RMS / max and the planned and simulated vertical peaks; the total vertical force's error."""
+    n = rec.n
     forces = {}
     for i, s in enumerate(rec.surfaces):
         if not (ref.active[:n, i].any() or (rec.normal_force[:, i] > bounds.contact_force).any()):
@@ -882,7 +961,15 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
     total = {"fz_rms_error_N": round(float(_rms((fz_sim - fz_plan)[sel])), 3),
              "fz_max_error_N": round(float(np.abs(fz_sim - fz_plan)[sel].max()), 3),
              "weight_N": round(weight, 3)}
+    return forces, total
 
+
+def _torque_metrics(ref: Reference, rec: Recording, sel: np.ndarray,
+                    torque_limit: np.ndarray) -> tuple[dict, dict]:
+    """``(knees, all joints)`` torque errors [N m] over the samples ``sel``: per knee joint the error RMS / max
+    and the planned and simulated peaks; for all joints the error RMS and the fraction of samples at which each
+    joint is saturated (|tau| >= 0.999 ``torque_limit``, (nu,) [N m]), listed where > 0."""
+    n = rec.n
     terr = rec.tau - ref.tau[:n]
     knee = {}
     for j in ref.knee_joints:
@@ -894,7 +981,12 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
     saturated = (np.abs(rec.tau) >= 0.999 * np.asarray(torque_limit)[None, :]).mean(axis=0)
     torque = {"rms_error_Nm": round(float(_rms(terr[sel])), 3),
               "saturated_fraction": {j: round(float(f), 4) for j, f in zip(ref.joint_names, saturated) if f > 0}}
+    return knee, torque
 
+
+def _unplanned_body_contacts(ref: Reference, rec: Recording, bounds: Bounds) -> list[dict]:
+    """The robot's collision bodies (capsules, not contact surfaces) that touched the environment with more than
+    ``bounds.contact_force`` [N]: first time [s], time in contact [s], largest normal force [N]."""
     unplanned = []
     for b, name in enumerate(rec.bodies):
         fn = rec.body_normal_force[:, b]
@@ -904,22 +996,7 @@ def evaluate(ref: Reference, rec: Recording, *, total_mass: float, torque_limit:
                               "t_first": round(float(rec.t[np.argmax(on)]), 4),
                               "duration_s": round(float(on.sum() * ref.dt), 4),
                               "max_force_N": round(float(fn.max()), 2)})
-    final = final_contacts(ref, rec, bounds)
-    seated, ended = end_verdicts(final, completed=rec.completed, fell=fall_time is not None,
-                                 seat_surfaces=ref.seat_surfaces)
-    return {
-        "ankles": rec.ankles, "feedforward": rec.feedforward, "controller": rec.controller,
-        "fell": fall_time is not None, "fall_time_s": fall_time,
-        "seated": seated, "ended_in_planned_contacts": ended, "final_contacts": final,
-        "completed": rec.completed, "stop_reason": rec.stop_reason, "simulated_s": round(float(rec.t[-1]), 4),
-        "max_height_drop_m": round(float(max(z_err.max(), 0.0)), 5), "max_tilt_deg": round(float(tilt.max()), 4),
-        "final_base_xyz": [round(float(x), 5) for x in rec.base_xyz[-1]],
-        "wall_time_s": round(rec.wall_time, 3),
-        "real_time_factor": round(float(rec.t[-1] + ref.dt) / max(rec.wall_time, 1e-9), 2),
-        "max_penetration_mm": round(float(1e3 * rec.penetration.max()), 3),
-        "tracking": tracking, "contact_forces": forces, "total_vertical_force": total, "knee_torque": knee,
-        "torque": torque, "events": compare_events(ref, rec, bounds), "unplanned_contacts": unplanned,
-    }
+    return unplanned
 
 
 def final_summary(m: dict) -> str:
