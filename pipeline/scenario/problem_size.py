@@ -302,68 +302,93 @@ def _hessian_nonzeros(scenario, J: int, nf: int, holds: int) -> int:
     return h
 
 
-def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form: str = "tolerance",
-                          friction_form: str = "cone", hessian: str = "exact") -> ProblemSize:
-    """Sizes of the SIP of ``scenario`` for these options (the defaults of ``mcsip optimize``); see the module
-    docstring for the formulas. Touches no array of the problem's size."""
-    from pipeline.trajectory.plan import share_boundaries
+class _Dims(NamedTuple):
+    """The counts of the module docstring for one scenario and one set of options."""
 
-    rc = _robot_counts(scenario.robot)
+    K: int                       # phases
+    m: int                       # intervals per phase
+    J: int                       # intervals, K m
+    nq: int                      # Lobatto nodes per interval, n + 1
+    nj: int                      # actuated joints
+    nv: int                      # DoFs, nj + 6 (ZYX root)
+    nvel: int                    # free actuated joints (the velocity rows' DoFs)
+    nf: int                      # free DoFs, nvel + 6
+    q_ineq: int                  # coefficients per interval of the torque and friction rows (n + 1; grid: 2)
+    q_contact: int               # of the contact rows (n + 1 tolerance, Ne + 1 equality; grid: 2)
+    kf: int                      # friction rows per contact point: 2 (cone) or 4 (pyramid)
+    rates: bool                  # the tolerance form: position and rate rows, hold variables
+    is_sip: bool                 # discretization "sip" (else the grid)
+    constant: frozenset          # the scenario's constant joints
+
+    def free_support(self, joints) -> int:
+        """s: the free DoFs that move a link moved by the actuated ``joints`` (the root's and the non-constant
+        joints among them)."""
+        return _ROOT_DOFS + sum(1 for j in joints if j not in self.constant)
+
+    def residuals(self, contact) -> int:
+        """r_c: the contact rows per interval coefficient of ``contact``, one per fixed or constant component (two
+        in the tolerance form: its position and its rate)."""
+        return (len(contact.fixed) + len(contact.constant)) * (2 if self.rates else 1)
+
+
+def _dims(scenario, rc: _RobotCounts, discretization: str, contact_form: str, friction_form: str) -> _Dims:
+    """The :class:`_Dims` of ``scenario`` on the robot counted in ``rc``, for these options."""
     sip = scenario.sip
     K, m, n, Ne = scenario.num_phases, sip.intervals_per_phase, sip.poly_order, sip.equality_order
-    J, nq = K * m, n + 1
-    nj, nv = len(rc.joints), rc.nv
-    constant = set(scenario.constant_joints)
+    nq = n + 1
+    constant = frozenset(scenario.constant_joints)
     nvel = sum(1 for j in rc.joints if j not in constant)
-    nf = _ROOT_DOFS + nvel
     is_sip = discretization == "sip"
-    q_ineq = nq if is_sip else 2                      # the grid: the values at both ends of each interval
-    q_contact = (nq if contact_form == "tolerance" else Ne + 1) if is_sip else 2
-    kf = 2 if friction_form == "cone" else 4
+    return _Dims(K=K, m=m, J=K * m, nq=nq, nj=len(rc.joints), nv=rc.nv, nvel=nvel, nf=_ROOT_DOFS + nvel,
+                 q_ineq=nq if is_sip else 2,                  # the grid: the values at both ends of each interval
+                 q_contact=(nq if contact_form == "tolerance" else Ne + 1) if is_sip else 2,
+                 kf=2 if friction_form == "cone" else 4, rates=contact_form == "tolerance", is_sip=is_sip,
+                 constant=constant)
 
-    def free_support(joints) -> int:
-        return _ROOT_DOFS + sum(1 for j in joints if j not in constant)
 
-    def link_of_surface(surface: str) -> str:
-        from robots import robot_info
+class _KernelSizes(NamedTuple):
+    """What the phases of the dynamics kernel add to the estimate besides their rows and nonzeros (the symbols of
+    the module docstring)."""
 
-        return robot_info(scenario.robot).surfaces[surface].link
+    share_variables: int         # sum_k 2 nc_k: the share coefficients at both ends of each phase
+    blocks: int                  # entries of the dense per-interval Jacobian blocks (m x rows x C_k per phase)
+    block_entries: int           # entries of the Hessian blocks, sum_k m C_k (C_k + 1) / 2
+    kernel: int                  # float64 values of the kernel outputs, sum_k B_k (3 a_k (3 nv + nc_k) + ...)
+    node_hessians: int           # entries of the node Hessians, sum_k B_k (3 nv + nc_k)^2
+    largest_phase_rows: int      # max_k a_k (3 nv + nc_k), for the trajectory export
+    contact_sets: set            # the phases' distinct contact sets (one second-order kernel each)
 
-    rows = dict.fromkeys(("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region",
-                          "load_transfer", "rest"), 0)
-    rates = contact_form == "tolerance"
 
-    def residuals(c) -> int:                            # contact rows per interval coefficient of contact c
-        return (len(c.fixed) + len(c.constant)) * (2 if rates else 1)
+def _kernel_rows(scenario, rc: _RobotCounts, d: _Dims, rows: dict, nnz: dict) -> _KernelSizes:
+    """The torque, friction and contact rows and nonzeros of every phase (added to ``rows`` and ``nnz``; C_k =
+    4 nf + 2 nc_k + t_k nonzeros per torque and friction row, 4 s_c + t_k per contact row) and the sizes of the
+    kernel that evaluates them (:class:`_KernelSizes`)."""
+    from robots import robot_info
 
-    holds = sum(len(scenario.contacts[name].constant) for name, _, _ in share_boundaries(scenario)) if rates else 0
-    nnz = dict(rows)
-    blocks = kernel = 0
-    block_entries = 0                                   # Hessian blocks: sum_k m C_k (C_k + 1) / 2
-    node_hessians = 0                                   # sum_k B_k nz_k^2
-    variables = (J + 3) * nf + K + holds
+    K, m, nq, nj, nv, nf, kf = d.K, d.m, d.nq, d.nj, d.nv, d.nf, d.kf
+    share_variables = blocks = block_entries = kernel = node_hessians = largest_phase_rows = 0
     sets = set()
-    largest_phase_rows = 0                              # max_k a_k (3 nv + nc_k) for the trajectory export
     for k in range(K):
         contacts = scenario.phase_contacts(k)
         nc = len(contacts)
         npt = sum(len(c.points) for c in contacts)
-        res = sum(residuals(c) for c in contacts)
+        res = sum(d.residuals(c) for c in contacts)
         t = len([p for p in (k - 1, k, k + 1) if 0 <= p < K])
         C = 4 * nf + 2 * nc + t
-        variables += 2 * nc
-        for fam, labels, q in (("torque", nj, q_ineq), ("friction", kf * npt, q_ineq)):
+        share_variables += 2 * nc
+        for fam, labels, q in (("torque", nj, d.q_ineq), ("friction", kf * npt, d.q_ineq)):
             r = _kept(labels, q, m)
             rows[fam] += r
             nnz[fam] += r * C
             blocks += m * labels * q * C
         for c in contacts:
-            r = _kept(residuals(c), q_contact, m)
+            r = _kept(d.residuals(c), d.q_contact, m)
             rows["contact"] += r
-            nnz["contact"] += r * (4 * free_support(rc.link_support[link_of_surface(c.surface)]) + t)
-            if rates:                                   # the held rows' hold variable
-                nnz["contact"] += _kept(len(c.constant), q_contact, m)
-        blocks += m * res * q_contact * C
+            link = robot_info(scenario.robot).surfaces[c.surface].link
+            nnz["contact"] += r * (4 * d.free_support(rc.link_support[link]) + t)
+            if d.rates:                                 # the held rows' hold variable
+                nnz["contact"] += _kept(len(c.constant), d.q_contact, m)
+        blocks += m * res * d.q_contact * C
         block_entries += m * C * (C + 1) // 2
         samples = m * nq
         ncol = 3 * nv + nc
@@ -373,52 +398,87 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
         node_hessians += samples * ncol * ncol
         largest_phase_rows = max(largest_phase_rows, a_k * ncol)
         sets.add(tuple((c.surface, c.points, c.target, c.friction, c.alpha, c.fixed, c.constant) for c in contacts))
-    rows["velocity"] = (J + 2) * nvel
-    nnz["velocity"] = rows["velocity"] * (2 + K)
+    return _KernelSizes(share_variables, blocks, block_entries, kernel, node_hessians, largest_phase_rows, sets)
 
-    entries, knots, n_split, primitive_pairs = _collision_rows(scenario, rc, rows, nnz, free_support, is_sip)
+
+def _other_family_rows(scenario, d: _Dims, rows: dict, nnz: dict) -> None:
+    """The rows and nonzeros of the families outside the kernel and the collision checks (added to ``rows`` and
+    ``nnz``): velocity, region, load_transfer and rest."""
+    K, nf = d.K, d.nf
+    rows["velocity"] = (d.J + 2) * d.nvel
+    nnz["velocity"] = rows["velocity"] * (2 + K)
     for c in scenario.contacts.values():
         if not ("x" in c.fixed and "y" in c.fixed) and scenario.body(c.env).shape == "box":
             rows["region"] += 2
             nnz["region"] += 2 * (4 * nf + K)
-    if sip.load_transfer != "free":
+    if scenario.sip.load_transfer != "free":
         for b in range(1, K):
             held = set(scenario.phases[b - 1].contacts) & set(scenario.phases[b].contacts)
             rows["load_transfer"] += len(held)
             nnz["load_transfer"] += 2 * len(held)
-    if sip.load_transfer == "linear":
+    if scenario.sip.load_transfer == "linear":
         rows["load_transfer"] += K
         nnz["load_transfer"] += sum(2 * len(p.contacts) for p in scenario.phases)
     rows["rest"] = 2 * nf
     nnz["rest"] = 4 * nf
-    rows = {f: v for f, v in rows.items() if v or f in ("velocity", "collision", "rest")}
-    nnz = {f: nnz[f] for f in rows}
 
-    h = _hessian_nonzeros(scenario, J, nf, holds)
 
+def _memory(scenario, d: _Dims, kern: _KernelSizes, collision: tuple[int, int, int, int], *, n_nz: int,
+            n_rows: int, variables: int, h: int, hessian: str) -> dict:
+    """Bytes per memory item (:data:`MEMORY_ITEMS`, the formulas of the module docstring): ``kern`` the kernel's
+    sizes, ``collision`` (entries, knot rows, primitive pairs after the ground split, primitive pairs) from
+    :func:`_collision_rows`, ``n_nz`` the Jacobian nonzeros, ``n_rows`` the constraint rows, ``h`` the Hessian
+    pattern's nonzeros."""
+    sip = scenario.sip
+    K, J, nj, nv, nf = d.K, d.J, d.nj, d.nv, d.nf
+    entries, knots, n_split, primitive_pairs = collision
     memory = dict.fromkeys(MEMORY_ITEMS, 0)
     memory["base"] = _BASE_BYTES
-    n_nz = sum(nnz.values())
     memory["jacobian"] = 56 * n_nz
-    memory["blocks"] = 25 * blocks
-    memory["kernel"] = 8 * kernel
+    memory["blocks"] = 25 * kern.blocks
+    memory["kernel"] = 8 * kern.kernel
     samples = J * (sip.collision_samples - 1) + 1
     memory["collision"] = (8 * (entries + knots) * (3 * (4 * nv + K) + nv + 16) + 41 * samples * primitive_pairs
                            + 16 * J * sip.collision_samples * n_split)
-    memory["hessian"] = 48 * block_entries + 24 * h
+    memory["hessian"] = 48 * kern.block_entries + 24 * h
     if hessian == "exact":
         L = 4 * nf + 3
-        memory["hessian"] += (24 * block_entries + 16 * node_hessians
+        memory["hessian"] += (24 * kern.block_entries + 16 * kern.node_hessians
                               + int(COLLISION_CURVATURE_FRACTION * (entries + knots) * 48 * L * (L + 1) // 2))
-        memory["second_order"] = sum(SECOND_ORDER_BYTES_PER_Z2 * (3 * nv + len(s)) ** 2 for s in sets)
-    n_rows = sum(rows.values())
+        memory["second_order"] = sum(SECOND_ORDER_BYTES_PER_Z2 * (3 * nv + len(s)) ** 2 for s in kern.contact_sets)
     kkt = n_nz + (h if hessian != "lbfgs" else 0) + variables + n_rows
     memory["ipopt"] = _IPOPT_BASE_BYTES + 384 * kkt
     chunk = min(math.ceil(scenario.duration_bounds[1] * TRAJECTORY_RATE) + 1, EXPORT_CHUNK)
     motion = math.ceil(K * scenario.duration_bounds[1] * TRAJECTORY_RATE) + 1
     points = sum(len(c.points) for c in scenario.contacts.values())
-    memory["trajectory"] = 8 * (chunk * (3 * largest_phase_rows + 32 * nv) + motion * (6 * nv + nj + 4 * points + 96))
+    memory["trajectory"] = 8 * (chunk * (3 * kern.largest_phase_rows + 32 * nv)
+                                + motion * (6 * nv + nj + 4 * points + 96))
     memory["guess"] = 32 * (J + 3) ** 2                  # n_ctrl^2
+    return memory
+
+
+def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form: str = "tolerance",
+                          friction_form: str = "cone", hessian: str = "exact") -> ProblemSize:
+    """Sizes of the SIP of ``scenario`` for these options (the defaults of ``mcsip optimize``); see the module
+    docstring for the formulas. Touches no array of the problem's size."""
+    from pipeline.trajectory.plan import share_boundaries
+
+    rc = _robot_counts(scenario.robot)
+    d = _dims(scenario, rc, discretization, contact_form, friction_form)
+    rows = dict.fromkeys(("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region",
+                          "load_transfer", "rest"), 0)
+    nnz = dict(rows)
+    holds = (sum(len(scenario.contacts[name].constant) for name, _, _ in share_boundaries(scenario))
+             if d.rates else 0)
+    kern = _kernel_rows(scenario, rc, d, rows, nnz)
+    variables = (d.J + 3) * d.nf + d.K + holds + kern.share_variables
+    collision = _collision_rows(scenario, rc, rows, nnz, d.free_support, d.is_sip)
+    _other_family_rows(scenario, d, rows, nnz)
+    rows = {f: v for f, v in rows.items() if v or f in ("velocity", "collision", "rest")}
+    nnz = {f: nnz[f] for f in rows}
+    h = _hessian_nonzeros(scenario, d.J, d.nf, holds)
+    memory = _memory(scenario, d, kern, collision, n_nz=sum(nnz.values()), n_rows=sum(rows.values()),
+                     variables=variables, h=h, hessian=hessian)
     options = {"discretization": discretization, "contact_form": contact_form, "friction_form": friction_form,
                "hessian": hessian}
     return ProblemSize(options=options, variables=variables, rows=rows, nonzeros=nnz, hessian_nonzeros=h,
