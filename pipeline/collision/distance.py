@@ -277,35 +277,8 @@ class CollisionModel:
         body_geoms = self._robot_geometry(gm)
         robot_bodies = tuple(body_geoms)
         self._environment_geometry(gm, body_geoms)
-
-        col = scenario.collision
-        body_pairs = tuple(col.robot_environment) + tuple(col.self_pairs)
-        n_env = len(col.robot_environment)
-        starts, geom_a, geom_b = [0], [], []
-        pairs, names, parent = [], [], []
-        spheres: dict[str, list[int]] = {}
-        for idx, (a, b) in enumerate(body_pairs):
-            for body, valid in ((a, robot_bodies), (b, tuple(body_geoms))):
-                if body not in body_geoms:
-                    raise ModelError(unknown_name_message(f"collision body of {robot.spec.name}", body, valid))
-            split = split_ground and idx < n_env and is_ground(scenario.environment[b])
-            if split:
-                if a not in spheres:
-                    spheres[a] = self._end_spheres(gm, a)
-                groups = [[g] for g in spheres[a]]
-            else:
-                groups = [body_geoms[a]]
-            for i, ga_list in enumerate(groups):
-                for ga in ga_list:
-                    for gb in body_geoms[b]:
-                        gm.addCollisionPair(pin.CollisionPair(ga, gb))
-                        geom_a.append(ga)
-                        geom_b.append(gb)
-                starts.append(len(gm.collisionPairs))
-                pairs.append((a, b))
-                names.append(f"{NAME_PREFIX}{a}-{b}" + (f"#{i}" if split else ""))
-                parent.append(idx)
-        pairs = tuple(pairs)
+        starts, geom_a, geom_b, pairs, names, parent = self._primitive_pairs(gm, body_geoms, robot_bodies,
+                                                                             split_ground)
         self.geometry_model = gm
         self.geometry_data = pin.GeometryData(gm)
         for req in self.geometry_data.distanceRequests:
@@ -325,22 +298,74 @@ class CollisionModel:
         self.n_primitive_pairs = len(gm.collisionPairs)
         self._start = np.array(starts)  # primitive pairs of body pair p: start[p] .. start[p+1]-1
         self._prims = [list(range(starts[p], starts[p + 1])) for p in range(self.n_pairs)]
-        # coal's results are from the pair's first to its second geometry: note pairs stored as (b, a)
+        self._primitive_tables(gm, geom_a, geom_b)
+        # (n_phases, n_pairs): pair checked in phase k.
+        self.checked = self._checked_body_pairs()[:, self.parent]
+        self._active_now = np.ones(self.n_primitive_pairs, dtype=bool)
+        self._prim_to_pair = np.repeat(np.arange(self.n_pairs), np.diff(self._start))
+
+    def _primitive_pairs(self, gm, body_geoms: dict[str, list[int]], robot_bodies: tuple[str, ...],
+                         split_ground: bool) -> tuple[list[int], list[int], list[int], tuple[tuple[str, str], ...],
+                                                      list[str], list[int]]:
+        """Add the scenario's body pairs (robot-environment, then self pairs) to ``gm`` as collision pairs of their
+        primitives; with ``split_ground`` a robot body against a ground becomes one pair per end sphere of its
+        capsules (the spheres added to ``gm`` once per body). Returns ``(starts, geom_a, geom_b, pairs, names,
+        parent)``: pair p's primitive pairs are ``starts[p] .. starts[p + 1] - 1``; ``geom_a``, ``geom_b`` the
+        geometry ids of body a's and body b's primitive in each primitive pair; per pair its body pair (a, b), its
+        constraint name and the index of its body pair in the scenario's order."""
+        scenario, col = self.scenario, self.scenario.collision
+        body_pairs = tuple(col.robot_environment) + tuple(col.self_pairs)
+        n_env = len(col.robot_environment)
+        starts, geom_a, geom_b = [0], [], []
+        pairs, names, parent = [], [], []
+        spheres: dict[str, list[int]] = {}
+        for idx, (a, b) in enumerate(body_pairs):
+            for body, valid in ((a, robot_bodies), (b, tuple(body_geoms))):
+                if body not in body_geoms:
+                    raise ModelError(unknown_name_message(f"collision body of {self.robot.spec.name}", body, valid))
+            split = split_ground and idx < n_env and is_ground(scenario.environment[b])
+            if split:
+                if a not in spheres:
+                    spheres[a] = self._end_spheres(gm, a)
+                groups = [[g] for g in spheres[a]]
+            else:
+                groups = [body_geoms[a]]
+            for i, ga_list in enumerate(groups):
+                for ga in ga_list:
+                    for gb in body_geoms[b]:
+                        gm.addCollisionPair(pin.CollisionPair(ga, gb))
+                        geom_a.append(ga)
+                        geom_b.append(gb)
+                starts.append(len(gm.collisionPairs))
+                pairs.append((a, b))
+                names.append(f"{NAME_PREFIX}{a}-{b}" + (f"#{i}" if split else ""))
+                parent.append(idx)
+        return starts, geom_a, geom_b, tuple(pairs), names, parent
+
+    def _primitive_tables(self, gm, geom_a: list[int], geom_b: list[int]) -> None:
+        """Per primitive pair, from the geometry ids ``geom_a``, ``geom_b`` of its body a's and body b's primitive:
+        whether coal stores it as (b, a) (``_swapped``: its results run from the pair's first to its second
+        geometry), the ids (``_geom_a``, ``_geom_b``), the joints carrying them (``_joint_a``, ``_joint_b``) and
+        their radii [m] (``_radius_a``, ``_radius_b``: capsules, spheres; 0 for boxes)."""
         self._swapped = np.array([cp.first != ga for cp, ga in zip(gm.collisionPairs, geom_a)])
         self._geom_a, self._geom_b = np.array(geom_a, dtype=int), np.array(geom_b, dtype=int)
         self._joint_a = np.array([gm.geometryObjects[g].parentJoint for g in geom_a])  # joint of body a's primitive
         self._joint_b = np.array([gm.geometryObjects[g].parentJoint for g in geom_b])
-        # radius of each primitive (capsules, spheres; 0 for boxes): witness point = core point + radius * normal
+        # witness point = core point + radius * normal
         self._radius_a = np.array([float(getattr(gm.geometryObjects[g].geometry, "radius", 0.0)) for g in geom_a])
         self._radius_b = np.array([float(getattr(gm.geometryObjects[g].geometry, "radius", 0.0)) for g in geom_b])
-        # (n_phases, n_pairs): pair checked in phase k.
-        checked = np.ones((scenario.num_phases, len(body_pairs)), dtype=bool)
+
+    def _checked_body_pairs(self) -> np.ndarray:
+        """(n_phases, n_body_pairs) bool, in the scenario's (robot_environment + self) order: the body pair is
+        checked in phase k (a robot-environment pair if :meth:`Scenario.robot_environment_pairs` keeps it there,
+        a self pair always)."""
+        scenario, col = self.scenario, self.scenario.collision
+        n_env = len(col.robot_environment)
+        checked = np.ones((scenario.num_phases, n_env + len(col.self_pairs)), dtype=bool)
         for k in range(scenario.num_phases):
             kept = set(scenario.robot_environment_pairs(k))
             checked[k, :n_env] = [p in kept for p in col.robot_environment]
-        self.checked = checked[:, self.parent]
-        self._active_now = np.ones(self.n_primitive_pairs, dtype=bool)
-        self._prim_to_pair = np.repeat(np.arange(self.n_pairs), np.diff(self._start))
+        return checked
 
     def _robot_geometry(self, gm) -> dict[str, list[int]]:
         """Add the robot's collision capsules (the robot file's, each on its link's frame, its segment along the
@@ -639,12 +664,8 @@ class CollisionModel:
         if jsel.size and (jsel[0] < 0 or jsel[-1] >= J_all):
             raise ValueError(f"interval indices must be in 0..{J_all - 1}, got {intervals!r}")
 
-        # Per-interval cubic coefficients in tau: q(j, tau) = sum_p tau^p C[j, p], basis N(j, tau) = V(tau) M[j].
-        b4 = layout.basis_all(_TAU4, 0)
-        M = np.einsum("pt,jtc->jpc", _V4_INV, b4.N[0])  # (J, 4 powers, 4 ctrl)
-        dM = np.einsum("pt,jtck->jpck", _V4_INV, b4.dN_dT[0])  # (J, 4, 4, K)
-        ctrl_all = b4.ctrl  # (J, 4)
-        C = np.einsum("jpc,jcv->jpv", M, P[ctrl_all])  # (J, 4, nv)
+        # per-interval cubic coefficients in tau: q(j, tau) = sum_p tau^p C[j, p], basis N(j, tau) = V(tau) M[j]
+        M, dM, ctrl_all, C = _interval_cubics(layout, P)
 
         # ---- coarse sampling: unique sample times of the selected intervals
         phase = np.asarray(layout.phase_of_interval(jsel))
@@ -664,11 +685,7 @@ class CollisionModel:
         tau = taus[i_s].copy()
         active = value < self.activation_distance
         fallback = np.zeros(n, dtype=bool)
-        m_int = layout.intervals_per_phase
-        k_e = ej // m_int
-        first, last = ej % m_int == 0, ej % m_int == m_int - 1
-        transition = (first & (k_e > 0) & ~self.checked[np.maximum(k_e - 1, 0), ep]) | (
-            last & (k_e < K - 1) & ~self.checked[np.minimum(k_e + 1, K - 1), ep])
+        transition = self._transitions(ej, ep, layout)
 
         # ---- golden-section refinement of the active entries
         act = np.nonzero(active)[0]
@@ -682,16 +699,49 @@ class CollisionModel:
         n_conf += conf
 
         # ---- gradients at the argmins (Danskin)
+        derivatives, calls, conf = self._danskin_gradients(n, K, act, aj, ap, tau, (M, dM, ctrl_all, C), P,
+                                                             gradients)
+        n_calls += calls
+        n_conf += conf
+
+        t = layout.interval_start[ej] + tau * layout.interval_length[ej]
+        stats = CollisionStats(n_entries=n, n_refined=int(act.size), n_fallback=int(fallback.sum()),
+                               n_configurations=int(n_conf), n_distance_calls=int(n_calls),
+                               n_golden_iterations=int(n_it))
+        return IntervalMinima(self.names, ej, ep, value, tau, t, active, fallback, transition, ctrl_all[ej],
+                              stats=stats, **derivatives)
+
+    def _transitions(self, ej: np.ndarray, ep: np.ndarray, layout: SplineLayout) -> np.ndarray:
+        """(n,) bool: entry (interval ``ej``, pair ``ep``) is the first interval of a phase whose previous phase
+        does not check the pair, or the last of a phase whose next phase does not: the interval next to its
+        contact's creation or release (:attr:`IntervalMinima.transition`)."""
+        K, m_int = layout.n_phases, layout.intervals_per_phase
+        k_e = ej // m_int
+        first, last = ej % m_int == 0, ej % m_int == m_int - 1
+        return (first & (k_e > 0) & ~self.checked[np.maximum(k_e - 1, 0), ep]) | (
+            last & (k_e < K - 1) & ~self.checked[np.minimum(k_e + 1, K - 1), ep])
+
+    def _danskin_gradients(self, n: int, K: int, act: np.ndarray, aj: np.ndarray, ap: np.ndarray, tau: np.ndarray,
+                           cubic: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], P: np.ndarray,
+                           gradients: bool) -> tuple[dict[str, np.ndarray], int, int]:
+        """The derivatives and witnesses of :meth:`interval_minima`'s n entries (Danskin, the module docstring):
+        if ``gradients``, at the argmins ``tau[act]`` of the active entries ``act`` (interval ``aj``, pair ``ap``),
+        d value / d P[ctrl, i] = N_c(tau*) (dd/dq)_i and d value / d T_k = (dd/dq) . dq/dT_k; zero elsewhere
+        (witnesses NaN, joints and primitives -1). ``cubic``: :func:`_interval_cubics` of the control points ``P``
+        (n_ctrl, nv), K phases. Returns (the :class:`IntervalMinima` fields ``grad_ctrl`` (n, 4, nv),
+        ``grad_durations`` (n, K), ``witness_a``, ``witness_b``, ``normal`` (n, 3), ``joint_a``, ``joint_b``,
+        ``radius_a``, ``radius_b``, ``prim`` (n,); distance calls; configurations)."""
+        M, dM, ctrl_all, C = cubic
+        nv = self.model.nv
         grad_ctrl = np.zeros((n, 4, nv))
         grad_T = np.zeros((n, K))
         wa, wb, nrm = (np.full((n, 3), np.nan) for _ in range(3))
         ja, jb, prim = np.full(n, -1), np.full(n, -1), np.full(n, -1)
         ra, rb = np.zeros(n), np.zeros(n)
+        calls = conf = 0
         if gradients and act.size:
             ta = tau[act]
             w, g, calls, conf = self._witnesses_at(C, aj, ap, ta)
-            n_calls += calls
-            n_conf += conf
             Va = ta[:, None] ** np.arange(4)  # (m, 4)
             N0 = np.einsum("mp,mpc->mc", Va, M[aj])  # (m, 4)
             dN0 = np.einsum("mp,mpck->mck", Va, dM[aj])  # (m, 4, K)
@@ -701,13 +751,21 @@ class CollisionModel:
             ja[act], jb[act] = w.ja, w.jb
             ra[act], rb[act] = w.ra, w.rb
             prim[act] = w.prim
+        return (dict(grad_ctrl=grad_ctrl, grad_durations=grad_T, witness_a=wa, witness_b=wb, normal=nrm, joint_a=ja,
+                     joint_b=jb, radius_a=ra, radius_b=rb, prim=prim), calls, conf)
 
-        t = layout.interval_start[ej] + tau * layout.interval_length[ej]
-        stats = CollisionStats(n_entries=n, n_refined=int(act.size), n_fallback=int(fallback.sum()),
-                               n_configurations=int(n_conf), n_distance_calls=int(n_calls),
-                               n_golden_iterations=int(n_it))
-        return IntervalMinima(self.names, ej, ep, value, tau, t, active, fallback, transition, ctrl_all[ej],
-                              grad_ctrl, grad_T, wa, wb, nrm, stats, ja, jb, ra, rb, prim)
+
+def _interval_cubics(layout: SplineLayout, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The per-interval cubic coefficients in tau of the spline of control points ``P`` (n_ctrl, nv): q(j, tau) =
+    sum_p tau^p C[j, p], basis N(j, tau) = V(tau) M[j] with V(tau) = (1, tau, tau^2, tau^3), recovered from the
+    basis at 4 nodes. Returns ``(M, dM, ctrl, C)``: M (J, 4 powers, 4 ctrl), dM (J, 4, 4, K) its derivatives in the
+    phase durations [1/s], ctrl (J, 4) the active control points, C (J, 4, nv)."""
+    b4 = layout.basis_all(_TAU4, 0)
+    M = np.einsum("pt,jtc->jpc", _V4_INV, b4.N[0])  # (J, 4 powers, 4 ctrl)
+    dM = np.einsum("pt,jtck->jpck", _V4_INV, b4.dN_dT[0])  # (J, 4, 4, K)
+    ctrl_all = b4.ctrl  # (J, 4)
+    C = np.einsum("jpc,jcv->jpv", M, P[ctrl_all])  # (J, 4, nv)
+    return M, dM, ctrl_all, C
 
 
 def _group_configurations(j: np.ndarray, tau: np.ndarray, C: np.ndarray):
