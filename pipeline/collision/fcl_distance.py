@@ -25,11 +25,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import fcl
 import numpy as np
 
 from pipeline.errors import ModelError, ScenarioError, unknown_name_message
+
+if TYPE_CHECKING:
+    from pipeline.scenario.schema import Scenario
+    from robots.params import RobotSpec
 
 _INVPHI = (math.sqrt(5.0) - 1.0) / 2.0
 
@@ -86,7 +91,6 @@ class FclDistance:
     def __init__(self, spec, scenario):
         if scenario.robot != spec.name:
             raise ScenarioError(f"scenario {scenario.name!r} is for robot {scenario.robot!r}, not {spec.name!r}")
-        links: list[str] = []
         self._prims: dict[str, list[int]] = {}  # body -> primitive indices
         self._kind: list[str] = []  # "segment", "box", "cylinder"
         self._radius: list[float] = []  # capsule radius (0 for environment bodies)
@@ -96,6 +100,32 @@ class FclDistance:
         self._seg_ends: list[tuple[np.ndarray, np.ndarray]] = []  # endpoints in the link frame
         self._env_pose: list[tuple[np.ndarray, np.ndarray] | None] = []  # (R, p) world, environment only
         self._env_dims: list[tuple[float, float] | None] = []  # cylinder (radius, half length)
+        links = self._add_segments(spec)
+        robot_bodies = tuple(self._prims)
+        self._add_environment(scenario)
+
+        #: Links whose world placements :meth:`distances` takes, in this order.
+        self.link_names: tuple[str, ...] = tuple(links)
+        col = scenario.collision
+        self.pairs: tuple[tuple[str, str], ...] = tuple(col.robot_environment) + tuple(col.self_pairs)
+        self.names: tuple[str, ...] = tuple(f"collision/{a}-{b}" for a, b in self.pairs)
+        self._pair_prims: list[list[tuple[int, int]]] = []
+        for a, b in self.pairs:
+            for body in (a, b):
+                if body not in self._prims:
+                    raise ModelError(unknown_name_message(f"collision body of {spec.name}", body,
+                                                          robot_bodies + tuple(scenario.environment)))
+            self._pair_prims.append([(i, k) for i in self._prims[a] for k in self._prims[b]])
+        self._unsigned = fcl.DistanceRequest(enable_signed_distance=False)
+        self._signed = fcl.DistanceRequest(enable_signed_distance=True)
+        self._result = fcl.DistanceResult()  # never read: fcl.distance returns this pair's distance
+        self._n_segments = sum(k == "segment" for k in self._kind)
+
+    def _add_segments(self, spec: RobotSpec) -> list[str]:
+        """The robot's capsules as primitives, each its segment (a zero-radius fcl ``Capsule`` of the segment's
+        length, along the z axis of a frame centred at its midpoint; the radius kept apart, see the module
+        docstring) on its link. Returns the links carrying them, in the order of first appearance."""
+        links: list[str] = []
         for cap in spec.capsules:
             if cap.link not in links:
                 links.append(cap.link)
@@ -112,7 +142,11 @@ class FclDistance:
             self._seg_ends.append((p0, p1))
             self._env_pose.append(None)
             self._env_dims.append(None)
-        robot_bodies = tuple(self._prims)
+        return links
+
+    def _add_environment(self, scenario: Scenario) -> None:
+        """The scenario's environment bodies as primitives (a box or a cylinder each, fixed at its world pose; a
+        cylinder's radius and half length kept for the closed-form segment-cylinder distance)."""
         for name, env in scenario.environment.items():
             if name in self._prims:
                 raise ScenarioError(f"environment body {name!r} has the name of a robot collision body")
@@ -133,23 +167,6 @@ class FclDistance:
             self._seg_ends.append((np.zeros(3), np.zeros(3)))
             self._env_pose.append((R, p))
             self._env_dims.append(dims)
-
-        #: Links whose world placements :meth:`distances` takes, in this order.
-        self.link_names: tuple[str, ...] = tuple(links)
-        col = scenario.collision
-        self.pairs: tuple[tuple[str, str], ...] = tuple(col.robot_environment) + tuple(col.self_pairs)
-        self.names: tuple[str, ...] = tuple(f"collision/{a}-{b}" for a, b in self.pairs)
-        self._pair_prims: list[list[tuple[int, int]]] = []
-        for a, b in self.pairs:
-            for body in (a, b):
-                if body not in self._prims:
-                    raise ModelError(unknown_name_message(f"collision body of {spec.name}", body,
-                                                          robot_bodies + tuple(scenario.environment)))
-            self._pair_prims.append([(i, k) for i in self._prims[a] for k in self._prims[b]])
-        self._unsigned = fcl.DistanceRequest(enable_signed_distance=False)
-        self._signed = fcl.DistanceRequest(enable_signed_distance=True)
-        self._result = fcl.DistanceResult()  # never read: fcl.distance returns this pair's distance
-        self._n_segments = sum(k == "segment" for k in self._kind)
 
     def placements_from_pinocchio(self, model, data) -> np.ndarray:
         """World placements of :attr:`link_names` from a Pinocchio ``data`` after ``framesForwardKinematics``,
