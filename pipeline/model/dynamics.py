@@ -381,21 +381,11 @@ class DynamicsKernel:
 
         return F_flat, dF, Ft_flat, dFt, S
 
-    def evaluate(self, q, v, a, beta) -> SampleEval:
-        """All families at n samples: ``q``, ``v``, ``a`` (n, nv) [rad, rad/s, rad/s^2; Pinocchio order],
-        ``beta`` (n, nc): the contacts' share coefficients p (:attr:`share`: beta > 0, or gamma >= 0); the
-        Jacobians' last nc columns are with respect to them. 1-D inputs are one sample. See :class:`SampleEval`."""
-        q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
-        beta = np.atleast_2d(np.asarray(beta, dtype=float))
-        n, nv, nc, npt = q.shape[0], self.nv, self.nc, self.n_points
-        if q.shape[1] != nv or v.shape != q.shape or a.shape != q.shape or beta.shape != (n, nc):
-            raise ValueError(f"expected q, v, a of shape ({n}, {nv}) and beta ({n}, {nc}); got "
-                             f"{q.shape}, {v.shape}, {a.shape}, {beta.shape}")
-        gam, dgam = share_weights(beta, self.share)                   # (n, nc) gamma and d gamma / d p
-        ncol = self.ncol
-        D, dD, dtau, Jw, H = self._pinocchio(q, v, a)
-
-        # ---- frame kinematics from data.J (WORLD) and the parent joints' placements
+    def _frame_kinematics(self, H: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The kernel's frames (the contact points, then the surface frames; nF of them) at n samples, from the
+        placements ``H`` (n, n_joints, 4, 4) of their parent joints and ``Jw`` (n, 6, nv), ``data.J`` (WORLD):
+        ``p`` (n, nF, 3) their world positions [m], ``Rj`` (n, nF, 3, 3) their parent joints' rotations and
+        ``Jlin`` (n, nF, 3, nv) their translation Jacobians, support mask * (V0 - [p]x Z) (module docstring)."""
         Hf = H[:, self._fj]                                           # (n, nF, 4, 4) parent joint placements
         Rj = Hf[..., :3, :3]                                          # (n, nF, 3, 3)
         p = Hf[..., :3, 3] + np.einsum("nfij,fj->nfi", Rj, self._t_loc)   # (n, nF, 3)
@@ -403,10 +393,13 @@ class DynamicsKernel:
         Jlin = skew(p) @ Z                                            # (n, nF, 3, nv) = mask (V0 - [p]x Z)
         np.subtract(V0, Jlin, out=Jlin)
         Jlin *= self._mask[None, :, None, :]
-        Jp = Jlin[:, :npt]                                            # (n, np, 3, nv)
-        Jp_flat = Jp.reshape(n, 3 * npt, nv)
+        return p, Rj, Jlin
 
-        # ---- required wrench about the root origin
+    def _required_wrench(self, q: np.ndarray, D: np.ndarray, dD: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The wrench the contact forces must supply about the root origin p0 = q[0:3], w = [D[0:3]; E^-T D[3:6]]
+        (n, 6) (world force [N], moment [N m]; E the Euler rate matrix), and its Jacobian dw (n, 6, ncol), zero
+        share columns, from ``dD`` (n, 6, 3 nv) = d D[:6] / d(q, v, a): E^T du = dm - dE^T u."""
+        n, nv, ncol = q.shape[0], self.nv, self.ncol
         E, dEy, dEp = euler_rate_matrix(q[:, 3:6])
         EiT = np.swapaxes(euler_rate_matrix_inverse(q[:, 3:6]), 1, 2)   # (n, 3, 3) E^-T, closed form
         u = np.einsum("nij,nj->ni", EiT, D[:, 3:6])                   # (n, 3) moment about p0, world
@@ -418,13 +411,16 @@ class DynamicsKernel:
         rhs_u[:, :, 3] -= np.einsum("nji,nj->ni", dEy, u)
         rhs_u[:, :, 4] -= np.einsum("nji,nj->ni", dEp, u)
         dw[:, 3:6, : 3 * nv] = EiT @ rhs_u
+        return w, dw
 
-        # ---- forces (Appendix A)
-        F_flat, dF, Ft_flat, dFt, S = self._force_distribution(q, p[:, :npt], Jp, gam, dgam, w, dw)
-        F = F_flat.reshape(n, npt, 3)
-
-        # ---- torques: tau = D - J^T F, d/dq adds -d(J^T F)/dq at fixed world F
-        vi = self.vi
+    def _torques(self, D: np.ndarray, dtau: np.ndarray, Jw: np.ndarray, Jp_flat: np.ndarray, F_flat: np.ndarray,
+                 dF: np.ndarray, S: np.ndarray) -> np.ndarray:
+        """tau = D - J^T F (n, nv) [N m, N] with the contact forces ``F_flat`` (n, 3 np) (``Jp_flat`` (n, 3 np, nv)
+        their points' Jacobians): the joint torques at vi, the base residual in the first 6. Completes in place
+        the actuated torques' Jacobian ``dtau`` (n, 30, ncol), which holds d D[vi] (:meth:`_pinocchio`): the
+        term -J[vi]^T dF, and at fixed world F the q-derivative -(d(J^T F)/dq)[vi] in closed form from the joint axes
+        (the module docstring's T; ``S`` (n, 3, nv) = sum_i F_i x dr_i/dq, ``Jw`` (n, 6, nv) ``data.J``)."""
+        vi, nv = self.vi, self.nv
         tau_full = D - np.einsum("nki,nk->ni", Jp_flat, F_flat)      # (n, nv)
         Zs = Jw[:, 3:6, :]                                            # (n, 3, nv)
         # -(d(J^T F)/dq)[vi]: QZ[a, b] = S[:, a] . z_b = -(Q^T Z)[a, b], rows a in vi, and its transpose.
@@ -433,9 +429,15 @@ class DynamicsKernel:
                  + self._AsT_vi * (np.swapaxes(Z_vi, 1, 2) @ S))      # (n, 30, nv)
         dtau -= np.swapaxes(Jp_flat[:, :, vi], 1, 2) @ dF             # (n, 30, ncol), dD[vi] from _pinocchio
         dtau[:, :, :nv] += T_act
+        return tau_full
 
-        # ---- friction, on F (share "beta") or on Gamma Ft (share "gamma": defined at zero load, see the module
-        # docstring), Gamma = sum_c gamma_c: d(Gamma Ft) = Gamma dFt + Ft dGamma, dGamma / dgamma_c = 1
+    def _friction_rows(self, F: np.ndarray, dF: np.ndarray, Ft_flat: np.ndarray, dFt: np.ndarray, gam: np.ndarray,
+                       dgam: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The friction rows (:func:`~pipeline.model.contact.friction_values`) on the forces Ff they bound: F (n, np,
+        3) itself (share "beta"), or Gamma Ft (share "gamma": defined at zero load, see the module docstring),
+        Gamma = sum_c gamma_c, d(Gamma Ft) = Gamma dFt + Ft dGamma, dGamma / dgamma_c = 1. Returns (Ff (n, np, 3),
+        dFf (n, 3 np, ncol), the rows (n, np kf), their Jacobian (n, np kf, ncol)), kf rows per point."""
+        n, nv, npt, ncol = F.shape[0], self.nv, self.n_points, self.ncol
         if self.share == "gamma":
             Gam = gam.sum(axis=1)                                     # (n,)
             dFf = Gam[:, None, None] * dFt
@@ -446,8 +448,17 @@ class DynamicsKernel:
         g, dg_dF = friction_values(self.contacts, Ff)                 # (n, np, k), (n, np, k, 3)
         kf = g.shape[-1]
         dfric = (dg_dF @ dFf.reshape(n, npt, 3, ncol)).reshape(n, npt * kf, ncol)
+        return Ff, dFf, g.reshape(n, npt * kf), dfric
 
-        # ---- contact residuals of the surface frames
+    def _surface_residuals(self, p: np.ndarray, Rj: np.ndarray, Jlin: np.ndarray, Jw: np.ndarray,
+                           v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The contact residuals of the surface frames (:func:`~pipeline.model.contact.contact_residuals`) and their
+        Jacobian (n, nr, ncol), from the frames' positions ``p``, parent rotations ``Rj`` and translation
+        Jacobians ``Jlin`` (:meth:`_frame_kinematics`), ``Jw`` (n, 6, nv) ``data.J`` and the velocities ``v``
+        (n, nv); with rate rows, the q-derivatives of the frames' linear and angular velocities (the module
+        docstring's identities)."""
+        npt = self.n_points
+        Z, Zs = Jw[:, None, 3:6, :], Jw[:, 3:6, :]
         Js = Jlin[:, npt:]                                            # (n, nc, 3, nv)
         Jang = self._mask[None, npt:, None, :] * Z                    # (n, nc, 3, nv)
         Rs = Rj[:, npt:] @ self._R_loc                                # (n, nc, 3, 3)
@@ -458,12 +469,38 @@ class DynamicsKernel:
             W = (Zs * v[:, None, :]) @ self._A_strict.T               # (n, 3, nv) parent angular velocity
             dpdot = _cross_cols(Z, U) + _cross_cols(W[:, None], Js)
             domega = _cross_cols(Z, (Jang * vb) @ self._A)
-        cval, cjac = contact_residuals(self.contacts, p[:, npt:], Rs, Js, Jang, v, dpdot, domega, n_cols=ncol)
+        return contact_residuals(self.contacts, p[:, npt:], Rs, Js, Jang, v, dpdot, domega, n_cols=self.ncol)
+
+    def evaluate(self, q, v, a, beta) -> SampleEval:
+        """All families at n samples: ``q``, ``v``, ``a`` (n, nv) [rad, rad/s, rad/s^2; Pinocchio order],
+        ``beta`` (n, nc): the contacts' share coefficients p (:attr:`share`: beta > 0, or gamma >= 0); the
+        Jacobians' last nc columns are with respect to them. 1-D inputs are one sample. See :class:`SampleEval`."""
+        q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
+        beta = np.atleast_2d(np.asarray(beta, dtype=float))
+        n, nv, nc, npt = q.shape[0], self.nv, self.nc, self.n_points
+        if q.shape[1] != nv or v.shape != q.shape or a.shape != q.shape or beta.shape != (n, nc):
+            raise ValueError(f"expected q, v, a of shape ({n}, {nv}) and beta ({n}, {nc}); got "
+                             f"{q.shape}, {v.shape}, {a.shape}, {beta.shape}")
+        gam, dgam = share_weights(beta, self.share)                   # (n, nc) gamma and d gamma / d p
+        D, dD, dtau, Jw, H = self._pinocchio(q, v, a)
+        # ---- frame kinematics from data.J (WORLD) and the parent joints' placements
+        p, Rj, Jlin = self._frame_kinematics(H, Jw)
+        Jp = Jlin[:, :npt]                                            # (n, np, 3, nv)
+        Jp_flat = Jp.reshape(n, 3 * npt, nv)
+        # ---- forces (Appendix A) balancing the required wrench about the root origin
+        w, dw = self._required_wrench(q, D, dD)
+        F_flat, dF, Ft_flat, dFt, S = self._force_distribution(q, p[:, :npt], Jp, gam, dgam, w, dw)
+        F = F_flat.reshape(n, npt, 3)
+        # ---- torques: tau = D - J^T F, d/dq adds -d(J^T F)/dq at fixed world F
+        tau_full = self._torques(D, dtau, Jw, Jp_flat, F_flat, dF, S)
+        # ---- friction, on F (share "beta") or on Gamma Ft (share "gamma"); contact residuals of the surface frames
+        Ff, dFf, fric, dfric = self._friction_rows(F, dF, Ft_flat, dFt, gam, dgam)
+        cval, cjac = self._surface_residuals(p, Rj, Jlin, Jw, v)
 
         return SampleEval(
-            torque=SampleFamily("torque", self.torque_rows, tau_full[:, vi], dtau, nv),
+            torque=SampleFamily("torque", self.torque_rows, tau_full[:, self.vi], dtau, nv),
             force=SampleFamily("force", self.force_rows, F_flat, dF, nv),
-            friction=SampleFamily("friction", self.friction_rows, g.reshape(n, npt * kf), dfric, nv),
+            friction=SampleFamily("friction", self.friction_rows, fric, dfric, nv),
             contact=SampleFamily("contact", self.contact_rows, cval, cjac, nv),
             forces=F,
             base_residual=tau_full[:, :6],
