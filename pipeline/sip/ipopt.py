@@ -322,6 +322,32 @@ def _hessian_function(problem: NlpProblem) -> "_Hess":
     return _Hess(n, m, lambda xx, lf, lg: np.asarray(problem.hessian_values(xx, lf, lg))[h_order], sp_h)
 
 
+def _nlpsol_options(it_cb: _Iteration, hess_cb: _Hess | None, feasibility_tol: float,
+                    options: dict | None) -> dict:
+    """CasADi's ``nlpsol`` options of one run: our defaults (the problem's Hessian ``hess_cb`` as ``hess_lag`` if
+    given, else IPOPT's L-BFGS; silent; ``tol`` 1e-6, ``constr_viol_tol`` ``feasibility_tol``, ``max_iter`` 3000;
+    the iteration callback ``it_cb``, its errors not ignored), then ``options`` on top (IPOPT's without the
+    ``ipopt.`` prefix; a key with a dot, or ``print_time``, as CasADi's own)."""
+    opts = {"ipopt.hessian_approximation": "exact" if hess_cb is not None else "limited-memory",
+            "ipopt.print_level": 0, "print_time": False,
+            "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": feasibility_tol,
+            "ipopt.max_iter": 3000, "iteration_callback": it_cb, "iteration_callback_ignore_errors": False}
+    if hess_cb is not None:
+        opts["hess_lag"] = hess_cb
+    for k, v in (options or {}).items():
+        opts[k if "." in k or k in ("print_time",) else f"ipopt.{k}"] = v
+    return opts
+
+
+def _warm_multipliers(lam_g0: np.ndarray | None, lam_x0: np.ndarray | None) -> dict[str, np.ndarray]:
+    """The solver call's initial multipliers, those given: ``lam_g0`` (m,) of the constraints, ``lam_x0`` (n,) of
+    the bounds (IPOPT uses them with ``warm_start_init_point``)."""
+    warm = {} if lam_g0 is None else {"lam_g0": np.asarray(lam_g0, dtype=float)}
+    if lam_x0 is not None:
+        warm["lam_x0"] = np.asarray(lam_x0, dtype=float)
+    return warm
+
+
 def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, time_budget: float | None = None,
           progress: Callable[[dict], None] | None = None, feasibility_tol: float = 1e-6,
           lam_g0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
@@ -375,19 +401,10 @@ def solve(problem: NlpProblem, x0: np.ndarray, *, options: dict | None = None, t
     x = ca.MX.sym("x", n)
     wants = getattr(problem, "provides_hessian", hasattr(problem, "hessian_structure"))
     hess_cb = _hessian_function(problem) if wants and use_problem_hessian is not False else None
-    opts = {"ipopt.hessian_approximation": "exact" if hess_cb is not None else "limited-memory",
-            "ipopt.print_level": 0, "print_time": False,
-            "ipopt.sb": "yes", "ipopt.tol": 1e-6, "ipopt.constr_viol_tol": feasibility_tol,
-            "ipopt.max_iter": 3000, "iteration_callback": it_cb, "iteration_callback_ignore_errors": False}
-    if hess_cb is not None:
-        opts["hess_lag"] = hess_cb
-    for k, v in (options or {}).items():
-        opts[k if "." in k or k in ("print_time",) else f"ipopt.{k}"] = v
+    opts = _nlpsol_options(it_cb, hess_cb, feasibility_tol, options)
     solver = ca.nlpsol("solver", "ipopt", {"x": x, "f": f_fun(x), "g": g_fun(x)}, opts)
     try:
-        warm = {} if lam_g0 is None else {"lam_g0": np.asarray(lam_g0, dtype=float)}
-        if lam_x0 is not None:
-            warm["lam_x0"] = np.asarray(lam_x0, dtype=float)
+        warm = _warm_multipliers(lam_g0, lam_x0)
         with stop.installed():
             sol = solver(x0=np.asarray(x0, dtype=float), lbx=problem.x_lb, ubx=problem.x_ub, lbg=problem.g_lb,
                          ubg=problem.g_ub, **warm)
