@@ -208,45 +208,18 @@ class SipProblem:
         # the rows of the dynamics kernel (torque, friction, contact) and the cost they share it with
         self.dynamics = dyn = DynamicsRows(sc, robot, options, self.vars, self.chain, self.held, self.hold_of)
         self.cost, self.kernels, self.blocks, self.tau = dyn.cost, dyn.kernels, dyn.blocks, dyn.tau
-        free = self.vars.free_dofs
-        joint_of_v = {int(v): j for j, v in enumerate(robot.v_index)}
 
         # ---------------------------------------------------------------- constraint rows and pattern
         self._rows_lb: list[np.ndarray] = list(dyn._rows_lb)
         self._rows_ub: list[np.ndarray] = list(dyn._rows_ub)
         self._row_info: list[tuple] = list(dyn._row_info)   # per block: (family, phase, labels, n_coef or None, first)
         self.m_rows = dyn.m_rows
-        # velocity (pipeline.sip.velocity): the derivative control points of the actuated free joints
         self.families: list[tuple[ConstraintFamily, int]] = []      # (family, first row), in row order
         self._family_rows: list[int] = []                            # each family's number of rows
-        vel_dofs = [int(d) for d in free if int(d) in joint_of_v]
-        self._add_family(JointVelocity(vel_dofs, [robot.velocity_limit[joint_of_v[d]] for d in vel_dofs],
-                                       [robot.joint_names[joint_of_v[d]] for d in vel_dofs], num_phases=K,
-                                       intervals_per_phase=m))
+        self._add_velocity_family()
         self._add_collision_families()
-        # region: in-plane coordinates of a partially defined contact where it is created
-        spans = sc.contact_spans()
-        self.regions = [(r, spans[c][0] * m, robot.frame_id(sc.contacts[c].surface))
-                        for c, r in contact_regions(sc).items()]
-        self.region_first = self.m_rows
-        self.region = ContactRegions(self.regions, robot.model, self.chain, scale=COLLISION_SCALE)
-        if self.regions:
-            self._add_family(self.region)
-        # the rows of pipeline.sip.family's protocol, in this order: load_transfer (share "gamma": each contact's
-        # weight continuous across the phase boundaries; sip.load_transfer linear: each phase's total weight the
-        # same at both ends, the shares linear in time), the caller's families in their order, rest at the end
-        self.load_transfer = self._share_links() if self.share == "gamma" else []
-        self.share_sums = ([self.vars.beta[k] for k in range(K)] if sc.sip.load_transfer == "linear" else [])
-        own = [LoadTransfer(self.load_transfer, self.share_sums, m)] if self.load_transfer or self.share_sums else []
-        for fam in families:
-            if fam.name in FAMILIES:
-                raise ValueError(f"constraint family {fam.name!r}: a name of the problem's own "
-                                 f"({', '.join(FAMILIES)})")
-        rest = EndAtRest(free, [initial.dof_names[int(d)] for d in free])
-        self.lt_first = self.m_rows
-        for fam in own + list(families) + [rest]:
-            self._add_family(fam)
-        self.rest_first = self.families[-1][1]
+        self._add_region_family()
+        self._add_transfer_and_rest_families(families)
         self.m = self.m_rows                                              # the NLP's number of rows
         self.g_lb = np.concatenate(self._rows_lb)
         self.g_ub = np.concatenate(self._rows_ub)
@@ -259,11 +232,55 @@ class SipProblem:
                                  for fam, _ in self.families]
         self._data: SipData | None = None                 # the last iterate's evaluation
 
+    def _add_velocity_family(self) -> None:
+        """The ``velocity`` rows (:mod:`pipeline.sip.velocity`, App. B.3): the derivative control points of the
+        actuated free joints within their velocity limits [rad/s]."""
+        robot = self.robot
+        joint_of_v = {int(v): j for j, v in enumerate(robot.v_index)}
+        vel_dofs = [int(d) for d in self.vars.free_dofs if int(d) in joint_of_v]
+        self._add_family(JointVelocity(vel_dofs, [robot.velocity_limit[joint_of_v[d]] for d in vel_dofs],
+                                       [robot.joint_names[joint_of_v[d]] for d in vel_dofs], num_phases=self.K,
+                                       intervals_per_phase=self.intervals_per_phase))
+
+    def _add_region_family(self) -> None:
+        """The ``region`` rows (:mod:`pipeline.sip.region`): the in-plane coordinates of each partially defined
+        contact inside its surface where it is created (``regions``: per such contact, its region, the interval
+        of its creation and its surface frame), in dm."""
+        sc, m = self.scenario, self.intervals_per_phase
+        spans = sc.contact_spans()
+        self.regions = [(r, spans[c][0] * m, self.robot.frame_id(sc.contacts[c].surface))
+                        for c, r in contact_regions(sc).items()]
+        self.region_first = self.m_rows
+        self.region = ContactRegions(self.regions, self.robot.model, self.chain, scale=COLLISION_SCALE)
+        if self.regions:
+            self._add_family(self.region)
+
+    def _add_transfer_and_rest_families(self, families: Sequence[ConstraintFamily]) -> None:
+        """The last rows of :mod:`pipeline.sip.family`'s protocol, in this order: ``load_transfer`` (share "gamma":
+        each contact's weight continuous across the phase boundaries; ``sip.load_transfer`` linear: each phase's
+        total weight the same at both ends, the shares linear in time), the caller's ``families`` in their order
+        (none may take a name of :data:`FAMILIES`), ``rest`` at the end (the last three control points equal)."""
+        sc, K, free = self.scenario, self.K, self.vars.free_dofs
+        self.load_transfer = self._share_links() if self.share == "gamma" else []
+        self.share_sums = ([self.vars.beta[k] for k in range(K)] if sc.sip.load_transfer == "linear" else [])
+        own = ([LoadTransfer(self.load_transfer, self.share_sums, self.intervals_per_phase)]
+               if self.load_transfer or self.share_sums else [])
+        for fam in families:
+            if fam.name in FAMILIES:
+                raise ValueError(f"constraint family {fam.name!r}: a name of the problem's own "
+                                 f"({', '.join(FAMILIES)})")
+        rest = EndAtRest(free, [self.initial.dof_names[int(d)] for d in free])
+        self.lt_first = self.m_rows
+        for fam in own + list(families) + [rest]:
+            self._add_family(fam)
+        self.rest_first = self.families[-1][1]
+
     def _build_variables(self) -> None:
-        """The variables x (:class:`VariableLayout`, module docstring) and their bounds ``x_lb``, ``x_ub``: joint
-        limits on the control points (convex hull), the start posture at rest, the share coefficients' bounds and
-        gauges, the duration bounds; and the held constant components (``held``, ``hold_of``)."""
-        sc, robot, initial, options = self.scenario, self.robot, self.initial, self.options
+        """The variables x (:class:`VariableLayout`, module docstring) and their bounds ``x_lb``, ``x_ub``
+        (:meth:`_variable_bounds`); the held constant components (``held``, ``hold_of``), the chain rule from
+        the posture to x (``chain``, :class:`~pipeline.sip.posture_chain.PostureChain`) and the control points of
+        the initial plan (``P_fixed``: its constant joints' columns stay)."""
+        sc, robot, initial = self.scenario, self.robot, self.initial
         K, m, n_ctrl = self.K, self.intervals_per_phase, self.n_ctrl
         constant = {robot.v_index[robot.joint_index(j)] for j in sc.constant_joints}
         free = np.array([i for i in range(robot.nv) if i not in constant], dtype=int)
@@ -278,23 +295,41 @@ class SipProblem:
             n += 2 * nc
         dur_idx = n + np.arange(K)
         n += K
-        # held constant components: one variable per contact life and component; hold_of[(phase, contact, comp)]
         self.held = held_components(sc) if self.hold_constants else []
-        n_hold = sum(len(comps) for *_, comps in self.held)
-        hold_idx = n + np.arange(n_hold)
-        self.hold_of: dict[tuple[int, str, int], int] = {}
-        i = 0
-        for name, first, last, comps in self.held:
-            for comp in comps:
-                for k in range(first, last + 1):
-                    self.hold_of[(k, name, comp)] = int(hold_idx[i])
-                i += 1
-        n += n_hold
+        hold_idx, self.hold_of = self._hold_variables(n)
+        n += hold_idx.size
         self.vars = VariableLayout(free, ctrl_idx, beta_idx, dur_idx, hold_idx, n)
         self.chain = PostureChain(self.vars, num_phases=K, intervals_per_phase=m, nv=robot.nv)
         self.n = n
         self.P_fixed = initial.ctrl.copy()
-        lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
+        self.share = plan_share(sc)
+        self.x_lb, self.x_ub = self._variable_bounds()
+
+    def _hold_variables(self, first: int) -> tuple[np.ndarray, dict[tuple[int, str, int], int]]:
+        """The variables of the held constant components (``held``: one per contact life and component), from
+        index ``first`` on: their indices (n_h,) and ``hold_of[(phase, contact, component)]``, the index of the
+        variable a phase's contact holds that component at."""
+        n_hold = sum(len(comps) for *_, comps in self.held)
+        hold_idx = first + np.arange(n_hold)
+        hold_of: dict[tuple[int, str, int], int] = {}
+        i = 0
+        for name, first_phase, last_phase, comps in self.held:
+            for comp in comps:
+                for k in range(first_phase, last_phase + 1):
+                    hold_of[(k, name, comp)] = int(hold_idx[i])
+                i += 1
+        return hold_idx, hold_of
+
+    def _variable_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds (n,) of x: the joint limits on the control points (convex hull, App. B.2; the scenario's
+        ``joint_bounds`` tighten the robot's), base pitch and roll within ±1.2 rad (away from the Euler angles'
+        gimbal lock), the start posture at rest (the first three control points fixed at the initial plan's), the
+        share coefficients' (:meth:`_share_bounds`), the durations' (``duration_bounds``; a fixed duration
+        has lb = ub) [s]; the held components are free."""
+        sc, robot, initial = self.scenario, self.robot, self.initial
+        V = self.vars
+        free, ctrl_idx, dur_idx = V.free_dofs, V.ctrl, V.durations
+        lb, ub = np.full(V.n, -np.inf), np.full(V.n, np.inf)
         joint_of_v = {int(v): j for j, v in enumerate(robot.v_index)}
         q_lower, q_upper = sc.joint_limits(robot)                          # the robot's, tightened by joint_bounds
         for i, dof in enumerate(free):
@@ -305,9 +340,21 @@ class SipProblem:
                 lb[ctrl_idx[:, i]], ub[ctrl_idx[:, i]] = -1.2, 1.2
         for c in range(3):                                                 # start posture at rest
             lb[ctrl_idx[c]] = ub[ctrl_idx[c]] = initial.ctrl[c, free]
-        self.share = plan_share(sc)
+        self._share_bounds(lb, ub)
+        lo, hi = sc.duration_bounds
+        lb[dur_idx], ub[dur_idx] = lo, hi
+        for p in sc.phases:
+            if p.fixed_duration:
+                lb[dur_idx[p.index]] = ub[dur_idx[p.index]] = p.duration
+        return lb, ub
+
+    def _share_bounds(self, lb: np.ndarray, ub: np.ndarray) -> None:
+        """The share coefficients' bounds and gauges, into ``lb``, ``ub``: ``beta_bounds`` for all; share "beta":
+        each phase's first contact's beta = 1; share "gamma": gamma = 0 where a contact is created or released
+        and the first contact's gamma at the start = 1 (the module docstring)."""
+        sc, K, beta_idx = self.scenario, self.K, self.vars.beta
         for k in range(K):
-            lb[beta_idx[k]], ub[beta_idx[k]] = options.beta_bounds
+            lb[beta_idx[k]], ub[beta_idx[k]] = self.options.beta_bounds
             if self.share == "beta":
                 # the forces are invariant to scaling every beta of a phase by one factor (F = W^-1 G^T Psi^-1 w
                 # is homogeneous of degree 0 in beta): fix the gauge with the first contact's beta = 1
@@ -323,13 +370,6 @@ class SipProblem:
                     i = beta_idx[last][sc.phases[last].contacts.index(name), 1]
                     lb[i] = ub[i] = 0.0
             lb[beta_idx[0][0, 0]] = ub[beta_idx[0][0, 0]] = 1.0           # the gauge
-        lo, hi = sc.duration_bounds
-        lb[dur_idx], ub[dur_idx] = lo, hi
-        for p in sc.phases:
-            if p.fixed_duration:
-                lb[dur_idx[p.index]] = ub[dur_idx[p.index]] = p.duration
-        self.x_lb, self.x_ub = lb, ub
-
 
     def _add_collision_families(self) -> None:
         """The ``collision`` and ``collision_knot`` families (:mod:`pipeline.sip.collision_rows`)."""
