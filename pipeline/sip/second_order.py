@@ -184,6 +184,75 @@ def _residual_graph(contacts, pf, Rf, V, jf, npt: int):
     return res, nr
 
 
+def _frame_graph(model, contacts, oR: list, op: list) -> tuple[list, list, list[int]]:
+    """The kernel's frames (the contact points, then the contacts' surface frames) from the joints' world
+    placements ``oR``, ``op`` (SX, per joint): their world positions pf (3,) and rotations Rf (3, 3), SX, and
+    their parent joints jf."""
+    names = [pt for ct in contacts.contacts for pt in ct.points] + [ct.frame for ct in contacts.contacts]
+    pf, Rf, jf = [], [], []
+    for nm in names:
+        fr = model.frames[model.getFrameId(nm)]
+        j = int(fr.parentJoint)
+        pf.append(op[j] + oR[j] @ ca.DM(fr.placement.translation))
+        Rf.append(oR[j] @ ca.DM(fr.placement.rotation))
+        jf.append(j)
+    return pf, Rf, jf
+
+
+def _force_graph(contacts, share: str, q, w, beta, pf: list, npt: int) -> tuple[list, list]:
+    """The contact forces of Appendix A as a CasADi SX graph, as :meth:`DynamicsKernel.evaluate` computes them:
+    F_k = gamma_c W0_k^-1 G_k^T lambda, Psi lambda = w, Psi = sum_k gamma_c G_k W0_k^-1 G_k^T, G_k = [I; [r_k]x],
+    r_k = pf[k] - q[0:3], for the required wrench ``w`` (6,) about the root origin and the share coefficients
+    ``beta`` (nc,) (``share`` "beta": gamma = 1 / beta; "gamma": gamma = beta). Returns (F, Ff) per point (3,):
+    the forces [N] and those the friction rows are on (F, or Gamma F / gamma_c with share "gamma")."""
+    pc = contacts.point_contact
+    gam = 1.0 / beta if share == "beta" else beta         # contact weights gamma (nc,)
+    Gs = []
+    Psi = ca.SX.zeros(6, 6)
+    for k in range(npt):
+        r = pf[k] - q[0:3]
+        G = ca.vertcat(ca.SX.eye(3), ca.skew(r))
+        Psi += gam[int(pc[k])] * (G @ ca.DM(contacts.weight_inv[pc[k]]) @ G.T)
+        Gs.append(G)
+    lam = _spd_solve(Psi, w)
+    Ft = [ca.DM(contacts.weight_inv[pc[k]]) @ Gs[k].T @ lam for k in range(npt)]   # per unit weight
+    F = [gam[int(pc[k])] * Ft[k] for k in range(npt)]
+    Gam = ca.sum1(gam)
+    Ff = [Gam * f for f in Ft] if share == "gamma" else F   # what the friction rows are on
+    return F, Ff
+
+
+def _torque_graph(model, D, S: list, pf: list, jf: list[int], F: list, vi) -> ca.SX:
+    """The actuated joints' torques (SoT order: the DoFs ``vi``) as a CasADi SX graph: D - sum_k J_k^T F_k over
+    the contact points, J_k^T F_k = S_a . [F_k; p_k x F_k] for every DoF a supporting point k's body (``S`` the
+    joints' motion subspaces, ``pf``, ``jf`` the points' positions and joints)."""
+    ext = [0] * model.nv
+    for k in range(len(F)):
+        phi = ca.vertcat(F[k], ca.cross(pf[k], F[k]))
+        for s in model.supports[jf[k]]:
+            if s:
+                ext[model.joints[s].idx_v] = ext[model.joints[s].idx_v] + ca.dot(S[s], phi)
+    tau_full = D - ca.vertcat(*[e if isinstance(e, ca.SX) else ca.SX(e) for e in ext])
+    return tau_full[[int(i) for i in vi]]
+
+
+def _friction_graph(contacts, Ff: list) -> ca.SX:
+    """The friction rows of the contact points as a CasADi SX graph, on the forces ``Ff`` (world frame) in each
+    environment body's frame: the cone (-Fn, |Ft|^2 - (mu Fn)^2) or the 4-face pyramid inscribed in it, the
+    values of :func:`pipeline.model.contact.friction_values`."""
+    pc = contacts.point_contact
+    fric = []
+    for k in range(len(Ff)):
+        Fl = ca.DM(contacts.env_rotation[pc[k]]).T @ Ff[k]
+        mu = float(contacts.friction[pc[k]])
+        if contacts.friction_form == "cone":
+            fric += [-Fl[2], Fl[0] ** 2 + Fl[1] ** 2 - (mu * Fl[2]) ** 2]
+        else:
+            mp = mu / np.sqrt(2.0)
+            fric += [Fl[0] - mp * Fl[2], -Fl[0] - mp * Fl[2], Fl[1] - mp * Fl[2], -Fl[1] - mp * Fl[2]]
+    return ca.vertcat(*fric)
+
+
 class SampleHessian:
     """Per-sample Hessian of the phase kernel's weighted outputs (see the module docstring).
 
@@ -204,51 +273,14 @@ class SampleHessian:
         # ---- kinematics and RNEA at the world origin
         D, V, S, oR, op = _rnea_graph(model, q, v, a)
         # ---- frames: contact points, then surface frames
-        names = [pt for ct in contacts.contacts for pt in ct.points] + [ct.frame for ct in contacts.contacts]
-        pf, Rf, jf = [], [], []
-        for nm in names:
-            fr = model.frames[model.getFrameId(nm)]
-            j = int(fr.parentJoint)
-            pf.append(op[j] + oR[j] @ ca.DM(fr.placement.translation))
-            Rf.append(oR[j] @ ca.DM(fr.placement.rotation))
-            jf.append(j)
+        pf, Rf, jf = _frame_graph(model, contacts, oR, op)
         # ---- forces (Appendix A), as DynamicsKernel.evaluate
         Ei = self._euler_rate_inverse(q[3], q[4])
         w = ca.vertcat(D[0:3], Ei.T @ D[3:6])
-        pc = contacts.point_contact
-        gam = 1.0 / beta if kernel.share == "beta" else beta         # contact weights gamma (nc,)
-        Gs = []
-        Psi = ca.SX.zeros(6, 6)
-        for k in range(npt):
-            r = pf[k] - q[0:3]
-            G = ca.vertcat(ca.SX.eye(3), ca.skew(r))
-            Psi += gam[int(pc[k])] * (G @ ca.DM(contacts.weight_inv[pc[k]]) @ G.T)
-            Gs.append(G)
-        lam = _spd_solve(Psi, w)
-        Ft = [ca.DM(contacts.weight_inv[pc[k]]) @ Gs[k].T @ lam for k in range(npt)]   # per unit weight
-        F = [gam[int(pc[k])] * Ft[k] for k in range(npt)]
-        Gam = ca.sum1(gam)
-        Ff = [Gam * f for f in Ft] if kernel.share == "gamma" else F   # what the friction rows are on
-        # ---- torques: D - sum_k J_k^T F_k, J_k^T F_k = S_a . [F_k; p_k x F_k] over the supports of its body
-        ext = [0] * nv
-        for k in range(npt):
-            phi = ca.vertcat(F[k], ca.cross(pf[k], F[k]))
-            for s in model.supports[jf[k]]:
-                if s:
-                    ext[model.joints[s].idx_v] = ext[model.joints[s].idx_v] + ca.dot(S[s], phi)
-        tau_full = D - ca.vertcat(*[e if isinstance(e, ca.SX) else ca.SX(e) for e in ext])
-        tau = tau_full[[int(i) for i in kernel.vi]]
-        # ---- friction
-        fric = []
-        for k in range(npt):
-            Fl = ca.DM(contacts.env_rotation[pc[k]]).T @ Ff[k]
-            mu = float(contacts.friction[pc[k]])
-            if contacts.friction_form == "cone":
-                fric += [-Fl[2], Fl[0] ** 2 + Fl[1] ** 2 - (mu * Fl[2]) ** 2]
-            else:
-                mp = mu / np.sqrt(2.0)
-                fric += [Fl[0] - mp * Fl[2], -Fl[0] - mp * Fl[2], Fl[1] - mp * Fl[2], -Fl[1] - mp * Fl[2]]
-        fric = ca.vertcat(*fric)
+        F, Ff = _force_graph(contacts, kernel.share, q, w, beta, pf, npt)
+        # ---- torques and friction
+        tau = _torque_graph(model, D, S, pf, jf, F, kernel.vi)
+        fric = _friction_graph(contacts, Ff)
         # ---- contact residuals, rows as contacts.residual_blocks
         res, nr = _residual_graph(contacts, pf, Rf, V, jf, npt)
         self.n_fric, self.n_res, self.n_force = fric.numel(), res.numel(), 3 * npt
