@@ -240,18 +240,18 @@ def _surface(name: str, link: str, kind: str, xyz, size, radius) -> SurfaceSpec:
     raise ModelError(f"surface {name!r}: kind must be 'planar' or 'point', got {kind!r}")
 
 
-def load_spec(path: Path) -> RobotSpec:
-    """Read and mirror a parameter file; raise :class:`ModelError` naming the bad entry."""
-    try:
-        raw = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ModelError(f"cannot read robot parameter file {path}: {exc}") from None
-    chain_kind = {"right_leg": "leg", "left_leg": "leg", "chest": "chest", "head": "head",
-                  "right_arm": "arm", "left_arm": "arm"}
+#: Chain of the parameter file -> the ``chain`` of its joints (:attr:`JointSpec.chain`).
+_CHAIN_KIND = {"right_leg": "leg", "left_leg": "leg", "chest": "chest", "head": "head",
+               "right_arm": "arm", "left_arm": "arm"}
 
+
+def _chain_joints(raw: dict, path: Path) -> list[JointSpec]:
+    """The actuated joints of ``chains``, each chain's mirror right after it when it has ``mirror``: the
+    Stack-of-Tasks order RLEG, LLEG, CHEST, HEAD, RARM, LARM. Limits in degrees (``limits``) or radians
+    (``limits_rad``), velocity limits in deg/s, all returned in rad and rad/s."""
     joints: list[JointSpec] = []
     for chain in raw["chains"]:
-        kind = chain_kind[chain["name"]]
+        kind = _CHAIN_KIND[chain["name"]]
         own: list[JointSpec] = []
         for k, e in enumerate(chain["joints"]):
             where = f"{path}: chains.{chain['name']}.{e['joint']}"
@@ -271,7 +271,11 @@ def load_spec(path: Path) -> RobotSpec:
             joints_m = [_mirror_joint(j) for j in own]
             # keep the Stack-of-Tasks order: RLEG, LLEG, CHEST, HEAD, RARM, LARM (mirrors follow their source)
             joints.extend(joints_m)
+    return joints
 
+
+def _bushes(raw: dict, path: Path) -> tuple[BushSpec, BushSpec]:
+    """The right ankle bush of ``bush`` (angular range given in degrees, returned in rad) and its mirror."""
     b = raw["bush"]
     bush_inertial = _inertial(float(b["mass"]), b["com"], b["inertia"], f"{path}: bush")
     rng_ang = tuple(math.radians(float(v)) for v in b["range_angular_deg"])
@@ -285,7 +289,11 @@ def load_spec(path: Path) -> RobotSpec:
                       damping_linear=bush_r.damping_linear, stiffness_angular=bush_r.stiffness_angular,
                       damping_angular=bush_r.damping_angular, range_linear=bush_r.range_linear,
                       range_angular=rng_ang, side="l")
+    return bush_r, bush_l
 
+
+def _surfaces(raw: dict) -> list[SurfaceSpec]:
+    """The contact surfaces of ``surfaces``, each right one (``r_*``) followed by its mirror."""
     surfaces: list[SurfaceSpec] = []
     for s in raw["surfaces"]:
         surf = _surface(s["name"], s["link"], s["kind"], s["xyz"], s.get("size"), s.get("radius"))
@@ -293,14 +301,23 @@ def load_spec(path: Path) -> RobotSpec:
         if s["name"].startswith("r_"):
             surfaces.append(_surface(_mirror_name(s["name"]), _mirror_name(s["link"]), s["kind"], _my(s["xyz"]),
                                      s.get("size"), s.get("radius")))
+    return surfaces
 
+
+def _frames(raw: dict) -> list[FrameSpec]:
+    """The named frames of ``frames`` (optional), each right one (``r_*``) followed by its mirror."""
     frames: list[FrameSpec] = []
     for f in raw.get("frames", []):
         fr = FrameSpec(f["name"], f["link"], tuple(float(v) for v in f["xyz"]))
         frames.append(fr)
         if fr.name.startswith("r_"):
             frames.append(FrameSpec(_mirror_name(fr.name), _mirror_name(fr.link), _my(fr.xyz)))
+    return frames
 
+
+def _capsules(raw: dict) -> list[CapsuleSpec]:
+    """The collision capsules of ``collision``, each right body's (``r_*``) followed by its mirror (its pad
+    surface mirrored too)."""
     capsules: list[CapsuleSpec] = []
     for c in raw["collision"]:
         cap = c["capsule"]
@@ -310,12 +327,22 @@ def load_spec(path: Path) -> RobotSpec:
         if cs.body.startswith("r_"):
             capsules.append(CapsuleSpec(_mirror_name(cs.body), _mirror_name(cs.link), _my(cs.p_from),
                                         _my(cs.p_to), cs.radius, None if cs.pad is None else _mirror_name(cs.pad)))
+    return capsules
 
+
+def _adjacent(raw: dict) -> frozenset[frozenset[str]]:
+    """The body pairs of ``adjacent`` (never checked for collision) and their mirrors."""
     adjacent: set[frozenset[str]] = set()
     for a, b2 in raw["adjacent"]:
         adjacent.add(frozenset((a, b2)))
         adjacent.add(frozenset((_mirror_name(a), _mirror_name(b2))))
+    return frozenset(adjacent)
 
+
+def _half_sitting(raw: dict, joints: list[JointSpec]) -> tuple[dict[str, float], float]:
+    """The half-sitting posture, joint -> angle [rad], and the waist height [m]. A key ``J`` of ``half_sitting`` is
+    in degrees, ``J_rad`` in radians; a joint it omits is at 0; a right limb's angle is copied to its left mirror,
+    negated for a joint about x or z."""
     hs_raw = dict(raw["half_sitting"])
     waist_height = float(hs_raw.pop("waist_height"))
     half_sitting = {j.name: 0.0 for j in joints}
@@ -325,14 +352,25 @@ def load_spec(path: Path) -> RobotSpec:
         if name.startswith(("RLEG", "RARM")):
             mj = _mirror_joint(next(j for j in joints if j.name == name))
             half_sitting[mj.name] = -value if mj.axis in ("x", "z") else value
+    return half_sitting, waist_height
 
+
+def _pd_gains(raw: dict, joints: list[JointSpec]) -> tuple[dict[str, float], dict[str, float]]:
+    """Joint -> kp [N.m/rad] and joint -> kv [N.m.s/rad], from the ``pd_gains`` lists of each joint's chain kind
+    (indexed by the joint's place in its chain)."""
     kp: dict[str, float] = {}
     kv: dict[str, float] = {}
     for j in joints:
         g = raw["pd_gains"][j.chain]
         kp[j.name] = float(g["kp"][j.index_in_chain])
         kv[j.name] = float(g["kv"][j.index_in_chain])
+    return kp, kv
 
+
+def _feet_and_seats(raw: dict, path: Path, surfaces: list[SurfaceSpec], frames: list[FrameSpec],
+                    joints: list[JointSpec]) -> tuple[tuple[FootSpec, FootSpec], tuple[str, ...]]:
+    """The two feet of ``leg`` (right, then its mirror) and the ``seat_surfaces``; a sole, ankle frame, knee joint
+    or seat the robot does not have is a :class:`ModelError` naming the entry."""
     leg = raw["leg"]
     feet = (FootSpec("r", leg["sole"], leg["ankle"], leg["knee"]),
             FootSpec("l", _mirror_name(leg["sole"]), _mirror_name(leg["ankle"]), _mirror_name(leg["knee"])))
@@ -347,13 +385,31 @@ def load_spec(path: Path) -> RobotSpec:
     for s in seats:
         if s not in surface_names:
             raise ModelError(f"{path}: seat_surfaces: {s!r} is not a contact surface of the robot")
+    return feet, seats
+
+
+def load_spec(path: Path) -> RobotSpec:
+    """Read and mirror a parameter file; raise :class:`ModelError` naming the bad entry."""
+    try:
+        raw = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ModelError(f"cannot read robot parameter file {path}: {exc}") from None
+    joints = _chain_joints(raw, path)
+    bushes = _bushes(raw, path)
+    surfaces = _surfaces(raw)
+    frames = _frames(raw)
+    capsules = _capsules(raw)
+    adjacent = _adjacent(raw)
+    half_sitting, waist_height = _half_sitting(raw, joints)
+    kp, kv = _pd_gains(raw, joints)
+    feet, seats = _feet_and_seats(raw, path, surfaces, frames, joints)
 
     r = raw["root"]
     return RobotSpec(
         name=raw["name"], root_link=r["link"],
         root_inertial=_inertial(float(r["mass"]), r["com"], r["inertia"], f"{path}: root"),
-        joints=tuple(joints), bushes=(bush_r, bush_l), surfaces=tuple(surfaces), frames=tuple(frames),
-        capsules=tuple(capsules), adjacent=frozenset(adjacent), half_sitting=half_sitting,
+        joints=tuple(joints), bushes=bushes, surfaces=tuple(surfaces), frames=tuple(frames),
+        capsules=tuple(capsules), adjacent=adjacent, half_sitting=half_sitting,
         half_sitting_waist_height=waist_height, pd_kp=kp, pd_kv=kv,
         total_mass_published=float(raw["total_mass_published"]), height_published=float(raw["height_published"]),
         feet=feet, seat_surfaces=seats, source=Path(path))
