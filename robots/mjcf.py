@@ -56,7 +56,22 @@ def mjcf_string(spec: RobotSpec, *, rigid_ankles: bool = False, armature: float 
     ET.SubElement(default, "geom", contype="1", conaffinity="0", condim="3", rgba="0.7 0.7 0.75 1")
     ET.SubElement(default, "site", size="0.006", rgba="1 0.3 0.1 1", group="4")
     world = ET.SubElement(root, "worldbody")
+    bodies = _body_tree(world, spec, rigid_ankles=rigid_ankles, armature=armature)
+    _geometry(bodies, spec)
+    act = ET.SubElement(root, "actuator")
+    for j in spec.joints:
+        ET.SubElement(act, "position", name=j.name, joint=j.name, kp=f"{spec.pd_kp[j.name]:.10g}",
+                      kv=f"{spec.pd_kv[j.name]:.10g}", forcerange=f"{-j.torque:.10g} {j.torque:.10g}")
+    _half_sitting_key(root, spec, rigid_ankles)
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode") + "\n"
 
+
+def _body_tree(world: ET.Element, spec: RobotSpec, *, rigid_ankles: bool, armature: float) -> dict[str, ET.Element]:
+    """The bodies under ``world``: the waist on a free joint at the half-sitting waist height, one body per
+    actuated joint (its hinge with the joint's range [rad] and ``armature`` [kg.m^2]), then the sole plates on
+    their three bush joints (z slide, roll and pitch hinges with the bush's stiffness and damping; none with
+    ``rigid_ankles``). Returns link name -> its body element."""
     bodies: dict[str, ET.Element] = {}
     waist = ET.SubElement(world, "body", name=spec.root_link, pos=f"0 0 {spec.half_sitting_waist_height:.10g}")
     ET.SubElement(waist, "freejoint", name="root")
@@ -80,7 +95,14 @@ def mjcf_string(spec: RobotSpec, *, rigid_ankles: bool = False, armature: float 
                               stiffness=f"{bush.stiffness_angular:.10g}", damping=f"{bush.damping_angular:.10g}",
                               range=_fmt(bush.range_angular))
         bodies[bush.child] = b
+    return bodies
 
+
+def _geometry(bodies: dict[str, ET.Element], spec: RobotSpec) -> None:
+    """The geoms and sites of every link: the collision capsules ``<body>_<k>`` (a foot's, or one standing for a
+    pad, make no contact), a contact pad ``<surface>_pad`` per surface (planar: a box of :data:`PAD_THICKNESS`
+    under the surface frame; point: the pad sphere), a site per surface, per planar surface's corner point and
+    per named frame."""
     counts: dict[str, int] = {}
     for cap in spec.capsules:
         k = counts.get(cap.body, 0)
@@ -106,11 +128,10 @@ def mjcf_string(spec: RobotSpec, *, rigid_ankles: bool = False, armature: float 
     for f in spec.frames:
         ET.SubElement(bodies[f.link], "site", name=f.name, pos=_fmt(f.xyz))
 
-    act = ET.SubElement(root, "actuator")
-    for j in spec.joints:
-        ET.SubElement(act, "position", name=j.name, joint=j.name, kp=f"{spec.pd_kp[j.name]:.10g}",
-                      kv=f"{spec.pd_kv[j.name]:.10g}", forcerange=f"{-j.torque:.10g} {j.torque:.10g}")
 
+def _half_sitting_key(root: ET.Element, spec: RobotSpec, rigid_ankles: bool) -> None:
+    """The ``half_sitting`` keyframe: qpos in MuJoCo's depth-first order (root, then the joints, the bushes' 3
+    after each ankle) and ctrl = the actuated joints' half-sitting angles [rad]."""
     qpos = [0.0, 0.0, spec.half_sitting_waist_height, 1.0, 0.0, 0.0, 0.0]
     qpos += [spec.half_sitting[j.name] for j in spec.joints]
     n_bush = 0 if rigid_ankles else 6
@@ -120,8 +141,6 @@ def mjcf_string(spec: RobotSpec, *, rigid_ankles: bool = False, armature: float 
     ET.SubElement(key, "key", name="half_sitting", qpos=_fmt(qpos_by_body),
                   ctrl=_fmt([spec.half_sitting[j.name] for j in spec.joints]))
     assert len(qpos_by_body) == len(qpos) + n_bush
-    ET.indent(root)
-    return ET.tostring(root, encoding="unicode") + "\n"
 
 
 def _depth_first_qpos(spec: RobotSpec, rigid_ankles: bool) -> list[float]:
