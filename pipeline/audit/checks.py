@@ -589,37 +589,13 @@ def audit_plan(plan: Plan, scenario: Scenario, robot: RobotModel, *, rate: float
     dyn = _dynamics(plan, scenario, robot, S, fd.link_names)
     t_dist = time.perf_counter()
 
-    def series(family, names, margin, exact=None):
-        return Series(family, tuple(names), margin, FAMILY_UNITS[family], abs_tol[family], exact)
-
-    jn = tuple(robot.joint_names)
-    qa, va = S.q[:, robot.q_index], S.v[:, robot.v_index]
-    q_lower, q_upper = scenario.joint_limits(robot)                   # the robot's, tightened by joint_bounds
-    drift_pos, drift_rot = _contact_drift(scenario, S, dyn["surface_R"], dyn["surface_p"])
-    out = {
-        "joint_position": series("joint_position", jn, np.minimum(qa - q_lower, q_upper - qa)),
-        "joint_velocity": series("joint_velocity", jn, 1.0 - np.abs(va) / robot.velocity_limit),
-        "torque": series("torque", jn, 1.0 - np.abs(dyn["tau"]) / robot.torque_limit),
-        "friction": series("friction", dyn["friction_names"], dyn["friction"]),
-        "contact_position": series("contact_position", *drift_pos),
-        "contact_orientation": series("contact_orientation", *drift_rot),
-        "contact_region": series("contact_region", *_contact_region(scenario, S, dyn["surface_p"])),
-    }
-    vel_names, vel_margin, vel_details = _contact_velocity(scenario, S, dyn["surface_R"], dyn["surface_p"],
-                                                           dyn["surface_v"], abs_tol["contact_velocity"])
-    out["contact_velocity"] = series("contact_velocity", vel_names, vel_margin)
-    jump_limit = float(force_jump_limit) * mass * GRAVITY
-    jump_names, jump_margin, jump_details = _force_jumps(scenario, S, plan.phase_start, dyn, jump_limit,
-                                                         mass * GRAVITY, abs_tol["force_jump"])
-    out["force_jump"] = series("force_jump", jump_names, jump_margin)
-
-    req = required_margins(scenario, S, plan.phase_start, plan.durations, plan.intervals_per_phase, fd.pairs,
-                           transition_window)
-    dist, exact, n_fcl = _distances(robot.spec, scenario, fd, dyn["H"], req, exact=exact_distances,
-                                    slack=distance_slack)
+    out = _joint_series(scenario, robot, S, dyn["tau"], abs_tol)
+    contact, details = _contact_series(plan, scenario, S, dyn, abs_tol, mass=mass, force_jump_limit=force_jump_limit)
+    out.update(contact)
+    out["collision"], req, dist, exact, n_fcl = _collision_series(
+        plan, scenario, robot, S, fd, dyn["H"], abs_tol, transition_window=transition_window,
+        exact_distances=exact_distances, distance_slack=distance_slack)
     checked = ~np.isnan(req)
-    out["collision"] = series("collision", fd.names, np.where(checked, dist - np.nan_to_num(req), np.nan),
-                              exact=exact | ~checked)
     t_sum = time.perf_counter()
 
     instant = S._replace(weight=np.zeros_like(S.weight))              # a force jump lasts no time
@@ -642,16 +618,80 @@ def audit_plan(plan: Plan, scenario: Scenario, robot: RobotModel, *, rate: float
     return AuditResult(
         scenario=scenario.name, rate=float(rate), samples=S, phase_start=plan.phase_start, tolerances=tol,
         families=families, series=out, violations=violations, grid_times=grid_times, grid_source=grid_source,
-        joint_names=jn, torque=dyn["tau"], torque_limit=np.asarray(robot.torque_limit, dtype=float),
+        joint_names=tuple(robot.joint_names), torque=dyn["tau"],
+        torque_limit=np.asarray(robot.torque_limit, dtype=float),
         point_names=dyn["point_names"], point_surface=dyn["point_surface"], forces=dyn["forces"],
         force_active=dyn["active"], pair_names=tuple(fd.names), pair_is_self=np.arange(len(fd.pairs)) >= n_env,
         distance=dist, distance_exact=exact, required_margin=req, diagnostics=diagnostics,
         gating={f: bool((default_gating(scenario) if gating is None else gating).get(f, True)) for f in FAMILIES},
-        details={"contact_velocity": {"limit": {"linear_m_s": float(scenario.contact_velocity_limit[0]),
-                                                "angular_rad_s": float(scenario.contact_velocity_limit[1])},
-                                      "contacts": vel_details},
-                 "force_jump": {"limit_N": jump_limit, "limit_fraction_of_weight": float(force_jump_limit),
-                                "contacts": jump_details}})
+        details=details)
+
+
+def _series(family: str, names, margin: np.ndarray, abs_tol: dict[str, float],
+            exact: np.ndarray | None = None) -> Series:
+    """The :class:`Series` of ``family``: its unit (:data:`FAMILY_UNITS`) and its tolerance in that unit
+    (``abs_tol``, :meth:`Tolerances.absolute`)."""
+    return Series(family, tuple(names), margin, FAMILY_UNITS[family], abs_tol[family], exact)
+
+
+def _joint_series(scenario, robot, S: Samples, tau: np.ndarray, abs_tol: dict[str, float]) -> dict[str, Series]:
+    """The joint families over the samples, one column per actuated joint: ``joint_position`` ``min(q - lower,
+    upper - q)`` [rad] (the scenario's limits: the robot's, tightened by joint_bounds), ``joint_velocity``
+    ``1 - |dq/dt| / velocity_limit`` [-] and ``torque`` ``1 - |tau| / torque_limit`` [-] (``tau`` (n, 30) [N.m]
+    from :func:`_dynamics`)."""
+    jn = tuple(robot.joint_names)
+    qa, va = S.q[:, robot.q_index], S.v[:, robot.v_index]
+    q_lower, q_upper = scenario.joint_limits(robot)                   # the robot's, tightened by joint_bounds
+    return {
+        "joint_position": _series("joint_position", jn, np.minimum(qa - q_lower, q_upper - qa), abs_tol),
+        "joint_velocity": _series("joint_velocity", jn, 1.0 - np.abs(va) / robot.velocity_limit, abs_tol),
+        "torque": _series("torque", jn, 1.0 - np.abs(tau) / robot.torque_limit, abs_tol),
+    }
+
+
+def _contact_series(plan: Plan, scenario, S: Samples, dyn: dict, abs_tol: dict[str, float], *, mass: float,
+                    force_jump_limit: float) -> tuple[dict[str, Series], dict]:
+    """The contact families over the samples: ``friction``, ``contact_position``, ``contact_orientation``,
+    ``contact_region``, ``contact_velocity`` and ``force_jump`` (limit ``force_jump_limit`` x m g, ``mass``
+    [kg]), from the forces and surface placements of :func:`_dynamics`; and the ``details`` of
+    :class:`AuditResult`: the contact-velocity and force-jump limits and figures per contact."""
+    drift_pos, drift_rot = _contact_drift(scenario, S, dyn["surface_R"], dyn["surface_p"])
+    out = {
+        "friction": _series("friction", dyn["friction_names"], dyn["friction"], abs_tol),
+        "contact_position": _series("contact_position", *drift_pos, abs_tol),
+        "contact_orientation": _series("contact_orientation", *drift_rot, abs_tol),
+        "contact_region": _series("contact_region", *_contact_region(scenario, S, dyn["surface_p"]), abs_tol),
+    }
+    vel_names, vel_margin, vel_details = _contact_velocity(scenario, S, dyn["surface_R"], dyn["surface_p"],
+                                                           dyn["surface_v"], abs_tol["contact_velocity"])
+    out["contact_velocity"] = _series("contact_velocity", vel_names, vel_margin, abs_tol)
+    jump_limit = float(force_jump_limit) * mass * GRAVITY
+    jump_names, jump_margin, jump_details = _force_jumps(scenario, S, plan.phase_start, dyn, jump_limit,
+                                                         mass * GRAVITY, abs_tol["force_jump"])
+    out["force_jump"] = _series("force_jump", jump_names, jump_margin, abs_tol)
+    details = {"contact_velocity": {"limit": {"linear_m_s": float(scenario.contact_velocity_limit[0]),
+                                              "angular_rad_s": float(scenario.contact_velocity_limit[1])},
+                                    "contacts": vel_details},
+               "force_jump": {"limit_N": jump_limit, "limit_fraction_of_weight": float(force_jump_limit),
+                              "contacts": jump_details}}
+    return out, details
+
+
+def _collision_series(plan: Plan, scenario, robot, S: Samples, fd, H: np.ndarray, abs_tol: dict[str, float], *,
+                      transition_window: float | None, exact_distances: bool,
+                      distance_slack: float) -> tuple[Series, np.ndarray, np.ndarray, np.ndarray, int]:
+    """The ``collision`` family: ``d - margin_required`` [m] of every pair of ``fd`` (robot-environment, then
+    self) at every sample where it is checked (:func:`required_margins`), distances by :func:`_distances` from
+    the link placements ``H``. Returns the series, the required margins (n, n_pairs) [m] (NaN: unchecked), the
+    distances (n, n_pairs) [m], where they are exact (n, n_pairs) and the number of fcl pair evaluations."""
+    req = required_margins(scenario, S, plan.phase_start, plan.durations, plan.intervals_per_phase, fd.pairs,
+                           transition_window)
+    dist, exact, n_fcl = _distances(robot.spec, scenario, fd, H, req, exact=exact_distances,
+                                    slack=distance_slack)
+    checked = ~np.isnan(req)
+    series = _series("collision", fd.names, np.where(checked, dist - np.nan_to_num(req), np.nan), abs_tol,
+                     exact=exact | ~checked)
+    return series, req, dist, exact, n_fcl
 
 
 def _constraint_grid(plan: Plan, layout) -> tuple[np.ndarray, str]:
@@ -677,71 +717,21 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
     model, data = robot.model, robot.model.createData()
     mass = float(sum(i.mass for i in model.inertias))
     g_vec = np.array(model.gravity.linear, dtype=float)
-    n, nv = S.t.size, robot.nv
     vi = np.asarray(robot.v_index)
     link_ids = [model.getFrameId(nm) for nm in link_names]
-    contacts = list(scenario.contacts.values())
-    point_names = tuple(f"{c.name}.{p}" for c in contacts for p in c.points)
-    point_col = {nm: i for i, nm in enumerate(point_names)}
-    friction_names = tuple(f"{nm}.{tag}" for nm in point_names for tag in ("normal", "cone"))
-    out = {
-        "tau": np.empty((n, vi.size)), "forces": np.zeros((n, len(point_names), 3)),
-        "active": np.zeros((n, len(point_names)), dtype=bool), "point_names": point_names,
-        "point_surface": tuple(c.surface for c in contacts for _ in c.points),
-        "friction_names": friction_names, "friction": np.full((n, len(friction_names)), np.nan),
-        "surface_R": {c.name: np.full((n, 3, 3), np.nan) for c in contacts},
-        "surface_p": {c.name: np.full((n, 3), np.nan) for c in contacts},
-        "surface_v": {c.name: np.full((n, 6), np.nan) for c in contacts},
-        "H": np.empty((n, len(link_ids), 4, 4)), "base_residual": 0.0,
-    }
-    H = out["H"]
-    rnea, ctv = pin.rnea, pin.computeCentroidalMomentumTimeVariation
-    jacobians, frames, frame_jac = pin.computeJointJacobians, pin.updateFramePlacements, pin.getFrameJacobian
+    out = _dynamics_arrays(scenario, S.t.size, vi.size, len(link_ids))
+    point_col = {nm: i for i, nm in enumerate(out["point_names"])}
     for k in range(plan.num_phases):
         sel = np.flatnonzero(S.phase == k)
         if sel.size == 0:
             continue
         pcs = scenario.phase_contacts(k)
-        pids = [robot.frame_id(p) for c in pcs for p in c.points]
-        sids = [robot.frame_id(c.surface) for c in pcs]
-        m_k, npt = sel.size, len(pids)
-        D = np.empty((m_k, nv))
-        dh = np.empty((m_k, 6))                                            # d/dt [m c' ; L_G], world
-        com = np.empty((m_k, 3))
-        P = np.empty((m_k, npt, 3))                                        # contact points, world
-        J = np.empty((m_k, npt, 3, nv))                                    # their LOCAL_WORLD_ALIGNED Jacobians
-        Rs = np.empty((m_k, len(sids), 3, 3))
-        ps = np.empty((m_k, len(sids), 3))
-        Vs = np.empty((m_k, len(sids), 6))                                 # surface frame velocities J v
-        for r, s in enumerate(sel):
-            qs, vs, as_ = S.q[s], S.v[s], S.a[s]
-            D[r] = rnea(model, data, qs, vs, as_)
-            ctv(model, data, qs, vs, as_)
-            dh[r, :3], dh[r, 3:] = data.dhg.linear, data.dhg.angular
-            com[r] = data.com[0]
-            jacobians(model, data, qs)
-            frames(model, data)
-            oMf = data.oMf
-            for i, f in enumerate(link_ids):
-                H[s, i] = oMf[f].homogeneous
-            for i, f in enumerate(sids):
-                Rs[r, i], ps[r, i] = oMf[f].rotation, oMf[f].translation
-                Vs[r, i] = frame_jac(model, data, f, _LWA) @ vs
-            for i, f in enumerate(pids):
-                P[r, i] = oMf[f].translation
-                J[r, i] = frame_jac(model, data, f, _LWA)[:3]
+        kin = _phase_kinematics(robot, data, S, sel, pcs, link_ids, out["H"])
         for i, c in enumerate(pcs):
-            out["surface_R"][c.name][sel], out["surface_p"][c.name][sel] = Rs[:, i], ps[:, i]
-            out["surface_v"][c.name][sel] = Vs[:, i]
-
-        # Appendix A about the centre of mass
-        gamma = share_weights(plan.beta_at(k, S.tau[sel]), plan_share(scenario))[0]   # (m_k, nc) weights
-        point_c = np.repeat(np.arange(len(pcs)), [len(c.points) for c in pcs])
-        Re = np.array([c.target.rotation() for c in pcs])[point_c]         # (np, 3, 3) z = contact normal
-        mu = np.array([c.friction for c in pcs])[point_c]
-        w = np.concatenate((dh[:, :3] - mass * g_vec, dh[:, 3:]), axis=1)  # (m_k, 6) wrench about c, world
-        F = _point_forces(pcs, gamma[:, point_c], Re, P - com[:, None, :], w, phase=k)
-        tau_full = D - np.einsum("npiv,npi->nv", J, F)                     # (m_k, nv) rnea - sum J^T F
+            out["surface_R"][c.name][sel], out["surface_p"][c.name][sel] = kin.Rs[:, i], kin.ps[:, i]
+            out["surface_v"][c.name][sel] = kin.Vs[:, i]
+        F, Re, mu = _phase_contact_forces(plan, scenario, S, sel, k, pcs, kin, mass, g_vec)
+        tau_full = kin.D - np.einsum("npiv,npi->nv", kin.J, F)             # (m_k, nv) rnea - sum J^T F
         out["tau"][sel] = tau_full[:, vi]
         out["base_residual"] = max(out["base_residual"], float(np.abs(tau_full[:, :6]).max()))
         cols = [point_col[f"{c.name}.{p}"] for c in pcs for p in c.points]
@@ -752,6 +742,94 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
         out["friction"][np.ix_(sel, [2 * c + 1 for c in cols])] = mu * Fl[..., 2] - np.hypot(Fl[..., 0],
                                                                                                Fl[..., 1])
     return out
+
+
+def _dynamics_arrays(scenario, n: int, n_act: int, n_links: int) -> dict:
+    """The arrays :func:`_dynamics` fills, over ``n`` samples: ``tau`` (n, ``n_act``), ``forces`` (n, P, 3) zero
+    and ``active`` (n, P) False where a point is not in contact, ``friction`` (n, 2 P) and the surface frames
+    NaN outside their phases, ``H`` (n, ``n_links``, 4, 4); with the names of the P (contact, point) pairs
+    (``"LF0.l_sole_p0"``), their surfaces and the friction margins (``<point>.normal``, ``<point>.cone``)."""
+    contacts = list(scenario.contacts.values())
+    point_names = tuple(f"{c.name}.{p}" for c in contacts for p in c.points)
+    friction_names = tuple(f"{nm}.{tag}" for nm in point_names for tag in ("normal", "cone"))
+    return {
+        "tau": np.empty((n, n_act)), "forces": np.zeros((n, len(point_names), 3)),
+        "active": np.zeros((n, len(point_names)), dtype=bool), "point_names": point_names,
+        "point_surface": tuple(c.surface for c in contacts for _ in c.points),
+        "friction_names": friction_names, "friction": np.full((n, len(friction_names)), np.nan),
+        "surface_R": {c.name: np.full((n, 3, 3), np.nan) for c in contacts},
+        "surface_p": {c.name: np.full((n, 3), np.nan) for c in contacts},
+        "surface_v": {c.name: np.full((n, 6), np.nan) for c in contacts},
+        "H": np.empty((n, n_links, 4, 4)), "base_residual": 0.0,
+    }
+
+
+class _PhaseKinematics(NamedTuple):
+    """Pinocchio's figures at the m samples of one phase, world frame (np: the phase's contact points, ns: its
+    contacts' surface frames)."""
+
+    D: np.ndarray      # (m, nv) rnea(q, v, a) [N, N.m]
+    dh: np.ndarray     # (m, 6) d/dt [m c' ; L_G] [N, N.m]
+    com: np.ndarray    # (m, 3) centre of mass [m]
+    P: np.ndarray      # (m, np, 3) contact points [m]
+    J: np.ndarray      # (m, np, 3, nv) their LOCAL_WORLD_ALIGNED Jacobians
+    Rs: np.ndarray     # (m, ns, 3, 3) surface frame rotations
+    ps: np.ndarray     # (m, ns, 3) surface frame origins [m]
+    Vs: np.ndarray     # (m, ns, 6) surface frame velocities J v [m/s, rad/s]
+
+
+def _phase_kinematics(robot, data, S: Samples, sel: np.ndarray, pcs, link_ids: list[int],
+                      H: np.ndarray) -> _PhaseKinematics:
+    """One Pinocchio pass over the samples ``sel`` of a phase whose contacts are ``pcs``: RNEA, centroidal momentum
+    rate, frame placements and Jacobians (:class:`_PhaseKinematics`); the placements of the links ``link_ids`` go
+    into ``H[sel]`` (n, n_links, 4, 4)."""
+    model, nv = robot.model, robot.nv
+    pids = [robot.frame_id(p) for c in pcs for p in c.points]
+    sids = [robot.frame_id(c.surface) for c in pcs]
+    m_k, npt = sel.size, len(pids)
+    D = np.empty((m_k, nv))
+    dh = np.empty((m_k, 6))                                            # d/dt [m c' ; L_G], world
+    com = np.empty((m_k, 3))
+    P = np.empty((m_k, npt, 3))                                        # contact points, world
+    J = np.empty((m_k, npt, 3, nv))                                    # their LOCAL_WORLD_ALIGNED Jacobians
+    Rs = np.empty((m_k, len(sids), 3, 3))
+    ps = np.empty((m_k, len(sids), 3))
+    Vs = np.empty((m_k, len(sids), 6))                                 # surface frame velocities J v
+    rnea, ctv = pin.rnea, pin.computeCentroidalMomentumTimeVariation
+    jacobians, frames, frame_jac = pin.computeJointJacobians, pin.updateFramePlacements, pin.getFrameJacobian
+    for r, s in enumerate(sel):
+        qs, vs, as_ = S.q[s], S.v[s], S.a[s]
+        D[r] = rnea(model, data, qs, vs, as_)
+        ctv(model, data, qs, vs, as_)
+        dh[r, :3], dh[r, 3:] = data.dhg.linear, data.dhg.angular
+        com[r] = data.com[0]
+        jacobians(model, data, qs)
+        frames(model, data)
+        oMf = data.oMf
+        for i, f in enumerate(link_ids):
+            H[s, i] = oMf[f].homogeneous
+        for i, f in enumerate(sids):
+            Rs[r, i], ps[r, i] = oMf[f].rotation, oMf[f].translation
+            Vs[r, i] = frame_jac(model, data, f, _LWA) @ vs
+        for i, f in enumerate(pids):
+            P[r, i] = oMf[f].translation
+            J[r, i] = frame_jac(model, data, f, _LWA)[:3]
+    return _PhaseKinematics(D, dh, com, P, J, Rs, ps, Vs)
+
+
+def _phase_contact_forces(plan, scenario, S: Samples, sel: np.ndarray, k: int, pcs, kin: _PhaseKinematics,
+                          mass: float, g_vec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Appendix A about the centre of mass at the samples ``sel`` of phase ``k``: the wrench the contacts
+    ``pcs`` must supply, ``w = [m (c'' - g) ; dL_G/dt]`` (``mass`` [kg], ``g_vec`` (3,) [m/s^2]), shared by
+    the plan's contact weights (:func:`_point_forces`). Returns the point forces F (m, np, 3) [N] world, each
+    point's environment frame ``R_e`` (np, 3, 3) (z: the contact normal) and friction coefficient (np,)."""
+    gamma = share_weights(plan.beta_at(k, S.tau[sel]), plan_share(scenario))[0]   # (m_k, nc) weights
+    point_c = np.repeat(np.arange(len(pcs)), [len(c.points) for c in pcs])
+    Re = np.array([c.target.rotation() for c in pcs])[point_c]         # (np, 3, 3) z = contact normal
+    mu = np.array([c.friction for c in pcs])[point_c]
+    w = np.concatenate((kin.dh[:, :3] - mass * g_vec, kin.dh[:, 3:]), axis=1)  # (m_k, 6) wrench about c, world
+    F = _point_forces(pcs, gamma[:, point_c], Re, kin.P - kin.com[:, None, :], w, phase=k)
+    return F, Re, mu
 
 
 def _point_forces(pcs, gamma: np.ndarray, Re: np.ndarray, r: np.ndarray, w: np.ndarray, *, phase: int) -> np.ndarray:
