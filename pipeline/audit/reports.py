@@ -131,6 +131,19 @@ def failure_message(report: dict) -> str:
 
 def audit_markdown(report: dict) -> str:
     """``audit.md``: verdict, one row per family, the worst constraints, the violation stretches."""
+    lines = _family_table_lines(report)
+    lines += _detail_lines(report)
+    lines += ["", "## Margins", ""]
+    lines += [f"- `{name}` [{report['families'][name]['unit']}]: {MARGINS[name]}" for name in report["families"]]
+    lines += _closest_lines(report)
+    lines += _violation_lines(report)
+    lines += _note_lines(report)
+    return "\n".join(lines) + "\n"
+
+
+def _family_table_lines(report: dict) -> list[str]:
+    """The title with the verdict, the non-gating families, what was evaluated and how, and one table row per
+    family (result, worst margin in its unit, tolerance, where, time in violation [s], violated constraints)."""
     plan = report["plan"]
     verdict = "PASS" if report["pass"] else "FAIL"
     non_gating = [k for k, f in report["families"].items() if not f.get("gating", True)]
@@ -163,10 +176,12 @@ def audit_markdown(report: dict) -> str:
         lines.append(f"| {name} | {res} | {wm} | {f['tolerance']:.3g} {f['unit']} | {_where(f)} | "
                      f"{f['worst_constraint'] or '-'} | {f['time_in_violation_s']:.3f} s | "
                      f"{f['n_violated']} / {f['n_constraints']} |")
-    lines += _detail_lines(report)
-    lines += ["", "## Margins", ""]
-    lines += [f"- `{name}` [{report['families'][name]['unit']}]: {MARGINS[name]}" for name in report["families"]]
-    lines += ["", "## Closest constraints", ""]
+    return lines
+
+
+def _closest_lines(report: dict) -> list[str]:
+    """Section "Closest constraints": per family, its five constraints of smallest worst margin and when [s]."""
+    lines = ["", "## Closest constraints", ""]
     for name, f in report["families"].items():
         cons = [(c, v) for c, v in f["constraints"].items() if v["worst_margin"] is not None]
         cons.sort(key=lambda cv: cv[1]["worst_margin"])
@@ -176,9 +191,15 @@ def audit_markdown(report: dict) -> str:
         shown = ", ".join(f"{c} {'≥ ' if not v['exact'] else ''}{_fmt(v['worst_margin'])} "
                           f"(t = {v['t_worst']:.3f} s)" for c, v in cons[:5])
         lines.append(f"- {name}: {shown}")
+    return lines
+
+
+def _violation_lines(report: dict) -> list[str]:
+    """Section "Violations": the first 60 violation stretches of ``audit.json`` as a table (times [s], the spline
+    interval and normalized time of the worst sample, its distance to the nearest grid point [s])."""
     viols = report["violations"]
-    lines += ["", f"## Violations ({report['n_violations']} stretches"
-              + (f", {len(viols)} listed" if len(viols) < report["n_violations"] else "") + ")", ""]
+    lines = ["", f"## Violations ({report['n_violations']} stretches"
+             + (f", {len(viols)} listed" if len(viols) < report["n_violations"] else "") + ")", ""]
     if not viols:
         lines.append("None.")
     else:
@@ -191,11 +212,17 @@ def audit_markdown(report: dict) -> str:
                          f"{v['grid_gap_s']:.3f} |")
         if len(viols) > 60:
             lines.append(f"| ... {len(viols) - 60} more in audit.json | | | | | | | | | |")
+    return lines
+
+
+def _note_lines(report: dict) -> list[str]:
+    """Section "Notes": the base wrench residual [N, N.m], how the distances were evaluated (prefilter or
+    python-fcl everywhere), the skipped contact pairs and the wall time [s]."""
     d = report["diagnostics"]
     dist = d.get("distance", {})
-    lines += ["", "## Notes", "",
-              f"- Base wrench residual (centroidal wrench vs RNEA base rows): {d.get('base_wrench_residual', 0):.2e}.",
-              ]
+    lines = ["", "## Notes", "",
+             f"- Base wrench residual (centroidal wrench vs RNEA base rows): {d.get('base_wrench_residual', 0):.2e}.",
+             ]
     if dist.get("prefilter"):
         lines.append(
             f"- Distances: a conservative lower bound (capsules cut in {dist['bound_pieces']} pieces) skips the "
@@ -211,7 +238,7 @@ def audit_markdown(report: dict) -> str:
     if isinstance(wt, dict) and "total" in wt:
         lines.append(f"- Wall time {wt['total']:.2f} s (dynamics {wt['dynamics']:.2f} s, "
                      f"distances {wt['distances']:.2f} s).")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def _detail_lines(report: dict) -> list[str]:
