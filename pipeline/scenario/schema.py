@@ -726,8 +726,6 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
 
 def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | None = None) -> Scenario:
     """Validate a parsed YAML document (plain dicts and lists) and return the Scenario; ``where`` names it."""
-    from robots import robot_info, robot_names
-
     root = _Node(data, "", getattr(data, "line", None), where)
     top = root.mapping(
         required=("name", "robot", "environment", "contacts", "phases"),
@@ -743,19 +741,9 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
             "joint_bounds",
         ),
     )
-    name = top["name"].string()
-    if not _NAME_RE.fullmatch(name) or len(name) > MAX_NAME_LENGTH:
-        top["name"].fail(
-            f"invalid scenario name {_show(name)}: the name is the scenario's directory under --runs-dir; "
-            f"expected 1 to {MAX_NAME_LENGTH} letters, digits, '_' or '-', starting with a letter"
-        )
+    name = _parse_name(top["name"])
     description = top["description"].string() if "description" in top else ""
-    robot_node = top["robot"]
-    robot = robot_node.string()
-    names = tuple(robot_names())
-    if robot not in names:
-        robot_node.fail(_unknown("robot", robot, names))
-    info = robot_info(robot)
+    robot, info = _parse_robot(top["robot"])
 
     environment = _parse_environment(top["environment"])
     contact_nodes = top["contacts"].named_mapping("contact")
@@ -766,34 +754,11 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
     phases = _parse_phases(top["phases"], contacts, duration_bounds, robot=robot)
     contact_velocity_limit = (_parse_contact_velocity_limit(top["contact_velocity_limit"])
                               if "contact_velocity_limit" in top else Scenario.contact_velocity_limit)
-    used = {c for p in phases for c in p.contacts}
-    for cname, cnode in contact_nodes.items():
-        if cname not in used:
-            cnode.fail(f"contact {cname!r} is defined but used in no phase; remove it or list it in a phase")
-
-    joint_names = tuple(info.joint_names)
-    initial = _parse_initial_posture(top.get("initial_posture"), robot, info)
-
-    joint_bounds = _parse_joint_bounds(top["joint_bounds"], robot, initial) if "joint_bounds" in top else {}
-
-    constant_joints: tuple[str, ...] = ()
-    if "constant_joints" in top:
-        given = set(top["constant_joints"].name_list("joint", joint_names))
-        constant_joints = tuple(j for j in joint_names if j in given)
-
+    _check_contacts_used(contact_nodes, phases)
+    initial, joint_bounds, constant_joints = _parse_joint_settings(top, robot, info)
     surface_bodies = _surface_bodies(robot, info)
-    collision = _parse_collision(top.get("collision"), info, environment)
-    margin_name = "collision.margin"
-    if collision.max_margin > collision.margin:
-        (a, b), _ = max(collision.pair_margins, key=lambda pm: pm[1])
-        margin_name = f"the margin of collision pair [{a}, {b}]"
-    sip = _parse_sip(top.get("sip"), margin=collision.max_margin, root=root, margin_name=margin_name)
-    if sip.load_transfer != "free":
-        for b in range(1, len(phases)):
-            if not set(phases[b - 1].contacts) & set(phases[b].contacts):
-                top["phases"].fail(f"phases {b} and {b + 1} hold no contact in common: with sip.load_transfer "
-                                   f"continuous (the default) the load cannot move from one set to the other; hold "
-                                   f"a contact across the boundary or set sip.load_transfer: free")
+    collision, sip = _parse_collision_and_sip(top, root, info, environment)
+    _check_load_transfer(top["phases"], phases, sip)
     cost = _parse_cost(top.get("cost"))
 
     return Scenario(
@@ -814,6 +779,78 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         source=source,
         surface_bodies=surface_bodies,
     )
+
+
+def _parse_name(node: _Node) -> str:
+    """``name``: the scenario's directory under ``--runs-dir`` (:data:`_NAME_RE`, at most :data:`MAX_NAME_LENGTH`
+    characters)."""
+    name = node.string()
+    if not _NAME_RE.fullmatch(name) or len(name) > MAX_NAME_LENGTH:
+        node.fail(
+            f"invalid scenario name {_show(name)}: the name is the scenario's directory under --runs-dir; "
+            f"expected 1 to {MAX_NAME_LENGTH} letters, digits, '_' or '-', starting with a letter"
+        )
+    return name
+
+
+def _parse_robot(node: _Node) -> tuple[str, Any]:
+    """``robot``: one of the robots of ``robots/``; returns its name and its :func:`robots.robot_info`."""
+    from robots import robot_info, robot_names
+
+    robot = node.string()
+    names = tuple(robot_names())
+    if robot not in names:
+        node.fail(_unknown("robot", robot, names))
+    return robot, robot_info(robot)
+
+
+def _check_contacts_used(contact_nodes: dict[str, _Node], phases: tuple[Phase, ...]) -> None:
+    """Every contact defined under ``contacts`` is held in at least one phase."""
+    used = {c for p in phases for c in p.contacts}
+    for cname, cnode in contact_nodes.items():
+        if cname not in used:
+            cnode.fail(f"contact {cname!r} is defined but used in no phase; remove it or list it in a phase")
+
+
+def _parse_joint_settings(top: dict[str, _Node], robot: str,
+                          info) -> tuple[dict[str, float], dict[str, tuple[float, float]], tuple[str, ...]]:
+    """The scenario's joint settings: ``initial_posture`` (joint -> angle [rad]), ``joint_bounds`` (joint ->
+    [lower, upper] [rad], holding that posture) and ``constant_joints`` (in the robot's joint order)."""
+    joint_names = tuple(info.joint_names)
+    initial = _parse_initial_posture(top.get("initial_posture"), robot, info)
+
+    joint_bounds = _parse_joint_bounds(top["joint_bounds"], robot, initial) if "joint_bounds" in top else {}
+
+    constant_joints: tuple[str, ...] = ()
+    if "constant_joints" in top:
+        given = set(top["constant_joints"].name_list("joint", joint_names))
+        constant_joints = tuple(j for j in joint_names if j in given)
+    return initial, joint_bounds, constant_joints
+
+
+def _parse_collision_and_sip(top: dict[str, _Node], root: _Node, info, environment: dict[str, EnvironmentBody]
+                             ) -> tuple[CollisionSettings, SipSettings]:
+    """``collision`` and ``sip``: the SIP settings are checked against the largest collision margin [m] (its
+    ``activation_distance`` must exceed it), named in their messages as ``collision.margin`` or as the pair
+    that carries it."""
+    collision = _parse_collision(top.get("collision"), info, environment)
+    margin_name = "collision.margin"
+    if collision.max_margin > collision.margin:
+        (a, b), _ = max(collision.pair_margins, key=lambda pm: pm[1])
+        margin_name = f"the margin of collision pair [{a}, {b}]"
+    sip = _parse_sip(top.get("sip"), margin=collision.max_margin, root=root, margin_name=margin_name)
+    return collision, sip
+
+
+def _check_load_transfer(node: _Node, phases: tuple[Phase, ...], sip: SipSettings) -> None:
+    """Unless ``sip.load_transfer`` is ``free``, every two consecutive phases hold a contact in common (the load
+    moves through it); ``node``: the ``phases`` list, named in the message."""
+    if sip.load_transfer != "free":
+        for b in range(1, len(phases)):
+            if not set(phases[b - 1].contacts) & set(phases[b].contacts):
+                node.fail(f"phases {b} and {b + 1} hold no contact in common: with sip.load_transfer "
+                          f"continuous (the default) the load cannot move from one set to the other; hold "
+                          f"a contact across the boundary or set sip.load_transfer: free")
 
 
 def _parse_duration_bounds(node: _Node) -> tuple[float, float]:
@@ -968,7 +1005,22 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
     if env not in environment:
         f["env"].fail(_unknown("environment body", env, environment))
     target = _parse_pose(f["target"])
+    ctype = _contact_type(f, surface, s_info)
+    points = _contact_points(f, surface, tuple(s_info.points), ctype)
+    fixed, constant = _contact_components(node, f, ctype)
+    friction = f["friction"].number(positive=True) if "friction" in f else environment[env].friction
+    alpha = f["alpha"].number(positive=True) if "alpha" in f else 1000.0
+    contact = Contact(
+        name=name, surface=surface, link=s_info.link, env=env, target=target, fixed=fixed, constant=constant,
+        friction=friction, type=ctype, points=points, alpha=alpha,
+    )
+    _check_target_on_surface(f["target"], contact, environment[env], info)
+    return contact
 
+
+def _contact_type(f: dict[str, _Node], surface: str, s_info) -> str:
+    """The contact's ``type`` (:data:`CONTACT_TYPES`; default: its surface's kind): planar or edge on a planar
+    surface, point on a point surface."""
     ctype = s_info.kind
     if "type" in f:
         ctype = f["type"].string()
@@ -980,7 +1032,12 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
             f"a {ctype} contact needs a different surface: {surface!r} is a {s_info.kind} surface, "
             f"which allows types: {', '.join(allowed_types)}"
         )
-    surface_points = tuple(s_info.points)
+    return ctype
+
+
+def _contact_points(f: dict[str, _Node], surface: str, surface_points: tuple[str, ...], ctype: str) -> tuple[str, ...]:
+    """The surface's contact points the contact uses: an edge contact's two (``points``, default the surface's
+    first two), every point of the surface otherwise."""
     if "points" in f:
         if ctype != "edge":
             f["points"].fail(f"'points' is only for edge contacts (this contact is {ctype})")
@@ -995,7 +1052,12 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
         points = surface_points[:2]
     else:
         points = surface_points
+    return points
 
+
+def _contact_components(node: _Node, f: dict[str, _Node], ctype: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The contact's ``fixed`` and ``constant`` pose components (:data:`POSE_COMPONENTS` order; default: all fixed,
+    the translations only for a point contact); none in both, and only a point contact's rotations left free."""
     if "fixed" in f or "constant" in f:
         fixed = _components(f["fixed"]) if "fixed" in f else ()
         constant = _components(f["constant"]) if "constant" in f else ()
@@ -1013,21 +1075,21 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
             f"component(s) {', '.join(bad)} of a {ctype} contact are neither fixed nor constant; "
             f"only the rotations of point contacts may be left free: list them in 'fixed' or 'constant'"
         )
-    friction = f["friction"].number(positive=True) if "friction" in f else environment[env].friction
-    alpha = f["alpha"].number(positive=True) if "alpha" in f else 1000.0
-    contact = Contact(
-        name=name, surface=surface, link=s_info.link, env=env, target=target, fixed=fixed, constant=constant,
-        friction=friction, type=ctype, points=points, alpha=alpha,
-    )
+    return fixed, constant
+
+
+def _check_target_on_surface(node: _Node, contact: Contact, body: EnvironmentBody, info) -> None:
+    """The contact's fixed target components put its robot surface on the environment ``body``'s surface, within
+    :data:`pipeline.scenario.region.SURFACE_TOLERANCE` (:func:`pipeline.scenario.region.target_off_surface`);
+    ``node``: the ``target`` field, named in the message."""
     from pipeline.scenario.region import SURFACE_TOLERANCE, target_off_surface
     from robots import robot_spec
 
-    geometry = next(s for s in robot_spec(info.name).surfaces if s.name == surface)
-    problem = target_off_surface(contact, environment[env], geometry)
+    geometry = next(s for s in robot_spec(info.name).surfaces if s.name == contact.surface)
+    problem = target_off_surface(contact, body, geometry)
     if problem:
-        f["target"].fail(f"{problem}; a target must lie on the body's surface within {SURFACE_TOLERANCE * 1e3:g} mm "
-                         f"(its fixed components: {' '.join(fixed)})")
-    return contact
+        node.fail(f"{problem}; a target must lie on the body's surface within {SURFACE_TOLERANCE * 1e3:g} mm "
+                  f"(its fixed components: {' '.join(contact.fixed)})")
 
 
 def _check_reach(node: _Node, k: int, held: list[Contact], robot: str) -> None:
