@@ -185,6 +185,9 @@ def _comparison_section(base: Path) -> list[str]:
 
 
 def _simulate_section(base: Path) -> list[str]:
+    """The replay in MuJoCo (``simulate/simulate.json``): its settings, then per ankle model its balance and
+    tracking, its vertical contact force and knee torque errors, its contact events, and the flexible vs rigid
+    differences."""
     doc, why = _read(base / "simulate" / "simulate.json")
     out = ["## Simulation (MuJoCo)", ""]
     if doc is None:
@@ -195,6 +198,19 @@ def _simulate_section(base: Path) -> list[str]:
     out += [f"- plan {v(doc.get('plan_duration_s'))} s + hold {v(doc.get('hold_s'))} s, step "
             f"{v(doc.get('timestep_s'))} s, torque feedforward: {v(doc.get('feedforward'))}, robot mass "
             f"{v(doc.get('robot_mass_kg'))} kg", ""]
+    out += _balance_table(runs) + _contact_force_table(runs) + _knee_torque_table(runs) + _contact_event_table(runs)
+    diffs = doc.get("differences") or []
+    if diffs:
+        out += ["Flexible vs rigid ankles:", ""] + [f"- {d}" for d in diffs] + [""]
+    elif len(runs) < 2:
+        out += ["Flexible vs rigid ankles: not run (only the "
+                + (", ".join(runs) or "no") + " run).", ""]
+    return out
+
+
+def _balance_table(runs: dict) -> list[str]:
+    """One row per simulated run (``runs``: ankles -> figures of ``simulate.json``): fall, tracking errors [rad,
+    m], tilt [deg], contact events matched, missing, extra, hops, contacts released while planned."""
     rows = []
     for name, m in runs.items():
         ev = m.get("events") or {}
@@ -205,10 +221,15 @@ def _simulate_section(base: Path) -> list[str]:
                      str(len(ev.get("extra", []))), str(sum(h.get("hops", 0) for h in ev.get("hops", []))),
                      ", ".join(f"{r.get('surface')} at {v(r.get('t_release'))} s"
                                for r in ev.get("released_while_planned", [])) or "none"])
-    if rows:
-        out += _table(["ankles", "balance", "simulated [s]", "joint RMS error [rad]", "waist max error [m]",
-                       "max tilt [deg]", "events matched", "missing", "extra", "hops", "released while planned"],
-                      rows) + [""]
+    if not rows:
+        return []
+    return _table(["ankles", "balance", "simulated [s]", "joint RMS error [rad]", "waist max error [m]",
+                   "max tilt [deg]", "events matched", "missing", "extra", "hops", "released while planned"],
+                  rows) + [""]
+
+
+def _contact_force_table(runs: dict) -> list[str]:
+    """Vertical contact force errors, simulated - planned [N]: per surface and run, and their total."""
     frows = []
     for name, m in runs.items():
         for s, f in (m.get("contact_forces") or {}).items():
@@ -217,19 +238,30 @@ def _simulate_section(base: Path) -> list[str]:
         tot = m.get("total_vertical_force") or {}
         if tot:
             frows.append(["total", name, v(tot.get("fz_rms_error_N")), v(tot.get("fz_max_error_N")), "-", "-"])
-    if frows:
-        out += ["Vertical contact force, simulated - planned:", ""]
-        out += _table(["surface", "ankles", "RMS error [N]", "max error [N]", "planned peak [N]",
-                       "simulated peak [N]"], frows) + [""]
+    if not frows:
+        return []
+    return ["Vertical contact force, simulated - planned:", ""] + _table(
+        ["surface", "ankles", "RMS error [N]", "max error [N]", "planned peak [N]", "simulated peak [N]"],
+        frows) + [""]
+
+
+def _knee_torque_table(runs: dict) -> list[str]:
+    """Knee torque errors, simulated - planned [N.m], per knee and run."""
     krows = []
     for name, m in runs.items():
         for j, k in (m.get("knee_torque") or {}).items():
             krows.append([j, name, v(k.get("rms_error_Nm")), v(k.get("max_error_Nm")),
                           v(k.get("planned_max_abs_Nm")), v(k.get("simulated_max_abs_Nm"))])
-    if krows:
-        out += ["Knee torques, simulated - planned:", ""]
-        out += _table(["knee", "ankles", "RMS error [N.m]", "max error [N.m]", "planned max abs [N.m]",
-                       "simulated max abs [N.m]"], krows) + [""]
+    if not krows:
+        return []
+    return ["Knee torques, simulated - planned:", ""] + _table(
+        ["knee", "ankles", "RMS error [N.m]", "max error [N.m]", "planned max abs [N.m]", "simulated max abs [N.m]"],
+        krows) + [""]
+
+
+def _contact_event_table(runs: dict) -> list[str]:
+    """The contact events of every run: matched ones with their planned and simulated times and delay [s], then
+    the missing (planned only) and the extra (simulated only) ones."""
     erows = []
     for name, m in runs.items():
         for e in (m.get("events") or {}).get("matched", []):
@@ -240,16 +272,10 @@ def _simulate_section(base: Path) -> list[str]:
                 erows.append([name, v(e.get("surface")), f"{v(e.get('kind'))} ({key})",
                               v(e.get("t")) if key == "missing" else "-", v(e.get("t")) if key == "extra" else "-",
                               "-"])
-    if erows:
-        out += ["Contact events:", ""]
-        out += _table(["ankles", "surface", "event", "planned t [s]", "simulated t [s]", "delay [s]"], erows) + [""]
-    diffs = doc.get("differences") or []
-    if diffs:
-        out += ["Flexible vs rigid ankles:", ""] + [f"- {d}" for d in diffs] + [""]
-    elif len(runs) < 2:
-        out += ["Flexible vs rigid ankles: not run (only the "
-                + (", ".join(runs) or "no") + " run).", ""]
-    return out
+    if not erows:
+        return []
+    return ["Contact events:", ""] + _table(["ankles", "surface", "event", "planned t [s]", "simulated t [s]",
+                                             "delay [s]"], erows) + [""]
 
 
 def _plots_section(base: Path) -> list[str]:
@@ -421,15 +447,7 @@ def _timing_section(base: Path) -> list[str]:
     starts = (audit or {}).get("phase_start")
     if not starts or len(starts) != len(durations) + 1:
         starts = None
-    lo, contacts = None, ["-"] * len(durations)
-    try:
-        from pipeline.scenario.schema import load_scenario
-
-        sc = load_scenario(base.name)
-        if sc.num_phases == len(durations):
-            lo, contacts = sc.duration_bounds[0], [" ".join(p.contacts) for p in sc.phases]
-    except Exception:                    # a report without its scenario file: no bound, no contact names
-        pass
+    lo, contacts = _phase_bound_and_contacts(base.name, len(durations))
     paper = base.name == PAPER_SCENARIO and len(durations) == PAPER_PHASES
     at_lo = [lo is not None and abs(float(d) - lo) <= 1e-3 * lo for d in durations]
     total = sum(float(d) for d in durations)
@@ -452,32 +470,36 @@ def _timing_section(base: Path) -> list[str]:
     out += _table(header, rows) + [""]
     if not paper:
         return out
+    return out + ["What is still different from the paper:", ""] + _paper_differences(base, audit, final) + [""]
+
+
+def _phase_bound_and_contacts(scenario_name: str, num_phases: int) -> tuple[float | None, list[str]]:
+    """The scenario's lower phase duration bound [s] and each phase's contacts (space-separated names), if its file
+    loads and has ``num_phases`` phases; else (None, "-" per phase)."""
+    lo, contacts = None, ["-"] * num_phases
+    try:
+        from pipeline.scenario.schema import load_scenario
+
+        sc = load_scenario(scenario_name)
+        if sc.num_phases == num_phases:
+            lo, contacts = sc.duration_bounds[0], [" ".join(p.contacts) for p in sc.phases]
+    except Exception:                    # a report without its scenario file: no bound, no contact names
+        pass
+    return lo, contacts
+
+
+def _paper_differences(base: Path, audit: dict | None, final: float) -> list[str]:
+    """What still differs from the paper's sitting motion, one bullet each: its speed (the final stance begins at
+    ``final`` [s]), its impacts and load transfer (the audit's contact_velocity and force_jump families), its
+    execution (the gated replay's fidelity verdict, ``simulate/simulate.json``)."""
     diffs = [f"- **Speed.** The final stance begins at {final:.3f} s instead of ≈ {PAPER_FINAL_STANCE_S:g} s "
              f"({PAPER_FINAL_STANCE_S / final:.1f} x faster than the paper). The cost's duration term pushes every "
              "phase as short as the constraints allow; the paper's authors say their first solutions were \"too fast "
              "or result in high impacts\" and were not executed until they added artificial constraints or retuned "
              "the weights (Section 6.3). This plan has no such additions."]
-    fams = (audit or {}).get("families") or {}
-    cv, fj = fams.get("contact_velocity"), fams.get("force_jump")
-    if cv and fj:
-        worst_cv = max(((k, x["linear"]) for k, x in ((cv.get("details") or {}).get("contacts") or {}).items()
-                        if x.get("linear")), key=lambda kx: kx[1]["worst_m_s"], default=None)
-        worst_fj = max((((fj.get("details") or {}).get("contacts") or {}).items()),
-                       key=lambda kx: kx[1]["jump_N"], default=None)
-        bits = []
-        if worst_cv:
-            bits.append(f"worst contact surface speed {v(worst_cv[1]['worst_m_s'])} m/s ({worst_cv[0]}, "
-                        f"t = {v(worst_cv[1]['t'])} s)")
-        if worst_fj:
-            bits.append(f"largest planned force jump at a boundary {v(worst_fj[1]['jump_N'])} N = "
-                        f"{v(worst_fj[1]['jump_fraction_of_weight'])} m g ({worst_fj[0]}, {worst_fj[1]['kind']} at "
-                        f"t = {v(worst_fj[1]['t'])} s)")
-        state = "they pass" if cv.get("pass") and fj.get("pass") else "they fail"
-        gate = "" if cv.get("gating", True) and fj.get("gating", True) else ", reported without gating"
-        diffs.append(f"- **Impacts and load transfer.** The audit's contact_velocity and force_jump families: {state}"
-                     f"{gate} ({'; '.join(bits)}). Until the SIP bounds a contact's velocity and keeps the planned "
-                     "forces continuous across phase boundaries, touchdowns are impacts and loads are switched "
-                     "instantly, which the rigid-contact plan does not model.")
+    impacts = _impact_difference(audit)
+    if impacts:
+        diffs.append(impacts)
     sim, _ = _read(base / "simulate" / "simulate.json")
     fid = (sim or {}).get("fidelity") or {}
     if fid.get("run"):
@@ -487,4 +509,32 @@ def _timing_section(base: Path) -> list[str]:
                      + " The paper's HRP-2 executed its plan with joint PD only, with small foot hops at touchdown "
                        "and the left hand leaving the table at the end (Section 6.3); here the robot is MuJoCo's "
                        "rigid-body model with the ankle bushes of FACTS.md, not the real robot.")
-    return out + ["What is still different from the paper:", ""] + diffs + [""]
+    return diffs
+
+
+def _impact_difference(audit: dict | None) -> str | None:
+    """The bullet on impacts and load transfer: the verdict of the audit's contact_velocity and force_jump
+    families, the worst contact surface speed [m/s] and the largest planned force jump at a phase boundary [N and
+    fraction of m g]; None if ``audit/audit.json`` lacks either family."""
+    fams = (audit or {}).get("families") or {}
+    cv, fj = fams.get("contact_velocity"), fams.get("force_jump")
+    if not (cv and fj):
+        return None
+    worst_cv = max(((k, x["linear"]) for k, x in ((cv.get("details") or {}).get("contacts") or {}).items()
+                    if x.get("linear")), key=lambda kx: kx[1]["worst_m_s"], default=None)
+    worst_fj = max((((fj.get("details") or {}).get("contacts") or {}).items()),
+                   key=lambda kx: kx[1]["jump_N"], default=None)
+    bits = []
+    if worst_cv:
+        bits.append(f"worst contact surface speed {v(worst_cv[1]['worst_m_s'])} m/s ({worst_cv[0]}, "
+                    f"t = {v(worst_cv[1]['t'])} s)")
+    if worst_fj:
+        bits.append(f"largest planned force jump at a boundary {v(worst_fj[1]['jump_N'])} N = "
+                    f"{v(worst_fj[1]['jump_fraction_of_weight'])} m g ({worst_fj[0]}, {worst_fj[1]['kind']} at "
+                    f"t = {v(worst_fj[1]['t'])} s)")
+    state = "they pass" if cv.get("pass") and fj.get("pass") else "they fail"
+    gate = "" if cv.get("gating", True) and fj.get("gating", True) else ", reported without gating"
+    return (f"- **Impacts and load transfer.** The audit's contact_velocity and force_jump families: {state}"
+            f"{gate} ({'; '.join(bits)}). Until the SIP bounds a contact's velocity and keeps the planned "
+            "forces continuous across phase boundaries, touchdowns are impacts and loads are switched "
+            "instantly, which the rigid-contact plan does not model.")
