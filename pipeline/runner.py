@@ -242,41 +242,12 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False, unti
             raise McsipError(f"stage {name!r} needs {', '.join(missing)}, which is not implemented yet")
         out = stage_dir(runs_dir, scenario.name, name)
         digest = _input_hash(module, name, scenario, scenario_path, Path(runs_dir), default_options(module))
-        old = _manifest(out)
-        gating = getattr(module, "GATING", True)
-        done = ("ok", *GOES_ON.values()) if gating else ("ok", *GOES_ON.values(), "failed")
-        if not force and old and old.get("status") in done and old.get("input_hash") == digest:
-            print(f"[{name}] up to date (input hash {digest}), skipped")
-            if old.get("status") != "ok" and not gating:
-                baseline.append(f"stage {name!r} (baseline, {old['status']}): {old.get('error', '')}")
-            else:
-                for cls, status in GOES_ON.items():
-                    if old.get("status") == status:
-                        warnings.append(cls(f"stage {name!r}: {old.get('error', status)}"))
+        if _up_to_date(name, module, out, digest, force=force, warnings=warnings, baseline=baseline):
             continue
         print(f"[{name}] running ...", flush=True)
         ctx = StageContext(scenario=scenario, scenario_path=scenario_path, runs_dir=Path(runs_dir), out_dir=out,
                            options=default_options(module))
-        try:
-            if isolate:
-                _child_outcome(name, module, ctx, *_run_stage_in_child(name, scenario_path, Path(runs_dir)))
-            else:
-                _run_stage(name, module, ctx, digest)
-        except Interrupted as exc:
-            raise Interrupted(f"stage {name!r}: {exc}; `mcsip run` then goes on with the later stages") from None
-        except McsipError as exc:
-            if not gating:                                 # a baseline: recorded in its manifest, warned about
-                status = "not_converged" if isinstance(exc, NotConverged) else "failed"
-                print(f"[{name}] WARNING: baseline stage {status}: {exc}; the run goes on", flush=True)
-                baseline.append(f"stage {name!r} (baseline, {status}): {exc}")
-                continue
-            if isinstance(exc, tuple(GOES_ON)):
-                print(f"[{name}] WARNING: {exc}; going on", flush=True)
-                warnings.append(type(exc)(f"stage {name!r}: {exc}"))
-                continue
-            wrapped = McsipError(f"stage {name!r} failed: {exc}")
-            wrapped.exit_code = exc.exit_code          # keep the stage's exit code (e.g. 4: audit failed)
-            raise wrapped from None
+        _run_in_pipeline(name, module, ctx, digest, isolate=isolate, warnings=warnings, baseline=baseline)
     if missing:
         print(f"not implemented yet: {', '.join(missing)} (see the open issues)")
     print(f"run of {scenario.name!r} finished in {time.perf_counter() - t_start:.1f} s; artifacts in "
@@ -289,3 +260,53 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False, unti
     if warnings:
         raise warnings[0]
     return 0
+
+
+def _up_to_date(name: str, module, out: Path, digest: str, *, force: bool, warnings: list[McsipError],
+                baseline: list[str]) -> bool:
+    """Whether ``mcsip run`` skips stage ``name``: not ``force`` and its manifest in ``out`` records a finished run
+    (ok, a status of :data:`GOES_ON`, or for a baseline stage also failed) with input hash ``digest``. A skipped
+    stage's recorded outcome is carried on: a baseline's failure into ``baseline`` (one line each), a GOES_ON
+    status into ``warnings`` (its exception, re-raised at the end of the run)."""
+    old = _manifest(out)
+    gating = getattr(module, "GATING", True)
+    done = ("ok", *GOES_ON.values()) if gating else ("ok", *GOES_ON.values(), "failed")
+    if force or not (old and old.get("status") in done and old.get("input_hash") == digest):
+        return False
+    print(f"[{name}] up to date (input hash {digest}), skipped")
+    if old.get("status") != "ok" and not gating:
+        baseline.append(f"stage {name!r} (baseline, {old['status']}): {old.get('error', '')}")
+    else:
+        for cls, status in GOES_ON.items():
+            if old.get("status") == status:
+                warnings.append(cls(f"stage {name!r}: {old.get('error', status)}"))
+    return True
+
+
+def _run_in_pipeline(name: str, module, ctx: StageContext, digest: str, *, isolate: bool,
+                     warnings: list[McsipError], baseline: list[str]) -> None:
+    """Run stage ``name`` as ``mcsip run`` does (in a child process if ``isolate``). A baseline stage's failure
+    goes into ``baseline`` and a :data:`GOES_ON` error into ``warnings``, and the run goes on; any other error
+    stops it, prefixed with the stage's name and keeping its exit code; Ctrl-C stops it with
+    :class:`~pipeline.errors.Interrupted`."""
+    gating = getattr(module, "GATING", True)
+    try:
+        if isolate:
+            _child_outcome(name, module, ctx, *_run_stage_in_child(name, ctx.scenario_path, ctx.runs_dir))
+        else:
+            _run_stage(name, module, ctx, digest)
+    except Interrupted as exc:
+        raise Interrupted(f"stage {name!r}: {exc}; `mcsip run` then goes on with the later stages") from None
+    except McsipError as exc:
+        if not gating:                                 # a baseline: recorded in its manifest, warned about
+            status = "not_converged" if isinstance(exc, NotConverged) else "failed"
+            print(f"[{name}] WARNING: baseline stage {status}: {exc}; the run goes on", flush=True)
+            baseline.append(f"stage {name!r} (baseline, {status}): {exc}")
+            return
+        if isinstance(exc, tuple(GOES_ON)):
+            print(f"[{name}] WARNING: {exc}; going on", flush=True)
+            warnings.append(type(exc)(f"stage {name!r}: {exc}"))
+            return
+        wrapped = McsipError(f"stage {name!r} failed: {exc}")
+        wrapped.exit_code = exc.exit_code          # keep the stage's exit code (e.g. 4: audit failed)
+        raise wrapped from None
