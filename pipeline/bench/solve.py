@@ -57,8 +57,6 @@ def bench_solve(scenario: str = "sit_on_chair", *, starts: int = 1, seed: int = 
     from pipeline.errors import McsipError
     from pipeline.model.robot import load_robot
     from pipeline.scenario.schema import load_scenario
-    from pipeline.sip.problem import SipOptions, SipProblem
-    from pipeline.sip.solve import solve_sip
 
     if not isinstance(starts, int) or starts < 1:
         raise McsipError(f"--starts must be a whole number >= 1, got {starts!r}")
@@ -78,55 +76,73 @@ def bench_solve(scenario: str = "sit_on_chair", *, starts: int = 1, seed: int = 
     for i, plan in enumerate(plans):
         log_i = log_file if i == 0 else log_file.with_name(f"{log_file.name}.start{i}")
         log_i.unlink(missing_ok=True)                       # solve_sip appends
-        label = "import plan" if i == 0 else f"perturbed start, seed {seed + i}"
-        _say(f"start {i + 1}/{starts} ({label}): building the problem")
-        t0 = time.perf_counter()
-        problem = SipProblem(sc, robot, plan, SipOptions(hessian=hessian))
-        t_build = time.perf_counter() - t0
-        x0 = problem.pack(plan)
-        t0 = time.perf_counter()
-        problem.invalidate_cache()
-        problem.constraints(x0)
-        t_eval = time.perf_counter() - t0               # one kernel pass: f, grad f, g and jac g together
-
-        def progress(rec):
-            if rec["iter"] % 25 == 0:
-                _say(f"start {i + 1}/{starts}: iter {rec['iter']:4d}  f {rec['f']:.5e}  "
-                     f"max violation {rec['violation']:.2e}  {rec['elapsed_s']:7.1f} s")
-
-        res = solve_sip(problem, x0, hessian=hessian, max_iter=max_iter, time_budget=time_budget,
-                        constr_viol_tol=1e-5, log_file=log_i, progress=progress)
-        rows, _ = problem.jacobian_structure()
-        rec = {
-            "start": i, "seed": None if i == 0 else seed + i, "durations_s": np.round(plan.durations, 4).tolist(),
-            "n_variables": problem.n, "n_free_variables": int(np.sum(problem.x_lb < problem.x_ub)),
-            "n_constraints": problem.m, "jacobian_nonzeros": int(rows.size),
-            "constraints_by_family": problem.family_sizes(),
-            "build_s": round(t_build, 2), "evaluation_s": round(t_eval, 4),
-            "status": res.status, "success": bool(res.success), "stopped_by": res.stopped_by,
-            "iterations": res.iterations, "wall_time_s": round(res.wall_time_s, 2),
-            "time_per_iteration_s": round(res.wall_time_s / max(res.iterations, 1), 4),
-            "objective": round(float(res.f), 6), "max_violation": float(res.max_violation),
-            "best_violation": float(res.best_violation), "ipopt_log": str(log_i),
-            "stages": [{k: v for k, v in st.items() if k != "timings"} for st in res.stages],
-        }
-        _say(f"start {i + 1}/{starts}: {res.status}, {res.iterations} iterations, {res.wall_time_s:.1f} s, "
-             f"objective {res.f:.6g}")
-        records.append(rec)
+        records.append(_solve_start(sc, robot, plan, i, starts=starts, seed=seed, hessian=hessian,
+                                    max_iter=max_iter, time_budget=time_budget, log_file=log_i))
     out = {"scenario": sc.name, "hessian": hessian, "import_s": round(t_import, 2)}
     out.update({k: v for k, v in records[0].items() if k not in ("start", "seed")})
     if starts > 1:
-        walls = [r["wall_time_s"] for r in records]
-        its = [r["iterations"] for r in records]
-        out["starts_summary"] = {
-            "starts": starts, "seed": seed, "perturbation": _perturbation_text(),
-            "successes": int(sum(r["success"] for r in records)),
-            "median_wall_time_s": float(np.median(walls)), "max_wall_time_s": float(np.max(walls)),
-            "median_iterations": float(np.median(its)), "max_iterations": int(np.max(its)),
-            "runs": [{k: r[k] for k in ("start", "seed", "status", "success", "iterations", "wall_time_s",
-                                         "objective", "durations_s")} for r in records],
-        }
+        out["starts_summary"] = _starts_summary(records, starts, seed)
     return out
+
+
+def _solve_start(sc, robot, plan, i: int, *, starts: int, seed: int, hessian: str, max_iter: int,
+                 time_budget: float | None, log_file: Path) -> dict:
+    """Start ``i`` of :func:`bench_solve`: the SIP built around ``plan`` and solved from it; its record (problem
+    size, ``build_s`` and ``evaluation_s`` [s]: the build and one kernel pass, the IPOPT status, iterations, wall
+    time and time per iteration [s], objective, violations, ``stages``: per IPOPT run)."""
+    from pipeline.sip.problem import SipOptions, SipProblem
+    from pipeline.sip.solve import solve_sip
+
+    label = "import plan" if i == 0 else f"perturbed start, seed {seed + i}"
+    _say(f"start {i + 1}/{starts} ({label}): building the problem")
+    t0 = time.perf_counter()
+    problem = SipProblem(sc, robot, plan, SipOptions(hessian=hessian))
+    t_build = time.perf_counter() - t0
+    x0 = problem.pack(plan)
+    t0 = time.perf_counter()
+    problem.invalidate_cache()
+    problem.constraints(x0)
+    t_eval = time.perf_counter() - t0               # one kernel pass: f, grad f, g and jac g together
+
+    def progress(rec):
+        if rec["iter"] % 25 == 0:
+            _say(f"start {i + 1}/{starts}: iter {rec['iter']:4d}  f {rec['f']:.5e}  "
+                 f"max violation {rec['violation']:.2e}  {rec['elapsed_s']:7.1f} s")
+
+    res = solve_sip(problem, x0, hessian=hessian, max_iter=max_iter, time_budget=time_budget,
+                    constr_viol_tol=1e-5, log_file=log_file, progress=progress)
+    rows, _ = problem.jacobian_structure()
+    rec = {
+        "start": i, "seed": None if i == 0 else seed + i, "durations_s": np.round(plan.durations, 4).tolist(),
+        "n_variables": problem.n, "n_free_variables": int(np.sum(problem.x_lb < problem.x_ub)),
+        "n_constraints": problem.m, "jacobian_nonzeros": int(rows.size),
+        "constraints_by_family": problem.family_sizes(),
+        "build_s": round(t_build, 2), "evaluation_s": round(t_eval, 4),
+        "status": res.status, "success": bool(res.success), "stopped_by": res.stopped_by,
+        "iterations": res.iterations, "wall_time_s": round(res.wall_time_s, 2),
+        "time_per_iteration_s": round(res.wall_time_s / max(res.iterations, 1), 4),
+        "objective": round(float(res.f), 6), "max_violation": float(res.max_violation),
+        "best_violation": float(res.best_violation), "ipopt_log": str(log_file),
+        "stages": [{k: v for k, v in st.items() if k != "timings"} for st in res.stages],
+    }
+    _say(f"start {i + 1}/{starts}: {res.status}, {res.iterations} iterations, {res.wall_time_s:.1f} s, "
+         f"objective {res.f:.6g}")
+    return rec
+
+
+def _starts_summary(records: list[dict], starts: int, seed: int) -> dict:
+    """The ``starts_summary`` of :func:`bench_solve`: the perturbation, the successes, median and max wall time
+    [s] and iterations over the starts, and one short record per start."""
+    walls = [r["wall_time_s"] for r in records]
+    its = [r["iterations"] for r in records]
+    return {
+        "starts": starts, "seed": seed, "perturbation": _perturbation_text(),
+        "successes": int(sum(r["success"] for r in records)),
+        "median_wall_time_s": float(np.median(walls)), "max_wall_time_s": float(np.max(walls)),
+        "median_iterations": float(np.median(its)), "max_iterations": int(np.max(its)),
+        "runs": [{k: r[k] for k in ("start", "seed", "status", "success", "iterations", "wall_time_s",
+                                     "objective", "durations_s")} for r in records],
+    }
 
 
 def _perturbation_text() -> str:
