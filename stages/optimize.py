@@ -41,7 +41,11 @@ from pipeline.errors import ArtifactError, Interrupted, NotConverged, SolverErro
 from stages.common import nonnegative_int, positive_float, positive_int, stage_command
 
 if TYPE_CHECKING:
+    from pipeline.model.robot import RobotModel
     from pipeline.runner import StageContext
+    from pipeline.scenario.schema import Scenario
+    from pipeline.sip.solve import PlanSolver, SolveOutcome, WarmStart
+    from pipeline.trajectory.plan import Plan
 
 HELP = "plan the motion: semi-infinite program with interval polynomial bounds, IPOPT"
 DEPENDS = ("import",)
@@ -179,11 +183,8 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
     """Solve the NLP of ``discretization`` ("sip" or "grid", :class:`pipeline.sip.problem.SipOptions`) from the import
     plan (:class:`pipeline.sip.solve.PlanSolver`) and write the artifacts: in ``out/attempt/`` while solving, then
     moved to ``out/`` unless that would replace a converged plan by a worse attempt (see the module docstring)."""
-    from pipeline.trajectory.plan import Plan, export_trajectory
     from pipeline.scenario.problem_size import check_problem_size
     from pipeline.model.robot import load_robot
-    from pipeline.sip.problem import SipOptions
-    from pipeline.sip.solve import PlanSolver, SolveSettings, WarmStart
 
     sc, opts = ctx.scenario, ctx.options
     check_problem_size(sc, discretization=discretization, contact_form=opts.contact,
@@ -191,59 +192,15 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
     out = Path(out)
     attempt = out / ATTEMPT_DIR
     made_by = stage_command(ctx, "optimize-grid" if discretization == "grid" else "optimize")
-    init_path = ctx.input_dir("import") / "plan.npz"
-    if not init_path.exists():
-        raise ArtifactError(f"no initial plan at {init_path}: run `{stage_command(ctx, 'import')}` first")
-    initial = Plan.load(init_path, producer=stage_command(ctx, "import"))
-    initial.check_fits(sc, path=init_path, producer=stage_command(ctx, "import"))
+    initial = _initial_plan(ctx)
     start_from, resumed = _start_point(ctx, attempt, out, made_by)   # read before the problem is built
     kept = None if getattr(opts, "force", False) else converged_plan(out)
     robot = load_robot(sc.robot)
-    solver = PlanSolver(sc, robot, initial, SipOptions(discretization=discretization, friction_form=opts.friction,
-                                                       hessian=opts.hessian, contact_form=opts.contact,
-                                                       cost_curvature=getattr(opts, "cost_curvature", "exact"),
-                                                       contact_tol=opts.contact_tol), start=resumed)
-    warm = None
-    if start_from is not None:
-        warm = WarmStart.load(start_from.with_name(MULTIPLIERS.get(start_from.name, "multipliers.npz")),
-                              solver.problem.n, solver.problem.m, producer=made_by)
-        print(f"[optimize] {'resuming' if opts.resume else 'warm start'} from {start_from}"
-              + (" and its multipliers (no warm-up)" if warm is not None and opts.hessian == "exact" else ""))
+    solver, warm = _plan_solver(ctx, discretization, robot, initial, start_from, resumed, made_by)
     print(f"[optimize] {solver.describe()}", flush=True)
-
-    shutil.rmtree(attempt, ignore_errors=True)      # an older unpromoted attempt (its checkpoint is read above)
-    attempt.mkdir(parents=True)
-    ckpt = attempt / "checkpoint.npz"
-
-    def save_checkpoint(p, lam):
-        p.save(ckpt)
-        if lam is not None:
-            lam.save(attempt / MULTIPLIERS["checkpoint.npz"])
-
-    outcome = solver.solve(SolveSettings(hessian=opts.hessian, warmup_iter=opts.warmup_iter, max_iter=opts.max_iter,
-                                         tol=opts.tol, constr_viol_tol=opts.constr_viol_tol,
-                                         time_budget=opts.time_budget),
-                           echo=lambda line: print(f"[optimize] {line}", flush=True),
-                           checkpoint=save_checkpoint, log_file=attempt / "ipopt.log", warm=warm)
+    outcome = _solve_in_attempt(ctx, solver, warm, attempt, out=out, kept=kept, made_by=made_by)
     result, plan, wall = outcome.result, outcome.plan, outcome.wall_time_s
-    save_checkpoint(plan, outcome.warm)
-    atomic_write_text(attempt / "progress.log", "\n".join(outcome.log_lines) + "\n")
-    if result.stopped_by == "interrupt":
-        viol = outcome.violations()
-        raise Interrupted(f"interrupted after {result.iterations} iterations; best iterate (max violation "
-                          f"{max(viol.values(), default=0.0):.1e}) kept in {ckpt}"
-                          + (f", the converged plan in {out / 'plan.npz'} untouched" if kept else "")
-                          + f"; continue with `{made_by} --resume`")
-    plan.save(attempt / "plan.npz")
-    if outcome.warm is not None:
-        outcome.warm.save(attempt / MULTIPLIERS["plan.npz"])
-    traj = export_trajectory(plan, sc, robot, rate=1000.0)
-    atomic_write_npz(attempt / "trajectory.npz", **traj)
-    summary = outcome.summary(sc.name)
-    rem = summary["approximation_remainder"]
-    if rem:
-        print("[optimize] approximation remainder |g - p| between the nodes (scaled rows): " + ", ".join(
-            f"{fam} {r['max']:.1e} ({r['row']}, interval {r['interval']})" for fam, r in rem.items()), flush=True)
+    summary = _write_plan_files(attempt, outcome, sc, robot)
     keep_old = kept is not None and not result.success
     if keep_old:
         summary["not_kept"] = (f"this attempt did not replace the converged plan {out / 'plan.npz'} "
@@ -261,3 +218,92 @@ def optimize(ctx, discretization: str, out: Path) -> dict:
         raise _unconverged(result, summary, where / "plan.npz", opts.constr_viol_tol, kept_note)
     return {k: summary[k] for k in ("status", "success", "iterations", "wall_time_s", "n_variables",
                                     "n_constraints", "max_violation")}
+
+
+def _initial_plan(ctx: StageContext) -> Plan:
+    """The import stage's plan (``import/plan.npz``), checked to fit the scenario (``Plan.check_fits``); if it is
+    missing, an :class:`~pipeline.errors.ArtifactError` names the command that writes it."""
+    from pipeline.trajectory.plan import Plan
+
+    init_path = ctx.input_dir("import") / "plan.npz"
+    if not init_path.exists():
+        raise ArtifactError(f"no initial plan at {init_path}: run `{stage_command(ctx, 'import')}` first")
+    initial = Plan.load(init_path, producer=stage_command(ctx, "import"))
+    initial.check_fits(ctx.scenario, path=init_path, producer=stage_command(ctx, "import"))
+    return initial
+
+
+def _plan_solver(ctx: StageContext, discretization: str, robot: RobotModel, initial: Plan, start_from: Path | None,
+                 resumed: Plan | None, made_by: str) -> tuple[PlanSolver, WarmStart | None]:
+    """The :class:`~pipeline.sip.solve.PlanSolver` of the stage's options around ``initial``, started from
+    ``resumed`` if given, and the multipliers saved beside ``start_from`` (:class:`~pipeline.sip.solve.WarmStart`,
+    None if there are none or the problem's size differs)."""
+    from pipeline.sip.problem import SipOptions
+    from pipeline.sip.solve import PlanSolver, WarmStart
+
+    opts = ctx.options
+    solver = PlanSolver(ctx.scenario, robot, initial,
+                        SipOptions(discretization=discretization, friction_form=opts.friction, hessian=opts.hessian,
+                                   contact_form=opts.contact, cost_curvature=getattr(opts, "cost_curvature", "exact"),
+                                   contact_tol=opts.contact_tol), start=resumed)
+    warm = None
+    if start_from is not None:
+        warm = WarmStart.load(start_from.with_name(MULTIPLIERS.get(start_from.name, "multipliers.npz")),
+                              solver.problem.n, solver.problem.m, producer=made_by)
+        print(f"[optimize] {'resuming' if opts.resume else 'warm start'} from {start_from}"
+              + (" and its multipliers (no warm-up)" if warm is not None and opts.hessian == "exact" else ""))
+    return solver, warm
+
+
+def _solve_in_attempt(ctx: StageContext, solver: PlanSolver, warm: WarmStart | None, attempt: Path, *, out: Path,
+                      kept: dict | None, made_by: str) -> SolveOutcome:
+    """Run the solve with the stage's options in a fresh ``attempt/`` directory: IPOPT's log there, the best
+    iterate and its multipliers saved as ``checkpoint.npz`` while solving and at the end, ``progress.log``
+    (one line per iteration). Returns the :class:`~pipeline.sip.solve.SolveOutcome`; a Ctrl-C is an
+    :class:`~pipeline.errors.Interrupted` naming the kept checkpoint."""
+    from pipeline.sip.solve import SolveSettings
+
+    opts = ctx.options
+    shutil.rmtree(attempt, ignore_errors=True)      # an older unpromoted attempt (its checkpoint is read above)
+    attempt.mkdir(parents=True)
+    ckpt = attempt / "checkpoint.npz"
+
+    def save_checkpoint(p, lam):
+        p.save(ckpt)
+        if lam is not None:
+            lam.save(attempt / MULTIPLIERS["checkpoint.npz"])
+
+    outcome = solver.solve(SolveSettings(hessian=opts.hessian, warmup_iter=opts.warmup_iter, max_iter=opts.max_iter,
+                                         tol=opts.tol, constr_viol_tol=opts.constr_viol_tol,
+                                         time_budget=opts.time_budget),
+                           echo=lambda line: print(f"[optimize] {line}", flush=True),
+                           checkpoint=save_checkpoint, log_file=attempt / "ipopt.log", warm=warm)
+    result = outcome.result
+    save_checkpoint(outcome.plan, outcome.warm)
+    atomic_write_text(attempt / "progress.log", "\n".join(outcome.log_lines) + "\n")
+    if result.stopped_by == "interrupt":
+        viol = outcome.violations()
+        raise Interrupted(f"interrupted after {result.iterations} iterations; best iterate (max violation "
+                          f"{max(viol.values(), default=0.0):.1e}) kept in {ckpt}"
+                          + (f", the converged plan in {out / 'plan.npz'} untouched" if kept else "")
+                          + f"; continue with `{made_by} --resume`")
+    return outcome
+
+
+def _write_plan_files(attempt: Path, outcome: SolveOutcome, sc: Scenario, robot: RobotModel) -> dict:
+    """Write the outcome's ``plan.npz``, its multipliers and ``trajectory.npz`` (the plan at 1 kHz) in ``attempt/``;
+    return the figures of ``summary.json`` (not written yet), after printing the approximation remainder."""
+    from pipeline.trajectory.plan import export_trajectory
+
+    plan = outcome.plan
+    plan.save(attempt / "plan.npz")
+    if outcome.warm is not None:
+        outcome.warm.save(attempt / MULTIPLIERS["plan.npz"])
+    traj = export_trajectory(plan, sc, robot, rate=1000.0)
+    atomic_write_npz(attempt / "trajectory.npz", **traj)
+    summary = outcome.summary(sc.name)
+    rem = summary["approximation_remainder"]
+    if rem:
+        print("[optimize] approximation remainder |g - p| between the nodes (scaled rows): " + ", ".join(
+            f"{fam} {r['max']:.1e} ({r['row']}, interval {r['interval']})" for fam, r in rem.items()), flush=True)
+    return summary
