@@ -39,6 +39,8 @@ from pipeline.artifacts import atomic_write_json, check_output_dir, content_hash
 from pipeline.errors import FidelityError, Interrupted, McsipError, NotConverged
 
 if TYPE_CHECKING:
+    from types import ModuleType
+
     from pipeline.scenario.schema import Scenario
 
 #: Stage errors after which the run goes on (the stage wrote its artifacts) -> the status its manifest records.
@@ -262,7 +264,7 @@ def run_pipeline(scenario_ref: str, *, runs_dir: Path, force: bool = False, unti
     return 0
 
 
-def _up_to_date(name: str, module, out: Path, digest: str, *, force: bool, warnings: list[McsipError],
+def _up_to_date(name: str, module: ModuleType, out: Path, digest: str, *, force: bool, warnings: list[McsipError],
                 baseline: list[str]) -> bool:
     """Whether ``mcsip run`` skips stage ``name``: not ``force`` and its manifest in ``out`` records a finished run
     (ok, a status of :data:`GOES_ON`, or for a baseline stage also failed) with input hash ``digest``. A skipped
@@ -283,7 +285,7 @@ def _up_to_date(name: str, module, out: Path, digest: str, *, force: bool, warni
     return True
 
 
-def _run_in_pipeline(name: str, module, ctx: StageContext, digest: str, *, isolate: bool,
+def _run_in_pipeline(name: str, module: ModuleType, ctx: StageContext, digest: str, *, isolate: bool,
                      warnings: list[McsipError], baseline: list[str]) -> None:
     """Run stage ``name`` as ``mcsip run`` does (in a child process if ``isolate``). A baseline stage's failure
     goes into ``baseline`` and a :data:`GOES_ON` error into ``warnings``, and the run goes on; any other error

@@ -116,8 +116,9 @@ from pipeline.trajectory.plan import plan_share
 from pipeline.scenario.schema import POSE_COMPONENTS
 
 if TYPE_CHECKING:
+    from pipeline.collision.fcl_distance import FclDistance
     from pipeline.trajectory.plan import Plan
-    from pipeline.scenario.schema import Scenario
+    from pipeline.scenario.schema import Contact, Scenario
     from pipeline.model.robot import RobotModel
 
 #: Constraint families, in report order.
@@ -634,7 +635,8 @@ def _series(family: str, names, margin: np.ndarray, abs_tol: dict[str, float],
     return Series(family, tuple(names), margin, FAMILY_UNITS[family], abs_tol[family], exact)
 
 
-def _joint_series(scenario, robot, S: Samples, tau: np.ndarray, abs_tol: dict[str, float]) -> dict[str, Series]:
+def _joint_series(scenario: Scenario, robot: RobotModel, S: Samples, tau: np.ndarray,
+                  abs_tol: dict[str, float]) -> dict[str, Series]:
     """The joint families over the samples, one column per actuated joint: ``joint_position`` ``min(q - lower,
     upper - q)`` [rad] (the scenario's limits: the robot's, tightened by joint_bounds), ``joint_velocity``
     ``1 - |dq/dt| / velocity_limit`` [-] and ``torque`` ``1 - |tau| / torque_limit`` [-] (``tau`` (n, 30) [N.m]
@@ -649,7 +651,7 @@ def _joint_series(scenario, robot, S: Samples, tau: np.ndarray, abs_tol: dict[st
     }
 
 
-def _contact_series(plan: Plan, scenario, S: Samples, dyn: dict, abs_tol: dict[str, float], *, mass: float,
+def _contact_series(plan: Plan, scenario: Scenario, S: Samples, dyn: dict, abs_tol: dict[str, float], *, mass: float,
                     force_jump_limit: float) -> tuple[dict[str, Series], dict]:
     """The contact families over the samples: ``friction``, ``contact_position``, ``contact_orientation``,
     ``contact_region``, ``contact_velocity`` and ``force_jump`` (limit ``force_jump_limit`` x m g, ``mass``
@@ -677,7 +679,8 @@ def _contact_series(plan: Plan, scenario, S: Samples, dyn: dict, abs_tol: dict[s
     return out, details
 
 
-def _collision_series(plan: Plan, scenario, robot, S: Samples, fd, H: np.ndarray, abs_tol: dict[str, float], *,
+def _collision_series(plan: Plan, scenario: Scenario, robot: RobotModel, S: Samples, fd: FclDistance, H: np.ndarray,
+                      abs_tol: dict[str, float], *,
                       transition_window: float | None, exact_distances: bool,
                       distance_slack: float) -> tuple[Series, np.ndarray, np.ndarray, np.ndarray, int]:
     """The ``collision`` family: ``d - margin_required`` [m] of every pair of ``fd`` (robot-environment, then
@@ -744,7 +747,7 @@ def _dynamics(plan, scenario, robot, S: Samples, link_names) -> dict:
     return out
 
 
-def _dynamics_arrays(scenario, n: int, n_act: int, n_links: int) -> dict:
+def _dynamics_arrays(scenario: Scenario, n: int, n_act: int, n_links: int) -> dict:
     """The arrays :func:`_dynamics` fills, over ``n`` samples: ``tau`` (n, ``n_act``), ``forces`` (n, P, 3) zero
     and ``active`` (n, P) False where a point is not in contact, ``friction`` (n, 2 P) and the surface frames
     NaN outside their phases, ``H`` (n, ``n_links``, 4, 4); with the names of the P (contact, point) pairs
@@ -778,8 +781,8 @@ class _PhaseKinematics(NamedTuple):
     Vs: np.ndarray     # (m, ns, 6) surface frame velocities J v [m/s, rad/s]
 
 
-def _phase_kinematics(robot, data, S: Samples, sel: np.ndarray, pcs, link_ids: list[int],
-                      H: np.ndarray) -> _PhaseKinematics:
+def _phase_kinematics(robot: RobotModel, data: pin.Data, S: Samples, sel: np.ndarray, pcs: tuple[Contact, ...],
+                      link_ids: list[int], H: np.ndarray) -> _PhaseKinematics:
     """One Pinocchio pass over the samples ``sel`` of a phase whose contacts are ``pcs``: RNEA, centroidal momentum
     rate, frame placements and Jacobians (:class:`_PhaseKinematics`); the placements of the links ``link_ids`` go
     into ``H[sel]`` (n, n_links, 4, 4)."""
@@ -817,8 +820,9 @@ def _phase_kinematics(robot, data, S: Samples, sel: np.ndarray, pcs, link_ids: l
     return _PhaseKinematics(D, dh, com, P, J, Rs, ps, Vs)
 
 
-def _phase_contact_forces(plan, scenario, S: Samples, sel: np.ndarray, k: int, pcs, kin: _PhaseKinematics,
-                          mass: float, g_vec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _phase_contact_forces(plan: Plan, scenario: Scenario, S: Samples, sel: np.ndarray, k: int,
+                          pcs: tuple[Contact, ...], kin: _PhaseKinematics, mass: float,
+                          g_vec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Appendix A about the centre of mass at the samples ``sel`` of phase ``k``: the wrench the contacts
     ``pcs`` must supply, ``w = [m (c'' - g) ; dL_G/dt]`` (``mass`` [kg], ``g_vec`` (3,) [m/s^2]), shared by
     the plan's contact weights (:func:`_point_forces`). Returns the point forces F (m, np, 3) [N] world, each

@@ -16,8 +16,14 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pipeline.model.robot import RobotModel
+    from pipeline.scenario.schema import Scenario
+    from pipeline.trajectory.plan import Plan
 
 
 def _initial_plans(scenario: str, starts: int, seed: int) -> list:
@@ -85,8 +91,8 @@ def bench_solve(scenario: str = "sit_on_chair", *, starts: int = 1, seed: int = 
     return out
 
 
-def _solve_start(sc, robot, plan, i: int, *, starts: int, seed: int, hessian: str, max_iter: int,
-                 time_budget: float | None, log_file: Path) -> dict:
+def _solve_start(sc: Scenario, robot: RobotModel, plan: Plan, i: int, *, starts: int, seed: int, hessian: str,
+                 max_iter: int, time_budget: float | None, log_file: Path) -> dict:
     """Start ``i`` of :func:`bench_solve`: the SIP built around ``plan`` and solved from it; its record (problem
     size, ``build_s`` and ``evaluation_s`` [s]: the build and one kernel pass, the IPOPT status, iterations, wall
     time and time per iteration [s], objective, violations, ``stages``: per IPOPT run)."""

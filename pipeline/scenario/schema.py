@@ -91,13 +91,16 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
 from pipeline import REPO_ROOT
 from pipeline.errors import ScenarioError, unknown_name_message
 from pipeline.scenario.yaml_io import display_path, read_yaml, short_repr
+
+if TYPE_CHECKING:
+    from robots import RobotInfo, SurfaceInfo
 
 #: Directory of the shipped scenarios; a bare name ``foo`` means ``SCENARIOS_DIR / "foo.yaml"``.
 SCENARIOS_DIR = REPO_ROOT / "scenarios"
@@ -793,7 +796,7 @@ def _parse_name(node: _Node) -> str:
     return name
 
 
-def _parse_robot(node: _Node) -> tuple[str, Any]:
+def _parse_robot(node: _Node) -> tuple[str, RobotInfo]:
     """``robot``: one of the robots of ``robots/``; returns its name and its :func:`robots.robot_info`."""
     from robots import robot_info, robot_names
 
@@ -813,7 +816,7 @@ def _check_contacts_used(contact_nodes: dict[str, _Node], phases: tuple[Phase, .
 
 
 def _parse_joint_settings(top: dict[str, _Node], robot: str,
-                          info) -> tuple[dict[str, float], dict[str, tuple[float, float]], tuple[str, ...]]:
+                          info: RobotInfo) -> tuple[dict[str, float], dict[str, tuple[float, float]], tuple[str, ...]]:
     """The scenario's joint settings: ``initial_posture`` (joint -> angle [rad]), ``joint_bounds`` (joint ->
     [lower, upper] [rad], holding that posture) and ``constant_joints`` (in the robot's joint order)."""
     joint_names = tuple(info.joint_names)
@@ -828,8 +831,8 @@ def _parse_joint_settings(top: dict[str, _Node], robot: str,
     return initial, joint_bounds, constant_joints
 
 
-def _parse_collision_and_sip(top: dict[str, _Node], root: _Node, info, environment: dict[str, EnvironmentBody]
-                             ) -> tuple[CollisionSettings, SipSettings]:
+def _parse_collision_and_sip(top: dict[str, _Node], root: _Node, info: RobotInfo,
+                             environment: dict[str, EnvironmentBody]) -> tuple[CollisionSettings, SipSettings]:
     """``collision`` and ``sip``: the SIP settings are checked against the largest collision margin [m] (its
     ``activation_distance`` must exceed it), named in their messages as ``collision.margin`` or as the pair
     that carries it."""
@@ -1018,7 +1021,7 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
     return contact
 
 
-def _contact_type(f: dict[str, _Node], surface: str, s_info) -> str:
+def _contact_type(f: dict[str, _Node], surface: str, s_info: SurfaceInfo) -> str:
     """The contact's ``type`` (:data:`CONTACT_TYPES`; default: its surface's kind): planar or edge on a planar
     surface, point on a point surface."""
     ctype = s_info.kind
@@ -1078,7 +1081,7 @@ def _contact_components(node: _Node, f: dict[str, _Node], ctype: str) -> tuple[t
     return fixed, constant
 
 
-def _check_target_on_surface(node: _Node, contact: Contact, body: EnvironmentBody, info) -> None:
+def _check_target_on_surface(node: _Node, contact: Contact, body: EnvironmentBody, info: RobotInfo) -> None:
     """The contact's fixed target components put its robot surface on the environment ``body``'s surface, within
     :data:`pipeline.scenario.region.SURFACE_TOLERANCE` (:func:`pipeline.scenario.region.target_off_surface`);
     ``node``: the ``target`` field, named in the message."""
