@@ -13,7 +13,8 @@ writes in ``runs/<scenario>/simulate/``:
   ``--controller admittance`` the controller's per-surface ``offsets``);
 - ``reference.npz``: the planned series the replays tracked, on the simulation grid (:func:`_reference_arrays`),
   written first;
-- ``simulate.json``: settings (``controller``: the replay controller, ``--controller``, with its gains);
+- ``simulate.json``: settings (``controller``: the replay controller, the scenario's ``replay`` unless
+  ``--controller`` / ``--feedforward`` override it, with its gains);
   ``fidelity``: the verdict of the flexible-ankle replay (the default one: joint PD,
   flexible ankles, as on the robot) on the four criteria of :mod:`pipeline.sim.fidelity` (foot force RMS, no
   unplanned load, contacts carry load, no foot hop), pass / fail per criterion with the measured figures, and
@@ -68,10 +69,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     which.add_argument("--rigid-ankles", action="store_true", help="only the run with the ankle bushes welded")
     which.add_argument("--flexible-ankles", action="store_true",
                        help="only the run with the flexible ankle bushes (without either flag: both runs)")
-    parser.add_argument("--feedforward", action="store_true", help="add the planned joint torques to the PD law")
-    parser.add_argument("--controller", choices=tuple(CONTROLLERS), default="pd",
-                        help="replay controller: pd (joint PD only, as in the paper; default) or admittance (joint PD "
-                             "+ contact-force admittance on the limbs in contact, pipeline/sim/admittance.py)")
+    parser.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=None,
+                        help="add the planned joint torques to the PD law (default: the scenario's replay.feedforward, "
+                             "else off)")
+    parser.add_argument("--controller", choices=tuple(CONTROLLERS), default=None,
+                        help="replay controller: pd (joint PD only, as in the paper) or admittance (joint PD "
+                             "+ contact-force admittance on the limbs in contact, pipeline/sim/admittance.py); default: "
+                             "the scenario's replay.controller, else pd")
     parser.add_argument("--plan-dir", default=None,
                         help="directory holding the trajectory.npz to simulate, or the file itself "
                              "(None: the optimize stage's output)")
@@ -87,7 +91,7 @@ def run(ctx: StageContext) -> dict:
     from pipeline.sim.mjscene import default_gl_backend
 
     default_gl_backend()     # before MuJoCo is imported: the videos render offscreen
-    from pipeline.sim.admittance import AdmittanceGains, check_controller
+    from pipeline.sim.admittance import AdmittanceGains
     from pipeline.artifacts import atomic_write_json, atomic_write_npz
     from pipeline.sim.mjscene import ContactSettings
     from pipeline.sim.replay import replay_plan
@@ -100,8 +104,7 @@ def run(ctx: StageContext) -> dict:
         raise McsipError(f"--hold must be a duration in [0, {MAX_HOLD:g}] s, got {hold!r}")
     runs = (("rigid",) if option(ctx, "rigid_ankles", False) else
             ("flexible",) if option(ctx, "flexible_ankles", False) else ANKLES)
-    feedforward = bool(option(ctx, "feedforward", False))
-    controller = check_controller(option(ctx, "controller", "pd"))
+    controller, feedforward = controller_choice(ctx)
     gains = AdmittanceGains() if controller == "admittance" else None
     controller_name = CONTROLLERS[controller] + (" + planned torque feed-forward" if feedforward else "")
     scenario, out = ctx.scenario, Path(ctx.out_dir)
@@ -130,6 +133,18 @@ def run(ctx: StageContext) -> dict:
     _gate(fid, out)
     return {"runs": {a: _summary(m) for a, m in results.items()}, "differences": doc.get("differences", []),
             "fidelity": {"run": fid["run"], "pass": fid["pass"], "failing": fid["failing"], "gated": fid["gated"]}}
+
+
+def controller_choice(ctx: StageContext) -> tuple[str, bool]:
+    """``(controller, feedforward)`` of the replay: ``--controller`` / ``--feedforward`` if given, else the
+    scenario's ``replay`` setting (:class:`pipeline.scenario.schema.ReplaySettings`). An unknown controller is a
+    :class:`~pipeline.errors.McsipError` naming the valid ones."""
+    from pipeline.sim.admittance import check_controller
+
+    chosen = ctx.scenario.replay
+    feedforward = option(ctx, "feedforward", None)
+    return (check_controller(option(ctx, "controller", None) or chosen.controller),
+            chosen.feedforward if feedforward is None else bool(feedforward))
 
 
 def _write_media(ctx: StageContext, out: Path, ref, replay, runs: tuple[str, ...], spec) -> dict[str, str]:

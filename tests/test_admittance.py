@@ -143,3 +143,45 @@ def test_stage_names_the_controller_in_the_verdict_and_settings(sway, tmp_path):
     with np.load(out / "flexible.npz") as z:
         assert z["offsets"].shape == (z["t"].size, 5, 3)
         assert json.loads(str(z["meta"]))["controller"] == "admittance"
+
+
+def test_the_scenario_chooses_the_replay_controller_and_the_command_line_overrides_it(tmp_path):
+    """``replay: {controller, feedforward}`` of the scenario is the simulate stage's default; ``--controller`` and
+    ``--feedforward / --no-feedforward`` override it; bad values are one error naming the field and the valid
+    ones; the schema's controller names are the replay's."""
+    import dataclasses
+    import types
+
+    from pipeline.errors import ScenarioError
+    from pipeline.scenario.schema import REPLAY_CONTROLLERS, ReplaySettings
+    from pipeline.sim.admittance import CONTROLLERS
+    from stages.simulate import controller_choice
+
+    assert tuple(CONTROLLERS) == REPLAY_CONTROLLERS
+    base = load_scenario("shift_weight")
+    assert base.replay == ReplaySettings(controller="pd", feedforward=False)
+    text = Path(base.source).read_text()
+    good = tmp_path / "good.yaml"
+    good.write_text(text + "\nreplay: {controller: admittance, feedforward: true}\n")
+    sc = load_scenario(str(good))
+    assert sc.replay == ReplaySettings(controller="admittance", feedforward=True)
+    assert "replay: admittance, planned torques fed forward" in sc.summary()
+
+    def ctx(scenario, **opts):
+        return types.SimpleNamespace(scenario=scenario, options=types.SimpleNamespace(**opts))
+
+    assert controller_choice(ctx(base, controller=None, feedforward=None)) == ("pd", False)
+    assert controller_choice(ctx(sc, controller=None, feedforward=None)) == ("admittance", True)
+    assert controller_choice(ctx(sc, controller="pd", feedforward=False)) == ("pd", False)
+    assert controller_choice(ctx(base, controller="admittance", feedforward=True)) == ("admittance", True)
+    assert controller_choice(types.SimpleNamespace(scenario=sc, options=None)) == ("admittance", True)
+    with pytest.raises(McsipError, match="unknown replay controller"):
+        controller_choice(ctx(dataclasses.replace(sc, replay=ReplaySettings(controller="stiff")), controller=None))
+    for value, match in (("{controller: stiff}", r"replay\.controller.*'stiff'.*valid: pd, admittance"),
+                         ("{feedforward: maybe}", r"replay\.feedforward"), ("{gain: 2}", r"replay.*gain"),
+                         ("admittance", r"replay")):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text(text + f"\nreplay: {value}\n")
+        with pytest.raises(ScenarioError, match=match) as err:
+            load_scenario(str(bad))
+        assert "\n" not in str(err.value)

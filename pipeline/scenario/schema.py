@@ -72,6 +72,12 @@ Physical executability:
   the straight leg, a singular posture where no joint offset of a controller can lengthen or shorten the leg.
   The optimizer's control points, the stance postures and the initial guess keep within them
   (:meth:`Scenario.joint_limits`), and the audit's ``joint_position`` family checks them.
+- ``replay: {controller: pd | admittance, feedforward: false | true}`` (top level, optional; default joint PD, no
+  feed-forward): the controller of the scenario's MuJoCo replay and so of its fidelity verdict (``mcsip simulate``;
+  its ``--controller`` and ``--feedforward / --no-feedforward`` override it). ``pd`` is the paper's open-loop joint PD;
+  ``admittance`` adds the contact-force admittance of :mod:`pipeline.sim.admittance`; ``feedforward`` adds the planned
+  joint torques to the PD law. The simulator itself (contact softness, gains, the ankle bushes) is the same for every
+  scenario; only the controller is the scenario's choice, and the verdict names it.
 
 Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
 (:func:`pipeline.scenario.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
@@ -363,6 +369,20 @@ class CostWeights:
     duration: float = 4.0
 
 
+#: Replay controllers a scenario may name (``replay.controller``; :data:`pipeline.sim.admittance.CONTROLLERS`).
+REPLAY_CONTROLLERS = ("pd", "admittance")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplaySettings:
+    """The controller of the scenario's MuJoCo replay (module docstring, ``replay``)."""
+
+    # One of REPLAY_CONTROLLERS.
+    controller: str = "pd"
+    # Add the planned joint torques to the PD law.
+    feedforward: bool = False
+
+
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
     """A validated multi-contact motion problem (read-only; the dicts must not be modified)."""
@@ -397,6 +417,8 @@ class Scenario:
     # (linear [m/s], angular [rad/s]) bound of the rate of every fixed and constant component of an active
     # contact (see the module docstring).
     contact_velocity_limit: tuple[float, float] = (1e-3, 1e-3)
+    # The replay's controller (``mcsip simulate``'s default for this scenario).
+    replay: ReplaySettings = field(default_factory=ReplaySettings)
     # Robot surface -> the robot collision bodies carrying it (derived from the robot description).
     surface_bodies: dict[str, tuple[str, ...]] = field(default_factory=dict)
     # File the scenario was loaded from (None if built in code).
@@ -516,6 +538,9 @@ class Scenario:
         if self.joint_bounds:
             lines.append("joint bounds: " + ", ".join(f"{j} [{lo:.4g}, {hi:.4g}] rad"
                                                       for j, (lo, hi) in self.joint_bounds.items()))
+        if self.replay != ReplaySettings():
+            lines.append(f"replay: {self.replay.controller}"
+                         + (", planned torques fed forward" if self.replay.feedforward else ""))
         from pipeline.scenario.problem_size import estimate_problem_size, memory_limit
 
         limit, how = memory_limit()
@@ -742,6 +767,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
             "duration_bounds",
             "contact_velocity_limit",
             "joint_bounds",
+            "replay",
         ),
     )
     name = _parse_name(top["name"])
@@ -763,6 +789,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
     collision, sip = _parse_collision_and_sip(top, root, info, environment)
     _check_load_transfer(top["phases"], phases, sip)
     cost = _parse_cost(top.get("cost"))
+    replay = _parse_replay(top["replay"]) if "replay" in top else ReplaySettings()
 
     return Scenario(
         name=name,
@@ -779,6 +806,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         joint_bounds=joint_bounds,
         duration_bounds=duration_bounds,
         contact_velocity_limit=contact_velocity_limit,
+        replay=replay,
         source=source,
         surface_bodies=surface_bodies,
     )
@@ -862,6 +890,17 @@ def _parse_duration_bounds(node: _Node) -> tuple[float, float]:
     if not 0 < lo < hi <= MAX_PHASE_DURATION:
         node.fail(f"expected [min, max] with 0 < min < max <= {MAX_PHASE_DURATION:g} [s]; got {_show(node.value)}")
     return lo, hi
+
+
+def _parse_replay(node: _Node) -> ReplaySettings:
+    """``replay``: ``controller`` (one of :data:`REPLAY_CONTROLLERS`) and ``feedforward`` (boolean), both optional."""
+    f = node.mapping(optional=("controller", "feedforward"))
+    d = ReplaySettings()
+    controller = f["controller"].string() if "controller" in f else d.controller
+    if controller not in REPLAY_CONTROLLERS:
+        f["controller"].fail(f"unknown replay controller {_show(controller)}; valid: {', '.join(REPLAY_CONTROLLERS)}")
+    return ReplaySettings(controller=controller,
+                          feedforward=f["feedforward"].boolean() if "feedforward" in f else d.feedforward)
 
 
 def _parse_contact_velocity_limit(node: _Node) -> tuple[float, float]:
