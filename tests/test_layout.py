@@ -264,3 +264,40 @@ def test_a_planted_stages_import_and_robots_import_are_reported(tmp_path):
     assert forbidden_imports(root, "robots", "pipeline") == ["robots/__init__.py:1 imports pipeline.errors.ModelError"]
     assert forbidden_imports(root, "stages", "pipeline.runner") == \
         ["stages/s.py:1 imports pipeline.runner.StageContext"]
+
+
+# ------------------------------------------------------------------------------------------------ function size
+#: The most code lines a function of the library, the stages or the robot files may have (issue 18: longer ones are
+#: split into named helpers). Code lines: lines holding a token other than a comment, a string (docstrings), an
+#: indent or a line break.
+MAX_FUNCTION_LINES = 60
+
+
+def _function_code_lines(source: str) -> list[tuple[int, str, int]]:
+    """(code lines, name, first line) of every function and method of ``source``."""
+    import io
+    import tokenize
+
+    skip = {tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT, tokenize.STRING,
+            tokenize.ENDMARKER}
+    code = set()
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type not in skip:
+            code.update(range(tok.start[0], tok.end[0] + 1))
+    return [(sum(1 for line in code if node.lineno <= line <= node.end_lineno), node.name, node.lineno)
+            for node in ast.walk(ast.parse(source))
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))]
+
+
+def test_no_function_is_longer_than_sixty_code_lines():
+    long = [f"{path.relative_to(ROOT)}:{line} {name} ({n} code lines)"
+            for package in PACKAGES for path in sorted((ROOT / package).rglob("*.py"))
+            for n, name, line in _function_code_lines(path.read_text()) if n > MAX_FUNCTION_LINES]
+    assert not long, f"functions over {MAX_FUNCTION_LINES} code lines: " + "; ".join(long)
+
+
+def test_the_function_size_count_skips_docstrings_and_comments_and_catches_a_long_function():
+    body = "".join(f"    x{i} = {i}\n" for i in range(61))
+    long = 'def f():\n    """A docstring\n    of three\n    lines."""\n    # a comment\n\n' + body
+    assert _function_code_lines(long) == [(62, "f", 1)]
+    assert _function_code_lines("def g():\n    '''doc'''\n    return 1\n") == [(2, "g", 1)]
