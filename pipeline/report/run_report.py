@@ -68,6 +68,11 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
     return out
 
 
+def _titled_table(title: str, header: list[str], rows: list[list[str]]) -> list[str]:
+    """A titled table followed by a blank line, or nothing without rows."""
+    return [title, ""] + _table(header, rows) + [""] if rows else []
+
+
 def _optimize_section(base: Path) -> list[str]:
     doc, why = _read(base / "optimize" / "summary.json")
     out = ["## Plan (optimize)", ""]
@@ -238,11 +243,9 @@ def _contact_force_table(runs: dict) -> list[str]:
         tot = m.get("total_vertical_force") or {}
         if tot:
             frows.append(["total", name, v(tot.get("fz_rms_error_N")), v(tot.get("fz_max_error_N")), "-", "-"])
-    if not frows:
-        return []
-    return ["Vertical contact force, simulated - planned:", ""] + _table(
-        ["surface", "ankles", "RMS error [N]", "max error [N]", "planned peak [N]", "simulated peak [N]"],
-        frows) + [""]
+    return _titled_table("Vertical contact force, simulated - planned:",
+                         ["surface", "ankles", "RMS error [N]", "max error [N]", "planned peak [N]",
+                          "simulated peak [N]"], frows)
 
 
 def _knee_torque_table(runs: dict) -> list[str]:
@@ -252,11 +255,9 @@ def _knee_torque_table(runs: dict) -> list[str]:
         for j, k in (m.get("knee_torque") or {}).items():
             krows.append([j, name, v(k.get("rms_error_Nm")), v(k.get("max_error_Nm")),
                           v(k.get("planned_max_abs_Nm")), v(k.get("simulated_max_abs_Nm"))])
-    if not krows:
-        return []
-    return ["Knee torques, simulated - planned:", ""] + _table(
-        ["knee", "ankles", "RMS error [N.m]", "max error [N.m]", "planned max abs [N.m]", "simulated max abs [N.m]"],
-        krows) + [""]
+    return _titled_table("Knee torques, simulated - planned:",
+                         ["knee", "ankles", "RMS error [N.m]", "max error [N.m]", "planned max abs [N.m]",
+                          "simulated max abs [N.m]"], krows)
 
 
 def _contact_event_table(runs: dict) -> list[str]:
@@ -272,10 +273,8 @@ def _contact_event_table(runs: dict) -> list[str]:
                 erows.append([name, v(e.get("surface")), f"{v(e.get('kind'))} ({key})",
                               v(e.get("t")) if key == "missing" else "-", v(e.get("t")) if key == "extra" else "-",
                               "-"])
-    if not erows:
-        return []
-    return ["Contact events:", ""] + _table(["ankles", "surface", "event", "planned t [s]", "simulated t [s]",
-                                             "delay [s]"], erows) + [""]
+    return _titled_table("Contact events:", ["ankles", "surface", "event", "planned t [s]", "simulated t [s]",
+                                             "delay [s]"], erows)
 
 
 def _plots_section(base: Path) -> list[str]:
