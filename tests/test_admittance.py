@@ -15,13 +15,13 @@ import pytest
 
 from pipeline.bench.simulate import sway_plan, weight_shift_plan, write_trajectory
 from pipeline import GRAVITY
-from pipeline.sim.admittance import ZERO_GAINS, AdmittanceGains, _limb_dofs
+from pipeline.sim.admittance import ZERO_GAINS, AdmittanceGains, _limb_dofs, filtered_inverse
 from pipeline.errors import McsipError
 from pipeline.sim.fidelity import fidelity_verdict
 from pipeline.sim.mjscene import build_scene
 from pipeline.model.robot import load_robot
 from pipeline.scenario.schema import load_scenario
-from pipeline.sim.simulation import load_reference, simulate
+from pipeline.sim.simulation import _tilt_deg, load_reference, simulate
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +93,44 @@ def test_admittance_keeps_the_step_up_where_joint_pd_falls(tmp_path):
     adm = verdicts["admittance"]
     assert adm["covered"]["pass"] and adm["criteria"]["no_foot_hop"]["pass"]
     assert max(_feet_rms(adm).values()) < 5.0, _feet_rms(adm)
+
+
+def test_bush_compensation_keeps_the_waist_on_the_plan_in_single_support(tmp_path):
+    """With the planned torques as feed-forward, the bush compensation pre-tilts each foot by its planned torque
+    about the bush's hinges (the ankle, 15 mm behind the sole centre) and extends the leg by its compression:
+    through the quasi-static step, single support included, the waist stays within 15 mrad and 1 mm of the
+    plan. Taking the torque about the sole centre instead leaned the robot by up to 116 mrad, and plain damped
+    least squares (19 % of the leg's lengthening lost) left the waist 2.7 mm low on average."""
+    robot = load_robot("hrp2")
+    sc = load_scenario("shift_weight")
+    path = write_trajectory(weight_shift_plan(robot, sc), sc, robot, tmp_path / "trajectory.npz")
+    model, index = build_scene(sc)
+    ref = load_reference(path, robot.spec, dt=model.opt.timestep, hold=0.2, scenario=sc)
+    rec = simulate(model, index, ref, controller="admittance", scenario=sc, feedforward=True)
+    n = min(rec.t.size, ref.n)
+    xyzw_to_wxyz = [3, 0, 1, 2]
+    tilt = np.deg2rad(_tilt_deg(rec.base_quat[:n][:, xyzw_to_wxyz], ref.base_quat[:n][:, xyzw_to_wxyz]))
+    dz = rec.base_xyz[:n, 2] - ref.base_xyz[:n, 2]
+    assert tilt.max() < 0.015, tilt.max()
+    assert abs(dz.mean()) < 1e-3 and np.abs(dz).max() < 2e-3, (dz.mean(), np.abs(dz).max())
+
+
+def test_filtered_inverse_is_exact_away_from_singularities_and_bounded_near_them():
+    """Singular values above lambda are inverted exactly (the map equals J^+); below, the gain is s / lambda^2,
+    at most 1 / lambda, continuous at s = lambda; a rank-deficient J maps nothing along its null output."""
+    rng = np.random.default_rng(3)
+    U, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    V, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    lam = 0.05
+    rhs = rng.normal(size=(6, 2))
+    well = U @ np.diag([1.8, 1.5, 1.0, 0.36, 0.36, 0.1]) @ V.T
+    assert np.allclose(filtered_inverse(well, rhs, lam), np.linalg.solve(well, rhs), rtol=1e-10, atol=1e-12)
+    for s_min, gain in ((0.05, 20.0), (0.02, 0.02 / lam ** 2), (0.0, 0.0), (0.0501, 1 / 0.0501)):
+        J = U @ np.diag([1.8, 1.5, 1.0, 0.36, 0.36, s_min]) @ V.T
+        out = filtered_inverse(J, U[:, 5:], lam)                     # the weakest output direction
+        assert np.allclose(out[:, 0], gain * V[:, 5], atol=1e-9), (s_min, np.linalg.norm(out))
+    arm = rng.normal(size=(3, 6))                                      # a point surface: 3 rows, 6 joints
+    assert np.allclose(filtered_inverse(arm, rhs[:3], 1e-6), np.linalg.pinv(arm) @ rhs[:3], atol=1e-9)
 
 
 def test_offsets_stay_bounded_and_only_the_limbs_in_contact_move(sway):

@@ -33,15 +33,17 @@ surface, its frame axes x_s, y_s:
   planar surface about its x and y axes (a rotation about an axis lowers the torque about it) to bring its CoP to
   the planned one (none while its planned load is < 5 % m g; A_t is 0 by default, see :class:`AdmittanceGains`);
 - bush compensation (feed-forward, flexible ankles only): a foot behind an ankle bush of stiffness k (z slide,
-  roll and pitch hinges of the sole plate, the robot's parameter file) sinks f*_s / k and tilts tau*_s / k_ang
-  under its planned load, which lowers the body (m g / 2k in double support, m g / k on one foot: 7 and 14 mm for
+  roll and pitch hinges of the sole plate, the robot's parameter file) sinks f*_s / k and tilts tau^a_s / k_ang
+  under its planned load (tau^a_s the planned torque about the hinges' anchor, the ankle, which is not the
+  surface frame origin: tau^a = tau* + (p_s - p_anchor) x F*), which lowers the body (m g / 2k in double support, m g / k on one foot: 7 and 14 mm for
   HRP-2) and so presses a swing foot or a wrist into what it should leave or merely touch. The planned
-  deflection is added to the offsets (dz_s - f*_s / k, theta_s - tau*_s / k_ang), as a stabilizer that knows its
+  deflection is added to the offsets (dz_s - f*_s / k, theta_s - tau^a_s / k_ang), as a stabilizer that knows its
   robot's flexibility does;
 - joint offsets: the surface's displacement (n_s dz_s; and R_s (theta_x, theta_y, 0) for a planar surface:
   6 components with its tangential translation and normal rotation held at zero; a point surface: its 3
-  translations) mapped to the limb's joints by damped least squares on the MuJoCo site Jacobian restricted to
-  them, dq = J^T (J J^T + lambda^2 I)^-1 dx, and the same map of the feedback rates for the velocity reference;
+  translations) mapped to the limb's joints by a damped least-squares inverse of the MuJoCo site Jacobian
+  restricted to them, damped only near a singularity (:func:`filtered_inverse`), and the same map of the
+  feedback rates for the velocity reference;
   both are added to the PD references of those joints (``ctrl = q_ref + dq + kv (v_ref + dq') / kp``).
 
 The gains (:class:`AdmittanceGains`) are the published ones, the same for every scenario and every surface. With
@@ -77,10 +79,11 @@ class AdmittanceGains:
     bound on the foot damping control's angular velocity (``MAX_FDC_R*_VEL`` = 0.2 rad/s, applied here to the
     translation too, in m/s). The offset bounds are the travel of the ankle bush (robots/hrp2/params.yaml:
     +-20 mm, +-10 deg): a correction larger than the foot's own compliance is no longer a force correction.
-    ``dls_damping`` is lambda of the damped least squares, in m (and rad): the map's gain s / (s^2 + lambda^2) on a
-    Jacobian singular value s is at most 1 / (2 lambda) = 10 rad/m, so a 1 cm correction asks at most 0.1 rad of a
-    limb at a singularity (a stretched knee, where a leg cannot lengthen: the correction is then mostly lost, as
-    it physically must be; a linearisation there would ask for large joint offsets that shorten the leg).
+    ``dls_damping`` is lambda of :func:`filtered_inverse`, in m (and rad): its gain on a Jacobian singular value s
+    is 1 / s above lambda (exact) and s / lambda^2 below, at most 1 / lambda = 20 rad/m, so a 1 cm correction asks
+    at most 0.2 rad of a limb near a singularity (a stretched knee, where a leg cannot lengthen: the correction is
+    then mostly lost, as it physically must be; a linearisation there would ask for large joint offsets that
+    shorten the leg).
     """
 
     force: float = 1.0e-4          # A_f [m/(N.s)] normal-force admittance
@@ -109,6 +112,18 @@ def check_controller(name: str) -> str:
     if name not in CONTROLLERS:
         raise McsipError(f"unknown replay controller {name!r}; valid: {', '.join(CONTROLLERS)}")
     return name
+
+
+def filtered_inverse(J: np.ndarray, rhs: np.ndarray, damping: float) -> np.ndarray:
+    """``J^+ rhs`` by a damped least-squares inverse whose damping acts only on small singular values:
+    with J = U diag(s) V^T, ``V diag(g(s)) U^T rhs``, g(s) = s / (s^2 + lambda_s^2), lambda_s^2 = max(0, lambda^2
+    - s^2), i.e. g(s) = 1 / s for s >= lambda and s / lambda^2 below (Maciejewski & Klein 1988's numerical
+    filtering; plain damped least squares, s / (s^2 + lambda^2), would also shrink a well-conditioned map: by
+    19 % on HRP-2's bent leg, whose smallest singular value, the leg's lengthening, is 0.10 m/rad at the knee's
+    half-sitting 0.87 rad). ``J`` (m, n) [m/rad or rad/rad], ``rhs`` (m, k), ``damping`` lambda; returns (n, k)."""
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    gain = s / np.maximum(s, damping) ** 2
+    return Vt.T @ (gain[:, None] * (U.T @ rhs))
 
 
 def _limb_dofs(model, index, surface: int) -> np.ndarray:
@@ -180,7 +195,9 @@ class Admittance:
         act_of_dof = {int(a): i for i, a in enumerate(index.joint_dof)}
         self.actuators = [np.array([act_of_dof[int(a)] for a in d], dtype=int) for d in self.dofs]
         # passive springs of the surface's own body (an ankle bush: z slide, roll and pitch hinges) [N/m, N.m/rad]
+        # and the joint whose anchor the bush's hinges turn about (-1: none)
         self.bush = np.zeros((ns, 3))
+        self.hinge = np.full(ns, -1)
         for i in range(ns):
             b = int(index.surface_body[i])
             for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
@@ -191,6 +208,7 @@ class Admittance:
                 elif model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
                     axis = model.jnt_axis[j]
                     self.bush[i, 1 if abs(axis[0]) >= abs(axis[1]) else 2] = model.jnt_stiffness[j]
+                    self.hinge[i] = j
         self.compensated = self.controlled & (self.bush[:, 0] > 0) & gains.bush_compensation
         self.kv_over_kp = (-model.actuator_biasprm[:, 2]) / model.actuator_gainprm[:, 0]
         self.dz = np.zeros(ns)
@@ -283,10 +301,13 @@ class Admittance:
         if self.compensated.any():
             c = self.compensated
             ff_z[c] = -f_plan[c] / self.bush[c, 0]
-            tp = np.einsum("sij,si->sj", R[:, :, :2], Mp)
+            # the planned torque about the hinges' anchor (the ankle, not the sole centre: HRP-2's ankle is 15 mm
+            # behind and 10 mm inside it), M_anchor = M_site + (p_site - p_anchor) x F
+            site = d.site_xpos[self.index.surface_site]
+            anchor = np.where((self.hinge >= 0)[:, None], d.xanchor[np.maximum(self.hinge, 0)], site)
+            tp = np.einsum("sij,si->sj", R[:, :, :2], Mp + np.cross(site - anchor, Fp))
             with np.errstate(divide="ignore", invalid="ignore"):
                 ff_t[c] = np.where(planned[c, None], -tp[c] / self.bush[c, 1:], 0.0)
-        lam2 = g.dls_damping ** 2
         for i in np.flatnonzero(self.controlled):
             z_i, t_i = self.dz[i] + ff_z[i], self.theta[i] + ff_t[i]
             if z_i == 0.0 and not t_i.any() and rate_z[i] == 0.0 and not rate_t[i].any():
@@ -300,8 +321,7 @@ class Admittance:
             else:
                 J = self._jacp[:, cols]
                 dx, dxr = n[i] * z_i, n[i] * rate_z[i]
-            A = J @ J.T + lam2 * np.eye(J.shape[0])
-            sol = J.T @ np.linalg.solve(A, np.stack([dx, dxr], axis=1))       # (nd, 2)
+            sol = filtered_inverse(J, np.stack([dx, dxr], axis=1), g.dls_damping)          # (nd, 2)
             a = self.actuators[i]
             out[a] += sol[:, 0] + self.kv_over_kp[a] * sol[:, 1]
         return out
