@@ -115,6 +115,33 @@ def test_bush_compensation_keeps_the_waist_on_the_plan_in_single_support(tmp_pat
     assert abs(dz.mean()) < 1e-3 and np.abs(dz).max() < 2e-3, (dz.mean(), np.abs(dz).max())
 
 
+def _step_tilt(tmp_path, gains):
+    """Max and mean waist tilt error [rad] of the quasi-static step replayed under admittance + feed-forward."""
+    robot = load_robot("hrp2")
+    sc = load_scenario("shift_weight")
+    path = tmp_path / "trajectory.npz"
+    if not path.exists():
+        write_trajectory(weight_shift_plan(robot, sc), sc, robot, path)
+    model, index = build_scene(sc)
+    ref = load_reference(path, robot.spec, dt=model.opt.timestep, hold=0.2, scenario=sc)
+    rec = simulate(model, index, ref, controller="admittance", scenario=sc, feedforward=True, gains=gains)
+    n = min(rec.t.size, ref.n)
+    wxyz = [3, 0, 1, 2]
+    tilt = np.deg2rad(_tilt_deg(rec.base_quat[:n][:, wxyz], ref.base_quat[:n][:, wxyz]))
+    return tilt.max(), tilt.mean(), rec.completed
+
+
+def test_waist_attitude_feedback_halves_the_lean_and_its_reverse_sign_tips_the_robot(tmp_path):
+    """The feet's tilt by K_a times the waist's attitude error: the step's mean tilt error falls below 0.6 x its
+    value without the feedback; with the sign reversed (K_a = -1, positive feedback on the lean) it grows."""
+    on = _step_tilt(tmp_path, AdmittanceGains())
+    off = _step_tilt(tmp_path, AdmittanceGains(attitude=0.0))
+    bad = _step_tilt(tmp_path, AdmittanceGains(attitude=-1.0))
+    assert on[2] and off[2]
+    assert on[1] < 0.6 * off[1] and on[0] < off[0], (on, off)
+    assert (not bad[2]) or bad[1] > 2 * off[1], (bad, off)
+
+
 def test_filtered_inverse_is_exact_away_from_singularities_and_bounded_near_them():
     """Singular values above lambda are inverted exactly (the map equals J^+); below, the gain is s / lambda^2,
     at most 1 / lambda, continuous at s = lambda; a rank-deficient J maps nothing along its null output."""

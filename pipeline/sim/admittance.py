@@ -39,6 +39,14 @@ surface, its frame axes x_s, y_s:
   HRP-2) and so presses a swing foot or a wrist into what it should leave or merely touch. The planned
   deflection is added to the offsets (dz_s - f*_s / k, theta_s - tau^a_s / k_ang), as a stabilizer that knows its
   robot's flexibility does;
+- waist attitude feedback (the balance layer, on loaded planar surfaces: the feet): each foot carrying >= 5 %
+  m g of planned load is tilted by K_a e about its x and y axes, e the waist's attitude error (measured minus
+  planned, the IMU's estimate on the robot): a foot flat on the floor tilted by theta relative to the leg turns
+  the body by -theta. Why it is needed: on one foot the bush's angular stiffness k_ang (600 N.m/rad) barely
+  exceeds the gravity's toppling stiffness m g h (558 N x 0.8 m = 446 N.m/rad), so any ankle-torque error eps
+  leans the robot by eps / (k_ang - m g h), four times its rigid-ankle effect; with the feedback the lean is
+  eps / ((1 + K_a) k_ang - m g h). HRP-2's stabilizers close this loop on the flexibility's estimated
+  deflection (stack-of-tasks/sot-stabilizer, FACTS.md S8); K_a = 1 is the full static correction of the tilt;
 - joint offsets: the surface's displacement (n_s dz_s; and R_s (theta_x, theta_y, 0) for a planar surface:
   6 components with its tangential translation and normal rotation held at zero; a point surface: its 3
   translations) mapped to the limb's joints by a damped least-squares inverse of the MuJoCo site Jacobian
@@ -83,7 +91,8 @@ class AdmittanceGains:
     is 1 / s above lambda (exact) and s / lambda^2 below, at most 1 / lambda = 20 rad/m, so a 1 cm correction asks
     at most 0.2 rad of a limb near a singularity (a stretched knee, where a leg cannot lengthen: the correction is
     then mostly lost, as it physically must be; a linearisation there would ask for large joint offsets that
-    shorten the leg).
+    shorten the leg). ``attitude`` is K_a of the waist attitude feedback (module docstring), 1: the stance
+    ankles take back the whole measured tilt; 0 turns it off.
     """
 
     force: float = 1.0e-4          # A_f [m/(N.s)] normal-force admittance
@@ -93,6 +102,7 @@ class AdmittanceGains:
     max_offset: float = 0.02       # z_max [m]
     max_tilt: float = 0.1745       # theta_max [rad] (10 deg)
     dls_damping: float = 0.05      # lambda [m, rad]
+    attitude: float = 1.0          # K_a [rad/rad] waist attitude feedback on the loaded planar surfaces
     # Compensate the ankle bushes' deflection under the planned loads (feed-forward, see the module docstring).
     bush_compensation: bool = True
     # Track the planned distribution of the measured total (True), or the planned loads themselves (False).
@@ -104,7 +114,7 @@ class AdmittanceGains:
 
 
 #: No feedback and no compensation: the replay is the joint PD one.
-ZERO_GAINS = AdmittanceGains(force=0.0, cop=0.0, bush_compensation=False)
+ZERO_GAINS = AdmittanceGains(force=0.0, cop=0.0, attitude=0.0, bush_compensation=False)
 
 
 def check_controller(name: str) -> str:
@@ -258,6 +268,39 @@ class Admittance:
         np.add.at(M, sl, np.cross(arm, f[ok]))
         return F, M
 
+    def bush_compensation(self, d, R, Fp, Mp, f_plan, planned) -> tuple[np.ndarray, np.ndarray]:
+        """The bushes' deflection under the planned loads, pre-applied (module docstring): (ns,) normal offsets
+        -f*_s / k [m] (toward the environment) and (ns, 2) tilts -tau^a_s / k_ang [rad] about the surface x, y
+        axes; zero for surfaces without a compensated bush. ``R`` (ns, 3, 3) surface frames, ``Fp``, ``Mp`` (ns, 3)
+        the planned forces and their torques about the surface frame origins, ``f_plan`` (ns,) the planned
+        normal loads, ``planned`` (ns,) in a planned contact."""
+        ff_z, ff_t = np.zeros(len(self.dz)), np.zeros_like(self.theta)
+        c = self.compensated
+        if not c.any():
+            return ff_z, ff_t
+        ff_z[c] = -f_plan[c] / self.bush[c, 0]
+        # the planned torque about the hinges' anchor (the ankle, not the sole centre: HRP-2's ankle is 15 mm
+        # behind and 10 mm inside it), M_anchor = M_site + (p_site - p_anchor) x F
+        site = d.site_xpos[self.index.surface_site]
+        anchor = np.where((self.hinge >= 0)[:, None], d.xanchor[np.maximum(self.hinge, 0)], site)
+        tp = np.einsum("sij,si->sj", R[:, :, :2], Mp + np.cross(site - anchor, Fp))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ff_t[c] = np.where(planned[c, None], -tp[c] / self.bush[c, 1:], 0.0)
+        return ff_z, ff_t
+
+    def attitude_error(self, d, k: int, R: np.ndarray, light: np.ndarray) -> np.ndarray:
+        """(ns, 2) [rad]: the waist's attitude error e = rotvec(R_waist R*_waist(k)^T) (world frame) about each
+        planar controlled surface's x and y axes (``R`` (ns, 3, 3) their frames); zero for the other surfaces
+        and where the planned load is light (``light`` (ns,))."""
+        from scipy.spatial.transform import Rotation
+
+        r = self.index.root_qpos
+        w, x, y, z = d.qpos[r + 3:r + 7]
+        e = (Rotation.from_quat([x, y, z, w]) * Rotation.from_quat(self.ref.base_quat[k]).inv()).as_rotvec()
+        out = np.einsum("sij,i->sj", R[:, :, :2], e)
+        out[light | ~self.planar | ~self.controlled] = 0.0
+        return out
+
     # ------------------------------------------------------------------------------------------------ control
     def offsets(self, d, k: int) -> np.ndarray:
         """Advance the admittance by one step at sample k; the (nu,) control offset dq + kv dq' / kp [rad]."""
@@ -266,7 +309,7 @@ class Admittance:
         g, dt = self.gains, self.ref.dt
         nu = self.model.nu
         out = np.zeros(nu)
-        if (g.force == 0.0 and g.cop == 0.0 and not self.compensated.any() and not self.dz.any()
+        if (g.force == 0.0 and g.cop == 0.0 and g.attitude == 0.0 and not self.compensated.any() and not self.dz.any()
                 and not self.theta.any()):
             return out
         k = min(k, self.ref.n - 1)
@@ -296,18 +339,9 @@ class Admittance:
         rate_t[~self.controlled] = 0.0
         self.dz = np.clip(self.dz + dt * rate_z, -g.max_offset, g.max_offset)
         self.theta = np.clip(self.theta + dt * rate_t, -g.max_tilt, g.max_tilt)
-        # bush compensation: the deflection the planned load will cause, pre-applied (z toward the environment)
-        ff_z, ff_t = np.zeros(len(self.dz)), np.zeros_like(self.theta)
-        if self.compensated.any():
-            c = self.compensated
-            ff_z[c] = -f_plan[c] / self.bush[c, 0]
-            # the planned torque about the hinges' anchor (the ankle, not the sole centre: HRP-2's ankle is 15 mm
-            # behind and 10 mm inside it), M_anchor = M_site + (p_site - p_anchor) x F
-            site = d.site_xpos[self.index.surface_site]
-            anchor = np.where((self.hinge >= 0)[:, None], d.xanchor[np.maximum(self.hinge, 0)], site)
-            tp = np.einsum("sij,si->sj", R[:, :, :2], Mp + np.cross(site - anchor, Fp))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ff_t[c] = np.where(planned[c, None], -tp[c] / self.bush[c, 1:], 0.0)
+        ff_z, ff_t = self.bush_compensation(d, R, Fp, Mp, f_plan, planned)
+        if g.attitude:
+            ff_t = ff_t + g.attitude * self.attitude_error(d, k, R, light)
         for i in np.flatnonzero(self.controlled):
             z_i, t_i = self.dz[i] + ff_z[i], self.theta[i] + ff_t[i]
             if z_i == 0.0 and not t_i.any() and rate_z[i] == 0.0 and not rate_t[i].any():
