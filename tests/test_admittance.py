@@ -250,3 +250,23 @@ def test_the_scenario_chooses_the_replay_controller_and_the_command_line_overrid
         with pytest.raises(ScenarioError, match=match) as err:
             load_scenario(str(bad))
         assert "\n" not in str(err.value)
+
+
+def test_the_bent_knee_step_is_executed_as_planned(tmp_path):
+    """scenarios/shift_weight_bent_knees.yaml through import, optimize, audit and simulate (`mcsip run --until
+    simulate`, exit 0): the SIP reaches Solve_Succeeded, its audit passes, and its flexible-ankle replay under the
+    scenario's controller (admittance + feed-forward) passes every fidelity criterion: the plan is executed as
+    planned. Any regression of the plan's contacts or of the controller shows here (the bush-compensation error
+    of docs/decisions.md, 2026-12-22 session 13, failed it with 100-139 ms of unplanned load)."""
+    from pipeline.cli import main
+
+    runs = tmp_path / "runs"
+    assert main(["run", "shift_weight_bent_knees", "--runs-dir", str(runs), "--until", "simulate"]) == 0
+    base = runs / "shift_weight_bent_knees"
+    summary = json.loads((base / "optimize" / "summary.json").read_text())
+    audit = json.loads((base / "audit" / "audit.json").read_text())
+    sim = json.loads((base / "simulate" / "simulate.json").read_text())
+    assert summary["status"] == "Solve_Succeeded" and audit["pass"]
+    flexible = sim["fidelity"]
+    assert flexible["run"] == "flexible" and flexible["gated"] and flexible["pass"], flexible["failing"]
+    assert flexible["controller"] == "joint PD + contact-force admittance + planned torque feed-forward"

@@ -461,12 +461,12 @@ def test_malformed_fixture_gives_one_line_error_with_line_number(fname, needles)
 def test_missing_file_gives_one_line_error():
     """A path that does not exist is reported, with the shipped scenarios."""
     _assert_one_line_error(_run_check("scenarios/no_such_file.yaml"),
-                           ["'scenarios/no_such_file.yaml' not found", "shift_weight, sit_on_chair"])
+                           ["'scenarios/no_such_file.yaml' not found", "shift_weight, shift_weight_bent_knees, sit_on_chair"])
 
 
 def test_unknown_scenario_name_lists_the_available_ones():
     """A bare unknown name lists the scenarios of scenarios/."""
-    _assert_one_line_error(_run_check("sit_on_chiar"), ["unknown scenario 'sit_on_chiar'", "shift_weight, sit_on_chair",
+    _assert_one_line_error(_run_check("sit_on_chiar"), ["unknown scenario 'sit_on_chiar'", "shift_weight, shift_weight_bent_knees, sit_on_chair",
                                                         "did you mean 'sit_on_chair'?"])
 
 
