@@ -34,19 +34,20 @@ surface, its frame axes x_s, y_s:
   the planned one (none while its planned load is < 5 % m g; A_t is 0 by default, see :class:`AdmittanceGains`);
 - bush compensation (feed-forward, flexible ankles only): a foot behind an ankle bush of stiffness k (z slide,
   roll and pitch hinges of the sole plate, the robot's parameter file) sinks f*_s / k and tilts tau^a_s / k_ang
-  under its planned load (tau^a_s the planned torque about the hinges' anchor, the ankle, which is not the
-  surface frame origin: tau^a = tau* + (p_s - p_anchor) x F*), which lowers the body (m g / 2k in double support, m g / k on one foot: 7 and 14 mm for
-  HRP-2) and so presses a swing foot or a wrist into what it should leave or merely touch. The planned
-  deflection is added to the offsets (dz_s - f*_s / k, theta_s - tau^a_s / k_ang), as a stabilizer that knows its
-  robot's flexibility does;
+  under its planned load, tau^a_s = tau*_s + (p_s - p_a) x F*_s being the planned torque about the hinges'
+  anchor p_a (the ankle, not the surface frame origin p_s). That lowers the body (m g / 2k in double support,
+  m g / k on one foot: 7 and 14 mm for HRP-2) and so presses a swing foot or a wrist into what it should leave or
+  merely touch. The planned deflection is added to the offsets (dz_s - f*_s / k, theta_s - tau^a_s / k_ang), as
+  a stabilizer that knows its robot's flexibility does;
 - waist attitude feedback (the balance layer, on loaded planar surfaces: the feet): each foot carrying >= 5 %
   m g of planned load is tilted by K_a e about its x and y axes, e the waist's attitude error (measured minus
   planned, the IMU's estimate on the robot): a foot flat on the floor tilted by theta relative to the leg turns
   the body by -theta. Why it is needed: on one foot the bush's angular stiffness k_ang (600 N.m/rad) barely
   exceeds the gravity's toppling stiffness m g h (558 N x 0.8 m = 446 N.m/rad), so any ankle-torque error eps
   leans the robot by eps / (k_ang - m g h), four times its rigid-ankle effect; with the feedback the lean is
-  eps / ((1 + K_a) k_ang - m g h). HRP-2's stabilizers close this loop on the flexibility's estimated
-  deflection (stack-of-tasks/sot-stabilizer, FACTS.md S8); K_a = 1 is the full static correction of the tilt;
+  eps / ((1 + K_a) k_ang - m g h). HRP-2's stack-of-tasks stabilizers feed back the flexibility's estimated
+  deflection in the same way (stack-of-tasks/sot-stabilizer, FACTS.md S8); K_a = 1 is the full static
+  correction of the measured tilt;
 - joint offsets: the surface's displacement (n_s dz_s; and R_s (theta_x, theta_y, 0) for a planar surface:
   6 components with its tangential translation and normal rotation held at zero; a point surface: its 3
   translations) mapped to the limb's joints by a damped least-squares inverse of the MuJoCo site Jacobian
@@ -54,7 +55,8 @@ surface, its frame axes x_s, y_s:
   feedback rates for the velocity reference;
   both are added to the PD references of those joints (``ctrl = q_ref + dq + kv (v_ref + dq') / kp``).
 
-The gains (:class:`AdmittanceGains`) are the published ones, the same for every scenario and every surface. With
+The gains (:class:`AdmittanceGains`) are the published ones (K_a: the full static correction), the same for every
+scenario and every surface. With
 both admittances zero and no bush compensation (:data:`ZERO_GAINS`) the offsets stay zero and the replay is the
 joint PD one, bit for bit. The controller acts from the pre-settling stand on (the stabilizer is on before the
 motion is played).
@@ -128,9 +130,9 @@ def filtered_inverse(J: np.ndarray, rhs: np.ndarray, damping: float) -> np.ndarr
     """``J^+ rhs`` by a damped least-squares inverse whose damping acts only on small singular values:
     with J = U diag(s) V^T, ``V diag(g(s)) U^T rhs``, g(s) = s / (s^2 + lambda_s^2), lambda_s^2 = max(0, lambda^2
     - s^2), i.e. g(s) = 1 / s for s >= lambda and s / lambda^2 below (Maciejewski & Klein 1988's numerical
-    filtering; plain damped least squares, s / (s^2 + lambda^2), would also shrink a well-conditioned map: by
-    19 % on HRP-2's bent leg, whose smallest singular value, the leg's lengthening, is 0.10 m/rad at the knee's
-    half-sitting 0.87 rad). ``J`` (m, n) [m/rad or rad/rad], ``rhs`` (m, k), ``damping`` lambda; returns (n, k)."""
+    filtering). Why not plain damped least squares, s / (s^2 + lambda^2): it also shrinks well-conditioned
+    directions whose singular value is a few lambda, such as a bent leg's lengthening (docs/decisions.md,
+    2026-12-22 session 13). ``J`` (m, n) [m/rad or rad/rad], ``rhs`` (m, k), ``damping`` lambda; returns (n, k)."""
     U, s, Vt = np.linalg.svd(J, full_matrices=False)
     gain = s / np.maximum(s, damping) ** 2
     return Vt.T @ (gain[:, None] * (U.T @ rhs))
@@ -279,8 +281,8 @@ class Admittance:
         if not c.any():
             return ff_z, ff_t
         ff_z[c] = -f_plan[c] / self.bush[c, 0]
-        # the planned torque about the hinges' anchor (the ankle, not the sole centre: HRP-2's ankle is 15 mm
-        # behind and 10 mm inside it), M_anchor = M_site + (p_site - p_anchor) x F
+        # the planned torque about the hinges' anchor (the ankle, not the sole centre: on HRP-2 15 mm behind and
+        # 10 mm inside it), M_anchor = M_site + (p_site - p_anchor) x F
         site = d.site_xpos[self.index.surface_site]
         anchor = np.where((self.hinge >= 0)[:, None], d.xanchor[np.maximum(self.hinge, 0)], site)
         tp = np.einsum("sij,si->sj", R[:, :, :2], Mp + np.cross(site - anchor, Fp))
