@@ -126,6 +126,13 @@ def check_controller(name: str) -> str:
     return name
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a x b of two (k, 3) arrays (np.cross's axis handling costs more than the product at this size,
+    once per surface and simulation step)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
 def filtered_inverse(J: np.ndarray, rhs: np.ndarray, damping: float) -> np.ndarray:
     """``J^+ rhs`` by a damped least-squares inverse whose damping acts only on small singular values:
     with J = U diag(s) V^T, ``V diag(g(s)) U^T rhs``, g(s) = s / (s^2 + lambda_s^2), lambda_s^2 = max(0, lambda^2
@@ -254,7 +261,7 @@ class Admittance:
         sl = slot[keep]
         site = d.site_xpos[self.index.surface_site[sl]]
         np.add.at(F, sl, f_robot)
-        np.add.at(M, sl, np.cross(con.pos[keep] - site, f_robot))
+        np.add.at(M, sl, _cross(con.pos[keep] - site, f_robot))
         return F, M
 
     def planned(self, d, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -267,7 +274,7 @@ class Admittance:
         sl = self.point_surface[ok]
         arm = d.site_xpos[self.point_site[ok]] - d.site_xpos[self.index.surface_site[sl]]
         np.add.at(F, sl, f[ok])
-        np.add.at(M, sl, np.cross(arm, f[ok]))
+        np.add.at(M, sl, _cross(arm, f[ok]))
         return F, M
 
     def bush_compensation(self, d, R, Fp, Mp, f_plan, planned) -> tuple[np.ndarray, np.ndarray]:
@@ -285,7 +292,7 @@ class Admittance:
         # 10 mm inside it), M_anchor = M_site + (p_site - p_anchor) x F
         site = d.site_xpos[self.index.surface_site]
         anchor = np.where((self.hinge >= 0)[:, None], d.xanchor[np.maximum(self.hinge, 0)], site)
-        tp = np.einsum("sij,si->sj", R[:, :, :2], Mp + np.cross(site - anchor, Fp))
+        tp = np.einsum("sij,si->sj", R[:, :, :2], Mp + _cross(site - anchor, Fp))
         with np.errstate(divide="ignore", invalid="ignore"):
             ff_t[c] = np.where(planned[c, None], -tp[c] / self.bush[c, 1:], 0.0)
         return ff_z, ff_t
@@ -294,11 +301,13 @@ class Admittance:
         """(ns, 2) [rad]: the waist's attitude error e = rotvec(R_waist R*_waist(k)^T) (world frame) about each
         planar controlled surface's x and y axes (``R`` (ns, 3, 3) their frames); zero for the other surfaces
         and where the planned load is light (``light`` (ns,))."""
-        from scipy.spatial.transform import Rotation
+        import mujoco
 
         r = self.index.root_qpos
-        w, x, y, z = d.qpos[r + 3:r + 7]
-        e = (Rotation.from_quat([x, y, z, w]) * Rotation.from_quat(self.ref.base_quat[k]).inv()).as_rotvec()
+        x, y, z, w = self.ref.base_quat[k]
+        q_err, e = np.empty(4), np.empty(3)
+        mujoco.mju_mulQuat(q_err, d.qpos[r + 3:r + 7], np.array([w, -x, -y, -z]))     # q q*^-1, wxyz
+        mujoco.mju_quat2Vel(e, q_err, 1.0)                                              # its rotation vector
         out = np.einsum("sij,i->sj", R[:, :, :2], e)
         out[light | ~self.planar | ~self.controlled] = 0.0
         return out
