@@ -45,9 +45,9 @@ surface, its frame axes x_s, y_s:
   the body by -theta. Why it is needed: on one foot the bush's angular stiffness k_ang (600 N.m/rad) barely
   exceeds the gravity's toppling stiffness m g h (558 N x 0.8 m = 446 N.m/rad), so any ankle-torque error eps
   leans the robot by eps / (k_ang - m g h), four times its rigid-ankle effect; with the feedback the lean is
-  eps / ((1 + K_a) k_ang - m g h). HRP-2's stack-of-tasks stabilizers feed back the flexibility's estimated
-  deflection in the same way (stack-of-tasks/sot-stabilizer, FACTS.md S8); K_a = 1 is the full static
-  correction of the measured tilt;
+  eps / ((1 + K_a) k_ang - m g h). HRP-2's stack-of-tasks stabilizers also feed back the flexibility's
+  estimated deflection, there in an LQR state feedback of the CoM and the flexibility (stack-of-tasks/
+  sot-stabilizer, FACTS.md S8); K_a = 1 is the full static correction of the measured tilt;
 - joint offsets: the surface's displacement (n_s dz_s; and R_s (theta_x, theta_y, 0) for a planar surface:
   6 components with its tangential translation and normal rotation held at zero; a point surface: its 3
   translations) mapped to the limb's joints by a damped least-squares inverse of the MuJoCo site Jacobian
