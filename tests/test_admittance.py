@@ -75,15 +75,12 @@ def test_admittance_reduces_the_foot_force_error(sway):
         assert bad[f] > pd[f], (f, pd, bad)
 
 
-def test_admittance_keeps_the_step_up_where_joint_pd_falls(tmp_path):
+def test_admittance_keeps_the_step_up_where_joint_pd_falls(step):
     """The quasi-static step with flexible ankles: under joint PD the robot falls in single support (the stance
     bush's sag tips it over); with the admittance (the bush compensation, the force feedback) it completes the
     plan, no foot hop, each foot within 5 % m g RMS of its planned vertical force."""
     robot = load_robot("hrp2")
-    sc = load_scenario("shift_weight")
-    path = write_trajectory(weight_shift_plan(robot, sc), sc, robot, tmp_path / "trajectory.npz")
-    model, index = build_scene(sc)
-    ref = load_reference(path, robot.spec, dt=model.opt.timestep, hold=0.2, scenario=sc)
+    sc, model, index, ref = step
     W = robot.total_mass * GRAVITY
     verdicts = {}
     for controller in ("pd", "admittance"):
@@ -95,51 +92,49 @@ def test_admittance_keeps_the_step_up_where_joint_pd_falls(tmp_path):
     assert max(_feet_rms(adm).values()) < 5.0, _feet_rms(adm)
 
 
-def test_bush_compensation_keeps_the_waist_on_the_plan_in_single_support(tmp_path):
-    """With the planned torques as feed-forward, the bush compensation pre-tilts each foot by its planned torque
-    about the bush's hinges (the ankle, 15 mm behind the sole centre) and extends the leg by its compression:
-    through the quasi-static step, single support included, the waist stays within 15 mrad and 1 mm of the
-    plan. Taking the torque about the sole centre instead leaned the robot by up to 116 mrad, and plain damped
-    least squares (19 % of the leg's lengthening lost) left the waist 2.7 mm low on average."""
+@pytest.fixture(scope="module")
+def step(tmp_path_factory):
+    """(scenario, model, index, reference) of the quasi-static shift_weight step, held 0.2 s, flexible ankles."""
     robot = load_robot("hrp2")
     sc = load_scenario("shift_weight")
-    path = write_trajectory(weight_shift_plan(robot, sc), sc, robot, tmp_path / "trajectory.npz")
+    path = write_trajectory(weight_shift_plan(robot, sc), sc, robot, tmp_path_factory.mktemp("step") / "trajectory.npz")
     model, index = build_scene(sc)
-    ref = load_reference(path, robot.spec, dt=model.opt.timestep, hold=0.2, scenario=sc)
-    rec = simulate(model, index, ref, controller="admittance", scenario=sc, feedforward=True)
-    n = min(rec.t.size, ref.n)
-    xyzw_to_wxyz = [3, 0, 1, 2]
-    tilt = np.deg2rad(_tilt_deg(rec.base_quat[:n][:, xyzw_to_wxyz], ref.base_quat[:n][:, xyzw_to_wxyz]))
-    dz = rec.base_xyz[:n, 2] - ref.base_xyz[:n, 2]
+    return sc, model, index, load_reference(path, robot.spec, dt=model.opt.timestep, hold=0.2, scenario=sc)
+
+
+_STEP_RUNS: dict = {}
+
+
+def _step_errors(step, gains):
+    """(waist tilt error [rad] (n,), waist height error [m] (n,), completed) of the step replayed under admittance
+    + feed-forward with ``gains``."""
+    sc, model, index, ref = step
+    if gains not in _STEP_RUNS:
+        rec = simulate(model, index, ref, controller="admittance", scenario=sc, feedforward=True, gains=gains)
+        n = min(rec.t.size, ref.n)
+        wxyz = [3, 0, 1, 2]
+        tilt = np.deg2rad(_tilt_deg(rec.base_quat[:n][:, wxyz], ref.base_quat[:n][:, wxyz]))
+        _STEP_RUNS[gains] = (tilt, rec.base_xyz[:n, 2] - ref.base_xyz[:n, 2], rec.completed)
+    return _STEP_RUNS[gains]
+
+
+def test_bush_compensation_keeps_the_waist_on_the_plan_in_single_support(step):
+    """With the planned torques as feed-forward, the bush compensation pre-tilts each foot by its planned torque
+    about the bush's hinges (the ankle) and extends the leg by its compression: through the quasi-static step,
+    single support included, the waist stays within 15 mrad and 1 mm of the plan. The torque about the sole centre,
+    or plain damped least squares, fail it (docs/decisions.md, 2026-12-22 session 13)."""
+    tilt, dz, _ = _step_errors(step, AdmittanceGains())
     assert tilt.max() < 0.015, tilt.max()
     assert abs(dz.mean()) < 1e-3 and np.abs(dz).max() < 2e-3, (dz.mean(), np.abs(dz).max())
 
 
-def _step_tilt(tmp_path, gains):
-    """Max and mean waist tilt error [rad] of the quasi-static step replayed under admittance + feed-forward."""
-    robot = load_robot("hrp2")
-    sc = load_scenario("shift_weight")
-    path = tmp_path / "trajectory.npz"
-    if not path.exists():
-        write_trajectory(weight_shift_plan(robot, sc), sc, robot, path)
-    model, index = build_scene(sc)
-    ref = load_reference(path, robot.spec, dt=model.opt.timestep, hold=0.2, scenario=sc)
-    rec = simulate(model, index, ref, controller="admittance", scenario=sc, feedforward=True, gains=gains)
-    n = min(rec.t.size, ref.n)
-    wxyz = [3, 0, 1, 2]
-    tilt = np.deg2rad(_tilt_deg(rec.base_quat[:n][:, wxyz], ref.base_quat[:n][:, wxyz]))
-    return tilt.max(), tilt.mean(), rec.completed
-
-
-def test_waist_attitude_feedback_halves_the_lean_and_its_reverse_sign_tips_the_robot(tmp_path):
+def test_waist_attitude_feedback_halves_the_lean_and_its_reverse_sign_tips_the_robot(step):
     """The feet's tilt by K_a times the waist's attitude error: the step's mean tilt error falls below 0.6 x its
     value without the feedback; with the sign reversed (K_a = -1, positive feedback on the lean) it grows."""
-    on = _step_tilt(tmp_path, AdmittanceGains())
-    off = _step_tilt(tmp_path, AdmittanceGains(attitude=0.0))
-    bad = _step_tilt(tmp_path, AdmittanceGains(attitude=-1.0))
+    on, off, bad = (_step_errors(step, AdmittanceGains(attitude=a)) for a in (1.0, 0.0, -1.0))
     assert on[2] and off[2]
-    assert on[1] < 0.6 * off[1] and on[0] < off[0], (on, off)
-    assert (not bad[2]) or bad[1] > 2 * off[1], (bad, off)
+    assert on[0].mean() < 0.6 * off[0].mean() and on[0].max() < off[0].max(), (on[0].max(), off[0].max())
+    assert (not bad[2]) or bad[0].mean() > 2 * off[0].mean(), (bad[0].mean(), off[0].mean())
 
 
 def test_filtered_inverse_is_exact_away_from_singularities_and_bounded_near_them():
@@ -257,7 +252,7 @@ def test_the_bent_knee_step_is_executed_as_planned(tmp_path):
     simulate`, exit 0): the SIP reaches Solve_Succeeded, its audit passes, and its flexible-ankle replay under the
     scenario's controller (admittance + feed-forward) passes every fidelity criterion: the plan is executed as
     planned. Any regression of the plan's contacts or of the controller shows here (the bush-compensation error
-    of docs/decisions.md, 2026-12-22 session 13, failed it with 100-139 ms of unplanned load)."""
+    of docs/decisions.md, 2026-12-22 session 13, failed it)."""
     from pipeline.cli import main
 
     runs = tmp_path / "runs"

@@ -36,18 +36,18 @@ surface, its frame axes x_s, y_s:
   roll and pitch hinges of the sole plate, the robot's parameter file) sinks f*_s / k and tilts tau^a_s / k_ang
   under its planned load, tau^a_s = tau*_s + (p_s - p_a) x F*_s being the planned torque about the hinges'
   anchor p_a (the ankle, not the surface frame origin p_s). That lowers the body (m g / 2k in double support,
-  m g / k on one foot: 7 and 14 mm for HRP-2) and so presses a swing foot or a wrist into what it should leave or
-  merely touch. The planned deflection is added to the offsets (dz_s - f*_s / k, theta_s - tau^a_s / k_ang), as
-  a stabilizer that knows its robot's flexibility does;
+  m g / k on one foot) and so presses a swing foot or a wrist into what it should leave or merely touch. The
+  planned deflection is added to the offsets (dz_s - f*_s / k, theta_s - tau^a_s / k_ang), as a stabilizer that
+  knows its robot's flexibility does;
 - waist attitude feedback (the balance layer, on loaded planar surfaces: the feet): each foot carrying >= 5 %
   m g of planned load is tilted by K_a e about its x and y axes, e the waist's attitude error (measured minus
   planned, the IMU's estimate on the robot): a foot flat on the floor tilted by theta relative to the leg turns
-  the body by -theta. Why it is needed: on one foot the bush's angular stiffness k_ang (600 N.m/rad) barely
-  exceeds the gravity's toppling stiffness m g h (558 N x 0.8 m = 446 N.m/rad), so any ankle-torque error eps
-  leans the robot by eps / (k_ang - m g h), four times its rigid-ankle effect; with the feedback the lean is
-  eps / ((1 + K_a) k_ang - m g h). HRP-2's stack-of-tasks stabilizers also feed back the flexibility's
-  estimated deflection, there in an LQR state feedback of the CoM and the flexibility (stack-of-tasks/
-  sot-stabilizer, FACTS.md S8); K_a = 1 is the full static correction of the measured tilt;
+  the body by -theta. Why it is needed: on one foot an ankle-torque error eps leans the robot by
+  eps / (k_ang - m g h) (k_ang the bush's angular stiffness, m g h the gravity's toppling stiffness, h the CoM
+  height), large where k_ang barely exceeds m g h, as on HRP-2 (docs/decisions.md, 2026-12-22 session 13);
+  with the feedback the lean is eps / ((1 + K_a) k_ang - m g h). HRP-2's stack-of-tasks stabilizers also feed
+  back the flexibility's estimated deflection, there in an LQR state feedback of the CoM and the flexibility
+  (stack-of-tasks/sot-stabilizer, FACTS.md S8); K_a = 1 is the full static correction of the measured tilt;
 - joint offsets: the surface's displacement (n_s dz_s; and R_s (theta_x, theta_y, 0) for a planar surface:
   6 components with its tangential translation and normal rotation held at zero; a point surface: its 3
   translations) mapped to the limb's joints by a damped least-squares inverse of the MuJoCo site Jacobian
@@ -288,8 +288,8 @@ class Admittance:
         if not c.any():
             return ff_z, ff_t
         ff_z[c] = -f_plan[c] / self.bush[c, 0]
-        # the planned torque about the hinges' anchor (the ankle, not the sole centre: on HRP-2 15 mm behind and
-        # 10 mm inside it), M_anchor = M_site + (p_site - p_anchor) x F
+        # the planned torque about the hinges' anchor (the ankle, which need not be under the sole centre),
+        # M_anchor = M_site + (p_site - p_anchor) x F
         site = d.site_xpos[self.index.surface_site]
         anchor = np.where((self.hinge >= 0)[:, None], d.xanchor[np.maximum(self.hinge, 0)], site)
         tp = np.einsum("sij,si->sj", R[:, :, :2], Mp + _cross(site - anchor, Fp))
