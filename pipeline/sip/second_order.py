@@ -31,11 +31,12 @@ where the contacts are held (|theta| <= 5e-4 rad), where the exact log3 has a re
 The residual rows are the kernel's, rates included (``contacts.residual_blocks``: the velocity blocks of the constant
 components and, with ``PhaseContacts(fixed_rates=True)``, of the fixed ones).
 
-Model: the ZYX-root robot (all joints 1-DoF revolute or prismatic, nq == nv). Spatial vectors are written at the
-world origin, [linear; angular] as in Pinocchio, so that the recursive Newton-Euler needs no frame changes: joint
-i's motion subspace is ``S_i = [o_i x z_i; z_i]`` (revolute, world axis z_i through o_i) or ``[z_i; 0]``
-(prismatic); ``V_i = V_parent + S_i v_i``, ``A_i = A_parent + S_i a_i + (V_i x S_i) v_i`` with ``A_0 = -g``;
-``f_i = I_i A_i + V_i x* I_i V_i``; ``D_i = S_i . sum of f over i's subtree``.
+Model: the ZYX-root robot (all joints 1-DoF revolute or prismatic, nq == nv). The recursive Newton-Euler runs in
+the joints' own frames (Featherstone's form, :func:`_local_rnea`: constant inertias and motion subspaces, half
+the second-derivative graph of a world-frame form). The frames, velocities and Jacobian columns the other rows
+need are written at the world origin, [linear; angular] as in Pinocchio (:func:`_kinematics`): joint i's motion
+subspace is ``S_i = [o_i x z_i; z_i]`` (revolute, world axis z_i through o_i) or ``[z_i; 0]`` (prismatic), and
+``V_i = V_parent + S_i v_i``.
 """
 
 from __future__ import annotations
@@ -125,36 +126,68 @@ def _vee_skew_part(R):
     return 0.5 * ca.vertcat(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
 
 
-def _rnea_graph(model, q, v, a):
-    """Pinocchio's RNEA as a CasADi SX graph at the world origin (spatial vectors [linear; angular], world frame):
-    ``(D, V, S, oR, op)`` with D (nv,) the generalized forces rnea(q, v, a), V the joints' spatial velocities,
-    S their motion subspaces and oR, op their placements (world), per joint."""
-    nj, nv = model.njoints, model.nv
-    oR, op, S = _kinematics(model, q)
-    V, A, f = [None] * nj, [None] * nj, [None] * nj
-    V[0] = ca.SX.zeros(6)
+def _joint_transform(model, i: int, q):
+    """Joint i's placement in its parent's frame after its motion, (R (3, 3), p (3,)) SX: a child frame point x
+    is R x + p in the parent frame."""
+    jm = model.joints[i]
+    ax, revolute = _AXES[jm.shortname().removeprefix("JointModel")]
+    Mi = model.jointPlacements[i]
+    if revolute:
+        return ca.DM(Mi.rotation) @ _rot(ax, q[jm.idx_v]), ca.DM(Mi.translation)
+    return ca.DM(Mi.rotation), ca.DM(Mi.translation) + ca.DM(Mi.rotation)[:, ax] * q[jm.idx_v]
+
+
+def _local_rnea(model, q, v, a):
+    """Pinocchio's RNEA rnea(q, v, a) (nv,) as a CasADi SX graph in the joints' own frames (Featherstone's form):
+    V_i = X_i V_parent + S_i v_i, A_i = X_i A_parent + S_i a_i + (V_i x S_i) v_i with A_0 = -g, f_i = I_i A_i +
+    V_i x* I_i V_i, D_i = S_i . f_i and f_parent += X_i^* f_i, where X_i (R, p) is the joint's placement in its
+    parent (:func:`_joint_transform`), S_i the constant unit subspace ([0; e_axis] revolute, [e_axis; 0]
+    prismatic) and I_i the body's constant spatial inertia. Why here and not at the world origin: the inertias and
+    subspaces stay constant, so the graph and its second derivatives are about half as large (the world-origin
+    form rotates every inertia, R I R^T)."""
+    nj = model.njoints
+    V, A, f, X, S = [ca.SX.zeros(6)] * nj, [None] * nj, [None] * nj, [None] * nj, [None] * nj
     A[0] = ca.vertcat(-ca.DM(model.gravity.linear), ca.DM.zeros(3))
     for i in range(1, nj):
-        par, iv, R, p = model.parents[i], model.joints[i].idx_v, oR[i], op[i]
-        V[i] = V[par] + S[i] * v[iv]
+        jm = model.joints[i]
+        ax, revolute = _AXES[jm.shortname().removeprefix("JointModel")]
+        R, p = X[i] = _joint_transform(model, i, q)
+        S[i] = ca.DM.zeros(6)
+        S[i][(3 if revolute else 0) + ax] = 1.0
+        par = model.parents[i]
+
+        def motion(m, R=R, p=p):          # parent-frame spatial motion [lin; ang] -> this frame
+            return ca.vertcat(R.T @ (m[:3] + ca.cross(m[3:], p)), R.T @ m[3:])
+
+        V[i] = motion(V[par]) + S[i] * v[jm.idx_v]
         w_, u_ = V[i][3:], V[i][:3]
         VxS = ca.vertcat(ca.cross(w_, S[i][:3]) + ca.cross(u_, S[i][3:]), ca.cross(w_, S[i][3:]))
-        A[i] = A[par] + S[i] * a[iv] + VxS * v[iv]
-        I = model.inertias[i]
-        m, c = float(I.mass), R @ ca.DM(I.lever) + p
-        Ic = R @ ca.DM(I.inertia) @ R.T
-        cx = ca.skew(c)
-        I6 = ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -m * cx), ca.horzcat(m * cx, Ic - m * cx @ cx))
+        A[i] = motion(A[par]) + S[i] * a[jm.idx_v] + VxS * v[jm.idx_v]
+        I6 = ca.DM(model.inertias[i].matrix())
         h = I6 @ V[i]
         f[i] = I6 @ A[i] + ca.vertcat(ca.cross(w_, h[:3]), ca.cross(u_, h[:3]) + ca.cross(w_, h[3:]))
-    D = [None] * nv
+    D = [None] * model.nv
     for i in range(nj - 1, 0, -1):
         D[model.joints[i].idx_v] = ca.dot(S[i], f[i])
         par = model.parents[i]
         if par > 0:
-            f[par] = f[par] + f[i]
-    D = ca.vertcat(*D)
-    return D, V, S, oR, op
+            R, p = X[i]
+            fl = R @ f[i][:3]
+            f[par] = f[par] + ca.vertcat(fl, R @ f[i][3:] + ca.cross(p, fl))
+    return ca.vertcat(*D)
+
+
+def _rnea_graph(model, q, v, a):
+    """Pinocchio's RNEA and the kinematics the other rows need, as CasADi SX graphs: ``(D, V, S, oR, op)`` with D
+    (nv,) the generalized forces rnea(q, v, a) (:func:`_local_rnea`), and per joint, at the world origin (spatial
+    vectors [linear; angular], world frame): V the spatial velocities (V_i = V_parent + S_i v_i), S the motion
+    subspaces and oR, op the placements (:func:`_kinematics`)."""
+    oR, op, S = _kinematics(model, q)
+    V = [None] * model.njoints
+    V[0] = ca.SX.zeros(6)
+    for i in range(1, model.njoints):
+        V[i] = V[model.parents[i]] + S[i] * v[model.joints[i].idx_v]
+    return _local_rnea(model, q, v, a), V, S, oR, op
 
 
 def _residual_graph(contacts, pf, Rf, V, jf, npt: int):
@@ -270,7 +303,7 @@ class SampleHessian:
         self.nv, self.nc, self.nz = nv, nc, 3 * nv + nc
         z = ca.SX.sym("z", self.nz)
         q, v, a, beta = z[:nv], z[nv:2 * nv], z[2 * nv:3 * nv], z[3 * nv:]
-        # ---- kinematics and RNEA at the world origin
+        # ---- kinematics (world origin) and RNEA (joint frames)
         D, V, S, oR, op = _rnea_graph(model, q, v, a)
         # ---- frames: contact points, then surface frames
         pf, Rf, jf = _frame_graph(model, contacts, oR, op)
