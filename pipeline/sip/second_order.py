@@ -258,14 +258,22 @@ def _force_graph(contacts, share: str, q, w, beta, pf: list, npt: int) -> tuple[
 def _torque_graph(model, D, S: list, pf: list, jf: list[int], F: list, vi) -> ca.SX:
     """The actuated joints' torques (SoT order: the DoFs ``vi``) as a CasADi SX graph: D - sum_k J_k^T F_k over
     the contact points, J_k^T F_k = S_a . [F_k; p_k x F_k] for every DoF a supporting point k's body (``S`` the
-    joints' motion subspaces, ``pf``, ``jf`` the points' positions and joints)."""
-    ext = [0] * model.nv
+    joints' motion subspaces, ``pf``, ``jf`` the points' positions and joints). The wrenches [F; p x F] (world
+    origin) are summed per joint and up the tree first, as the RNEA's backward pass does: one product per
+    supporting DoF instead of one per DoF and point."""
+    phi: list = [None] * model.njoints
     for k in range(len(F)):
-        phi = ca.vertcat(F[k], ca.cross(pf[k], F[k]))
-        for s in model.supports[jf[k]]:
-            if s:
-                ext[model.joints[s].idx_v] = ext[model.joints[s].idx_v] + ca.dot(S[s], phi)
-    tau_full = D - ca.vertcat(*[e if isinstance(e, ca.SX) else ca.SX(e) for e in ext])
+        w = ca.vertcat(F[k], ca.cross(pf[k], F[k]))
+        phi[jf[k]] = w if phi[jf[k]] is None else phi[jf[k]] + w
+    ext = [ca.SX(0)] * model.nv
+    for i in range(model.njoints - 1, 0, -1):
+        if phi[i] is None:
+            continue
+        ext[model.joints[i].idx_v] = ca.dot(S[i], phi[i])
+        par = model.parents[i]
+        if par > 0:
+            phi[par] = phi[i] if phi[par] is None else phi[par] + phi[i]
+    tau_full = D - ca.vertcat(*ext)
     return tau_full[[int(i) for i in vi]]
 
 
