@@ -411,18 +411,16 @@ class DynamicsRows:
             b3 = layout.basis(int(j), np.array([0.5]), 3)
             Pa = plan.ctrl[j:j + 4]                                           # (4, nv)
             sl = slice(jj * nq, (jj + 1) * nq)
-            Z = np.zeros((nq, nz, C))
-            for o in range(3):
-                for c in range(4):
-                    Z[:, o * nv + free, c * nf + np.arange(nf)] = b.N[o, :, c][:, None]
+            # z = Z x over the interval's columns [control points (4 nf) | shares (2 nc) | durations (nt)]: the
+            # control-point part is N[o, i, c] on (derivative o, free DoF f) x (point c, f), so its products are
+            # taken on that structure (:meth:`_chained`); the rest, Zr, is dense and narrow
+            Zr = np.zeros((nq, nz, C - 4 * nf))
             for ci in range(nc):
-                Z[:, 3 * nv + ci, 4 * nf + 2 * ci] = lin[sl, 0]
-                Z[:, 3 * nv + ci, 4 * nf + 2 * ci + 1] = lin[sl, 1]
+                Zr[:, 3 * nv + ci, 2 * ci] = lin[sl, 0]
+                Zr[:, 3 * nv + ci, 2 * ci + 1] = lin[sl, 1]
             dX = np.einsum("oicK,cv->oivK", b.dN_dT[..., tl], Pa)             # (3, nq, nv, len(tl))
-            for o in range(3):
-                Z[:, o * nv: (o + 1) * nv, 4 * nf + 2 * nc:] = dX[o]
-            H = np.swapaxes(Z, 1, 2) @ Hz[sl] @ Z                             # (nq, C, C)
-            H = H.sum(axis=0)
+            Zr[:, :3 * nv, 2 * nc:] = dX.transpose(1, 0, 2, 3).reshape(nq, 3 * nv, -1)
+            H = self._chained(Hz[sl], b.N, Zr, free, nv)
             # mixed control point / duration terms of the basis: grad_z l . d2 z / dP dT
             g = gz[sl, :3 * nv].reshape(nq, 3, nv)[:, :, free]                # (nq, 3, nf)
             M = np.einsum("iof,oicK->cfK", g, b.dN_dT[..., tl])               # (4, nf, len(tl))
@@ -437,6 +435,29 @@ class DynamicsRows:
                                              actuated=self.kernels[k].vi, Pa=Pa, b3=b3, d2N_jerk=d2N[jj, 3, 0])
             res.append(H[iu])
         return np.concatenate(res)
+
+    @staticmethod
+    def _chained(Hz: np.ndarray, N: np.ndarray, Zr: np.ndarray, free: np.ndarray, nv: int) -> np.ndarray:
+        """sum_i Z_i^T Hz_i Z_i (C, C) over an interval's nodes i, Z_i = [Zc_i | Zr_i]: Zc_i (nz, 4 nf) the control
+        points' part, N[o, i, c] at row o nv + free[f] and column c nf + f (o = 0, 1, 2: q, v, a), Zr_i (nz, r)
+        dense. ``Hz`` (nq, nz, nz), ``N`` (3, nq, 4) the basis and its first two derivatives at the nodes, ``Zr``
+        (nq, nz, r), ``free`` (nf,) the free DoFs' v indices. Why not Z^T Hz Z densely: Zc has one nonzero per
+        row and column block, and the dense product costs nf times more (C ~ 4 nf)."""
+        nq, nz, r = Zr.shape
+        nf = free.size
+        rows = (np.arange(3)[:, None] * nv + free[None, :]).ravel()          # (3 nf,) the (o, f) rows of z
+        Hf = Hz[:, rows][:, :, rows].reshape(nq, 3, nf, 3, nf)
+        Y = Hz @ Zr                                                           # (nq, nz, r)
+        Yf = Y[:, rows].reshape(nq, 3, nf, r)
+        H = np.empty((4 * nf + r, 4 * nf + r))
+        # the two N first (a (3, 4, 3, 4, nq) product), then Hf: the order np.einsum_path finds, fixed here (its
+        # search per call costs more than the product)
+        H[:4 * nf, :4 * nf] = np.einsum("oic,iofpg,pid->cfdg", N, Hf, N,
+                                        optimize=["einsum_path", (0, 2), (0, 1)]).reshape(4 * nf, 4 * nf)
+        H[:4 * nf, 4 * nf:] = np.einsum("oic,iofr->cfr", N, Yf).reshape(4 * nf, r)
+        H[4 * nf:, :4 * nf] = H[:4 * nf, 4 * nf:].T
+        H[4 * nf:, 4 * nf:] = np.einsum("izr,izs->rs", Zr, Y)
+        return H
 
     def _kernel_rows(self, k: int, ev, x: np.ndarray, g: np.ndarray, jac_parts: list) -> None:
         """Phase k's torque, friction and contact rows from its kernel evaluation ``ev`` at the Lobatto nodes:
