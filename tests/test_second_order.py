@@ -85,6 +85,32 @@ def test_mirror_matches_the_kernel_and_its_hessian_its_jacobians(sitting, phase,
     assert np.abs(H - Hfd).max() <= 1e-6 * scale, np.abs(H - Hfd).max() / scale
 
 
+def test_point_hessian_closed_form_matches_casadi_on_every_joint(sitting):
+    """PointHessian's closed form (n x z_i) . u_k against CasADi's second derivatives of n . p(q) on the mirror's
+    kinematics, for a point on every joint (the waist's prismatic and revolute root included), at random
+    postures; a planted error in one entry is seen."""
+    import casadi as ca
+
+    from pipeline.sip.second_order import PointHessian, _kinematics
+
+    _, _, kernels = sitting
+    model = kernels[0].model
+    ph = PointHessian(model)
+    q, r, n = ca.SX.sym("q", model.nv), ca.SX.sym("r", 3), ca.SX.sym("n", 3)
+    oR, op, _ = _kinematics(model, q)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for j in range(1, model.njoints):
+        ref = ca.Function("ref", [q, r, n], [ca.hessian(ca.dot(n, op[j] + oR[j] @ r), q)[0]])
+        qq, rr, nn = rng.uniform(-0.5, 0.5, model.nv), rng.normal(size=3) * 0.1, rng.normal(size=3)
+        H, H_ref = ph(j, qq, rr, nn), np.asarray(ref(qq, rr, nn))
+        worst = max(worst, float(np.max(np.abs(H - H_ref))))
+    assert worst < 1e-12
+    H[-1, -2] += 1e-6
+    assert np.max(np.abs(H - H_ref)) > 1e-7
+    assert not ph(0, qq, rr, nn).any()
+
+
 def test_orientation_series_matches_log3_near_the_identity(sitting):
     """Within the contact tolerance of the held orientation (5e-4 rad) the mirror's residual is log3's to 1e-12."""
     from pipeline.sip.second_order import SampleHessian

@@ -183,13 +183,17 @@ class _CollisionFamily:
         g_tau, d_tt = self._argmin_derivatives(plan, layout, [items[i] for i in moving], h)
         argmin = dict(zip(moving, zip(g_tau, d_tt)))
         core = self.collision.core_hessian
+        at = {}                                          # the bases at the items' times, one evaluation per interval
+        for j in np.unique([items[i].interval for i in sel]):
+            mine = [i for i in sel if items[i].interval == j]
+            at.update(zip(mine, self.chain.bases_at(plan, layout, int(j), np.array([items[i].tau for i in mine]))))
         rows, cols, vals = [], [], []
         for i in sel:
             it = items[i]
             idx, H, g = self.chain.point_hessian(
                 plan, layout, it.interval, it.tau,
                 lambda q: core(q, it.prim, it.witness_a, it.witness_b, it.normal, self._point_hessian), w1[i],
-                it.gq, it.mask)
+                it.gq, it.mask, at=at[i])
             H += w2[i] * np.outer(g, g)
             if i in argmin and argmin[i][0] is not None:
                 gt, dtt = argmin[i]

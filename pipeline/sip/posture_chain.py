@@ -50,33 +50,46 @@ class PostureChain:
         major), then the durations ``tl``; ``b`` the basis at (interval, tau), ``Pc`` its 4 control points."""
         return np.concatenate([np.outer(b.N[0, 0], gq[dofs]).ravel(), (gq @ (Pc.T @ b.dN_dT[0, 0]))[tl]])
 
-    def point_hessian(self, plan, layout, j, tau, hessian_q, weight, gq, sup):
+    def point_hessian(self, plan, layout, j, tau, hessian_q, weight, gq, sup, *, at=None):
         """Hessian in x of ``weight * s(q(x))`` for a function s of the posture q = q(interval j, tau) = N(T) P:
         its curvature in q (``hessian_q(q)``, (nv, nv)) through dq/dx, the mixed control point / duration terms
         (dN/dT) and the basis' curvature in the durations, both through ``gq`` = ds/dq (nv,) (before ``weight``);
-        ``sup``: the supporting DoFs (a mask over the free DoFs). Returns ``(idx, H, g)``: the x indices
-        (supporting control points, then the neighbouring phases' durations), the dense block and ds/dx in that
-        order."""
+        ``sup``: the supporting DoFs (a mask over the free DoFs); ``at``: the basis there, one item of
+        :meth:`bases_at` (computed here if None). Returns ``(idx, H, g)``: the x indices (supporting control
+        points, then the neighbouring phases' durations), the dense block and ds/dx in that order."""
         free = self.vars.free_dofs
         tl = self.local_durations(j // self.m)
         dofs = free[sup[:free.size]]
-        b = layout.basis(j, np.array([tau]), 0)
-        Pc = plan.ctrl[b.ctrl]
-        Hq = hessian_q(b.N[0, 0] @ Pc)
-        L = 4 * dofs.size + len(tl)
-        Z = np.zeros((self.nv, L))
-        for c in range(4):
-            Z[dofs, c * dofs.size + np.arange(dofs.size)] = b.N[0, 0][c]
-        Z[:, 4 * dofs.size:] = Pc.T @ b.dN_dT[0, 0][:, tl]
-        g = self.x_gradient(b, Pc, gq, dofs, tl)
-        H = weight * (Z.T @ Hq @ Z)
+        N, dN, d2N, Pc = at if at is not None else self.bases_at(plan, layout, j, np.array([tau]))[0]
+        Hq = hessian_q(N @ Pc)
+        nd = dofs.size
+        g = np.concatenate([np.outer(N, gq[dofs]).ravel(), (gq @ (Pc.T @ dN))[tl]])
+        # Z = dq/dx: N[c] on (dof, c nd + dof), then Pc^T dN/dT on the durations; Z^T Hq Z on that structure
+        Hd = Hq[np.ix_(dofs, dofs)]
+        Zt = Pc.T @ dN[:, tl]                                                 # (nv, nt)
+        HZt = Hq[dofs] @ Zt                                                   # (nd, nt)
+        L = 4 * nd + len(tl)
+        H = np.empty((L, L))
+        H[:4 * nd, :4 * nd] = weight * np.kron(np.outer(N, N), Hd)
+        H[:4 * nd, 4 * nd:] = weight * (N[:, None, None] * HZt[None]).reshape(4 * nd, -1)
+        H[4 * nd:, :4 * nd] = H[:4 * nd, 4 * nd:].T
+        H[4 * nd:, 4 * nd:] = weight * (Zt.T @ Hq @ Zt)
         # q = N(T) P: grad_q s . d2q/dP dT (mixed) and . d2q/dT2 (the basis' curvature in the durations)
-        M = weight * (b.dN_dT[0, 0][:, tl][:, None, :] * gq[dofs][None, :, None]).reshape(4 * dofs.size, -1)
-        H[:4 * dofs.size, 4 * dofs.size:] += M
-        H[4 * dofs.size:, :4 * dofs.size] += M.T
-        d2N = self.basis_duration_hessian(plan.durations, [j], tl, np.array([tau]), 0)[0, 0, 0]
-        H[4 * dofs.size:, 4 * dofs.size:] += weight * np.einsum("cKL,cv,v->KL", d2N, Pc, gq)
+        M = weight * (dN[:, tl][:, None, :] * gq[dofs][None, :, None]).reshape(4 * nd, -1)
+        H[:4 * nd, 4 * nd:] += M
+        H[4 * nd:, :4 * nd] += M.T
+        H[4 * nd:, 4 * nd:] += weight * np.einsum("cKL,cv,v->KL", d2N, Pc, gq)
         return self.point_hessian_indices(j, sup), H, g
+
+    def bases_at(self, plan, layout, j: int, taus: np.ndarray) -> list:
+        """Per normalized time of ``taus`` in interval j, what :meth:`point_hessian` needs there: the basis values
+        N (4,), dN/dT (4, K), d2N/dT2 over the local durations (4, nt, nt) and the 4 control points (4, nv); one
+        basis evaluation for all of them (the collision rows ask for hundreds per iterate)."""
+        tl = self.local_durations(j // self.m)
+        b = layout.basis(j, taus, 0)
+        d2N = self.basis_duration_hessian(plan.durations, [j], tl, taus, 0)[0, 0]      # (n, 4, nt, nt)
+        Pc = plan.ctrl[b.ctrl]
+        return [(b.N[0, i], b.dN_dT[0, i], d2N[i], Pc) for i in range(len(taus))]
 
     def point_hessian_indices(self, j: int, sup) -> np.ndarray:
         """The x indices of :meth:`point_hessian`'s block for interval ``j`` and supporting DoFs ``sup``."""

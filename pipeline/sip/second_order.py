@@ -85,23 +85,64 @@ def _kinematics(model, q):
 class PointHessian:
     """Second derivatives of a point fixed in a joint's frame, projected on a direction: the Hessian in q of
     ``n . p(q)`` with ``p = o_j(q) + R_j(q) r`` (r in joint j's frame): the fixed-point part of a distance's curvature
-    (:meth:`pipeline.collision.distance.CollisionModel.core_hessian`) and the region rows'. One small CasADi function
-    per
-    joint."""
+    (:meth:`pipeline.collision.distance.CollisionModel.core_hessian`) and the region rows'.
+
+    Closed form over the joints s of j's support (root first), each with world axis z_s through o_s: the point's
+    velocity column is u_s = z_s x (p - o_s) (revolute) or z_s (prismatic), and a revolute joint i turns every
+    column below it, d u_k / d q_i = z_i x u_k for i at or above k (a prismatic one moves none), so
+
+        H[i, k] = H[k, i] = n . (z_i x u_k) = (n x z_i) . u_k    (i at or above k; revolute i, else 0).
+
+    Why not CasADi, as the kernel's mirror: one such Hessian is asked for per point and collision row, and a
+    CasADi call costs more than this closed form (``tests/test_second_order.py`` checks it against CasADi's).
+    """
 
     def __init__(self, model):
-        self.model = model
-        q, r, n = ca.SX.sym("q", model.nv), ca.SX.sym("r", 3), ca.SX.sym("n", 3)
-        oR, op, _ = _kinematics(model, q)
-        self._fns = [None] + [ca.Function(f"point_hessian_{j}", [q, r, n],
-                                          [ca.hessian(ca.dot(n, op[j] + oR[j] @ r), q)[0]])
-                              for j in range(1, model.njoints)]
+        import pinocchio as pin
+
+        self.model, self._data = model, model.createData()
+        self._jacobians = pin.computeJointJacobians
+        self._key: bytes | None = None
+        self._support: dict[int, np.ndarray] = {}
+        self._flat: dict[int, np.ndarray] = {}       # flat (nv, nv) indices of the support's block
+        self._upper: dict[int, np.ndarray] = {}      # its upper triangle (i at or above k)
+        for j in range(1, model.njoints):
+            joints = [int(s) for s in model.supports[j] if s > 0]
+            if any(model.joints[s].shortname().removeprefix("JointModel") not in _AXES or model.joints[s].nv != 1
+                   for s in joints):
+                raise ValueError(f"point Hessians need 1-DoF revolute/prismatic joints on joint {j}'s support")
+            iv = self._support[j] = np.array([model.joints[s].idx_v for s in joints])   # root first
+            self._flat[j] = (iv[:, None] * model.nv + iv[None, :]).ravel()
+            self._upper[j] = np.triu(np.ones((iv.size, iv.size), dtype=bool))
 
     def __call__(self, joint: int, q: np.ndarray, r: np.ndarray, n: np.ndarray) -> np.ndarray:
         """(nv, nv) Hessian of n . p at q for the point r of joint ``joint`` (0, the world: zero)."""
+        H = np.zeros((self.model.nv, self.model.nv))
         if joint == 0:
-            return np.zeros((self.model.nv, self.model.nv))
-        return np.asarray(self._fns[joint](q, r, n))
+            return H
+        q = np.asarray(q, dtype=float)
+        key = q.tobytes()
+        if key != self._key:                       # the same posture is asked for by both bodies of a pair
+            self._jacobians(self.model, self._data, q)
+            self._key = key
+        iv = self._support[joint]
+        # the world Jacobian's columns: [v_s; w_s] at the world origin, w_s = z_s (revolute) or 0 (prismatic),
+        # so the point's column is u_s = v_s + w_s x p and n x z_s is n x w_s
+        J = self._data.J[:, iv].T                                             # (L, 6)
+        M_j = self._data.oMi[int(joint)]
+        p = M_j.rotation @ np.asarray(r, dtype=float) + M_j.translation
+        w = J[:, 3:]
+        u = J[:, :3] + _cross(w, np.broadcast_to(p, w.shape))                 # (L, 3)
+        A = _cross(np.broadcast_to(np.asarray(n, dtype=float), w.shape), w)   # (L, 3)
+        P = A @ u.T                                                           # [i, k], valid for i at or above k
+        H.flat[self._flat[joint]] = np.where(self._upper[joint], P, P.T).ravel()
+        return H
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a x b of two (k, 3) arrays (np.cross's axis handling costs more than the product at this size)."""
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
 
 
 def _spd_solve(A, b):
