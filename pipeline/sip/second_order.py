@@ -13,14 +13,14 @@ outputs,
 of z are the share coefficients of :attr:`~pipeline.model.dynamics.DynamicsKernel.share`). The quadratic functions of
 them (the friction rows, quadratic in Ff; the cost |tau|^2) are reduced to it by the chain rule in
 :mod:`pipeline.sip.problem`: Hess phi(Ff(z)) = J_Ff^T (Hess phi) J_Ff + Hess (grad phi . Ff), with the first derivatives
-from the kernel. (Differentiating them here instead triples the expression: 3.1 M instructions
-against 1.07 M for this functional on a two-feet phase of HRP-2, 13.6 against 3.3 ms per sample.)
+from the kernel (differentiating them here instead makes the expression about three times larger,
+docs/decisions.md).
 
-Why CasADi here and not Pinocchio: the PyPI Pinocchio has no ``pinocchio.casadi`` and its second-order
-algorithms cover the RNEA alone, not the contact-force distribution of Appendix A that every torque and friction
-row goes through. So the sample-level functions are written once more, in CasADi SX, from the same Pinocchio
-model (joint placements, axes, inertias, frames) and the same :class:`~pipeline.model.contact.PhaseContacts`, and CasADi
-differentiates them twice. The values, Jacobians and therefore the NLP stay those of the Pinocchio kernel; this
+Why CasADi here and not Pinocchio: the PyPI Pinocchio has no ``pinocchio.casadi``, its Python bindings expose no
+second-order algorithm, and those of its C++ cover the RNEA alone, not the contact-force distribution of Appendix A
+that every torque and friction row goes through. So the sample-level functions are written once more, in CasADi
+SX, from the same Pinocchio model (joint placements, axes, inertias, frames) and the same
+:class:`~pipeline.model.contact.PhaseContacts`, and CasADi differentiates them twice. The values, Jacobians and therefore the NLP stay those of the Pinocchio kernel; this
 mirror only supplies curvature, and ``tests/test_second_order.py`` checks it against the kernel: values and
 first derivatives to round-off, Hessians against finite differences of the kernel's exact Jacobians.
 
