@@ -21,8 +21,9 @@ second-order algorithm, and those of its C++ cover the RNEA alone, not the conta
 that every torque and friction row goes through. So the sample-level functions are written once more, in CasADi
 SX, from the same Pinocchio model (joint placements, axes, inertias, frames) and the same
 :class:`~pipeline.model.contact.PhaseContacts`, and CasADi differentiates them twice. The values, Jacobians and
-therefore the NLP stay those of the Pinocchio kernel; this mirror only supplies curvature, and ``tests/test_second_order.py`` checks it against the kernel: values and
-first derivatives to round-off, Hessians against finite differences of the kernel's exact Jacobians.
+therefore the NLP stay those of the Pinocchio kernel; this mirror only supplies curvature, and
+``tests/test_second_order.py`` checks it against the kernel: values and first derivatives to round-off, Hessians
+against finite differences of the kernel's exact Jacobians.
 
 One approximation, on purpose: the orientation residual ``log3(R_t^T R)`` is taken as ``(1 + |w|^2 / 6) w`` with
 ``w = vee(R_t^T R - R^T R_t) / 2`` (= sin(theta) n): the series of log3 to third order, smooth at the identity
