@@ -229,14 +229,18 @@ def test_linear_load_transfer_keeps_the_total_weight_and_the_shares_linear(shift
 
 
 def test_free_load_transfer_has_no_rows(shift):
-    """``sip.load_transfer: free`` (the paper's free beta per phase): no load_transfer rows."""
+    """``sip.load_transfer: free`` (the paper's free beta per phase): no load_transfer rows; the forces may jump at
+    a boundary, so the torque and friction rows there are both phases' (continuous: once), the others the same."""
     from pipeline.sip.problem import SipProblem
 
     sc, robot, plan, prob = shift
     assert prob.family_sizes()["load_transfer"] > 0
     free = SipProblem(_with_sip(sc, load_transfer="free"), robot, plan)
-    assert "load_transfer" not in free.family_sizes()
-    assert free.m == prob.m - prob.family_sizes()["load_transfer"]
+    f, c = free.family_sizes(), prob.family_sizes()
+    assert "load_transfer" not in f
+    assert f["torque"] > c["torque"] and f["friction"] > c["friction"]
+    assert {k: v for k, v in f.items() if k not in ("torque", "friction")} == {
+        k: v for k, v in c.items() if k not in ("torque", "friction", "load_transfer")}
 
 
 @pytest.mark.parametrize("text, names", [

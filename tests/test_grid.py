@@ -32,7 +32,8 @@ def grid_problem():
 
 
 def test_grid_rows_are_the_constraints_at_the_knots(grid_problem):
-    """Per phase, torque, friction and contact rows at its m + 1 knots (no Bernstein coefficients); collision
+    """Per phase, torque, friction and contact rows at its m + 1 knots (no Bernstein coefficients; a row at a phase
+    boundary that both phases have, once); collision
     rows are the distances at the knots (no interval minima) bounded by the margin itself; no
     approximation remainder (no polynomial is bounded)."""
     from pipeline.sip.problem import COLLISION_SCALE
@@ -42,11 +43,11 @@ def test_grid_rows_are_the_constraints_at_the_knots(grid_problem):
     sizes = prob.family_sizes()
     assert "collision_knot" not in sizes and prob.col_interval.size == 0
     assert sizes["collision"] == prob.knot_interval.size > 0
-    per_phase = {"torque": [30] * sc.num_phases,
-                 "friction": [len(k.friction_rows) for k in prob.kernels],
-                 "contact": [len(k.contact_rows) for k in prob.kernels]}
-    for fam, widths in per_phase.items():
-        assert sizes[fam] == sum(w * (m + 1) for w in widths), fam
+    assert sc.sip.load_transfer != "free"          # forces continuous: a boundary's rows are both phases'
+    for fam in ("torque", "friction", "contact"):
+        labels = [getattr(k, f"{fam}_rows") for k in prob.kernels]
+        shared = [0] + [len(set(a) & set(b)) for a, b in zip(labels, labels[1:])]   # counted once, at the end
+        assert sizes[fam] == sum(len(w) * (m + 1) - s for w, s in zip(labels, shared)), fam
     col = slice(prob.knot_first, prob.knot_first + prob.knot_interval.size)
     np.testing.assert_allclose(prob.g_lb[col], sc.collision.margin * COLLISION_SCALE)
     # the knots: every interval start of a pair's non-transition run, and the run's end

@@ -164,10 +164,11 @@ def test_sip_exact_hessian_matches_finite_differences_of_the_lagrangian_gradient
 
     cols = np.concatenate([rng.choice(free, 60, replace=False), prob.vars.durations])
     cols = np.unique(cols[np.isin(cols, free)])
+    step = 1e-5    # the gradient's entries reach ~6e3: its round-off over 2 h is ~1e-6 at h = 1e-6, 1e-7 at 1e-5
     for i in cols:
         e = np.zeros(prob.n)
-        e[i] = 1e-6
-        col = (grad_lagrangian(x + e) - grad_lagrangian(x - e)) / 2e-6
+        e[i] = step
+        col = (grad_lagrangian(x + e) - grad_lagrangian(x - e)) / (2 * step)
         scale = max(1.0, np.abs(col).max())
         np.testing.assert_allclose(H[free, i], col[free], rtol=0, atol=1e-6 * scale,
                                    err_msg=f"Hessian column {i}")

@@ -77,6 +77,44 @@ def test_jacobian_and_gradient_match_finite_differences(shift_weight, contact_fo
     assert_jacobian_close(prob.gradient(x)[cols], gfd, rtol=1e-6, atol=1e-8, name="cost gradient")
 
 
+@pytest.mark.parametrize("load_transfer", ["continuous", "free"])
+def test_no_two_kernel_rows_are_the_same_function_at_a_phase_boundary(shift_weight, load_transfer):
+    """The torque, friction and contact rows at a phase boundary exist once: no two of them have the same value
+    and the same Jacobian in the free variables at a perturbed plan (identical rows make the Jacobian
+    rank-deficient). With ``load_transfer: free`` the forces jump at a boundary, so both phases' torque rows of the
+    legs are kept there, and differ; a held contact's residual rows are shared either way."""
+    import dataclasses
+
+    from pipeline.sip.problem import SipOptions, SipProblem
+
+    from pipeline.initial.guess import initial_plan
+
+    sc, robot, plan = shift_weight
+    if load_transfer != sc.sip.load_transfer:
+        sc = dataclasses.replace(sc, sip=dataclasses.replace(sc.sip, load_transfer=load_transfer))
+        plan = initial_plan(robot, sc, progress=lambda s: None).plan
+    prob = SipProblem(sc, robot, plan, SipOptions(hessian="lbfgs"))
+    free = prob.x_lb < prob.x_ub
+    x = prob.pack(plan) + 1e-3 * np.random.default_rng(1).normal(size=prob.n) * free
+    g = prob.constraints(x)
+    r, c = prob.jacobian_structure()
+    J = sp.csr_matrix((prob.jacobian_values(x), (r, c)), shape=(prob.m, prob.n)).toarray()[:, free]
+    kernel_rows = np.concatenate([np.arange(a, b) for f, a, b in _family_ranges(prob)
+                                  if f in ("torque", "friction", "contact")])
+    seen = {}
+    scale = np.abs(J).max(axis=1)
+    for i in kernel_rows[scale[kernel_rows] > 1e-9]:                    # (not the constants: the start is fixed)
+        key = (round(float(g[i]), 10), float(f"{scale[i]:.8e}"), tuple(np.round(J[i] / scale[i], 8)))
+        assert key not in seen, (prob.describe_row(seen.get(key, i)), prob.describe_row(i))
+        seen[key] = i
+    nq = prob.dynamics.map_ineq.shape[0]
+    leg = list(prob.kernels[1].torque_rows).index("LLEG_JOINT3") * nq     # the stance knee: the forces act on it
+    first, last = prob.dynamics.blocks[("torque", 1)].rows[0, leg], prob.dynamics.blocks[("torque", 0)].rows[-1, leg]
+    assert (first >= 0) == (load_transfer == "free")
+    if load_transfer == "free":
+        assert abs(g[first] - g[last]) > 1e-6                  # the force jump shows in its torque
+
+
 def _family_ranges(prob):
     bounds = [(info[0], info[4]) for info in prob._row_info] + [("end", prob.m)]
     return [(f, a, b) for (f, a), (_, b) in zip(bounds[:-1], bounds[1:])]

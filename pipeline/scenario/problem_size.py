@@ -15,7 +15,11 @@ component; in the tolerance form two, its position and its rate, bounded by ``co
 ``contact_velocity_limit``, a constant component held about a variable of its own) and
 t_k = |{k-1, k, k+1} ∩ [0, K)| local durations. ``kept(L, q)`` is the number of rows of a family
 with L labels and q coefficients per interval: L (q + (m - 1)(q - 1)) if q > 1 (the first coefficient of every
-interval but a phase's first is the previous one's last and is left out), L m if q = 1.
+interval but a phase's first is the previous one's last and is left out), L m if q = 1. For phase k > 0 the rows
+shared with phase k - 1's end are left out too (``DynamicsRows._shared_at_start``): with q > 1, the nj torque
+rows and kf per point of the contacts held across the boundary (``sip.load_transfer`` continuous or linear; with
+``free`` only the torques of the joints that move no contact point of either phase), and r_c per held contact c
+(the tolerance form and the grid).
 
 - variables N = (J + 3) nf + sum_k 2 nc_k + K + H_c (control points, beta at both ends of each phase, durations,
   and in the tolerance form H_c hold variables: one per constant component of each contact life);
@@ -368,26 +372,34 @@ def _kernel_rows(scenario, rc: _RobotCounts, d: _Dims, rows: dict, nnz: dict) ->
     K, m, nq, nj, nv, nf, kf = d.K, d.m, d.nq, d.nj, d.nv, d.nf, d.kf
     share_variables = blocks = block_entries = kernel = node_hessians = largest_phase_rows = 0
     sets = set()
+    gamma = scenario.sip.load_transfer != "free"          # share "gamma": the forces are continuous in time
     for k in range(K):
         contacts = scenario.phase_contacts(k)
+        before = {c.name for c in scenario.phase_contacts(k - 1)} if k > 0 else set()
         nc = len(contacts)
         npt = sum(len(c.points) for c in contacts)
         res = sum(d.residuals(c) for c in contacts)
         t = len([p for p in (k - 1, k, k + 1) if 0 <= p < K])
         C = 4 * nf + 2 * nc + t
         share_variables += 2 * nc
-        for fam, labels, q in (("torque", nj, d.q_ineq), ("friction", kf * npt, d.q_ineq)):
-            r = _kept(labels, q, m)
+        held_points = sum(len(c.points) for c in contacts if c.name in before)
+        # share "beta": only the torques of the joints that move no contact point of either phase are shared
+        moved = {j for c in contacts + (scenario.phase_contacts(k - 1) if k > 0 else ())
+                 for j in rc.link_support[robot_info(scenario.robot).surfaces[c.surface].link]}
+        for fam, labels, q, shared in (("torque", nj, d.q_ineq, (nj if gamma else nj - len(moved)) if k > 0 else 0),
+                                       ("friction", kf * npt, d.q_ineq, kf * held_points if gamma else 0)):
+            r = _kept(labels, q, m) - (shared if q > 1 else 0)
             rows[fam] += r
             nnz[fam] += r * C
             blocks += m * labels * q * C
         for c in contacts:
-            r = _kept(d.residuals(c), d.q_contact, m)
+            shared = c.name in before and d.q_contact > 1 and (d.rates or not d.is_sip)     # the Bernstein map's
+            r = _kept(d.residuals(c), d.q_contact, m) - (d.residuals(c) if shared else 0)    # first coefficient
             rows["contact"] += r
             link = robot_info(scenario.robot).surfaces[c.surface].link
             nnz["contact"] += r * (4 * d.free_support(rc.link_support[link]) + t)
             if d.rates:                                 # the held rows' hold variable
-                nnz["contact"] += _kept(len(c.constant), d.q_contact, m)
+                nnz["contact"] += _kept(len(c.constant), d.q_contact, m) - (len(c.constant) if shared else 0)
         blocks += m * res * d.q_contact * C
         block_entries += m * C * (C + 1) // 2
         samples = m * nq

@@ -14,7 +14,9 @@ kernel's second derivatives from its CasADi mirror, :mod:`pipeline.sip.second_or
   The first coefficient of an interval is the value at its start and the last the value at its end; inside a
   phase the C2 spline makes them the same function of x for consecutive intervals, so the first coefficient of
   every interval but a phase's first is left out (identical rows make the Jacobian rank-deficient and their
-  multipliers undetermined);
+  multipliers undetermined), and so is that of a phase's first interval for the rows that are the same function
+  at the previous phase's end (:meth:`DynamicsRows._shared_at_start`: the spline is C2 across the boundary too,
+  and with continuous forces every torque row and a held contact's friction and residual rows are shared);
 - ``contact`` (continuous equalities, §5.2.3), in one of two forms (``SipOptions.contact_form``):
 
   * ``"equality"`` (the paper's): the monomial coefficients 0..Ne of every contact residual vanish. With the
@@ -208,7 +210,9 @@ class DynamicsRows:
                     continue
                 keep = np.ones((m, R), dtype=bool)
                 if ncoef > 1:          # the first Bernstein coefficient of interval j > 0 is the value at its start,
-                    keep[1:, np.arange(R) % ncoef == 0] = False   # = the last one of interval j - 1 (C2 spline)
+                    first = np.arange(R) % ncoef == 0             # = the last one of interval j - 1 (C2 spline)
+                    keep[1:, first] = False
+                    keep[0, first & np.repeat(self._shared_at_start(k, fam, labels), ncoef)] = False
                 rows = np.full((m, R), -1)
                 rows[keep] = self.m_rows + np.arange(int(keep.sum()))
                 extra = hcols if fam == "contact" else np.zeros(0, dtype=int)
@@ -223,6 +227,40 @@ class DynamicsRows:
                 self._rows_ub.append(np.tile(np.repeat(hi_, ncoef), m)[keep.ravel()])
                 self._row_info.append((fam, k, tuple(labels), ncoef, self.m_rows))
                 self.m_rows += int(keep.sum())
+
+    def _shared_at_start(self, k: int, fam: str, labels) -> np.ndarray:
+        """(len(labels),) bool: the rows of family ``fam`` whose value at phase k's start is a row of phase k - 1's
+        end already, the same function of the free variables (module docstring), so that the first coefficient of
+        phase k's first interval is left out. The spline is C2 across the boundary, so q, v, a are shared; a
+        held contact's residual rows (position and rate) are then the same, with the Bernstein map (whose first
+        and last coefficients are the values at the ends; not the equality form's monomial one). With share
+        "gamma" (``sip.load_transfer`` continuous or linear) the forces are too: a contact created or released
+        at the boundary has zero weight there and drops out of the distribution exactly, the others' weights are
+        linked across it (the ``load_transfer`` rows), so every torque row and a held contact's friction rows
+        are the same (Gamma F / gamma_c included); with share "beta" (the paper's, forces may jump) only the torque
+        rows of the joints that move no contact point of either phase (the RNEA's alone). Why: identical rows
+        make the Jacobian rank-deficient where they are active and split their multiplier arbitrarily."""
+        if k == 0:
+            return np.zeros(len(labels), dtype=bool)
+        kern, prev = self.kernels[k], self.kernels[k - 1]
+        before = set(getattr(prev, f"{fam}_rows"))
+        shared = np.array([lab in before for lab in labels], dtype=bool)
+        if fam == "contact":
+            return shared & (self.map_contact is self.map_ineq)
+        if kern.share == "gamma":
+            return shared
+        if fam == "friction":
+            return np.zeros(len(labels), dtype=bool)
+        # share "beta": the forces may jump, but a joint that moves no contact point of either phase has the
+        # torque D_j of the RNEA alone on both sides
+        from pipeline.model.dynamics import _support_mask
+
+        model = self.robot.model
+        moved = np.zeros(model.nv, dtype=bool)
+        for kk in (kern, prev):
+            for c in kk.contacts.contacts:
+                moved |= _support_mask(model, model.frames[self.robot.frame_id(c.frame)].parentJoint).astype(bool)
+        return ~moved[kern.vi]
 
     def _contact_tolerances(self, kern) -> np.ndarray:
         """(r,) the ``contact`` rows' bounds of phase kernel ``kern`` before scaling: ``contact_tol`` [m, rad] for a
