@@ -248,10 +248,14 @@ def _plan_solver(ctx: StageContext, discretization: str, robot: RobotModel, init
                                    contact_tol=opts.contact_tol), start=resumed)
     warm = None
     if start_from is not None:
-        warm = WarmStart.load(start_from.with_name(MULTIPLIERS.get(start_from.name, "multipliers.npz")),
-                              solver.problem.n, solver.problem.m, producer=made_by)
+        lam_file = start_from.with_name(MULTIPLIERS.get(start_from.name, "multipliers.npz"))
+        warm = WarmStart.load(lam_file, solver.problem.n, solver.problem.m, producer=made_by)
         print(f"[optimize] {'resuming' if opts.resume else 'warm start'} from {start_from}"
               + (" and its multipliers (no warm-up)" if warm is not None and opts.hessian == "exact" else ""))
+        if warm is None and lam_file.exists():
+            print(f"[optimize] {lam_file.name} is for a problem of another size (another scenario or version of "
+                  f"the rows; this one: {solver.problem.n} variables, {solver.problem.m} rows): not used, the "
+                  "run starts as from an initial plan")
     return solver, warm
 
 

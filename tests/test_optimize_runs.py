@@ -205,6 +205,23 @@ def test_resuming_a_converged_plan_ends_at_once_from_its_multipliers(two_solves,
     assert after["objective"]["total"] == pytest.approx(before["objective"]["total"], rel=1e-6)
 
 
+def test_resuming_with_multipliers_of_another_size_says_so(two_solves, tmp_path):
+    """Multipliers saved for a problem of another size (another version of the rows) are not used, and the stage
+    says so instead of starting quietly without them."""
+    import numpy as np
+
+    from pipeline.sip.solve import WarmStart
+
+    runs = _copy_runs(two_solves[0], tmp_path / "runs")
+    out = _optimize_dir(runs)
+    for name in ("multipliers.npz", "checkpoint_multipliers.npz"):
+        lam = np.load(out / name)
+        WarmStart(lam["lam_g"][:-1], lam["lam_x"]).save(out / name)
+    res = run_cli(["optimize", SCENARIO, "--runs-dir", runs, "--resume", "--max-iter", "1"])
+    assert "and its multipliers" not in res.stdout
+    assert "checkpoint_multipliers.npz is for a problem of another size" in res.stdout, res.stdout
+
+
 def test_warm_start_of_a_variant_and_its_bad_inputs(two_solves, tmp_path):
     """``--warm-start DIR`` starts a variant of the scenario (the right foot put back 2 cm ahead: same phases and
     size) from the converged plan and its multipliers, and converges; a missing plan is a one-line error, and
