@@ -367,6 +367,37 @@ def test_distance_bounds_are_below_fcl_at_random_configurations(robot):
     assert np.median(D - lb) < 0.05                     # and useful
 
 
+def test_distance_bounds_on_a_ball_are_below_fcl_and_within_half_a_piece(robot):
+    """Against a sphere body (tests/scenarios/shift_weight_ball.yaml) the prefilter's bounds never exceed python-fcl's
+    distances and, the point-sphere distance being exact, fall short of them by at most half a capsule piece."""
+    from pathlib import Path
+
+    from pipeline.collision.fcl_distance import FclDistance
+
+    sc = load_scenario(Path(__file__).resolve().parent / "scenarios" / "shift_weight_ball.yaml")
+    fd = FclDistance(robot.spec, sc)
+    bounds = DistanceBounds(robot.spec, sc, fd.link_names)
+    cols = [k for k, (a, b) in enumerate(bounds.pairs) if b == "ball"]
+    half_piece = max(0.5 * c.length / bounds.pieces for c in robot.spec.capsules
+                     if c.body in {bounds.pairs[k][0] for k in cols})
+    rng = np.random.default_rng(4)
+    data = robot.model.createData()
+    H, D = [], []
+    for _ in range(30):
+        q = robot.half_sitting()
+        q[robot.q_index] = np.clip(q[robot.q_index] + rng.uniform(-0.6, 0.6, robot.q_index.size), robot.lower,
+                                   robot.upper)
+        q[0], q[1], q[2] = rng.uniform(0.0, 0.45), rng.uniform(-0.15, 0.25), q[2] - rng.uniform(0.0, 0.45)
+        pin.framesForwardKinematics(robot.model, data, q)
+        H.append(fd.placements_from_pinocchio(robot.model, data))
+        D.append(fd.distances(H[-1]))
+    lb, D = bounds.lower_bounds(np.array(H))[:, cols], np.array(D)[:, cols]
+    apart = D > 0
+    assert apart.sum() >= 30 and (~apart).sum() >= 5
+    assert np.all(lb[apart] <= D[apart] + 1e-12)
+    assert np.all(D[apart] - lb[apart] <= half_piece + 1e-12), (D - lb)[apart].max()
+
+
 # ------------------------------------------------------------------------------------------------ reports
 def test_junit_has_one_testcase_per_family_and_failures_carry_the_worst_margin(robot, stand):
     """junit.xml parses, has one test case per family, and each failing family's failure message and property give its

@@ -44,6 +44,12 @@ def _floor_box(i: int) -> dict:
     return {"shape": "box", "size": [0.1, 0.1, 0.1], "pose": {"xyz": [3.0 + i, 3.0, 0.05]}}
 
 
+#: sit_on_chair's left wrist pad (radius 0.04 m) on top of a 0.1 m ball lying on the table top (z 0.72), x, y and z
+#: fixed: its target 0.96 m high touches the ball; the patch of a contact on a sphere (one of the cases below).
+_WRIST_ON_BALL = {"environment.ball": {"shape": "sphere", "radius": 0.1, "pose": {"xyz": [0.3, 0.3, 0.82]}},
+                  "contacts.LW.env": "ball", "contacts.LW.fixed": ["x", "y", "z"], "contacts.LW.constant": [],
+                  "contacts.LW.target.xyz": [0.3, 0.3, 0.96]}
+
 # (id, base scenario, patch, strings the message names)
 SIZE_CASES = [
     ("intervals_1e9", "shift_weight", {"sip.intervals_per_phase": 1_000_000_000},
@@ -84,6 +90,14 @@ GEOMETRY_CASES = [
      ["contacts.SEAT.target", "seat is 50.0 mm inside chair_seat", "z = 0.420 m"]),
     ("sole_target_on_the_wrong_body", "sit_on_chair", {"contacts.LF0.env": "table_top"},
      ["contacts.LF0.target", "inside table_top"]),
+    ("wrist_pad_inside_the_ball", "sit_on_chair", {**_WRIST_ON_BALL, "contacts.LW.target.xyz": [0.3, 0.3, 0.94]},
+     ["contacts.LW.target", "the pad of l_wrist (radius 0.040 m) is 20.0 mm inside ball",
+      "its surface, radius 0.100 m about (0.300, 0.300, 0.820) m", "within 1 mm"]),
+    ("wrist_pad_above_the_ball", "sit_on_chair", {**_WRIST_ON_BALL, "contacts.LW.target.xyz": [0.3, 0.3, 0.99]},
+     ["contacts.LW.target", "is 30.0 mm above ball"]),
+    ("wrist_target_not_radial_on_the_ball", "sit_on_chair",
+     {**_WRIST_ON_BALL, "contacts.LW.target.xyz": [0.44, 0.3, 0.82]},
+     ["contacts.LW.target", "z axis (0.000, 0.000, 1.000) is not radial on sphere ball", "cosine 0.000 < 0.99"]),
 ]
 
 
@@ -104,6 +118,13 @@ def test_check_accepts_what_it_cannot_or_need_not_refuse(tmp_path, patch):
     """Only fixed components are checked, within SURFACE_TOLERANCE: no false alarm."""
     res = run_cli(["check", _patched(tmp_path, "shift_weight", patch)])
     assert res.code == 0, res.stderr
+
+
+def test_check_accepts_a_wrist_pad_on_a_ball(tmp_path):
+    """A point contact on a sphere, x, y and z fixed, its pad touching the ball and its z axis radial: accepted."""
+    res = run_cli(["check", _patched(tmp_path, "sit_on_chair", _WRIST_ON_BALL)])
+    assert res.code == 0, res.stderr
+    assert "ball (sphere)" in res.stdout and "LW     l_wrist on ball, point" in res.stdout
 
 
 @pytest.mark.parametrize("name", sorted(p.stem for p in SCENARIOS.glob("*.yaml")))
@@ -296,6 +317,52 @@ def test_point_contact_on_a_cylinder_side(shift, fixed, expected):
     surface = next(s for s in robot_spec("hrp2").surfaces if s.name == "l_wrist")
     problem = target_off_surface(contact, leg, surface)
     assert problem is None if expected is None else expected in problem, problem
+
+
+@pytest.mark.parametrize("shift, rpy, expected", [
+    (0.0, (0.0, np.pi / 4, 0.0), None),
+    (-0.01, (0.0, np.pi / 4, 0.0),
+     "the pad of l_wrist (radius 0.040 m) is 10.0 mm inside ball (its surface, radius 0.100 m about (1.000, 0.000, "
+     "0.100) m)"),
+    (0.02, (0.0, np.pi / 4, 0.0), "is 20.0 mm off ball"),
+    (0.0, (0.0, 0.0, 0.0), "is not radial on sphere ball at the target (cosine 0.707 < 0.99)"),
+], ids=["touching", "inside", "off", "not_radial"])
+def test_point_contact_on_a_sphere(shift, rpy, expected):
+    """A wrist pad on a 0.1 m ball, 45 degrees up from its equator: the face is the ball's surface, its normal radial
+    at the target; the pad's bottom must touch it and the target's z axis must be that normal."""
+    from pipeline.scenario.region import find_face, target_off_surface
+    from pipeline.scenario.schema import Contact, EnvironmentBody, Pose
+    from robots import robot_spec
+
+    ball = EnvironmentBody(name="ball", shape="sphere", radius=0.1, pose=Pose(xyz=(1.0, 0.0, 0.1)))
+    radial = np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0)
+    target = Pose(xyz=tuple(np.array([1.0, 0.0, 0.1]) + (0.1 + 0.04 + shift) * radial), rpy=rpy)
+    contact = Contact(name="LW", surface="l_wrist", link="LARM_LINK5", env="ball", target=target,
+                      fixed=("x", "y", "z"), constant=(), friction=0.6, type="point", points=("l_wrist",))
+    surface = next(s for s in robot_spec("hrp2").surfaces if s.name == "l_wrist")
+    problem = target_off_surface(contact, ball, surface)
+    assert problem is None if expected is None else expected in problem, problem
+    face, cos = find_face(ball, radial, target.translation())
+    assert face.kind == "sphere" and cos == pytest.approx(1.0) and np.allclose(face.normal, radial)
+    assert face.offset(np.array([1.0, 0.0, 0.35])) == pytest.approx(0.15) and face.beyond_edge(radial) < 0
+    assert find_face(ball, radial, None) == (None, 0.0)
+
+
+def test_contact_regions_refuse_a_sphere():
+    """A contact on a sphere whose x or y is left to the optimizer (a scenario built in code, past the loader's
+    check) has no region: contact_regions says so in one line instead of planning it on a plane."""
+    import dataclasses
+
+    from pipeline.errors import ScenarioError
+    from pipeline.scenario.region import contact_regions
+    from pipeline.scenario.schema import EnvironmentBody, Pose, load_scenario
+
+    sc = load_scenario("sit_on_chair")
+    ball = EnvironmentBody(name="ball", shape="sphere", radius=0.1, pose=Pose(xyz=(0.3, 0.3, 0.82)))
+    lw = dataclasses.replace(sc.contacts["LW"], env="ball")
+    sc = dataclasses.replace(sc, environment={**sc.environment, "ball": ball}, contacts={**sc.contacts, "LW": lw})
+    with pytest.raises(ScenarioError, match=r"^contact 'LW': 'ball' is a sphere, which has no contact region"):
+        contact_regions(sc)
 
 
 def test_planar_contact_on_a_cylinder_cap_beyond_its_rim():

@@ -1,5 +1,8 @@
 """Collision constraints: interval minima (golden section + a-posteriori check), Danskin gradients, coal vs fcl."""
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -10,7 +13,12 @@ from pipeline.trajectory.bspline import SplineLayout
 from pipeline.collision.distance import CollisionModel, a_posteriori, golden_section
 from pipeline.collision.fcl_distance import FclDistance
 from pipeline.model.robot import load_robot
-from pipeline.scenario.schema import load_scenario
+from pipeline.scenario.schema import Pose, load_scenario
+
+#: shift_weight with a ball (a `sphere` body, centre (0.45, -0.25, 0.15), radius 0.15 m) on the floor in front of the
+#: right foot, paired with the right foot, shank and hand.
+BALL = Path(__file__).resolve().parent / "scenarios" / "shift_weight_ball.yaml"
+BALL_BODIES = ("r_foot", "r_shank", "r_hand")
 
 
 @pytest.fixture(scope="module")
@@ -284,6 +292,103 @@ def test_shift_weight_scenario_runs_on_both_paths(robot):
     np.testing.assert_allclose(fcl_distances(fd, robot, q), cm.pair_distances(q).value, atol=1e-9)
 
 
+def near_ball_configurations(robot, n, seed):
+    """Random joint angles (half-sitting +- 0.6 rad, clipped to the limits), the waist moved over the ball of
+    :data:`BALL` and lowered by up to 0.45 m: the right foot, shank and hand apart from it, touching it or in it."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        q = robot.half_sitting()
+        q[robot.q_index] = np.clip(q[robot.q_index] + rng.uniform(-0.6, 0.6, robot.q_index.size), robot.lower,
+                                   robot.upper)
+        q[0], q[1] = rng.uniform(0.0, 0.45), rng.uniform(-0.15, 0.25)
+        q[2] += rng.uniform(-0.45, 0.0)
+        out.append(q)
+    return out
+
+
+def analytic_sphere_distance(robot, q, body, centre, radius):
+    """(signed distance, core distance) [m] of robot ``body`` to a sphere (``centre`` (3,), ``radius``) at ``q``: over
+    the body's capsules, min of |centre - segment| - r_capsule - radius, and min of |centre - segment|."""
+    pin.framesForwardKinematics(robot.model, robot.data, q)
+    d, core = np.inf, np.inf
+    for cap in (c for c in robot.spec.capsules if c.body == body):
+        M = robot.data.oMf[robot.model.getFrameId(cap.link)]
+        a, b = M.act(np.array(cap.p_from, dtype=float)), M.act(np.array(cap.p_to, dtype=float))
+        s = np.clip((centre - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        dist = float(np.linalg.norm(centre - a - s * (b - a)))      # centre to the capsule's segment
+        d, core = min(d, dist - cap.radius - radius), min(core, dist)
+    return d, core
+
+
+def test_capsule_sphere_distances_of_coal_and_fcl_are_the_analytic_distance(robot):
+    """At 30 configurations around a ball on the floor, the optimizer's (coal) and the audit's (python-fcl) distances
+    of the right foot, shank and hand to it both equal |centre - segment| - r_capsule - r_sphere to 1e-9 m: apart,
+    within the activation distance, penetrating, with a capsule's segment inside the ball, and the ball's centre on
+    the segment."""
+    sc = load_scenario(BALL)
+    cm, fd = CollisionModel(robot, sc), FclDistance(robot.spec, sc)
+    ball = sc.body("ball")
+    centre, radius = ball.pose.translation(), float(ball.radius)
+    idx = [cm.names.index(f"collision/{b}-ball") for b in BALL_BODIES]
+    assert [fd.names[k] for k in idx] == [cm.names[k] for k in idx]
+    D_coal, D_fcl, D_ref, core = [], [], [], []
+    for q in near_ball_configurations(robot, 30, seed=5):
+        D_coal.append(cm.pair_distances(q).value[idx])
+        D_fcl.append(fcl_distances(fd, robot, q)[idx])   # every pair in turn: a far one may follow a penetrating one
+        ref = [analytic_sphere_distance(robot, q, b, centre, radius) for b in BALL_BODIES]
+        D_ref.append([r[0] for r in ref])
+        core.append([r[1] for r in ref])
+    D_coal, D_fcl, D_ref, core = (np.array(x) for x in (D_coal, D_fcl, D_ref, core))
+    for name, D in (("coal", D_coal), ("fcl", D_fcl)):
+        i, k = np.unravel_index(np.argmax(np.abs(D - D_ref)), D.shape)
+        assert abs(D[i, k] - D_ref[i, k]) <= 1e-9, \
+            f"{name}, {BALL_BODIES[k]}-ball at configuration {i}: {D[i, k]:.12f}, analytic {D_ref[i, k]:.12f}"
+    assert (D_ref > 0.05).sum() >= 10 and ((D_ref > 0) & (D_ref < 0.05)).sum() >= 5
+    assert (D_ref < 0).sum() >= 10 and (core < radius).sum() >= 3   # a segment inside the ball: no EPA needed
+    # the ball's centre on the hand capsule's segment (fcl: "in collision", no distance): -(r_capsule + r_sphere)
+    q = robot.half_sitting()
+    pin.framesForwardKinematics(robot.model, robot.data, q)
+    cap = next(c for c in robot.spec.capsules if c.body == "r_hand")
+    mid = robot.data.oMf[robot.model.getFrameId(cap.link)].act(0.5 * (np.add(cap.p_from, cap.p_to)))
+    on_axis = dataclasses.replace(ball, pose=Pose(xyz=tuple(mid)))
+    sc = dataclasses.replace(sc, environment={**sc.environment, "ball": on_axis})
+    cm, fd = CollisionModel(robot, sc), FclDistance(robot.spec, sc)
+    k = cm.names.index("collision/r_hand-ball")
+    assert cm.pair_distances(q).value[k] == pytest.approx(-(cap.radius + radius), abs=1e-9)
+    assert fcl_distances(fd, robot, q)[k] == pytest.approx(-(cap.radius + radius), abs=1e-9)
+
+
+def test_capsule_sphere_gradients_and_curvature_match_finite_differences(robot):
+    """For the capsule-ball pairs, the Danskin gradient (coal's witnesses and normal) equals central differences of
+    the distance, and the core Hessian (the ball a point core, nothing sliding on it) central differences of the
+    gradient along a random direction."""
+    from pipeline.sip.second_order import PointHessian
+
+    sc = load_scenario(BALL)
+    cm, ph = CollisionModel(robot, sc), PointHessian(robot.model)
+    idx = [cm.names.index(f"collision/{b}-ball") for b in BALL_BODIES]
+    rng = np.random.default_rng(2)
+    checked, curvatures = 0, 0
+    for q in near_ball_configurations(robot, 6, seed=8):
+        out = cm.pair_distances(q, gradients=True)
+        J_fd = central_difference(lambda x: cm.pair_distances(x).value[idx], q, eps=1e-6)
+        assert_jacobian_close(out.gradient[idx], J_fd, rtol=1e-5, atol=1e-8, name="d(capsule-ball)/dq")
+        checked += int((np.abs(out.gradient[idx]).max(axis=1) > 1e-3).sum())
+        dq, h = rng.normal(size=robot.nv), 1e-6
+        dq /= np.linalg.norm(dq)
+        dg = (cm.pair_distances(q + h * dq, gradients=True).gradient
+              - cm.pair_distances(q - h * dq, gradients=True).gradient)[idx] / (2 * h)    # (3, nv)
+        for row, p in enumerate(idx):
+            if out.value[p] + out.radius_a[p] + out.radius_b[p] <= 1e-3:
+                continue            # the ball's centre on the segment: no normal (penetrations otherwise included)
+            H = cm.core_hessian(q, int(out.prim[p]), out.witness_a[p], out.witness_b[p], out.normal[p], ph)
+            err = np.linalg.norm(H @ dq - dg[row]) / max(np.linalg.norm(dg[row]), 1e-3)
+            assert err < 1e-6, f"{cm.names[p]}: core Hessian off by {err:.2e} (relative)"
+            curvatures += 1
+    assert checked >= 12 and curvatures >= 15
+
+
 def test_split_ground_rows_are_the_capsule_distance_and_smooth(robot, scenario):
     """With split_ground, a foot against the floor is one row per capsule end sphere: their minimum is the
     capsule's distance (the floor is a plane for it), every other pair is unchanged, and the rows' gradients
@@ -359,3 +464,4 @@ def test_core_distance_hessian_matches_finite_differences_of_the_danskin_gradien
     assert np.mean(errs < 1e-5) >= 0.95, np.sort(errs)[-10:]
     assert np.median(errs) < 1e-7
     assert np.mean(fixed_errs > 1e-2) >= 0.3, np.sort(fixed_errs)
+

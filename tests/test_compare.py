@@ -162,6 +162,40 @@ def test_capsules_are_placed_as_in_mujoco(runs):
             assert np.linalg.norm(np.cross(R[:, 2], data.geom_xmat[g].reshape(3, 3)[:, 2])) < 1e-9
 
 
+def test_a_sphere_body_is_logged_and_drawn_as_a_sphere():
+    """The ball of tests/scenarios/shift_weight_ball.yaml is a static Rerun Ellipsoids3D of its radius at its centre
+    (``world/environment/ball``), and the matplotlib posture view draws it as 3 great circles of that radius."""
+    import rerun as rr
+
+    from pipeline.report.recording import _log_environment
+    from pipeline.report.render import draw_posture
+
+    sc = load_scenario(Path(__file__).resolve().parent / "scenarios" / "shift_weight_ball.yaml")
+    centre, radius = sc.body("ball").pose.translation(), sc.body("ball").radius
+    logged, lines = {}, []
+
+    class _Recording:                       # the one method _log_environment calls
+        def log(self, path, archetype, static=False):
+            logged[path] = (archetype, static)
+
+    class _Axis:                            # the one method draw_posture calls
+        def plot(self, *xyz, **style):
+            lines.append(np.stack(xyz, axis=1))
+
+    _log_environment(_Recording(), sc)
+    ball, static = logged["world/environment/ball"]
+    assert isinstance(ball, rr.Ellipsoids3D) and static and isinstance(logged["world/environment/floor"][0], rr.Boxes3D)
+    np.testing.assert_allclose(ball.half_sizes.as_arrow_array().to_pylist(), [[radius] * 3], rtol=1e-6)
+    np.testing.assert_allclose(ball.centers.as_arrow_array().to_pylist(), [centre], rtol=1e-6)
+    robot = load_robot("hrp2")
+    draw_posture(_Axis(), robot, sc, robot.half_sitting())
+    circles = [ln for ln in lines if ln.shape[0] > 2]   # the capsules are 2-point segments, the floor is not drawn
+    assert len(circles) == 3
+    offsets = np.concatenate(circles) - centre
+    np.testing.assert_allclose(np.linalg.norm(offsets, axis=1), radius, atol=1e-12)
+    np.testing.assert_allclose(np.abs(offsets).max(axis=0), radius, atol=1e-12)
+
+
 def test_sample_indices_downsample_to_the_rate():
     """1 kHz samples at 50 Hz: every 20th sample, the first and the last included."""
     from pipeline.report.recording import sample_indices

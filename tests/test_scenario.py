@@ -25,6 +25,8 @@ from pipeline.scenario.schema import (
 
 BAD_DIR = Path(__file__).resolve().parent / "bad_scenarios"
 SHIPPED = ("shift_weight", "sit_on_chair")
+#: shift_weight with a ball (a `sphere` environment body) on the floor and collision pairs naming it.
+BALL = Path(__file__).resolve().parent / "scenarios" / "shift_weight_ball.yaml"
 
 
 def _raw(name: str) -> dict:
@@ -234,6 +236,37 @@ def test_pair_margins_and_joint_bounds_are_read_with_their_defaults():
     assert np.array_equal(plain.joint_limits(robot)[0], robot.lower)
 
 
+def test_scenario_with_a_ball_loads_and_its_pairs_resolve():
+    """A sphere body loads with its radius only, is no ground, tops out at centre + radius; its collision pairs are
+    checked in every phase and resolve to the optimizer's (coal) and the audit's (fcl) pairs of the same names."""
+    from pipeline.collision.distance import CollisionModel
+    from pipeline.collision.fcl_distance import FclDistance
+    from pipeline.model.robot import load_robot
+
+    sc = load_scenario(BALL)
+    ball = sc.body("ball")
+    assert (ball.shape, ball.radius, ball.size, ball.length, ball.friction) == ("sphere", 0.15, None, None, 0.5)
+    np.testing.assert_array_equal(ball.half_extents(), [0.15, 0.15, 0.15])
+    assert ball.top_height() == pytest.approx(0.30) and not ball.is_ground()
+    pairs = [("r_foot", "ball"), ("r_shank", "ball"), ("r_hand", "ball")]
+    assert sc.collision.robot_environment == (("r_foot", "floor"), *pairs)
+    assert all(set(pairs) <= set(sc.robot_environment_pairs(k)) for k in range(sc.num_phases))
+    res = _run_check(str(BALL))
+    assert res.returncode == 0 and "ball (sphere)" in res.stdout and "Jacobian nonzeros" in res.stdout, res.stderr
+    robot = load_robot("hrp2")
+    names = [f"collision/{a}-{b}" for a, b in pairs]
+    cm, fd = CollisionModel(robot, sc), FclDistance(robot.spec, sc)
+    assert set(names) <= set(cm.names) and fd.names == cm.names
+    assert cm.checked[:, [cm.names.index(n) for n in names]].all()
+    # a wrong-typed value in any field of the ball is a ScenarioError naming it, never another exception
+    for key in ("shape", "radius", "pose", "friction"):
+        for bad in ("oops", {"oops": 1}, [1, 2], None, -1.5, True):
+            data = yaml.safe_load(BALL.read_text())
+            data["environment"]["ball"][key] = bad
+            with pytest.raises(ScenarioError, match=r"^fuzz\.yaml:.*environment\.ball"):
+                scenario_from_data(data, where="fuzz.yaml")
+
+
 def test_wrong_types_anywhere_raise_scenario_error_only():
     """Replacing any value of a valid file by a wrong-typed one gives a ScenarioError, never another exception."""
     base = _raw("sit_on_chair")
@@ -312,6 +345,19 @@ def _delete(path: str):
     return edit
 
 
+def _edits(*edits):
+    """Return an edit that applies ``edits`` in order."""
+
+    def edit(data):
+        for e in edits:
+            e(data)
+
+    return edit
+
+
+#: A ball (sphere body) on the floor, clear of the shipped scenarios' robot and furniture.
+_BALL = {"shape": "sphere", "radius": 0.15, "pose": {"xyz": [1.0, 1.0, 0.15]}}
+
 # (case id, base scenario, edit, substrings the one-line message must contain: field path, bad value, valid)
 EDITED_CASES = [
     ("unknown_surface", "shift_weight", _set("contacts.LF0.surface", "l_foot"),
@@ -372,10 +418,31 @@ EDITED_CASES = [
      ["collision.pairs.robot_environment[38]", "duplicate pair"]),
     ("self_pair_with_itself", "shift_weight", _append("collision.pairs.self", ["head", "head"]),
      ["collision.pairs.self[4]", "with itself"]),
-    ("unknown_shape", "shift_weight", _set("environment.floor.shape", "sphere"),
-     ["environment.floor.shape", "'sphere'", "box, cylinder"]),
+    ("unknown_shape", "shift_weight", _set("environment.floor.shape", "cone"),
+     ["environment.floor.shape", "'cone'", "box, cylinder, sphere"]),
     ("size_on_cylinder", "sit_on_chair", _set("environment.chair_leg_fl.size", [0.1, 0.1, 0.1]),
      ["environment.chair_leg_fl.size", "not valid for shape 'cylinder'", "radius, length"]),
+    ("size_on_sphere", "shift_weight", _set("environment.ball", dict(_BALL, size=[0.2, 0.2, 0.2])),
+     ["environment.ball.size", "key 'size' is not valid for shape 'sphere'; sphere takes: radius"]),
+    ("length_on_sphere", "sit_on_chair", _set("environment.chair_leg_fl.shape", "sphere"),
+     ["environment.chair_leg_fl.length", "key 'length' is not valid for shape 'sphere'; sphere takes: radius"]),
+    ("sphere_without_radius", "shift_weight", _set("environment.ball", {"shape": "sphere", "pose": _BALL["pose"]}),
+     ["environment.ball", "missing required key 'radius' for shape 'sphere' (takes: radius)"]),
+    ("sphere_zero_radius", "shift_weight", _set("environment.ball", dict(_BALL, radius=0.0)),
+     ["environment.ball.radius", "expected a number > 0 [m]", "0.0"]),
+    ("sphere_negative_radius", "shift_weight", _set("environment.ball", dict(_BALL, radius=-0.1)),
+     ["environment.ball.radius", "expected a number > 0 [m]", "-0.1"]),
+    ("sphere_radius_not_a_number", "shift_weight", _set("environment.ball", dict(_BALL, radius="big")),
+     ["environment.ball.radius", "expected a number [m]", "'big'"]),
+    ("planar_contact_on_a_sphere", "shift_weight",
+     _edits(_set("environment.ball", _BALL), _set("contacts.LF0.env", "ball")),
+     ["contacts.LF0.surface", "a planar contact ('l_sole') on sphere 'ball'", "must be a point contact"]),
+    ("point_contact_on_a_sphere_without_fixed_xy", "sit_on_chair",
+     _edits(_set("environment.ball", _BALL), _set("contacts.LW.env", "ball")),
+     ["contacts.LW.fixed", "contact on sphere 'ball' needs x, y and z fixed (not fixed: x, y)", "box faces"]),
+    ("unknown_env_body_in_pair_lists_the_ball", "shift_weight",
+     _edits(_set("environment.ball", _BALL), _append("collision.pairs.robot_environment", ["r_hand", "bal"])),
+     ["collision.pairs.robot_environment[1][1]", "'bal'", "ball", "did you mean 'ball'?"]),
     ("missing_required_key", "shift_weight", _delete("contacts.LF0.target"),
      ["contacts.LF0", "missing required key 'target'"]),
     ("unknown_joint", "shift_weight", _append("constant_joints", "NECK_JOINT0"),

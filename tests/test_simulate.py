@@ -113,6 +113,25 @@ def test_scene_holds_the_scenario_environment():
                                                     in index.bodies)
 
 
+def test_scene_holds_a_sphere_body_as_a_sphere_geom():
+    """A ball (tests/scenarios/shift_weight_ball.yaml) is a static MuJoCo sphere geom of its radius at its centre, with
+    its friction, colliding with the robot only; the ball rests on the floor top."""
+    import mujoco
+
+    sc = load_scenario(Path(__file__).resolve().parent / "scenarios" / "shift_weight_ball.yaml")
+    ball = sc.body("ball")
+    model, index = build_scene(sc, rigid_ankles=True)
+    d = mujoco.MjData(model)
+    mujoco.mj_forward(model, d)
+    g = model.geom(ENV_PREFIX + "ball")
+    assert model.geom_type[g.id] == mujoco.mjtGeom.mjGEOM_SPHERE and index.env_geoms[g.id] == "ball"
+    assert model.geom_size[g.id][0] == pytest.approx(ball.radius, abs=1e-12)
+    np.testing.assert_allclose(d.geom_xpos[g.id], ball.pose.translation(), atol=1e-12)
+    assert model.geom_friction[g.id][0] == ball.friction and model.geom_priority[g.id] == 1
+    assert model.geom_contype[g.id] == 0 and model.geom_conaffinity[g.id] == 1
+    assert d.geom_xpos[g.id][2] - model.geom_size[g.id][0] == pytest.approx(0.0, abs=1e-12)
+
+
 def test_scene_adds_a_ground_when_the_scenario_has_no_floor(shift):
     """Without a `floor` body the scene gets a ground plane at z = 0."""
     sc = dataclasses.replace(shift, environment={})

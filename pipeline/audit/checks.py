@@ -82,7 +82,7 @@ optimizer's "transition" intervals) the required margin is 0: no penetration, in
 Distance prefilter (``exact_distances=False``, the default). The signed distance to a convex set is
 1-Lipschitz, so for a capsule (segment of length L, radius r) cut into ``k`` equal pieces of length ``l = L/k``:
 
-- against a convex environment body with exact point signed distance ``f`` (box, cylinder in closed form),
+- against a convex environment body with exact point signed distance ``f`` (box, cylinder, sphere in closed form),
   ``d >= min_pieces (f(a) + f(b) - l) / 2 - r`` over the piece ends a, b (``f(s) >= f(a) - s`` and
   ``f(s) >= f(b) - (l - s)``);
 - against another capsule, every point of a piece is within ``l/2`` of its centre, so
@@ -111,9 +111,9 @@ import pinocchio as pin
 
 from pipeline import GRAVITY
 from pipeline.model.contact import share_weights
-from pipeline.errors import ArtifactError, InfeasibleError, McsipError
+from pipeline.errors import ArtifactError, InfeasibleError, McsipError, ScenarioError, unknown_name_message
 from pipeline.trajectory.plan import plan_share
-from pipeline.scenario.schema import POSE_COMPONENTS
+from pipeline.scenario.schema import POSE_COMPONENTS, SHAPES
 
 if TYPE_CHECKING:
     from pipeline.collision.fcl_distance import FclDistance
@@ -395,6 +395,22 @@ def _cylinder_sd(x: np.ndarray, radius: float, half: float) -> np.ndarray:
     return np.hypot(np.maximum(dr, 0.0), np.maximum(dz, 0.0)) + np.minimum(np.maximum(dr, dz), 0.0)
 
 
+def _sphere_sd(x: np.ndarray, radius: float) -> np.ndarray:
+    """Signed distance of points ``x`` (..., 3) (sphere frame, centre at the origin) to a solid sphere [m]."""
+    return np.linalg.norm(x, axis=-1) - radius
+
+
+def _environment_sd(env, x: np.ndarray) -> np.ndarray:
+    """Signed distance of points ``x`` (..., 3) (``env``'s body frame) to the environment body ``env`` [m]."""
+    if env.shape == "box":
+        return _box_sd(x, env.half_extents())
+    if env.shape == "cylinder":
+        return _cylinder_sd(x, float(env.radius), 0.5 * float(env.length))
+    if env.shape == "sphere":
+        return _sphere_sd(x, float(env.radius))
+    raise ScenarioError(unknown_name_message("environment shape", env.shape, SHAPES))
+
+
 class DistanceBounds:
     """Conservative lower bounds of the pair distances from link placements (see the module docstring).
 
@@ -442,10 +458,7 @@ class DistanceBounds:
                     env = self._env[other]
                     Re, pe = env.pose.rotation(), env.pose.translation()
                     x = (ends[:, i] - pe) @ Re                              # (n, k+1, 3) body frame
-                    if env.shape == "box":
-                        f = _box_sd(x, env.half_extents())
-                    else:
-                        f = _cylinder_sd(x, float(env.radius), 0.5 * float(env.length))
+                    f = _environment_sd(env, x)                             # (n, k+1)
                     lb = (0.5 * (f[:, 1:] + f[:, :-1]) - half_piece[i]).min(axis=1) - self._r[i]
                 else:
                     j = other

@@ -4,7 +4,7 @@ minimum over every time interval of the motion, and the gradients the optimizer 
 Geometry (coal through Pinocchio's ``GeometryModel``). Every robot collision body is one or more true coal
 capsules from the robot description (``spec.capsules``: centre at the midpoint of ``p_from``-``p_to``, z axis
 along the segment, full length), on the parent joint of its link's body frame; every environment body of the
-scenario is a coal ``Box`` or ``Cylinder`` on the universe joint. A body pair of the scenario is expanded to
+scenario is a coal ``Box``, ``Cylinder`` or ``Sphere`` on the universe joint. A body pair of the scenario is expanded to
 its primitive pairs and its distance is the minimum over them.
 
 Constrained quantity. The paper constrains delta = sign(d) d^2 (eq. 3.12f) because its STP-BV distance
@@ -56,6 +56,7 @@ import pinocchio as pin
 
 from pipeline.trajectory.bspline import SplineLayout
 from pipeline.errors import ModelError, ScenarioError, unknown_name_message
+from pipeline.scenario.schema import SHAPES
 
 if TYPE_CHECKING:
     from pipeline.scenario.schema import Scenario
@@ -382,8 +383,9 @@ class CollisionModel:
         return body_geoms
 
     def _environment_geometry(self, gm, body_geoms: dict[str, list[int]]) -> None:
-        """Add the scenario's environment bodies (boxes, cylinders, fixed in the world) to ``gm`` and
-        ``body_geoms``."""
+        """Add the scenario's environment bodies (boxes, cylinders, spheres, fixed in the world) to ``gm`` and
+        ``body_geoms``. A sphere is a coal ``Sphere``: a point core inflated by its radius, like a capsule's end
+        (:meth:`core_hessian`; exact closed-form distances to a capsule)."""
         for name, env in self.scenario.environment.items():
             if name in body_geoms:
                 raise ScenarioError(f"environment body {name!r} has the name of a robot collision body")
@@ -391,8 +393,10 @@ class CollisionModel:
                 shape = coal.Box(*env.size)
             elif env.shape == "cylinder":
                 shape = coal.Cylinder(env.radius, env.length)
+            elif env.shape == "sphere":
+                shape = coal.Sphere(env.radius)
             else:
-                raise ScenarioError(unknown_name_message("environment shape", env.shape, ("box", "cylinder")))
+                raise ScenarioError(unknown_name_message("environment shape", env.shape, SHAPES))
             obj = pin.GeometryObject(f"{name}/0", 0, 0, pin.SE3(env.pose.rotation(), env.pose.translation()), shape)
             body_geoms[name] = [gm.addGeometryObject(obj)]
 
@@ -458,9 +462,9 @@ class CollisionModel:
         """Hessian in q (nv, nv) of the distance of primitive pair ``prim`` at ``q``, given its witnesses and
         normal there (from :meth:`pair_distances` or :meth:`interval_minima`).
 
-        Every primitive is a core (a point, a segment, a box, a cylinder) inflated by its radius, so d = D - r_a -
-        r_b with D = min over the core points y of |c_b(q, y) - c_a(q, y)|. With the core points fixed in their
-        bodies, D's curvature is n . (Hess c_b - Hess c_a) (``point_hessian``:
+        Every primitive is a core (a point: a sphere's centre; a segment, a box, a cylinder) inflated by its radius,
+        so d = D - r_a - r_b with D = min over the core points y of |c_b(q, y) - c_a(q, y)|. With the core points
+        fixed in their bodies, D's curvature is n . (Hess c_b - Hess c_a) (``point_hessian``:
         :class:`pipeline.sip.second_order.PointHessian`) plus the normal's turning G^T (I - n n^T) G / D, G = J_b - J_a
         the core points' Jacobians. The core points then slide on their features (a segment's interior, a box's
         face or edge, a cylinder's cap or side, found from the witness within ``feature_tol`` [m] of the feature
@@ -495,7 +499,7 @@ class CollisionModel:
                 M = go.placement
             loc = M.actInv(c)
             shape = go.geometry
-            free: list[int] = []
+            free: list[int] = []    # stays empty for a coal.Sphere (a capsule's end, an environment ball): a point
             if isinstance(shape, coal.Capsule):
                 if abs(loc[2]) < shape.halfLength - feature_tol:
                     free = [2]

@@ -19,6 +19,12 @@ Exactness (measured against coal and brute-force references):
   over s in [0, 1] is found by golden-section search to 1e-12 in s. Only if that minimum is <= 0 (the segment
   itself enters the cylinder: a penetration deeper than the capsule radius) is fcl's EPA used, accurate to
   ~1e-6 m there (6e-7 m worst in 200 random configurations; coal matches a brute-force reference to 1e-10).
+- A sphere is, like a capsule, its core inflated by its radius: a point (a zero-radius fcl ``Sphere`` at its
+  centre) and its radius, subtracted afterwards. fcl's point-segment distance is exact, and so is
+  ``|centre - segment| - r_capsule - r_sphere`` in penetration too (a segment's penetration into a ball is
+  ``r - |centre - segment|``), where fcl's EPA on a full-radius ``Sphere`` is not. A point and a segment have no
+  interior: when fcl reports them in collision (its unsigned query then returns -1) the centre is on the segment
+  and their signed distance is 0; no EPA is run.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ import fcl
 import numpy as np
 
 from pipeline.errors import ModelError, ScenarioError, unknown_name_message
+from pipeline.scenario.schema import SHAPES
 
 if TYPE_CHECKING:
     from pipeline.scenario.schema import Scenario
@@ -92,8 +99,8 @@ class FclDistance:
         if scenario.robot != spec.name:
             raise ScenarioError(f"scenario {scenario.name!r} is for robot {scenario.robot!r}, not {spec.name!r}")
         self._prims: dict[str, list[int]] = {}  # body -> primitive indices
-        self._kind: list[str] = []  # "segment", "box", "cylinder"
-        self._radius: list[float] = []  # capsule radius (0 for environment bodies)
+        self._kind: list[str] = []  # "segment", "box", "cylinder", "sphere"
+        self._radius: list[float] = []  # capsule or sphere radius, subtracted afterwards (0: box, cylinder)
         self._objects: list[fcl.CollisionObject] = []
         self._seg_link: list[int] = []  # for segments: index into link_names
         self._seg_local: list[tuple[np.ndarray, np.ndarray]] = []  # (rotation, centre) in the link frame
@@ -145,22 +152,26 @@ class FclDistance:
         return links
 
     def _add_environment(self, scenario: Scenario) -> None:
-        """The scenario's environment bodies as primitives (a box or a cylinder each, fixed at its world pose; a
-        cylinder's radius and half length kept for the closed-form segment-cylinder distance)."""
+        """The scenario's environment bodies as primitives (a box, a cylinder or a sphere each, fixed at its world
+        pose; a cylinder's radius and half length kept for the closed-form segment-cylinder distance; a sphere as its
+        centre, a zero-radius fcl ``Sphere``, with its radius kept apart as a capsule's, see the module docstring)."""
         for name, env in scenario.environment.items():
             if name in self._prims:
                 raise ScenarioError(f"environment body {name!r} has the name of a robot collision body")
             R, p = env.pose.rotation(), env.pose.translation()
+            radius = 0.0
             if env.shape == "box":
                 geom, dims = fcl.Box(*env.size), None
             elif env.shape == "cylinder":
                 geom, dims = fcl.Cylinder(env.radius, env.length), (float(env.radius), 0.5 * float(env.length))
+            elif env.shape == "sphere":
+                geom, dims, radius = fcl.Sphere(0.0), None, float(env.radius)
             else:
-                raise ScenarioError(unknown_name_message("environment shape", env.shape, ("box", "cylinder")))
+                raise ScenarioError(unknown_name_message("environment shape", env.shape, SHAPES))
             i = len(self._kind)
             self._prims[name] = [i]
             self._kind.append(env.shape)
-            self._radius.append(0.0)
+            self._radius.append(radius)
             self._objects.append(fcl.CollisionObject(geom, fcl.Transform(R, p)))
             self._seg_link.append(-1)
             self._seg_local.append((np.eye(3), np.zeros(3)))
@@ -211,7 +222,7 @@ class FclDistance:
         return T
 
     def _primitive_distance(self, i: int, k: int, world_ends) -> float:
-        """Signed distance of primitives i (a robot segment) and k [m], capsule radii subtracted."""
+        """Signed distance of primitives i (a robot segment) and k [m], capsule and sphere radii subtracted."""
         radii = self._radius[i] + self._radius[k]
         if self._kind[k] == "cylinder":
             R, p = self._env_pose[k]
@@ -222,6 +233,8 @@ class FclDistance:
                 return d_seg - radii
         o1, o2 = self._objects[i], self._objects[k]
         d = fcl.distance(o1, o2, self._unsigned, self._result)
-        if d <= 0.0:  # the segment reaches the other primitive: penetration depth by EPA
+        if d <= 0.0 and self._kind[k] == "sphere":  # fcl's -1 "in collision": the centre on the segment, at 0
+            d = 0.0
+        elif d <= 0.0:  # the segment reaches the other primitive: penetration depth by EPA
             d = fcl.distance(o1, o2, self._signed, self._result)
         return float(d) - radii

@@ -2,7 +2,7 @@
 
 Contents (timeline ``time``, a duration [s] from the start of the plan; world frame z up):
 
-- ``world/environment/<body>``: the scenario's boxes and cylinders (static);
+- ``world/environment/<body>``: the scenario's boxes, cylinders and spheres (static);
 - ``world/<motion>/robot``: the collision capsules of :attr:`robots.params.RobotSpec.capsules`, placed by
   Pinocchio forward kinematics of the motion's free-flyer configurations;
   ``world/<motion>/forces``: contact force arrows, :data:`FORCE_SCALE` [m/N], from the application point:
@@ -27,6 +27,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from pipeline.errors import ScenarioError, unknown_name_message
+from pipeline.scenario.schema import SHAPES
 
 #: Arrow length per newton [m/N] (HRP-2's weight, 558 N, is a 0.56 m arrow).
 FORCE_SCALE = 1e-3
@@ -148,9 +151,14 @@ def _log_environment(rec, scenario) -> None:
         if body.shape == "box":
             arch = rr.Boxes3D(half_sizes=[0.5 * np.asarray(body.size)], centers=[body.pose.xyz], quaternions=[quat],
                               colors=[color], fill_mode="solid")
-        else:
+        elif body.shape == "cylinder":
             arch = rr.Cylinders3D(lengths=[body.length], radii=[body.radius], centers=[body.pose.xyz],
                                   quaternions=[quat], colors=[color], fill_mode="solid")
+        elif body.shape == "sphere":
+            arch = rr.Ellipsoids3D(radii=[body.radius], centers=[body.pose.xyz], quaternions=[quat], colors=[color],
+                                   fill_mode="solid")
+        else:
+            raise ScenarioError(unknown_name_message("environment shape", body.shape, SHAPES))
         rec.log(f"world/environment/{name}", arch, static=True)
 
 

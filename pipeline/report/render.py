@@ -1,7 +1,8 @@
-"""Matplotlib drawings of postures: the robot's collision capsules and the environment's boxes and cylinders.
+"""Matplotlib drawings of postures: the robot's collision capsules and the environment's boxes, cylinders and spheres.
 
 A light, GPU-free view (MuJoCo renders the videos): each capsule is drawn as a thick segment, each box as its
-12 edges, each cylinder as two circles and 4 generators.
+12 edges, each cylinder as two circles and 4 generators, each sphere as its 3 great circles in the world's
+coordinate planes.
 """
 
 from __future__ import annotations
@@ -10,6 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+
+from pipeline.errors import ScenarioError, unknown_name_message
+from pipeline.scenario.schema import SHAPES
 
 
 def _box_edges(body) -> list[np.ndarray]:
@@ -37,6 +41,25 @@ def _cylinder_edges(body) -> list[np.ndarray]:
     return out
 
 
+def _sphere_edges(body) -> list[np.ndarray]:
+    """The 3 great circles (25, 3) [m] of a sphere body in the world's xy, yz and zx planes."""
+    p, r = body.pose.translation(), float(body.radius)
+    a = np.linspace(0, 2 * np.pi, 25)
+    c, s, z = r * np.cos(a), r * np.sin(a), np.zeros_like(a)
+    return [np.stack(axes, 1) + p for axes in ((c, s, z), (z, c, s), (s, z, c))]
+
+
+def _body_edges(body) -> list[np.ndarray]:
+    """The polylines (m, 3) [m] that draw an environment body, by its shape."""
+    if body.shape == "box":
+        return _box_edges(body)
+    if body.shape == "cylinder":
+        return _cylinder_edges(body)
+    if body.shape == "sphere":
+        return _sphere_edges(body)
+    raise ScenarioError(unknown_name_message("environment shape", body.shape, SHAPES))
+
+
 def capsule_segments(robot, q) -> list[tuple[np.ndarray, float]]:
     """World endpoints (2, 3) [m] and radius [m] of every collision capsule at configuration q."""
     pin.framesForwardKinematics(robot.model, robot.data, q)
@@ -52,8 +75,7 @@ def draw_posture(ax, robot, scenario, q, *, color="tab:blue") -> None:
     for body in scenario.environment.values():
         if body.name == "floor":
             continue
-        edges = _box_edges(body) if body.shape == "box" else _cylinder_edges(body)
-        for e in edges:
+        for e in _body_edges(body):
             ax.plot(*e.T, color="0.6", lw=0.6)
     for seg, r in capsule_segments(robot, q):
         ax.plot(*seg.T, color=color, lw=max(1.0, 60 * r), solid_capstyle="round", alpha=0.85)

@@ -8,9 +8,11 @@ the target's z axis), and the planner keeps the contact surface frame's origin i
 its edges, where the contact is created (:mod:`pipeline.initial.stance`, :mod:`pipeline.sip.problem`); the audit checks
 it at every sample of the contact's span with margin 0 (:mod:`pipeline.audit.checks`).
 
-Only box bodies have regions; contacts with x and y both fixed (their target is the region) have none. The
-frame origin stands for the contact (for a point contact it is the point; a planar contact with a free in-plane
-position would need its corners, none exists yet).
+Only box bodies have regions; contacts with x and y both fixed (their target is the region) have none. A cylinder's
+contacts get none (its cap is a disc, its side curved); a sphere has no face a rectangle could describe, so a contact
+on a sphere with x or y not fixed is an error (the loader refuses it first,
+:func:`pipeline.scenario.schema.load_scenario`). The frame origin stands for the contact (for a point contact it is
+the point; a planar contact with a free in-plane position would need its corners, none exists yet).
 
 The faces (:func:`find_face`) also check a scenario's *fixed* targets when it is loaded
 (:func:`target_off_surface`, run by :func:`pipeline.scenario.schema.load_scenario`): a contact must touch its body's
@@ -40,13 +42,14 @@ SURFACE_TOLERANCE = 1e-3
 
 
 class Face(NamedTuple):
-    """A face of an environment primitive: a box face (``kind`` "rectangle"), a cylinder cap ("disc") or a
-    cylinder's side ("side").
+    """A face of an environment primitive: a box face (``kind`` "rectangle"), a cylinder cap ("disc"), a
+    cylinder's side ("side") or a sphere's surface ("sphere").
 
     Rectangle and disc: the plane through ``center`` (3,) [m] with outward unit ``normal`` (3,), in-plane unit
     ``axes`` (2, 3) and ``half`` extents (2,) [m] (a disc: its radius twice). Side: ``center`` is the cylinder's
     centre, ``axes[0]`` its axis, ``half`` = (radius, half length); ``normal`` is the outward normal at the point
-    the face was found for."""
+    the face was found for. Sphere: ``center`` is the sphere's centre, ``normal`` the radial direction at the point
+    the face was found for, ``axes`` (2, 3) two unit tangents there, ``half`` = (radius, radius); it has no edge."""
 
     env: str
     name: str                  # "top face", "-x face", "top cap", "side", ... (the body frame's axes)
@@ -63,12 +66,16 @@ class Face(NamedTuple):
         if self.kind == "side":
             radial = d - (d @ self.axes[0])[..., None] * self.axes[0]
             return np.linalg.norm(radial, axis=-1) - self.half[0]
+        if self.kind == "sphere":
+            return np.linalg.norm(d, axis=-1) - self.half[0]
         return d @ self.normal
 
     def beyond_edge(self, p: np.ndarray) -> np.ndarray:
         """How far (...,) [m] world points p (..., 3), projected on the face, are outside its boundary (<= 0
-        inside)."""
+        inside; a sphere's surface has no edge: -radius everywhere)."""
         d = np.asarray(p, dtype=float) - self.center
+        if self.kind == "sphere":
+            return np.full(d.shape[:-1], -self.half[0])
         if self.kind == "side":
             return np.abs(d @ self.axes[0]) - self.half[1]
         uv = d @ self.axes.T                                            # (..., 2)
@@ -78,6 +85,9 @@ class Face(NamedTuple):
 
     def describe(self) -> str:
         """Where the face is, for messages: "its top face at z = 0.720 m"."""
+        if self.kind == "sphere":
+            at = ", ".join(f"{v:.3f}" for v in self.center)
+            return f"its surface, radius {self.half[0]:.3f} m about ({at}) m"
         if self.kind != "side":
             world = np.flatnonzero(np.abs(np.abs(self.normal) - 1.0) < 1e-9)
             if world.size:
@@ -92,8 +102,11 @@ class Face(NamedTuple):
 def find_face(body, normal: np.ndarray, point: np.ndarray | None = None) -> tuple[Face | None, float]:
     """The face of ``body`` (a :class:`~pipeline.scenario.schema.EnvironmentBody`) whose outward normal is closest to
     the world direction ``normal`` (3,), and that cosine; ``None`` (and the best cosine) if it is below
-    :data:`_FACE_ALIGNMENT`. A cylinder's side needs ``point`` (3,) [m], where its normal is radial."""
+    :data:`_FACE_ALIGNMENT`. A cylinder's side and a sphere need ``point`` (3,) [m], where their normal is radial
+    (a sphere without it, or with the point at its centre: ``None`` and cosine 0)."""
     n = np.asarray(normal, dtype=float)
+    if body.shape == "sphere":
+        return _sphere_face(body, n, point)
     R, c, h = body.pose.rotation(), body.pose.translation(), body.half_extents()
     cos = R.T @ n                                                       # (3,) alignment with each body axis
     if body.shape == "box":
@@ -124,6 +137,42 @@ def find_face(body, normal: np.ndarray, point: np.ndarray | None = None) -> tupl
     return None, best
 
 
+def _sphere_face(body, normal: np.ndarray, point: np.ndarray | None) -> tuple[Face | None, float]:
+    """:func:`find_face` for a sphere: its surface, with the radial direction through ``point`` (3,) [m] as the
+    normal if the world direction ``normal`` (3,) is within :data:`_FACE_ALIGNMENT` of it."""
+    c = body.pose.translation()
+    if point is None:
+        return None, 0.0
+    d = np.asarray(point, dtype=float) - c
+    if np.linalg.norm(d) <= 1e-9:
+        return None, 0.0
+    radial = d / np.linalg.norm(d)
+    cos = float(radial @ normal)
+    if cos < _FACE_ALIGNMENT:
+        return None, cos
+    ref = np.array([0.0, 0.0, 1.0]) if abs(radial[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(ref, radial)
+    u /= np.linalg.norm(u)
+    r = float(body.radius)
+    return Face(body.name, "surface", "sphere", c, radial, np.array([u, np.cross(radial, u)]), np.array([r, r])), cos
+
+
+def _without_face(contact, body, z: np.ndarray, cos: float, tilt_fixed: bool) -> str | None:
+    """Why a target of z axis ``z`` (3,), normal to no face of ``body`` (best cosine ``cos``), is off it; None where
+    that is allowed: a point contact on a box or cylinder, a planar or edge contact whose roll or pitch is not fixed.
+    On a sphere the target's z axis must be radial (the normal its force cone is about)."""
+    axis = ", ".join(f"{v:.3f}" for v in z)
+    if body.shape == "sphere":
+        return (f"the target's z axis ({axis}) is not radial on sphere {body.name} at the target (cosine {cos:.3f} < "
+                f"{_FACE_ALIGNMENT}): a contact on a sphere pushes along its radius, the target's z axis from the "
+                f"centre through the target")
+    if contact.type != "point" and tilt_fixed:
+        return (f"the target's z axis ({axis}) is normal to no face of {body.name} (best cosine {cos:.3f} < "
+                f"{_FACE_ALIGNMENT}): a {contact.type} contact lies flat on a face, its target's z axis along the "
+                f"face's outward normal")
+    return None
+
+
 def target_off_surface(contact, body, surface) -> str | None:
     """Why the fixed components of ``contact``'s target put it off ``body``'s surface (None if they do not, or
     cannot tell), for a :class:`~pipeline.scenario.schema.Contact` on that
@@ -135,17 +184,14 @@ def target_off_surface(contact, body, surface) -> str | None:
     pitch are fixed (the surface's plane is then the target's), else a planar contact's frame origin. Their
     distance to the face's plane (if z is fixed) and beyond its edges (if x and y are fixed; the contact points
     only if every rotation is fixed) must be at most :data:`SURFACE_TOLERANCE`. A planar or edge contact with
-    roll and pitch fixed needs a face: its surface must lie flat on one."""
+    roll and pitch fixed needs a face: its surface must lie flat on one. A contact on a sphere needs its target's z
+    axis radial at the target (the direction its force cone is about)."""
     fixed = set(contact.fixed)
     R, p = contact.target.rotation(), contact.target.translation()
     face, cos = find_face(body, R[:, 2], p)
     tilt_fixed = {"roll", "pitch"} <= fixed
     if face is None:
-        if contact.type != "point" and tilt_fixed:
-            return (f"the target's z axis ({', '.join(f'{v:.3f}' for v in R[:, 2])}) is normal to no face of "
-                    f"{body.name} (best cosine {cos:.3f} < {_FACE_ALIGNMENT}): a {contact.type} contact lies flat on a "
-                    f"face, its target's z axis along the face's outward normal")
-        return None
+        return _without_face(contact, body, R[:, 2], cos, tilt_fixed)
     origin = surface.xyz
     if contact.type == "point":
         points = {f"the pad of {contact.surface} (radius {surface.radius:.3f} m)": p - surface.radius * face.normal}
@@ -231,14 +277,17 @@ class ContactRegion(NamedTuple):
 
 def contact_regions(scenario) -> dict[str, ContactRegion]:
     """Contact name -> its :class:`ContactRegion`, for the contacts of ``scenario`` whose target-frame x or y is
-    not fixed and whose environment body is a box. Raises :class:`ScenarioError` if no face of the box faces the
-    target's z axis."""
+    not fixed and whose environment body is a box (a cylinder's have none). Raises :class:`ScenarioError` if no face
+    of the box faces the target's z axis, or if the body is a sphere (no region: its x, y and z must be fixed)."""
     out = {}
     for name, c in scenario.contacts.items():
         if "x" in c.fixed and "y" in c.fixed:
             continue
         body = scenario.body(c.env)
-        if body.shape != "box":
+        if body.shape == "sphere":
+            raise ScenarioError(f"contact {name!r}: {c.env!r} is a sphere, which has no contact region (regions are "
+                                f"box faces); fix the contact's x, y and z on the sphere")
+        if body.shape == "cylinder":
             continue
         face, cos = find_face(body, c.target.rotation()[:, 2])
         if face is None:

@@ -87,6 +87,19 @@ not checked. Contacts held together (one phase, or the stance between two) with 
 robot's reach of each other (:func:`pipeline.scenario.region.separation_bound`: the link lengths between the two
 surfaces, a bound no posture exceeds; a finer reach test would need the joint limits and is left to the import stage).
 
+Environment bodies (``environment: {NAME: {shape, pose, friction, ...}}``; :data:`SHAPES`): each is a rigid convex
+primitive, ``pose`` its centre, with the keys of its shape only (any other size key is refused):
+
+- ``box``: ``size: [x, y, z]``, full extents [m] along the body frame's axes, each > 0;
+- ``cylinder``: ``radius`` [m] > 0 and ``length`` [m] > 0, along the body frame's z axis;
+- ``sphere``: ``radius`` [m] > 0 (a ball; its ``rpy`` changes nothing). Collision pairs name it like any body.
+  A contact on a sphere must be a ``point`` contact (a flat sole or an edge would touch it at one point only) with
+  x, y and z fixed: its target touches the ball and its z axis is radial there (the friction cone's normal); a
+  position left to the optimizer would need a region on the ball's surface, and regions are box faces
+  (:mod:`pipeline.scenario.region`).
+
+Only a level box at least :data:`GROUND_EXTENT` wide is a *ground* (:meth:`EnvironmentBody.is_ground`).
+
 """
 
 from __future__ import annotations
@@ -116,8 +129,10 @@ POSE_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 _TRANSLATIONS = POSE_COMPONENTS[:3]
 _ROTATIONS = POSE_COMPONENTS[3:]
 
+#: Environment primitive shapes -> the size keys each takes (``environment.<body>``; see the module docstring).
+SHAPE_KEYS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",)}
 #: Environment primitive shapes.
-SHAPES = ("box", "cylinder")
+SHAPES = tuple(SHAPE_KEYS)
 
 #: Contact types: planar (all surface points), edge (two surface points), point (one point, a sphere pad).
 CONTACT_TYPES = ("planar", "edge", "point")
@@ -200,17 +215,17 @@ class Pose:
 
 @dataclass(frozen=True, kw_only=True)
 class EnvironmentBody:
-    """A rigid primitive of the environment (floor, table top, chair leg, ...)."""
+    """A rigid primitive of the environment (floor, table top, chair leg, ball, ...)."""
 
     # Name the contacts and collision pairs refer to.
     name: str
     # Primitive shape, one of SHAPES.
     shape: str
-    # Box only: full extents along the body frame's x, y, z [m]; None for a cylinder.
+    # Box only: full extents along the body frame's x, y, z [m]; None for a cylinder or a sphere.
     size: tuple[float, float, float] | None = None
-    # Cylinder only: radius [m]; None for a box.
+    # Cylinder and sphere: radius [m]; None for a box.
     radius: float | None = None
-    # Cylinder only: length along the body frame's z axis [m]; None for a box.
+    # Cylinder only: length along the body frame's z axis [m]; None for a box or a sphere.
     length: float | None = None
     # Pose of the body frame (the primitive's centre) in the world.
     pose: Pose
@@ -221,16 +236,24 @@ class EnvironmentBody:
         """Half extents of the primitive's bounding box in its own frame [m], shape (3,)."""
         if self.shape == "box":
             return 0.5 * np.array(self.size, dtype=float)
-        return np.array([self.radius, self.radius, 0.5 * self.length], dtype=float)
+        if self.shape == "cylinder":
+            return np.array([self.radius, self.radius, 0.5 * self.length], dtype=float)
+        if self.shape == "sphere":
+            return np.full(3, float(self.radius))
+        raise ScenarioError(unknown_name_message("environment shape", self.shape, SHAPES))
 
     def top_height(self) -> float:
-        """Highest z of the body in the world [m] (from its bounding box corners; exact for a level box)."""
+        """Highest z of the body in the world [m] (a sphere: centre + radius; otherwise from its bounding box
+        corners, exact for a level box or cylinder)."""
+        if self.shape == "sphere":
+            return float(self.pose.xyz[2] + self.radius)
         h = self.half_extents()
         corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h  # (8, 3)
         return float(np.max(corners @ self.pose.rotation().T[:, 2] + self.pose.xyz[2]))
 
     def is_ground(self) -> bool:
-        """True for a level box (no rotation) at least :data:`GROUND_EXTENT` wide in x and y: a floor."""
+        """True for a level box (no rotation) at least :data:`GROUND_EXTENT` wide in x and y: a floor (never a
+        cylinder or a sphere)."""
         return (self.shape == "box" and min(self.size[0], self.size[1]) >= GROUND_EXTENT
                 and bool(np.allclose(self.pose.rotation(), np.eye(3), atol=1e-9)))
 
@@ -996,8 +1019,10 @@ def _parse_pose(node: _Node) -> Pose:
 
 
 def _parse_environment(node: _Node) -> dict[str, EnvironmentBody]:
+    """``environment``: body name -> :class:`EnvironmentBody`, each with the size keys of its shape only
+    (:data:`SHAPE_KEYS`), every size > 0 [m]."""
     bodies = {}
-    keys = {"box": ("size",), "cylinder": ("radius", "length")}
+    keys = SHAPE_KEYS
     for name, bn in node.named_mapping("environment body").items():
         f = bn.mapping(required=("shape", "pose"), optional=("size", "radius", "length", "friction"))
         shape = f["shape"].string()
@@ -1014,9 +1039,11 @@ def _parse_environment(node: _Node) -> dict[str, EnvironmentBody]:
             size = f["size"].vector(3, unit="m")
             if min(size) <= 0:
                 f["size"].fail(f"expected 3 full extents > 0 [m]; got {_show(f['size'].value)}")
-        else:
+        elif shape == "cylinder":
             radius = f["radius"].number(unit="m", positive=True)
             length = f["length"].number(unit="m", positive=True)
+        elif shape == "sphere":
+            radius = f["radius"].number(unit="m", positive=True)
         friction = f["friction"].number(positive=True) if "friction" in f else 0.7
         bodies[name] = EnvironmentBody(
             name=name, shape=shape, size=size, radius=radius, length=length, pose=_parse_pose(f["pose"]),
@@ -1050,6 +1077,8 @@ def _parse_contact(node: _Node, name: str, info, environment: dict[str, Environm
     ctype = _contact_type(f, surface, s_info)
     points = _contact_points(f, surface, tuple(s_info.points), ctype)
     fixed, constant = _contact_components(node, f, ctype)
+    if environment[env].shape == "sphere":
+        _check_contact_on_sphere(node, f, env, surface, ctype, fixed)
     friction = f["friction"].number(positive=True) if "friction" in f else environment[env].friction
     alpha = f["alpha"].number(positive=True) if "alpha" in f else 1000.0
     contact = Contact(
@@ -1118,6 +1147,22 @@ def _contact_components(node: _Node, f: dict[str, _Node], ctype: str) -> tuple[t
             f"only the rotations of point contacts may be left free: list them in 'fixed' or 'constant'"
         )
     return fixed, constant
+
+
+def _check_contact_on_sphere(node: _Node, f: dict[str, _Node], env: str, surface: str, ctype: str,
+                             fixed: tuple[str, ...]) -> None:
+    """A contact on the sphere ``env`` is a point contact (a planar or edge contact would touch the ball at one point)
+    with x, y and z fixed (a position left to the optimizer would need a region on the ball; regions are box
+    faces, :func:`pipeline.scenario.region.contact_regions`)."""
+    if ctype != "point":
+        (f.get("type") or f["surface"]).fail(
+            f"a {ctype} contact ({surface!r}) on sphere {env!r} would touch it at one point only; a contact on a "
+            f"sphere must be a point contact (a point surface, e.g. a wrist pad)")
+    loose = [c for c in _TRANSLATIONS if c not in fixed]
+    if loose:
+        (f.get("fixed") or node).fail(
+            f"a contact on sphere {env!r} needs x, y and z fixed (not fixed: {', '.join(loose)}): a position found "
+            f"by the optimizer would need a contact region on the sphere, and regions are box faces")
 
 
 def _check_target_on_surface(node: _Node, contact: Contact, body: EnvironmentBody, info: RobotInfo) -> None:

@@ -2,9 +2,10 @@
 
 :func:`compose_scene` parses the robot document of :func:`robots.mjcf.mjcf_string` (it stays the root model, so
 its joint, actuator, site and keyframe names are unchanged), builds the environment as a second MJCF model
-(one static geom per :class:`~pipeline.scenario.schema.EnvironmentBody`, a ground plane if the scenario has no
-``floor``) and attaches it: environment geoms are named ``environment/<body>``. :func:`build_scene` compiles
-it and returns the model with its name maps (:class:`SceneIndex`).
+(one static geom per :class:`~pipeline.scenario.schema.EnvironmentBody`: a ``box`` of half sizes, a ``cylinder`` of
+radius and half length, a ``sphere`` of radius; a ground plane if the scenario has no ``floor``) and attaches it:
+environment geoms are named ``environment/<body>``. :func:`build_scene` compiles it and returns the model with its
+name maps (:class:`SceneIndex`).
 
 Contact model (:class:`ContactSettings`; values measured with ``tests/test_simulate.py`` and
 ``pipeline/bench/simulate.py`` on HRP-2, 57 kg, at the 1 ms step of the robot MJCF):
@@ -32,6 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pipeline.errors import ScenarioError, unknown_name_message
+from pipeline.scenario.schema import SHAPES
 from robots.mjcf import TIMESTEP, bush_joint_names
 
 #: Prefix of the attached environment model's names.
@@ -86,6 +89,18 @@ def _quat_wxyz(R: np.ndarray) -> np.ndarray:
     return q
 
 
+def _geom_shape(body) -> dict:
+    """MJCF ``type`` and ``size`` of an environment body's geom: a box's half sizes, a cylinder's radius and half
+    length, a sphere's radius [m]."""
+    if body.shape == "box":
+        return dict(type="box", size=list(0.5 * np.asarray(body.size, dtype=float)))
+    if body.shape == "cylinder":
+        return dict(type="cylinder", size=[float(body.radius), 0.5 * float(body.length)])
+    if body.shape == "sphere":
+        return dict(type="sphere", size=[float(body.radius)])
+    raise ScenarioError(unknown_name_message("environment shape", body.shape, SHAPES))
+
+
 def environment_model(scenario, contact: ContactSettings = ContactSettings()):
     """The scenario's environment as an MJCF model (static geoms named like the bodies; a ground plane if no floor)."""
     mjcf = _import_mjcf()
@@ -100,12 +115,8 @@ def environment_model(scenario, contact: ContactSettings = ContactSettings()):
         friction = [body.friction, *contact.spin_roll]
         material = "grid" if name == "floor" else "furniture"
         pose = dict(pos=list(body.pose.translation()), quat=list(_quat_wxyz(body.pose.rotation())))
-        if body.shape == "box":
-            env.worldbody.add("geom", name=name, type="box", size=list(0.5 * np.asarray(body.size, dtype=float)),
-                              friction=friction, material=material, **pose, **common)
-        else:
-            env.worldbody.add("geom", name=name, type="cylinder", size=[body.radius, 0.5 * body.length],
-                              friction=friction, material=material, **pose, **common)
+        env.worldbody.add("geom", name=name, **_geom_shape(body), friction=friction, material=material, **pose,
+                          **common)
     if "floor" not in scenario.environment:
         env.worldbody.add("geom", name="ground", type="plane", size=[5, 5, 0.1], material="grid",
                           friction=[GROUND_FRICTION, *contact.spin_roll], **common)
