@@ -465,3 +465,71 @@ def test_core_distance_hessian_matches_finite_differences_of_the_danskin_gradien
     assert np.median(errs) < 1e-7
     assert np.mean(fixed_errs > 1e-2) >= 0.3, np.sort(fixed_errs)
 
+
+def _segment_distance(p1, q1, p2, q2) -> tuple[float, float, float]:
+    """Closest distance [m] between segments p1-q1 and p2-q2 and its parameters (s, t) in [0, 1] (Ericson,
+    Real-Time Collision Detection, 5.1.9; non-degenerate segments)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a, e, f, c, b = d1 @ d1, d2 @ d2, d2 @ r, d1 @ r, d1 @ d2
+    den = a * e - b * b
+    s = float(np.clip((b * f - c * e) / den, 0.0, 1.0)) if den > 1e-14 else 0.0
+    t = (b * s + f) / e
+    if t < 0.0:
+        t, s = 0.0, float(np.clip(-c / a, 0.0, 1.0))
+    elif t > 1.0:
+        t, s = 1.0, float(np.clip((b - c) / a, 0.0, 1.0))
+    return float(np.linalg.norm(p1 + s * d1 - (p2 + t * d2))), s, t
+
+
+def test_capsule_cylinder_side_curvature_matches_the_closed_form_distance(robot, scenario):
+    """``core_hessian`` of the legs' pairs with the chair's round legs, where the witness is on a leg's side (not a
+    cap): dq^T H dq against second differences of the closed-form distance |segment - axis| - r_capsule - r_leg
+    (the side is its axis inflated by its radius), at perturbed postures with the shanks and feet near the legs.
+    A coal Cylinder's ``radius`` once inflated every cylinder witness with the side's slide along the axis left
+    out: 42 of these 105 probes were off by more than 1e-3."""
+    import pinocchio as pin
+    from pipeline.sip.second_order import PointHessian
+
+    cm = CollisionModel(robot, scenario)
+    ph, gm = PointHessian(robot.model), cm.geometry_model
+
+    def distance(q, prim):
+        ends = []
+        for g in (int(cm._geom_a[prim]), int(cm._geom_b[prim])):
+            go = gm.geometryObjects[g]
+            M = go.placement
+            if go.parentJoint > 0:
+                pin.forwardKinematics(robot.model, cm.data, q)
+                M = cm.data.oMi[go.parentJoint] * go.placement
+            hl = go.geometry.halfLength
+            ends.append((M.act(np.array([0.0, 0.0, -hl])), M.act(np.array([0.0, 0.0, hl])), go.geometry.radius))
+        (a0, a1, ra), (b0, b1, rb) = ends
+        d, _, t = _segment_distance(a0, a1, b0, b1)
+        return d - ra - rb, t
+
+    rng = np.random.default_rng(0)
+    q0 = robot.half_sitting()
+    errs = []
+    for x in np.linspace(-0.30, -0.45, 16):
+        q = q0.copy()
+        q[0], q[1], q[5] = x, rng.uniform(-0.06, 0.0), rng.uniform(-0.2, 0.2)
+        q[6:] += rng.normal(scale=0.05, size=robot.nv - 6)
+        pd = cm.pair_distances(q, gradients=True)
+        for p, name in enumerate(cm.names):
+            if "chair_leg" not in name or not 1e-3 < pd.value[p] < 0.1:
+                continue
+            prim = int(pd.prim[p])
+            d, t = distance(q, prim)
+            if not 0.0 < t < 1.0:                       # the leg's witness on a cap: not this model
+                continue
+            assert abs(d - pd.value[p]) < 1e-9
+            for _ in range(3):
+                dq = rng.normal(size=robot.nv)
+                dq /= np.linalg.norm(dq)
+                h = 1e-4
+                ref = (distance(q + h * dq, prim)[0] - 2 * d + distance(q - h * dq, prim)[0]) / h ** 2
+                cm.pair_distances(q, gradients=True)
+                H = cm.core_hessian(q, prim, pd.witness_a[p], pd.witness_b[p], pd.normal[p], ph)
+                errs.append(abs(dq @ H @ dq - ref) / max(abs(ref), 1e-2))
+    assert len(errs) >= 60, len(errs)
+    assert max(errs) < 1e-3, np.sort(errs)[-5:]

@@ -352,9 +352,14 @@ class CollisionModel:
         self._geom_a, self._geom_b = np.array(geom_a, dtype=int), np.array(geom_b, dtype=int)
         self._joint_a = np.array([gm.geometryObjects[g].parentJoint for g in geom_a])  # joint of body a's primitive
         self._joint_b = np.array([gm.geometryObjects[g].parentJoint for g in geom_b])
-        # witness point = core point + radius * normal
-        self._radius_a = np.array([float(getattr(gm.geometryObjects[g].geometry, "radius", 0.0)) for g in geom_a])
-        self._radius_b = np.array([float(getattr(gm.geometryObjects[g].geometry, "radius", 0.0)) for g in geom_b])
+        # witness point = core point + radius * normal: a capsule's segment and a sphere's centre are inflated by
+        # their radius; a box and a cylinder are their own cores (a coal Cylinder has a ``radius`` too: not this one)
+        def inflation(g: int) -> float:
+            shape = gm.geometryObjects[g].geometry
+            return float(shape.radius) if isinstance(shape, (coal.Capsule, coal.Sphere)) else 0.0
+
+        self._radius_a = np.array([inflation(g) for g in geom_a])
+        self._radius_b = np.array([inflation(g) for g in geom_b])
 
     def _checked_body_pairs(self) -> np.ndarray:
         """(n_phases, n_body_pairs) bool, in the scenario's (robot_environment + self) order: the body pair is
@@ -470,21 +475,25 @@ class CollisionModel:
         face or edge, a cylinder's cap or side, found from the witness within ``feature_tol`` [m] of the feature
         bounds): the envelope theorem subtracts F_xy F_yy^+ F_yx, with y the features' free coordinates,
         F_yy = T^T (I - n n^T) T / D and F_yx = T^T (I - n n^T) G / D + (t x n)^T J_w (a feature direction t turns with
-        its body), T the free directions (signed: a's minus). Exact where the witness features do not change (a
-        cylinder's side: its circumferential curvature is left out)."""
+        its body), T the free directions (signed: a's minus). A cylinder's side is its axis inflated by its radius
+        (the core point on the axis, sliding along it: :meth:`_side_inflation`), which carries the side's
+        circumferential curvature. Exact where the witness features do not change (a cylinder's rim: its curvature
+        is left out)."""
         model, data, gm = self.model, self.data, self.geometry_model
         q = np.asarray(q, dtype=float)
         n = np.asarray(normal, dtype=float)
-        ca = np.asarray(witness_a, dtype=float) - self._radius_a[prim] * n
-        cb = np.asarray(witness_b, dtype=float) + self._radius_b[prim] * n
-        D = float(np.linalg.norm(cb - ca))
         nv = model.nv
         pin.computeJointJacobians(model, data, q)        # also the joint placements
+        side_a = self._side_inflation(int(self._geom_a[prim]), int(self._joint_a[prim]), witness_a, feature_tol)
+        side_b = self._side_inflation(int(self._geom_b[prim]), int(self._joint_b[prim]), witness_b, feature_tol)
+        ca = np.asarray(witness_a, dtype=float) - (self._radius_a[prim] + side_a) * n
+        cb = np.asarray(witness_b, dtype=float) + (self._radius_b[prim] + side_b) * n
+        D = float(np.linalg.norm(cb - ca))
         H = np.zeros((nv, nv))
         G = np.zeros((3, nv))
         T, F_rot = [], []
-        for geom, joint, c, sgn in ((self._geom_a[prim], self._joint_a[prim], ca, -1.0),
-                                    (self._geom_b[prim], self._joint_b[prim], cb, 1.0)):
+        for geom, joint, c, sgn, side in ((self._geom_a[prim], self._joint_a[prim], ca, -1.0, side_a),
+                                          (self._geom_b[prim], self._joint_b[prim], cb, 1.0, side_b)):
             joint = int(joint)
             go = gm.geometryObjects[int(geom)]
             Jw = np.zeros((3, nv))
@@ -506,11 +515,10 @@ class CollisionModel:
             elif isinstance(shape, coal.Box):
                 free = [i for i in range(3) if abs(loc[i]) < shape.halfSide[i] - feature_tol]
             elif isinstance(shape, coal.Cylinder):
-                radial = float(np.hypot(loc[0], loc[1]))
-                if abs(loc[2]) >= shape.halfLength - feature_tol and radial < shape.radius - feature_tol:
-                    free = [0, 1]
-                elif radial >= shape.radius - feature_tol and abs(loc[2]) < shape.halfLength - feature_tol:
+                if side > 0.0:                            # on the side: c is on the axis (_side_inflation)
                     free = [2]
+                elif abs(loc[2]) >= shape.halfLength - feature_tol and np.hypot(loc[0], loc[1]) < shape.radius:
+                    free = [0, 1]                         # on a cap face
             for i in free:
                 t = M.rotation[:, i]
                 T.append(sgn * t)
@@ -525,6 +533,21 @@ class CollisionModel:
             Fyx = Tm.T @ Pn @ G / D + np.array(F_rot)
             H -= Fyx.T @ np.linalg.pinv(Fyy, rcond=1e-9, hermitian=True) @ Fyx
         return 0.5 * (H + H.T)
+
+    def _side_inflation(self, geom: int, joint: int, witness, feature_tol: float) -> float:
+        """The radius [m] by which a cylinder's side is its axis inflated, when ``witness`` (3,) [m, world] lies on
+        that side (not on a cap): the side is locally a capsule's, so its witness slides along the axis and around
+        it, which the axis core with this inflation models exactly; 0 for any other primitive or feature (a box, a
+        cap face, a rim). Needs the joint placements of the configuration (``data.oMi``)."""
+        go = self.geometry_model.geometryObjects[geom]
+        shape = go.geometry
+        if not isinstance(shape, coal.Cylinder):
+            return 0.0
+        M = (self.data.oMi[joint] * go.placement) if joint > 0 else go.placement
+        loc = M.actInv(np.asarray(witness, dtype=float))
+        on_side = (np.hypot(loc[0], loc[1]) >= shape.radius - feature_tol
+                   and abs(loc[2]) < shape.halfLength - feature_tol)
+        return float(shape.radius) if on_side else 0.0
 
     def _set_active(self, mask: np.ndarray):
         """Activate exactly the primitive pairs of ``mask`` for ``computeDistances``."""
