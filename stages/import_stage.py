@@ -2,7 +2,9 @@
 
 1. the scenario's contact sequence (native YAML, or a momentumopt contact plan it points to);
 2. one quasi-static posture per phase boundary (:mod:`pipeline.initial.stance`: contacts on target, static balance
-   with the optimizer's force distribution inside tightened friction cones, joint limits, collision margin);
+   with the optimizer's force distribution inside tightened friction cones, joint limits, collision margin), and,
+   with a continuous load transfer, whether each touchdown is reachable quasi-statically (a warning if not:
+   :func:`pipeline.initial.stance.unloaded_touchdown`);
 3. initial phase durations by TOPP-RA between consecutive postures, times a safety factor (a duration given
    in the scenario wins; :mod:`pipeline.trajectory.timing`);
 4. control points of every DoF (base included) through the postures, at rest at each of them, holding each
@@ -11,7 +13,9 @@
 Artifacts in ``runs/<scenario>/import/``: ``plan.npz`` (the initial :class:`~pipeline.trajectory.plan.Plan`),
 ``trajectory.npz`` (it, sampled at 1 kHz like the optimizer's, for ``mcsip simulate --plan-dir``),
 ``stances.npz`` (postures, durations), ``summary.json`` (per stance: ``contact_residual`` [m],
-``friction_margin`` [N, >= 0 inside the cones], ``min_distance`` [m]), ``stances.png``.
+``friction_margin`` [N, >= 0 inside the cones], ``min_distance`` [m], ``unloaded_touchdown``: null where no
+contact is created, "" where the touchdown is balanced on the held contacts, else why not;
+``touchdowns_not_quasi_static``: those boundaries), ``stances.png``.
 """
 
 from __future__ import annotations
@@ -78,7 +82,9 @@ def run(ctx: StageContext) -> dict:
         "stances": [{"boundary": s.boundary, "contacts": list(s.kinematic_contacts),
                      "weight_on": list(s.balance_contacts), "contact_residual": s.contact_residual,
                      "friction_margin": s.friction_margin, "min_distance": s.min_distance,
-                     "closest_pair": s.worst_pair, "ipopt_iterations": s.iterations} for s in stances],
+                     "closest_pair": s.worst_pair, "ipopt_iterations": s.iterations,
+                     "unloaded_touchdown": s.unloaded} for s in stances],
+        "touchdowns_not_quasi_static": [s.boundary for s in stances if s.unloaded],
         "durations_s": durations.tolist(),
         "duration_source": list(timing.source),
         "total_duration_s": float(durations.sum()),

@@ -223,3 +223,41 @@ def test_perturbed_start_keeps_the_stances_and_the_contacts(imported):
         worst = max(worst, float(np.abs(kernel.evaluate(q, z, z, np.ones((s.size, kernel.nc))).contact.value).max()))
     assert worst < 1.5e-3, worst
     assert shift > 0.005, shift
+
+
+def test_a_touchdown_not_reachable_quasi_statically_is_reported(imported):
+    """sit_on_chair's seat touchdown (boundary 12, load transfer linear): no posture with the seat touching and
+    unloaded is balanced on the feet and the left wrist with the import's margins, so the import reports that
+    boundary (why: the seat's x), and only it; the other touchdowns (every foot and wrist) are balanced on the
+    contacts held across them; boundaries where nothing is created are not checked (null)."""
+    from pipeline.initial.stance import created_contacts
+    from pipeline.scenario.schema import load_scenario
+
+    sc = load_scenario("sit_on_chair")
+    s = json.loads((imported["sit_on_chair"] / "summary.json").read_text())
+    assert s["touchdowns_not_quasi_static"] == [12]
+    for st in s["stances"]:
+        b = st["boundary"]
+        if b == 12:
+            assert "SEAT.x" in st["unloaded_touchdown"], st
+        elif created_contacts(sc, b):
+            assert st["unloaded_touchdown"] == "", st
+        else:
+            assert st["unloaded_touchdown"] is None, st
+
+
+@pytest.mark.parametrize("transfer", ["continuous", "free"])
+def test_touchdowns_are_checked_only_with_a_continuous_load_transfer(tmp_path, transfer):
+    """shift_weight puts its right foot down at boundary 2 while standing on the left one: balanced there with
+    a continuous load transfer; with ``free`` (the forces may jump, a new contact may take load at once) nothing
+    is checked."""
+    data = yaml.safe_load((REPO_ROOT / "scenarios" / "shift_weight.yaml").read_text())
+    data["sip"]["load_transfer"] = transfer
+    path = tmp_path / "shift.yaml"
+    path.write_text(yaml.safe_dump(data))
+    res = run_cli("import", str(path), "--runs-dir", str(tmp_path / "runs"), "--no-plot")
+    assert res.returncode == 0, res.stderr
+    s = json.loads((tmp_path / "runs" / "shift_weight" / "import" / "summary.json").read_text())
+    expected = [None, None, "" if transfer == "continuous" else None, None]
+    assert [st["unloaded_touchdown"] for st in s["stances"]] == expected
+    assert s["touchdowns_not_quasi_static"] == [] and "warning" not in res.stdout

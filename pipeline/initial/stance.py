@@ -20,6 +20,16 @@ Each posture solves, with IPOPT (:mod:`pipeline.sip.ipopt`), warm-started from t
          initial value.
 
 The first boundary's posture is the scenario's initial posture projected onto its contacts.
+
+Unloaded touchdowns (:func:`unloaded_touchdown`). With a continuous load transfer (``sip.load_transfer`` not
+``free``) a contact created at b carries nothing at b, so the planned motion must be balanced there on the
+contacts held across b alone, with the new contact touching (its surface, arriving at rest by the contact-velocity
+rows, can take no momentum either). Where the stance NLP with the weight on the held contacts has no solution, the
+touchdown is not quasi-statically reachable: the optimizer can only get there dynamically (upper-body accelerations
+balancing the robot for an instant), a thin feasible set on which IPOPT's multipliers grow without bound and the
+solve stalls. The import reports such a boundary (:attr:`Stance.unloaded`) so that the contact plan can be changed
+before a long solve. The check is sufficient, not necessary: it uses the stance NLP's static distribution
+(beta = 1, the tightened cone), not the optimizer's free shares and accelerations.
 """
 
 from __future__ import annotations
@@ -67,6 +77,10 @@ class Stance:
     iterations: int
     status: str
     forces: np.ndarray                   # (np, 3) static contact forces [N], world
+    # a boundary where a contact is created with a continuous load transfer: "" if a posture balanced on the
+    # contacts held across it alone exists, else the violated constraints of that NLP (unloaded_touchdown);
+    # None elsewhere
+    unloaded: str | None = None
 
 
 def friction_margins(F: np.ndarray, normals: np.ndarray, mu: np.ndarray) -> np.ndarray:
@@ -229,10 +243,13 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
         kin = PhaseContacts(tuple(held_contact(robot, scenario.contacts[c], decided) for c in kin_names))
         bal = PhaseContacts(tuple(ContactModel.from_scenario(robot, scenario.contacts[c]) for c in bal_names))
         mask = np.all(collision.checked[phases], axis=0) if collision is not None else np.zeros(0, dtype=bool)
-        problem = StanceProblem(robot, kin, bal, collision, mask, pair_margins, q_prev, q_initial, free,
-                                settings, regions=[regions[c] for c in kin_names if c in regions],
-                                joint_limits=joint_limits)
-        res = solve(problem, q_prev[free], options={"max_iter": 500, "tol": 1e-9})
+        def problem_of(bal, q_start, kin=kin, kin_names=kin_names, mask=mask):
+            return StanceProblem(robot, kin, bal, collision, mask, pair_margins, q_start, q_initial, free,
+                                 settings, regions=[regions[c] for c in kin_names if c in regions],
+                                 joint_limits=joint_limits)
+
+        problem = problem_of(bal, q_prev)
+        res = solve(problem, q_prev[free], options=STANCE_IPOPT)
         if res.stopped_by == "interrupt":
             raise Interrupted(f"interrupted while solving the stance posture at boundary {b} of {K}; nothing "
                               "written (the import stage writes its artifacts at the end)")
@@ -247,15 +264,13 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
                         contact_residual=residual, friction_margin=float(margins.min()),
                         min_distance=float(dists.min()) if len(dists) else float("inf"),
                         worst_pair=names[worst] if worst >= 0 else "", iterations=res.iterations, status=res.status,
-                        forces=F)
+                        forces=F, unloaded=unloaded_touchdown(robot, scenario, b, q, problem_of, names))
         if not res.success or residual > settings.residual_tol:
             bad = _violations(problem, g, names)
             raise InfeasibleError(
                 f"no stance posture at boundary {b} (contacts {' '.join(kin_names)}, weight on "
                 f"{' '.join(bal_names)}): IPOPT {res.status}; worst: {bad}")
-        progress(f"  stance {b:2d}: contacts {' '.join(kin_names):<22s} residual {residual:.1e} m, "
-                 f"friction margin {stance.friction_margin:6.1f} N, min distance {stance.min_distance:.3f} m "
-                 f"({stance.worst_pair.removeprefix('collision/')}), {res.iterations} it")
+        _report(progress, scenario, stance)
         out.append(stance)
         # decide the constant components of the contacts that first appear here
         pin.framesForwardKinematics(robot.model, robot.data, q)
@@ -266,6 +281,62 @@ def solve_stances(robot, scenario, collision, *, settings: StanceSettings | None
                 decided[c] = (oMf.translation.copy(), oMf.rotation.copy())
         q_prev = q
     return out
+
+
+def _report(progress, scenario, stance: Stance) -> None:
+    """The progress line of a solved stance, and a warning line if its touchdown is not quasi-static."""
+    b = stance.boundary
+    progress(f"  stance {b:2d}: contacts {' '.join(stance.kinematic_contacts):<22s} residual "
+             f"{stance.contact_residual:.1e} m, friction margin {stance.friction_margin:6.1f} N, min distance "
+             f"{stance.min_distance:.3f} m ({stance.worst_pair.removeprefix('collision/')}), {stance.iterations} it")
+    if stance.unloaded:
+        progress(f"  stance {b:2d}: warning: {unloaded_message(scenario, stance)}")
+
+
+#: IPOPT options of a stance NLP.
+STANCE_IPOPT = {"max_iter": 500, "tol": 1e-9}
+
+
+def created_contacts(scenario, b: int) -> tuple[str, ...]:
+    """The contacts created at boundary ``b`` (in phase b, not in phase b - 1); () at the first and last."""
+    if not 0 < b < scenario.num_phases:
+        return ()
+    before = set(scenario.phases[b - 1].contacts)
+    return tuple(c for c in scenario.phases[b].contacts if c not in before)
+
+
+def unloaded_touchdown(robot, scenario, b: int, q: np.ndarray, problem_of, pair_names) -> str | None:
+    """Whether boundary ``b``'s touchdown is quasi-statically reachable (see the module docstring): None if no
+    contact is created at b or the load transfer is ``free``; else "" when the stance NLP with the weight on the
+    contacts held across b (in both phases) has a solution, started from the boundary's stance ``q`` (nv,), else
+    its three worst violated constraints. ``problem_of(bal, q_start)``: the boundary's :class:`StanceProblem`
+    with the balance contacts ``bal`` (:class:`~pipeline.model.contact.PhaseContacts`)."""
+    if scenario.sip.load_transfer == "free" or not created_contacts(scenario, b):
+        return None
+    after = scenario.phases[b].contacts
+    held = [c for c in scenario.phases[b - 1].contacts if c in after]
+    bal = PhaseContacts(tuple(ContactModel.from_scenario(robot, scenario.contacts[c]) for c in held))
+    problem = problem_of(bal, q)
+    res = solve(problem, q[problem.free], options=STANCE_IPOPT)
+    if res.stopped_by == "interrupt":
+        raise Interrupted(f"interrupted while checking the touchdown at boundary {b}; nothing written (the import "
+                          "stage writes its artifacts at the end)")
+    g = problem.constraints(res.x)
+    residual = float(np.max(np.abs(g[: problem.n_res]), initial=0.0))
+    if res.success and residual <= problem.settings.residual_tol:
+        return ""
+    return _violations(problem, g, pair_names)
+
+
+def unloaded_message(scenario, stance: Stance) -> str:
+    """One line on a boundary whose touchdown is not quasi-statically reachable (:func:`unloaded_touchdown`)."""
+    b = stance.boundary
+    held = [c for c in scenario.phases[b - 1].contacts if c in scenario.phases[b].contacts]
+    return (f"no posture with {' '.join(created_contacts(scenario, b))} touching and unloaded, balanced on "
+            f"{' '.join(held)} (sip.load_transfer {scenario.sip.load_transfer}: a created contact starts with no "
+            f"load); worst: {stance.unloaded}. The optimizer can reach this touchdown only dynamically, where it "
+            "may converge slowly or not at all; a contact plan balanced there (other placements) avoids it, as does "
+            "sip.load_transfer: free (the forces may then jump at the boundary)")
 
 
 def _violations(problem: StanceProblem, g: np.ndarray, pair_names) -> str:

@@ -56,7 +56,11 @@ Physical executability:
   an impact); the audit's ``force_jump`` family checks it. With ``continuous`` every two consecutive phases must
   hold a contact in common (the load has to go through it). ``linear``: ``continuous`` with every contact's share
   of the load linear in time over each phase (the weights' sum constant, :mod:`pipeline.sip.problem`): ``continuous``
-  alone does not bound how fast a share moves inside a phase.
+  alone does not bound how fast a share moves inside a phase. With ``continuous`` or ``linear``, a contact created
+  at a boundary carries nothing there, so the robot must be balanced at that instant on the contacts held across
+  it: the import stage warns where no such posture exists with its margins (``touchdowns_not_quasi_static`` in its
+  summary, :func:`pipeline.initial.stance.unloaded_touchdown`), a touchdown the optimizer can reach only
+  dynamically, where it may stall.
 
 - Per-pair collision margins: a collision pair may carry its own margin, ``[a, b, margin]`` (``margin`` [m] >= 0;
   a pair ``[a, b]`` keeps ``collision.margin``): e.g. ``[r_foot, floor, 0.03]`` keeps a swing foot 3 cm above the
