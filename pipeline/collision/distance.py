@@ -243,8 +243,12 @@ class CollisionModel:
     ``scenario``: :class:`~pipeline.scenario.schema.Scenario` with the environment, the pairs, ``sip`` settings.
     ``samples``, ``activation_distance`` [m]: override ``scenario.sip.collision_samples`` /
     ``activation_distance`` (e.g. ``activation_distance=np.inf`` refines every entry).
-    ``tau_tolerance``: final golden-section bracket in normalized time (1e-3 of the interval: the value error
-    is ~ 0.5 d''(t) (1e-3 h)^2, below 1e-7 m for h <= 0.2 s and |d''| <= 10 m/s^2).
+    ``tau_tolerance``: final golden-section bracket in normalized time (1e-6 of the interval). What sets it is the
+    gradient, not the value: the value's error is second order in the argmin's, ~ 0.5 d''(t) (tau_tolerance h)^2,
+    but the gradient taken at the found argmin (Danskin) is off by d^2 d / dx dtau times the argmin's error, first
+    order. That error is a floor under IPOPT's dual infeasibility and makes the rows' Jacobian inconsistent with
+    their values from one evaluation to the next; with 1e-3 a sit_on_chair variant's converged plan stayed at a dual
+    infeasibility of 1.3e-4, above the solver's 1e-4, on the phase-0 hand-table rows (docs/decisions.md).
     ``gjk_tolerance``, ``epa_tolerance``: coal's convergence thresholds; tighter than coal's 1e-6 default
     because capsule-cylinder distances converge linearly and the value error is of that order.
     ``split_ground``: a robot body against a *ground* (:func:`is_ground`: a level box at least
@@ -257,7 +261,7 @@ class CollisionModel:
 
     def __init__(self, robot: RobotModel, scenario: Scenario, *, samples: int | None = None,
                  activation_distance: float | None = None,
-                 tau_tolerance: float = 1e-3, gjk_tolerance: float = 1e-11, epa_tolerance: float = 1e-9,
+                 tau_tolerance: float = 1e-6, gjk_tolerance: float = 1e-11, epa_tolerance: float = 1e-9,
                  split_ground: bool = False):
         if scenario.robot != robot.spec.name:
             raise ScenarioError(f"scenario {scenario.name!r} is for robot {scenario.robot!r}, not {robot.spec.name!r}")
