@@ -533,3 +533,29 @@ def test_capsule_cylinder_side_curvature_matches_the_closed_form_distance(robot,
                 errs.append(abs(dq @ H @ dq - ref) / max(abs(ref), 1e-2))
     assert len(errs) >= 60, len(errs)
     assert max(errs) < 1e-3, np.sort(errs)[-5:]
+
+
+def test_default_argmin_tolerance_gives_the_exact_argmins_gradients(robot, scenario, layout, motion):
+    """The interval minima's Danskin gradients at the default golden-section tolerance equal those at the exact
+    argmins (tolerance 1e-10) to 1e-5 of their size on every active interior entry; at the former 1e-3 they did not
+    (first order in the argmin's error, a floor under IPOPT's dual infeasibility; docs/decisions.md)."""
+    sel = np.arange(0, layout.n_intervals, 3)
+
+    def gradients(**kw):
+        cm = CollisionModel(robot, scenario, activation_distance=0.1, **kw)
+        res = cm.interval_minima(motion, layout, intervals=sel)
+        keep = res.active & (res.tau > 0.05) & (res.tau < 0.95) & ~res.fallback
+        return res, keep
+
+    exact, keep = gradients(tau_tolerance=1e-10)
+    assert keep.sum() >= 20, keep.sum()
+
+    def worst(res):
+        err = np.linalg.norm((res.grad_ctrl - exact.grad_ctrl)[keep].reshape(keep.sum(), -1), axis=1)
+        size = np.linalg.norm(exact.grad_ctrl[keep].reshape(keep.sum(), -1), axis=1)
+        return float(np.max(err / np.maximum(size, 1e-3)))
+
+    default, _ = gradients()
+    coarse, _ = gradients(tau_tolerance=1e-3)
+    assert worst(default) < 1e-5, worst(default)
+    assert worst(coarse) > 1e-4, worst(coarse)           # the test can fail: the former tolerance is caught
