@@ -225,12 +225,14 @@ def _family_nonzeros(prob) -> dict:
     ("sit_on_chair", {}),
     ("sit_on_chair", {"sip": {"load_transfer": "free"}}),
     ("sit_on_chair", {"sip": {"load_transfer": "linear"}}),
+    (str(REPO_ROOT / "tests" / "scenarios" / "shift_weight_reach.yaml"), {}),
 ], ids=["shift_weight", "shift_weight-equality", "shift_weight-grid", "shift_weight-pyramid",
         "shift_weight-free-load", "shift_weight-equality-free-load", "sit_on_chair", "sit_on_chair-free-load",
-        "sit_on_chair-linear-load"])
+        "sit_on_chair-linear-load", "shift_weight_reach-task"])
 def test_estimate_counts_are_exactly_the_sip_problems(name, options):
     """Variables, rows and Jacobian nonzeros per family and the Hessian pattern's nonzeros, from the scenario and
-    the parameter file alone, equal the built SipProblem's (sit_on_chair: regions, cylinders, 72 pairs)."""
+    the parameter file alone, equal the built SipProblem's (sit_on_chair: regions, cylinders, 72 pairs;
+    shift_weight_reach: a pose task)."""
     from pipeline.scenario.problem_size import estimate_problem_size
 
     sc, prob = _dummy_problem(name, hessian="lbfgs", **options)

@@ -236,6 +236,26 @@ def test_pair_margins_and_joint_bounds_are_read_with_their_defaults():
     assert np.array_equal(plain.joint_limits(robot)[0], robot.lower)
 
 
+def test_pose_tasks_are_read_with_their_default_tolerance_and_instant():
+    """``tasks``: a frame (a surface or another frame of the robot), the instant (phase, fraction), the target and the
+    tolerance (default 5 mm); the instant is phase k's start + f T_k, in interval k m + min(floor(f m), m - 1)."""
+    from pipeline.scenario.schema import TASK_TOLERANCE, PoseTask
+
+    data = _raw("shift_weight")
+    assert scenario_from_data(data).tasks == ()
+    data["tasks"] = {"reach": {"frame": "r_hand", "at": {"phase": 1, "fraction": 1}, "position": [0.1, -0.3, 0.7]},
+                     "early": {"frame": "r_wrist", "at": {"phase": 0, "fraction": 0.5}, "position": [0, 0, 1],
+                               "tolerance": 0.01}}
+    sc = scenario_from_data(data)
+    assert sc.tasks == (PoseTask(name="reach", frame="r_hand", phase=1, fraction=1.0, position=(0.1, -0.3, 0.7)),
+                        PoseTask(name="early", frame="r_wrist", phase=0, fraction=0.5, position=(0.0, 0.0, 1.0),
+                                 tolerance=0.01))
+    assert sc.tasks[0].tolerance == TASK_TOLERANCE == 0.005
+    assert sc.tasks[0].time([0.5, 1.0, 0.7]) == pytest.approx(1.5) and sc.tasks[1].time([0.5, 1.0, 0.7]) == 0.25
+    assert sc.tasks[0].interval(3) == (5, 1.0) and sc.tasks[1].interval(3) == (1, pytest.approx(0.5))
+    assert "task reach: r_hand at phase 1" in sc.summary()
+
+
 def test_scenario_with_a_ball_loads_and_its_pairs_resolve():
     """A sphere body loads with its radius only, is no ground, tops out at centre + radius; its collision pairs are
     checked in every phase and resolve to the optimizer's (coal) and the audit's (fcl) pairs of the same names."""
@@ -359,6 +379,9 @@ def _edits(*edits):
 _BALL = {"shape": "sphere", "radius": 0.15, "pose": {"xyz": [1.0, 1.0, 0.15]}}
 
 # (case id, base scenario, edit, substrings the one-line message must contain: field path, bad value, valid)
+#: A valid pose task of shift_weight (``tasks``), the base of the malformed ones.
+_TASK = {"frame": "r_wrist", "at": {"phase": 1, "fraction": 1.0}, "position": [0.08, -0.27, 0.74]}
+
 EDITED_CASES = [
     ("unknown_surface", "shift_weight", _set("contacts.LF0.surface", "l_foot"),
      ["contacts.LF0.surface", "'l_foot'", "valid (surfaces of hrp2): l_sole, l_wrist, r_sole"]),
@@ -479,6 +502,32 @@ EDITED_CASES = [
      ["joint_bounds.RLEG_JOINT3[0]", "expected a number [rad]", "'low'"]),
     ("joint_bounds_not_a_mapping", "shift_weight", _set("joint_bounds", [0.2, None]),
      ["joint_bounds", "expected a mapping"]),
+    ("task_unknown_frame", "shift_weight", _set("tasks", {"reach": dict(_TASK, frame="r_wrst")}),
+     ["tasks.reach.frame", "unknown robot frame 'r_wrst'", "r_wrist", "r_hand", "did you mean 'r_wrist'?"]),
+    ("task_phase_out_of_range", "shift_weight", _set("tasks", {"reach": dict(_TASK, at={"phase": 3, "fraction": 1})}),
+     ["tasks.reach.at.phase", "phase 3 out of range; phases are 0..2"]),
+    ("task_negative_phase", "shift_weight", _set("tasks", {"reach": dict(_TASK, at={"phase": -1, "fraction": 1})}),
+     ["tasks.reach.at.phase", "expected an integer >= 0"]),
+    ("task_fraction_above_one", "shift_weight",
+     _set("tasks", {"reach": dict(_TASK, at={"phase": 1, "fraction": 1.5})}),
+     ["tasks.reach.at.fraction", "expected a fraction of the phase in [0, 1]", "1.5"]),
+    ("task_position_of_two_numbers", "shift_weight", _set("tasks", {"reach": dict(_TASK, position=[0.1, 0.2])}),
+     ["tasks.reach.position", "expected a list of 3 numbers [m]"]),
+    ("task_position_not_numbers", "shift_weight",
+     _set("tasks", {"reach": dict(_TASK, position=[0.1, "up", 0.2])}),
+     ["tasks.reach.position[1]", "expected a number [m]", "'up'"]),
+    ("task_zero_tolerance", "shift_weight", _set("tasks", {"reach": dict(_TASK, tolerance=0.0)}),
+     ["tasks.reach.tolerance", "expected a number > 0 [m]"]),
+    ("task_unknown_key", "shift_weight", _set("tasks", {"reach": dict(_TASK, orientation=[0, 0, 0])}),
+     ["tasks.reach.orientation", "unknown key", "allowed keys here: frame, at, position, tolerance"]),
+    ("task_at_unknown_key", "shift_weight",
+     _set("tasks", {"reach": dict(_TASK, at={"phase": 1, "fraction": 1, "time": 0.5})}),
+     ["tasks.reach.at.time", "unknown key", "allowed keys here: phase, fraction"]),
+    ("task_missing_position", "shift_weight",
+     _set("tasks", {"reach": {"frame": "r_wrist", "at": {"phase": 1, "fraction": 1}}}),
+     ["tasks.reach", "missing required key 'position'"]),
+    ("tasks_not_a_mapping", "shift_weight", _set("tasks", [_TASK]),
+     ["tasks", "expected a mapping of task names to task definitions"]),
     ("bad_fixed_duration_type", "shift_weight", _set("phases.0.fixed_duration", "yes"),
      ["phases[0].fixed_duration", "expected true or false"]),
     ("fixed_duration_without_duration", "shift_weight", _set("phases.0.fixed_duration", True),

@@ -45,6 +45,8 @@ family                        margin of each named constraint                   
 ``contact_velocity``          ``1 - |de/dt| / limit``, e = each fixed and constant       -
 (contact.component)           component of the contact vector (as ``contact_*``)
 ``force_jump`` (contact)      ``limit - |F(t_b+) - F(t_b-)|`` at each phase boundary     N
+``task_pose`` (task.axis)     ``tolerance - |p - p_target|`` per axis at the task's      m
+                              instant (the scenario's pose ``tasks``)
 ============================  =========================================================  =====
 
 Forces are in the contact frame ``R_e`` (z normal). Contact drift is evaluated over the whole span of a contact
@@ -66,6 +68,13 @@ of the phase before and the one at the start of the phase after, ``|F(t_b+) - F(
 ``force_jump_limit`` x m g (default :data:`FORCE_JUMP_LIMIT`: 5 %). The margin sits on the boundary sample of the
 phase after, NaN elsewhere; a jump is instantaneous, so its time in violation is 0 s. ``details`` gives, per
 contact, the largest jump [N and fraction of m g], its boundary, time and the normal loads on both sides.
+
+Pose tasks (``task_pose``). For every pose task of the scenario (:class:`pipeline.scenario.schema.PoseTask`), at its
+instant t = sum(T[:k]) + f T_k of the plan's durations: q(t) from the plan's splines (scipy, as the samples),
+the frame's origin p by Pinocchio's forward kinematics (``framesForwardKinematics``), the margins ``tolerance -
+|p - p_target|`` [m] of x, y and z. The family has its own samples, one per task at its instant (weight 0 s: a
+task is an instant, its time in violation is 0 s); ``details`` gives, per task, the worst error [m], its axis,
+the time and phase, the frame's position and the target (rounded for the JSON: positions to 1 um).
 
 Gating (:data:`GATING`). A family whose ``gating`` flag is False is evaluated and reported like the others (its
 own pass / fail in ``audit.json``, ``audit.md``, ``junit.xml``), but does not decide the plan's verdict
@@ -123,12 +132,12 @@ if TYPE_CHECKING:
 
 #: Constraint families, in report order.
 FAMILIES = ("joint_position", "joint_velocity", "torque", "friction", "contact_position", "contact_orientation",
-            "contact_region", "collision", "contact_velocity", "force_jump")
+            "contact_region", "collision", "contact_velocity", "force_jump", "task_pose")
 
 #: Unit of each family's margins.
 FAMILY_UNITS = {"joint_position": "rad", "joint_velocity": "-", "torque": "-", "friction": "N",
                 "contact_position": "m", "contact_orientation": "rad", "contact_region": "m", "collision": "m",
-                "contact_velocity": "-", "force_jump": "N"}
+                "contact_velocity": "-", "force_jump": "N", "task_pose": "m"}
 
 #: Whether a family's failure fails the audit (see the module docstring). The ONE place to flip: the two families
 #: of issue 17 report their verdict but do not gate until the SIP has contact-velocity and load-continuity rows.
@@ -187,6 +196,9 @@ class Tolerances:
     contact_velocity: float = 1.0
     # Force jump at a phase boundary, relative to the robot's weight m g [-] (as friction).
     force_jump_relative_to_weight: float = 1e-6
+    # A pose task's frame beyond the task's own tolerance [m] (the SIP bounds it exactly at the instant, to the
+    # solver's constraint tolerance on its cm rows; as contact_region).
+    task_pose: float = 1e-4
 
     def absolute(self, weight: float) -> dict[str, float]:
         """Tolerance of every family in its margin unit; ``weight`` = m g [N]."""
@@ -195,7 +207,7 @@ class Tolerances:
                 "contact_position": self.contact_position, "contact_orientation": self.contact_orientation,
                 "contact_region": self.contact_region, "collision": self.collision,
                 "contact_velocity": self.contact_velocity,
-                "force_jump": self.force_jump_relative_to_weight * weight}
+                "force_jump": self.force_jump_relative_to_weight * weight, "task_pose": self.task_pose}
 
 
 class Samples(NamedTuple):
@@ -612,11 +624,12 @@ def audit_plan(plan: Plan, scenario: Scenario, robot: RobotModel, *, rate: float
     checked = ~np.isnan(req)
     t_sum = time.perf_counter()
 
-    instant = S._replace(weight=np.zeros_like(S.weight))              # a force jump lasts no time
-    families = {f: summarize(out[f], instant if f == "force_jump" else S) for f in FAMILIES}
+    out["task_pose"], task_samples, details["task_pose"] = _task_poses(plan, scenario, robot, abs_tol)
+    # a force jump lasts no time, a task is an instant: their samples weigh 0 s
+    own = {"force_jump": S._replace(weight=np.zeros_like(S.weight)), "task_pose": task_samples}
+    families = {f: summarize(out[f], own.get(f, S)) for f in FAMILIES}
     grid_times, grid_source = _constraint_grid(plan, layout)
-    violations = [v for f in FAMILIES
-                  for v in violation_stretches(out[f], instant if f == "force_jump" else S, layout, grid_times)]
+    violations = [v for f in FAMILIES for v in violation_stretches(out[f], own.get(f, S), layout, grid_times)]
     n_env = len(scenario.collision.robot_environment)
     t_end = time.perf_counter()
     diagnostics = {
@@ -708,6 +721,39 @@ def _collision_series(plan: Plan, scenario: Scenario, robot: RobotModel, S: Samp
     series = _series("collision", fd.names, np.where(checked, dist - np.nan_to_num(req), np.nan), abs_tol,
                      exact=exact | ~checked)
     return series, req, dist, exact, n_fcl
+
+
+def _task_poses(plan: Plan, scenario: Scenario, robot: RobotModel,
+                abs_tol: dict[str, float]) -> tuple[Series, Samples, dict]:
+    """The ``task_pose`` family (module docstring): its series over its own samples, one per pose task at the
+    task's instant (margin (nt, 3 nt) [m], task i's x, y, z in columns 3 i .. 3 i + 2, NaN elsewhere), those
+    samples (weight 0 s) and the per-task details."""
+    from scipy.interpolate import BSpline
+
+    tasks = scenario.tasks
+    n = len(tasks)
+    t = np.array([task.time(plan.durations) for task in tasks], dtype=float)
+    phase = np.array([task.phase for task in tasks], dtype=int)
+    spline = BSpline(plan.layout().knots, plan.ctrl, 3, extrapolate=True)
+    q = spline(t).reshape(n, plan.ctrl.shape[1])
+    zeros = np.zeros_like(q)
+    S = Samples(t=t, phase=phase, tau=np.array([task.fraction for task in tasks], dtype=float),
+                weight=np.zeros(n), q=q, v=zeros, a=zeros)
+    margin = np.full((n, 3 * n), np.nan)
+    data, names, details = robot.model.createData(), [], {}
+    for i, task in enumerate(tasks):
+        pin.framesForwardKinematics(robot.model, data, q[i])
+        p = np.array(data.oMf[robot.frame_id(task.frame)].translation)
+        err = np.abs(p - np.asarray(task.position, dtype=float))                 # (3,) [m]
+        margin[i, 3 * i: 3 * i + 3] = task.tolerance - err
+        names += [f"{task.name}.{a}" for a in "xyz"]
+        a = int(np.argmax(err))
+        details[task.name] = {"frame": task.frame, "t": round(float(t[i]), 6), "phase": task.phase,
+                              "fraction": task.fraction, "target": [float(x) for x in task.position],
+                              "position": [round(float(x), 6) for x in p], "worst_error_m": round(float(err[a]), 9),
+                              "axis": "xyz"[a], "tolerance_m": task.tolerance,
+                              "pass": bool(err[a] <= task.tolerance + abs_tol["task_pose"])}
+    return _series("task_pose", names, margin, abs_tol), S, {"tasks": details}
 
 
 def _constraint_grid(plan: Plan, layout) -> tuple[np.ndarray, str]:

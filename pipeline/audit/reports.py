@@ -17,6 +17,8 @@ an :class:`pipeline.audit.checks.AuditResult` or of the ``audit.json`` dictionar
   ``time_in_violation_s``} (null margins for a constraint that never applies); ``contact_velocity`` and
   ``force_jump`` also carry ``details``: their limit and, per contact, the worst rate (component, time, phase,
   surface position, rate at creation) resp. the largest jump at a phase boundary (N and fraction of m g);
+  ``task_pose`` its ``details``: per pose task, the worst error [m], its axis, the time [s] and phase, the
+  frame's position and the target [m];
 - ``violations``: the contiguous violation stretches (at most :data:`MAX_VIOLATIONS`, the worst of each family
   first; ``n_violations`` counts them all) with ``family``, ``constraint``, ``t_start``, ``t_end``,
   ``duration_s``, ``worst_margin``, ``t_worst``, ``phase_worst``, ``interval``, ``tau_interval``,
@@ -48,6 +50,7 @@ MARGINS = {
     "collision": "python-fcl signed distance - required margin (0 near touch-down / lift-off)",
     "contact_velocity": "1 - |rate| / limit of each fixed and constant contact component (Pinocchio J v)",
     "force_jump": "limit - |F(t_b+) - F(t_b-)| of each contact's planned force at each phase boundary",
+    "task_pose": "tolerance - |frame position - target| per axis at each pose task's instant (Pinocchio FK)",
 }
 
 
@@ -241,8 +244,24 @@ def _note_lines(report: dict) -> list[str]:
     return lines
 
 
+def _task_lines(report: dict) -> list[str]:
+    """The per-task table of ``task_pose``: the worst error [mm] of each pose task, its axis and instant [s]."""
+    tp = (report["families"].get("task_pose") or {}).get("details")
+    if not tp or not tp.get("tasks"):
+        return []
+    out = ["", "## Pose tasks", "", "| task | frame | at [s] | phase | target [m] | position [m] | worst error [mm] | "
+           "axis | tolerance [mm] | result |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, d in tp["tasks"].items():
+        xyz = ", ".join(f"{x:.4f}" for x in d["position"])
+        out.append(f"| {name} | {d['frame']} | {d['t']:.3f} | {d['phase']} | {', '.join(f'{x:g}' for x in d['target'])}"
+                   f" | {xyz} | {1e3 * d['worst_error_m']:.4g} | {d['axis']} | {1e3 * d['tolerance_m']:.4g} | "
+                   f"{'pass' if d['pass'] else 'FAIL'} |")
+    return out
+
+
 def _detail_lines(report: dict) -> list[str]:
-    """The per-contact tables of ``contact_velocity`` (worst rate) and ``force_jump`` (largest jump)."""
+    """The per-contact tables of ``contact_velocity`` (worst rate) and ``force_jump`` (largest jump), the per-task
+    table of ``task_pose``."""
     fams = report["families"]
     out = []
     cv = (fams.get("contact_velocity") or {}).get("details")
@@ -273,7 +292,7 @@ def _detail_lines(report: dict) -> list[str]:
             out.append(f"| {name} | {d['jump_N']:.4g} | {100 * d['jump_fraction_of_weight']:.3g} | {d['boundary']} | "
                        f"{d['t']:.3f} | {d['kind']} | {d['normal_before_N']:.4g} | {d['normal_after_N']:.4g} | "
                        f"{'pass' if d['pass'] else 'FAIL'} |")
-    return out
+    return out + _task_lines(report)
 
 
 def junit_xml(report: dict) -> str:

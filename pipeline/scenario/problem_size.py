@@ -37,6 +37,7 @@ rows and kf per point of the contacts held across the boundary (``sip.load_trans
   run's last end), 4 s_p + K nonzeros each; the grid has no interval minima, and these knot rows are its
   ``collision`` rows;
 - ``region``: 2 rows of 4 nf + K nonzeros per partially defined contact on a box (:mod:`pipeline.scenario.region`);
+- ``task``: 3 rows of 4 nf + K nonzeros per pose task (``tasks``, :mod:`pipeline.sip.tasks`);
 - ``load_transfer`` (``sip.load_transfer: continuous`` or ``linear``): per phase boundary b (1..K-1), one row per
   contact held across it (its weight on both sides), 2 nonzeros each; ``linear`` adds one row per phase (its
   weights' sum at both ends), 2 nc_k nonzeros;
@@ -415,7 +416,7 @@ def _kernel_rows(scenario, rc: _RobotCounts, d: _Dims, rows: dict, nnz: dict) ->
 
 def _other_family_rows(scenario, d: _Dims, rows: dict, nnz: dict) -> None:
     """The rows and nonzeros of the families outside the kernel and the collision checks (added to ``rows`` and
-    ``nnz``): velocity, region, load_transfer and rest."""
+    ``nnz``): velocity, region, task, load_transfer and rest."""
     K, nf = d.K, d.nf
     rows["velocity"] = (d.J + 2) * d.nvel
     nnz["velocity"] = rows["velocity"] * (2 + K)
@@ -423,6 +424,8 @@ def _other_family_rows(scenario, d: _Dims, rows: dict, nnz: dict) -> None:
         if not ("x" in c.fixed and "y" in c.fixed) and scenario.body(c.env).shape == "box":
             rows["region"] += 2
             nnz["region"] += 2 * (4 * nf + K)
+    rows["task"] = 3 * len(scenario.tasks)
+    nnz["task"] = rows["task"] * (4 * nf + K)
     if scenario.sip.load_transfer != "free":
         for b in range(1, K):
             held = set(scenario.phases[b - 1].contacts) & set(scenario.phases[b].contacts)
@@ -478,7 +481,7 @@ def estimate_problem_size(scenario, *, discretization: str = "sip", contact_form
     rc = _robot_counts(scenario.robot)
     d = _dims(scenario, rc, discretization, contact_form, friction_form)
     rows = dict.fromkeys(("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region",
-                          "load_transfer", "rest"), 0)
+                          "task", "load_transfer", "rest"), 0)
     nnz = dict(rows)
     holds = (sum(len(scenario.contacts[name].constant) for name, _, _ in share_boundaries(scenario))
              if d.rates else 0)

@@ -83,6 +83,15 @@ Physical executability:
   joint torques to the PD law. The simulator itself (contact softness, gains, the ankle bushes) is the same for every
   scenario; only the controller is the scenario's choice, and the verdict names it.
 
+- ``tasks: {NAME: {frame, at, position, tolerance}}`` (top level, optional; issue 20's "a robot frame reaches a
+  target"): pose tasks, each a robot frame reaching a target position at one instant. ``frame``: a robot surface or
+  frame of the robot description (the names of :attr:`robots.RobotInfo.frames`, e.g. ``r_wrist``, ``r_hand``);
+  ``at: {phase: k, fraction: f}``: the instant, phase k's start plus f times its duration (k 0-based, f in [0, 1];
+  f = 1 is the end of phase k, moving with the phase durations the optimizer chooses); ``position: [x, y, z]``
+  [m], the target in the world frame; ``tolerance`` [m] > 0 (default :data:`TASK_TOLERANCE`, 5 mm): each
+  coordinate of the frame origin within +- tolerance of the target. The optimizer's ``task`` rows
+  (:mod:`pipeline.sip.tasks`) impose it, the audit's ``task_pose`` family checks it (:class:`PoseTask`).
+
 Geometry: a contact's *fixed* target components must put it on its environment body's surface within 1 mm
 (:func:`pipeline.scenario.region.target_off_surface`): a planar contact's points on the face its target's z axis is the
 outward normal of (roll and pitch fixed: the face's plane, every point), a point contact's pad (radius) touching
@@ -159,6 +168,9 @@ MAX_ENVIRONMENT_BODIES = 100
 MAX_COLLISION_PAIRS = 500
 #: Upper bound of ``duration_bounds`` [s] (every phase of a motion may last that long: the 1 kHz exports grow with it).
 MAX_PHASE_DURATION = 60.0
+
+#: Default ``tolerance`` of a pose task (``tasks.<name>.tolerance``) [m]: each coordinate within +- this.
+TASK_TOLERANCE = 0.005
 
 #: Accepted values of ``initial_posture`` when it is a string.
 NAMED_POSTURES = ("half_sitting",)
@@ -411,6 +423,37 @@ class ReplaySettings:
 
 
 @dataclass(frozen=True, kw_only=True)
+class PoseTask:
+    """A robot frame reaches a target position at one instant (``tasks`` of the module docstring)."""
+
+    # Task name (the file's key; the rows and reports say ``task/<name>.x``).
+    name: str
+    # Robot surface or frame (robots.robot_info(robot).frames), e.g. 'r_wrist'.
+    frame: str
+    # Phase of the instant, 0-based.
+    phase: int
+    # Fraction of that phase's duration at the instant, in [0, 1] (1: the phase's end).
+    fraction: float
+    # Target position of the frame origin in the world [m], (x, y, z).
+    position: tuple[float, float, float]
+    # Each coordinate within +- tolerance of the target [m], > 0.
+    tolerance: float = TASK_TOLERANCE
+
+    def time(self, durations) -> float:
+        """The instant [s] for phase durations ``durations`` (K,) [s]: sum(T[:phase]) + fraction T[phase]."""
+        T = np.asarray(durations, dtype=float)
+        return float(T[:self.phase].sum() + self.fraction * T[self.phase])
+
+    def interval(self, intervals_per_phase: int) -> tuple[int, float]:
+        """(j, tau): the spline interval holding the instant and its normalized time there, for m =
+        ``intervals_per_phase`` uniform intervals per phase: j = phase m + min(floor(f m), m - 1),
+        tau = f m - (j - phase m) (f = 1: the phase's last interval, tau = 1). Fixed as the durations change."""
+        m = int(intervals_per_phase)
+        i = min(int(math.floor(self.fraction * m)), m - 1)
+        return self.phase * m + i, float(self.fraction * m - i)
+
+
+@dataclass(frozen=True, kw_only=True)
 class Scenario:
     """A validated multi-contact motion problem (read-only; the dicts must not be modified)."""
 
@@ -446,6 +489,8 @@ class Scenario:
     contact_velocity_limit: tuple[float, float] = (1e-3, 1e-3)
     # The replay's controller (``mcsip simulate``'s default for this scenario).
     replay: ReplaySettings = field(default_factory=ReplaySettings)
+    # Pose tasks (a robot frame reaches a target position at an instant), in file order.
+    tasks: tuple[PoseTask, ...] = ()
     # Robot surface -> the robot collision bodies carrying it (derived from the robot description).
     surface_bodies: dict[str, tuple[str, ...]] = field(default_factory=dict)
     # File the scenario was loaded from (None if built in code).
@@ -565,6 +610,9 @@ class Scenario:
         if self.joint_bounds:
             lines.append("joint bounds: " + ", ".join(f"{j} [{lo:.4g}, {hi:.4g}] rad"
                                                       for j, (lo, hi) in self.joint_bounds.items()))
+        for task in self.tasks:
+            lines.append(f"task {task.name}: {task.frame} at phase {task.phase} + {task.fraction:g} of its duration "
+                         f"reaches [{' '.join(f'{x:g}' for x in task.position)}] m within {task.tolerance:g} m")
         if self.replay != ReplaySettings():
             lines.append(f"replay: {self.replay.controller}"
                          + (", planned torques fed forward" if self.replay.feedforward else ""))
@@ -795,6 +843,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
             "contact_velocity_limit",
             "joint_bounds",
             "replay",
+            "tasks",
         ),
     )
     name = _parse_name(top["name"])
@@ -817,6 +866,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
     _check_load_transfer(top["phases"], phases, sip)
     cost = _parse_cost(top.get("cost"))
     replay = _parse_replay(top["replay"]) if "replay" in top else ReplaySettings()
+    tasks = _parse_tasks(top["tasks"], info, len(phases)) if "tasks" in top else ()
 
     return Scenario(
         name=name,
@@ -834,6 +884,7 @@ def scenario_from_data(data: Any, *, where: str = "<scenario>", source: Path | N
         duration_bounds=duration_bounds,
         contact_velocity_limit=contact_velocity_limit,
         replay=replay,
+        tasks=tasks,
         source=source,
         surface_bodies=surface_bodies,
     )
@@ -928,6 +979,31 @@ def _parse_replay(node: _Node) -> ReplaySettings:
         f["controller"].fail(f"unknown replay controller {_show(controller)}; valid: {', '.join(REPLAY_CONTROLLERS)}")
     return ReplaySettings(controller=controller,
                           feedforward=f["feedforward"].boolean() if "feedforward" in f else d.feedforward)
+
+
+def _parse_tasks(node: _Node, info: RobotInfo, num_phases: int) -> tuple[PoseTask, ...]:
+    """``tasks``: task name -> :class:`PoseTask` (module docstring): ``frame`` one of the robot's surfaces or frames,
+    ``at: {phase, fraction}`` with 0 <= phase < ``num_phases`` and 0 <= fraction <= 1, ``position`` 3 numbers [m],
+    ``tolerance`` > 0 [m] (default :data:`TASK_TOLERANCE`)."""
+    frames = tuple(dict.fromkeys(tuple(info.surfaces) + tuple(info.frames)))
+    out = []
+    for name, tn in node.named_mapping("task").items():
+        f = tn.mapping(required=("frame", "at", "position"), optional=("tolerance",))
+        frame = f["frame"].string()
+        if frame not in frames:
+            f["frame"].fail(_unknown("robot frame", frame, frames, of=f"surfaces and frames of {info.name}"))
+        at = f["at"].mapping(required=("phase", "fraction"))
+        phase = at["phase"].integer(minimum=0)
+        if phase >= num_phases:
+            at["phase"].fail(f"phase {phase} out of range; phases are 0..{num_phases - 1}")
+        fraction = at["fraction"].number()
+        if not 0.0 <= fraction <= 1.0:
+            at["fraction"].fail(f"expected a fraction of the phase in [0, 1]; got {fraction!r}")
+        position = f["position"].vector(3, unit="m")
+        tolerance = f["tolerance"].number(unit="m", positive=True) if "tolerance" in f else TASK_TOLERANCE
+        out.append(PoseTask(name=name, frame=frame, phase=phase, fraction=fraction, position=position,
+                            tolerance=tolerance))
+    return tuple(out)
 
 
 def _parse_contact_velocity_limit(node: _Node) -> tuple[float, float]:

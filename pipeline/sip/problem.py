@@ -19,6 +19,8 @@ Constraints, each row named (:meth:`SipProblem.describe_row`), in families:
   distances at the interval ends, each >= the pair's margin (:mod:`pipeline.sip.collision_rows`);
 - ``region``: a partially defined contact (a wrist "anywhere on the table top") is created inside its surface
   (:mod:`pipeline.sip.region`); the contact rows then hold it there;
+- ``task``: the scenario's pose tasks, a robot frame at its target position within +- its tolerance at an instant
+  (a fraction of a phase, moving with the durations), in cm (:mod:`pipeline.sip.tasks`);
 - ``load_transfer`` (``sip.load_transfer: continuous``): the planned forces do not jump at a phase boundary, by
   construction. The forces are F = W^-1 G^T Psi^-1 w (App. A) with W^-1 = gamma_c W0^-1; q, v, a are continuous (C2
   spline), so the forces are continuous wherever every contact's weight gamma_c is, and a contact that appears or
@@ -68,7 +70,7 @@ Hessian (``SipOptions(hessian="exact")``, :meth:`SipProblem.hessian_values`): th
 same per-interval blocks, exact for the cost and the torque, friction, contact (with their rate rows),
 velocity rows (the load_transfer rows are linear; second derivatives
 of the kernel from its CasADi mirror, :mod:`pipeline.sip.second_order`, chained exactly through the spline basis and
-the durations), the region rows, and the collision rows wherever the witnesses stay on their features
+the durations), the region and task rows, and the collision rows wherever the witnesses stay on their features
 (:mod:`pipeline.sip.collision_rows`). Tested against finite differences (``tests/test_second_order.py``,
 ``tests/test_collision.py``). With it IPOPT converges to its tolerance where L-BFGS creeps (docs/decisions.md).
 """
@@ -85,10 +87,11 @@ from pipeline.trajectory.bspline import SplineLayout
 from pipeline.sip.family import ConstraintFamily, EndAtRest, FamilyInput, LoadTransfer
 from pipeline.sip.collision_rows import CollisionKnots, CollisionMinima
 from pipeline.sip.cost import COST_CURVATURES
-from pipeline.sip.dynamics_rows import DynamicsRows, holds_constants
+from pipeline.sip.dynamics_rows import CONTACT_SCALE, DynamicsRows, holds_constants
 from pipeline.sip.posture_chain import supporting_dofs
 from pipeline.sip.posture_chain import PostureChain
 from pipeline.sip.region import ContactRegions
+from pipeline.sip.tasks import PoseTasks
 from pipeline.sip.velocity import JointVelocity
 from pipeline.trajectory.plan import Plan, held_components, hold_values, plan_share, share_boundaries
 from pipeline.scenario.region import contact_regions
@@ -100,8 +103,8 @@ if TYPE_CHECKING:
 DISCRETIZATIONS = ("sip", "grid")
 CONTACT_FORMS = ("equality", "tolerance")
 HESSIANS = ("lbfgs", "gauss-newton", "exact")
-FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region", "load_transfer",
-            "rest")
+FAMILIES = ("torque", "friction", "contact", "velocity", "collision", "collision_knot", "region", "task",
+            "load_transfer", "rest")
 COLLISION_SCALE = 10.0     # distance rows in dm
 KNOT_CLEARANCE = 1e-3      # [m] the collision_knot rows ask this much beyond the margin (pipeline.sip.collision_rows)
 SATURATION_BLEND = 0.01    # [m] collision rows saturate smoothly over this width below the activation distance
@@ -219,6 +222,7 @@ class SipProblem:
         self._add_velocity_family()
         self._add_collision_families()
         self._add_region_family()
+        self._add_task_family()
         self._add_transfer_and_rest_families(families)
         self.m = self.m_rows                                              # the NLP's number of rows
         self.g_lb = np.concatenate(self._rows_lb)
@@ -254,6 +258,17 @@ class SipProblem:
         self.region = ContactRegions(self.regions, self.robot.model, self.chain, scale=COLLISION_SCALE)
         if self.regions:
             self._add_family(self.region)
+
+    def _add_task_family(self) -> None:
+        """The ``task`` rows (:mod:`pipeline.sip.tasks`): each pose task's frame position at its instant minus the
+        target, within +- its tolerance (``tasks``: per task, the task, the interval and normalized time of its
+        instant and its frame), in cm; only when the scenario has tasks."""
+        m = self.intervals_per_phase
+        self.tasks = [(t, *t.interval(m), self.robot.frame_id(t.frame)) for t in self.scenario.tasks]
+        self.task_first = self.m_rows
+        self.task = PoseTasks(self.tasks, self.robot.model, self.chain, scale=CONTACT_SCALE)
+        if self.tasks:
+            self._add_family(self.task)
 
     def _add_transfer_and_rest_families(self, families: Sequence[ConstraintFamily]) -> None:
         """The last rows of :mod:`pipeline.sip.family`'s protocol, in this order: ``load_transfer`` (share "gamma":
@@ -563,7 +578,7 @@ class SipProblem:
         f, evs, hess_parts = self.dynamics.evaluate(x, plan, layout, g, jac_parts, grad, terms,
                                                     gauss_newton=self.options.hessian == "gauss-newton")
         f = self.cost.add_duration(plan.durations, f, grad, terms)
-        # the families (pipeline.sip.family), in row order: velocity, collision, collision_knot, region,
+        # the families (pipeline.sip.family), in row order: velocity, collision, collision_knot, region, task,
         # load_transfer, the caller's, rest
         at = FamilyInput(x=np.array(x, dtype=float), plan=plan)
         for (fam, first), nnz in zip(self.families, self._family_nnz):
