@@ -69,3 +69,27 @@ def assert_jacobian_close(J_analytic, J_fd, rtol: float = 1e-5, atol: float = 1e
             f"(rtol {rtol:g} x max|J| {scale:.3g} + atol {atol:g}); "
             f"{int(np.count_nonzero(err > tol))} of {err.size} entries fail"
         )
+
+
+def assert_rows_curvature_matches(prob, x, lam, rng, *, directions: int = 2, h: float = 1e-5) -> None:
+    """The problem's constraint Hessian ``sum_i lam_i d2 g_i / dx2`` (``prob.hessian_values(x, 0, lam)``, one
+    triangle stored) times random directions over the free variables equals central differences (step ``h``) of
+    ``J(x)^T lam`` to 1e-6 of their largest entry; the differences must not vanish (> 1 in norm)."""
+    import scipy.sparse as sp
+
+    hr, hc = prob.hessian_structure()
+    H = sp.coo_matrix((prob.hessian_values(x, 0.0, lam), (hr, hc)), shape=(prob.n, prob.n)).tocsr()
+    r, c = prob.jacobian_structure()
+
+    def grad(y):
+        return sp.csr_matrix((prob.jacobian_values(y), (r, c)), shape=(prob.m, prob.n)).T @ lam
+
+    free = np.flatnonzero(prob.x_lb < prob.x_ub)
+    for _ in range(directions):
+        d = np.zeros(prob.n)
+        d[free] = rng.normal(size=free.size)
+        Hd = H @ d + H.T @ d - H.diagonal() * d
+        fd = (grad(x + h * d) - grad(x - h * d)) / (2 * h)
+        assert np.linalg.norm(fd[free]) > 1.0
+        np.testing.assert_allclose(Hd[free], fd[free], rtol=0, atol=1e-6 * np.abs(fd[free]).max())
+

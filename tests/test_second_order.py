@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from fd import assert_rows_curvature_matches
+
 
 @pytest.fixture(scope="module")
 def sitting():
@@ -257,22 +259,7 @@ def test_region_row_curvature_matches_finite_differences(sitting_problem):
     x = prob.pack(plan)
     lam = np.zeros(prob.m)
     lam[prob.region_first: prob.region_first + 2 * len(prob.regions)] = rng.uniform(-2.0, 2.0, 2 * len(prob.regions))
-    hr, hc = prob.hessian_structure()
-    H = sp.coo_matrix((prob.hessian_values(x, 0.0, lam), (hr, hc)), shape=(prob.n, prob.n)).tocsr()
-    r, c = prob.jacobian_structure()
-
-    def grad(y):
-        J = sp.csr_matrix((prob.jacobian_values(y), (r, c)), shape=(prob.m, prob.n))
-        return J.T @ lam
-
-    free = np.flatnonzero(prob.x_lb < prob.x_ub)
-    for _ in range(2):
-        d = np.zeros(prob.n)
-        d[free] = rng.normal(size=free.size)
-        Hd = H @ d + H.T @ d - H.diagonal() * d
-        fd = (grad(x + 1e-5 * d) - grad(x - 1e-5 * d)) / 2e-5
-        assert np.linalg.norm(fd[free]) > 1.0
-        np.testing.assert_allclose(Hd[free], fd[free], rtol=0, atol=1e-6 * np.abs(fd[free]).max())
+    assert_rows_curvature_matches(prob, x, lam, rng)
 
 
 def test_interval_minimum_curvature_includes_the_argmin_motion(sitting_problem):

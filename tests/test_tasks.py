@@ -11,11 +11,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-import scipy.sparse as sp
 import yaml
 
 from cli_harness import run_cli
-from fd import assert_jacobian_close, central_difference
+from fd import assert_jacobian_close, assert_rows_curvature_matches, central_difference
 
 REACH = Path(__file__).resolve().parent / "scenarios" / "shift_weight_reach.yaml"
 NAME = "shift_weight_reach"
@@ -98,21 +97,7 @@ def test_task_curvature_matches_finite_differences(reach_problem):
     x = prob.pack(plan)
     lam = np.zeros(prob.m)
     lam[prob.task_first: prob.task_first + 3] = rng.uniform(-2.0, 2.0, 3)
-    hr, hc = prob.hessian_structure()
-    H = sp.coo_matrix((prob.hessian_values(x, 0.0, lam), (hr, hc)), shape=(prob.n, prob.n)).tocsr()
-    r, c = prob.jacobian_structure()
-
-    def grad(y):
-        return sp.csr_matrix((prob.jacobian_values(y), (r, c)), shape=(prob.m, prob.n)).T @ lam
-
-    free = np.flatnonzero(prob.x_lb < prob.x_ub)
-    for _ in range(2):
-        d = np.zeros(prob.n)
-        d[free] = rng.normal(size=free.size)
-        Hd = H @ d + H.T @ d - H.diagonal() * d
-        fd = (grad(x + 1e-5 * d) - grad(x - 1e-5 * d)) / 2e-5
-        assert np.linalg.norm(fd[free]) > 1.0
-        np.testing.assert_allclose(Hd[free], fd[free], rtol=0, atol=1e-6 * np.abs(fd[free]).max())
+    assert_rows_curvature_matches(prob, x, lam, rng)
 
 
 @pytest.fixture(scope="module")
