@@ -485,8 +485,8 @@ def test_capsule_cylinder_side_curvature_matches_the_closed_form_distance(robot,
     """``core_hessian`` of the legs' pairs with the chair's round legs, where the witness is on a leg's side (not a
     cap): dq^T H dq against second differences of the closed-form distance |segment - axis| - r_capsule - r_leg
     (the side is its axis inflated by its radius), at perturbed postures with the shanks and feet near the legs.
-    A coal Cylinder's ``radius`` once inflated every cylinder witness with the side's slide along the axis left
-    out: 42 of these 105 probes were off by more than 1e-3."""
+    The fault it guards against: inflating every cylinder witness by the cylinder's radius (a coal ``Cylinder`` has
+    a ``radius`` attribute) and leaving the side's slide along the axis out (docs/decisions.md)."""
     import pinocchio as pin
     from pipeline.sip.second_order import PointHessian
 

@@ -51,8 +51,7 @@ def test_jacobian_and_gradient_match_finite_differences(shift_weight, contact_fo
 
     J = sp.coo_matrix((prob.jacobian_values(x), (r, c)), shape=(prob.m, prob.n)).toarray()[:, cols]
     # step 1e-5: the equality form's monomial coefficients are large, so a 1e-6 step's round-off (~1e-16 |g| / eps)
-    # reaches the tolerance on some rows (contact/LF0.z of a control point: 1.3e-6 off at 1e-6, 7e-8 at 1e-5, 5e-9 at
-    # 1e-4), and the durations' columns mix them all
+    # can reach the tolerance on a row (docs/decisions.md, 2026-12-25 session 15), and the durations' columns mix them
     Jfd = central_difference(g_of, x[cols], eps=1e-5)
     p = prob.unpack(x)
     mins = prob.collision.interval_minima(p.ctrl, p.layout(), gradients=True)

@@ -362,8 +362,6 @@ def check_plan(plan, scenario, robot) -> None:
 
 def dense_samples(plan, rate: float) -> Samples:
     """The grid ``i / rate`` on [0, T] plus both sides of every phase boundary, with q, v, a (see module)."""
-    from scipy.interpolate import BSpline
-
     if not (math.isfinite(rate) and rate > 0):
         raise ValueError(f"rate must be a finite number > 0 [Hz], got {rate!r}")
     starts = plan.phase_start
@@ -386,8 +384,15 @@ def dense_samples(plan, rate: float) -> Samples:
     phase = np.concatenate((ph_grid, np.array(ph_extra, dtype=int)))
     weight = np.concatenate((w_grid, np.zeros(len(t_extra))))
     order = np.lexsort((phase, t))
-    t, phase, weight = np.minimum(t[order], T), phase[order], weight[order]
-    tau = np.clip((t - starts[phase]) / plan.durations[phase], 0.0, 1.0)
+    return samples_at(plan, np.minimum(t[order], T), phase[order], weight[order])
+
+
+def samples_at(plan, t: np.ndarray, phase: np.ndarray, weight: np.ndarray) -> Samples:
+    """Samples of ``plan`` at times ``t`` (n,) [s] in phases ``phase`` (n,), weighing ``weight`` (n,) [s]: tau of
+    each in its phase, and q, v, a from the plan's splines (scipy's B-spline, independent of the optimizer's)."""
+    from scipy.interpolate import BSpline
+
+    tau = np.clip((t - plan.phase_start[phase]) / plan.durations[phase], 0.0, 1.0)
     spline = BSpline(plan.layout().knots, plan.ctrl, 3, extrapolate=True)
     q, v, a = spline(t), spline(t, nu=1), spline(t, nu=2)
     return Samples(t=t, phase=phase, tau=tau, weight=weight, q=q, v=v, a=a)
@@ -728,17 +733,11 @@ def _task_poses(plan: Plan, scenario: Scenario, robot: RobotModel,
     """The ``task_pose`` family (module docstring): its series over its own samples, one per pose task at the
     task's instant (margin (nt, 3 nt) [m], task i's x, y, z in columns 3 i .. 3 i + 2, NaN elsewhere), those
     samples (weight 0 s) and the per-task details."""
-    from scipy.interpolate import BSpline
-
     tasks = scenario.tasks
     n = len(tasks)
     t = np.array([task.time(plan.durations) for task in tasks], dtype=float)
-    phase = np.array([task.phase for task in tasks], dtype=int)
-    spline = BSpline(plan.layout().knots, plan.ctrl, 3, extrapolate=True)
-    q = spline(t).reshape(n, plan.ctrl.shape[1])
-    zeros = np.zeros_like(q)
-    S = Samples(t=t, phase=phase, tau=np.array([task.fraction for task in tasks], dtype=float),
-                weight=np.zeros(n), q=q, v=zeros, a=zeros)
+    S = samples_at(plan, t, np.array([task.phase for task in tasks], dtype=int), np.zeros(n))
+    q = S.q.reshape(n, plan.ctrl.shape[1])
     margin = np.full((n, 3 * n), np.nan)
     data, names, details = robot.model.createData(), [], {}
     for i, task in enumerate(tasks):

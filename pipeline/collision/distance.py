@@ -247,8 +247,7 @@ class CollisionModel:
     gradient, not the value: the value's error is second order in the argmin's, ~ 0.5 d''(t) (tau_tolerance h)^2,
     but the gradient taken at the found argmin (Danskin) is off by d^2 d / dx dtau times the argmin's error, first
     order. That error is a floor under IPOPT's dual infeasibility and makes the rows' Jacobian inconsistent with
-    their values from one evaluation to the next; with 1e-3 a sit_on_chair variant's converged plan stayed at a dual
-    infeasibility of 1.3e-4, above the solver's 1e-4, on the phase-0 hand-table rows (docs/decisions.md).
+    their values from one evaluation to the next (the measurements: docs/decisions.md, 2026-12-25 session 15).
     ``gjk_tolerance``, ``epa_tolerance``: coal's convergence thresholds; tighter than coal's 1e-6 default
     because capsule-cylinder distances converge linearly and the value error is of that order.
     ``split_ground``: a robot body against a *ground* (:func:`is_ground`: a level box at least

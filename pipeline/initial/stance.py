@@ -305,6 +305,12 @@ def created_contacts(scenario, b: int) -> tuple[str, ...]:
     return tuple(c for c in scenario.phases[b].contacts if c not in before)
 
 
+def held_contacts(scenario, b: int) -> list[str]:
+    """The contacts held across boundary ``b`` (0 < b < number of phases): in phase b - 1 and in phase b."""
+    after = scenario.phases[b].contacts
+    return [c for c in scenario.phases[b - 1].contacts if c in after]
+
+
 def unloaded_touchdown(robot, scenario, b: int, q: np.ndarray, problem_of, pair_names) -> str | None:
     """Whether boundary ``b``'s touchdown is quasi-statically reachable (see the module docstring): None if no
     contact is created at b or the load transfer is ``free``; else "" when the stance NLP with the weight on the
@@ -313,15 +319,14 @@ def unloaded_touchdown(robot, scenario, b: int, q: np.ndarray, problem_of, pair_
     with the balance contacts ``bal`` (:class:`~pipeline.model.contact.PhaseContacts`)."""
     if scenario.sip.load_transfer == "free" or not created_contacts(scenario, b):
         return None
-    after = scenario.phases[b].contacts
-    held = [c for c in scenario.phases[b - 1].contacts if c in after]
-    bal = PhaseContacts(tuple(ContactModel.from_scenario(robot, scenario.contacts[c]) for c in held))
+    bal = PhaseContacts(tuple(ContactModel.from_scenario(robot, scenario.contacts[c])
+                              for c in held_contacts(scenario, b)))
     problem = problem_of(bal, q)
     res = solve(problem, q[problem.free], options=STANCE_IPOPT)
     if res.stopped_by == "interrupt":
         raise Interrupted(f"interrupted while checking the touchdown at boundary {b}; nothing written (the import "
                           "stage writes its artifacts at the end)")
-    g = problem.constraints(res.x)
+    g = res.g
     residual = float(np.max(np.abs(g[: problem.n_res]), initial=0.0))
     if res.success and residual <= problem.settings.residual_tol:
         return ""
@@ -331,7 +336,7 @@ def unloaded_touchdown(robot, scenario, b: int, q: np.ndarray, problem_of, pair_
 def unloaded_message(scenario, stance: Stance) -> str:
     """One line on a boundary whose touchdown is not quasi-statically reachable (:func:`unloaded_touchdown`)."""
     b = stance.boundary
-    held = [c for c in scenario.phases[b - 1].contacts if c in scenario.phases[b].contacts]
+    held = held_contacts(scenario, b)
     return (f"no posture with {' '.join(created_contacts(scenario, b))} touching and unloaded, balanced on "
             f"{' '.join(held)} (sip.load_transfer {scenario.sip.load_transfer}: a created contact starts with no "
             f"load); worst: {stance.unloaded}. The optimizer can reach this touchdown only dynamically, where it "
